@@ -1,0 +1,22 @@
+find_package(Catch2 2 REQUIRED)
+include(Catch)
+
+# One test binary per layer; tests/ mirrors the source folders.
+add_library(sulvio_test_main STATIC common/catch_main.cpp)
+target_link_libraries(sulvio_test_main PUBLIC Catch2::Catch2 Eigen3::Eigen)
+target_include_directories(sulvio_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+
+add_executable(test_core
+  core/test_lie.cpp
+  core/test_camera.cpp
+  core/test_euroc.cpp
+  core/test_trajectory.cpp
+  core/test_metrics.cpp
+)
+target_link_libraries(test_core PRIVATE sulvio::core sulvio_test_main sulvio_warnings)
+target_compile_definitions(test_core PRIVATE
+  SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
+  SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+catch_discover_tests(test_core)
+
+add_subdirectory(tools)

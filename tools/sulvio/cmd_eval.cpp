@@ -1,0 +1,143 @@
+// sulvio eval: ATE / frame-to-frame RPE / RPE of an estimate against ground truth.
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <fstream>
+#include <memory>
+
+#include "common/json.hpp"
+#include "sulvio/commands.hpp"
+#include "sulvio/core/io_error.hpp"
+#include "sulvio/core/metrics.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+
+namespace sulvio::tools {
+namespace {
+
+struct EvalArgs {
+  std::string gt, est, align = "se3", json;
+  double max_diff_s = 0.01;
+  std::vector<double> rpe_m = {1.0, 2.0, 5.0, 10.0};
+};
+
+void stats_json(JsonWriter& j, const char* key, const ErrorStats& s, double unit = 1.0) {
+  j.begin_object(key)
+      .value("count", s.count)
+      .value("rmse", s.rmse * unit)
+      .value("mean", s.mean * unit)
+      .value("median", s.median * unit)
+      .value("std", s.std * unit)
+      .value("min", s.min * unit)
+      .value("max", s.max * unit)
+      .end_object();
+}
+
+void print_row(const char* name, const ErrorStats& s, double unit = 1.0) {
+  std::printf("  %-22s %11.6f %11.6f %11.6f %11.6f %11.6f %7zu\n", name, s.rmse * unit, s.mean * unit, s.median * unit,
+              s.std * unit, s.max * unit, s.count);
+}
+
+int run_eval(const EvalArgs& a) {
+  AlignmentMode mode;
+  if (!parse_alignment_mode(a.align, &mode)) throw std::invalid_argument("unknown --align '" + a.align + "'");
+  const Trajectory gt = read_trajectory(a.gt);
+  const Trajectory est = read_trajectory(a.est);
+  spdlog::debug("read {} gt poses from {}, {} est poses from {}", gt.size(), a.gt, est.size(), a.est);
+
+  EvalOptions opt;
+  opt.align = mode;
+  opt.max_diff_ns = static_cast<int64_t>(std::llround(a.max_diff_s * 1e9));
+  opt.rpe_distances_m = a.rpe_m;
+  const EvalResult r = evaluate(gt, est, opt);
+  if (r.pairs < std::min(gt.size(), est.size()) / 2) {
+    spdlog::warn("only {} of {} possible poses associated within {} s", r.pairs, std::min(gt.size(), est.size()),
+                 a.max_diff_s);
+  }
+
+  const Vec3 ypr = r.alignment.R.matrix().eulerAngles(2, 1, 0) * 180.0 / M_PI;
+  std::printf("sulvio eval\n  gt   %s (%zu poses)\n  est  %s (%zu poses)\n", a.gt.c_str(), r.gt_poses, a.est.c_str(),
+              r.est_poses);
+  std::printf("  pairs %zu within %.4f s, gt length %.3f m\n", r.pairs, a.max_diff_s, r.gt_length_m);
+  std::printf("  align %s: scale %.6f, t [%.4f %.4f %.4f] m, ypr [%.3f %.3f %.3f] deg\n\n", a.align.c_str(),
+              r.alignment.scale, r.alignment.t.x(), r.alignment.t.y(), r.alignment.t.z(), ypr.x(), ypr.y(), ypr.z());
+  std::printf("  %-22s %11s %11s %11s %11s %11s %7s\n", "metric", "rmse", "mean", "median", "std", "max", "n");
+  print_row("ATE trans [m]", r.ate_m);
+  print_row("ATE rot [deg]", r.ate_rot_deg);
+  print_row("f2f trans [cm]", r.f2f_trans_m, 100.0);
+  print_row("f2f rot [deg]", r.f2f_rot_deg);
+  for (const RpeResult& p : r.rpe) {
+    char name[64];
+    std::snprintf(name, sizeof name, "RPE %g m trans [m]", p.distance_m);
+    print_row(name, p.trans_m);
+    std::snprintf(name, sizeof name, "RPE %g m rot [deg]", p.distance_m);
+    print_row(name, p.rot_deg);
+  }
+  for (double d : a.rpe_m) {
+    bool found = false;
+    for (const RpeResult& p : r.rpe) found |= p.distance_m == d;
+    if (!found) spdlog::warn("RPE at {} m skipped: the trajectory is only {:.2f} m long", d, r.gt_length_m);
+  }
+
+  if (!a.json.empty()) {
+    JsonWriter j;
+    j.begin_object()
+        .value("gt", a.gt)
+        .value("est", a.est)
+        .value("align", a.align)
+        .value("max_diff_s", a.max_diff_s)
+        .value("pairs", r.pairs)
+        .value("gt_length_m", r.gt_length_m);
+    j.begin_object("alignment").value("scale", r.alignment.scale);
+    j.begin_array("t");
+    for (int k = 0; k < 3; ++k) j.value(nullptr, r.alignment.t[k]);
+    j.end_array();
+    const Eigen::Quaterniond& q = r.alignment.R.quaternion();
+    j.begin_array("q_wxyz").value(nullptr, q.w()).value(nullptr, q.x()).value(nullptr, q.y()).value(nullptr, q.z());
+    j.end_array().end_object();
+    j.value("ate_rmse_m", r.ate_m.rmse)
+        .value("ate_mean_m", r.ate_m.mean)
+        .value("ate_median_m", r.ate_m.median)
+        .value("ate_std_m", r.ate_m.std)
+        .value("ate_min_m", r.ate_m.min)
+        .value("ate_max_m", r.ate_m.max)
+        .value("ate_rot_rmse_deg", r.ate_rot_deg.rmse)
+        .value("f2f_trans_rmse_cm", r.f2f_trans_m.rmse * 100.0)
+        .value("f2f_rot_rmse_deg", r.f2f_rot_deg.rmse);
+    stats_json(j, "f2f_trans_cm", r.f2f_trans_m, 100.0);
+    stats_json(j, "f2f_rot_deg", r.f2f_rot_deg);
+    j.begin_array("rpe");
+    for (const RpeResult& p : r.rpe) {
+      j.begin_object().value("distance_m", p.distance_m).value("trans_percent", p.trans_percent);
+      stats_json(j, "trans_m", p.trans_m);
+      stats_json(j, "rot_deg", p.rot_deg);
+      j.end_object();
+    }
+    j.end_array().end_object();
+    std::ofstream out(a.json);
+    out << j.str() << "\n";
+    if (!out) throw IoError(a.json, "cannot write JSON");
+    spdlog::info("wrote {}", a.json);
+  }
+  return 0;
+}
+
+}  // namespace
+
+Action register_eval(CLI::App& app) {
+  auto a = std::make_shared<EvalArgs>();
+  app.add_option("--gt", a->gt, "Ground truth: TUM (t x y z qx qy qz qw) or EuRoC csv, detected")
+      ->required()
+      ->check(CLI::ExistingFile);
+  app.add_option("--est", a->est, "Estimate, same formats")->required()->check(CLI::ExistingFile);
+  app.add_option("--align", a->align, "Alignment of est onto gt")
+      ->check(CLI::IsMember({"none", "se3", "sim3", "posyaw"}))
+      ->capture_default_str();
+  app.add_option("--max-diff", a->max_diff_s, "Max timestamp difference for association [s]")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  app.add_option("--rpe", a->rpe_m, "Sub-trajectory lengths for RPE [m]")->capture_default_str();
+  app.add_option("--json", a->json, "Write the results as JSON to this file");
+  return [a] { return run_eval(*a); };
+}
+
+}  // namespace sulvio::tools

@@ -1,0 +1,14 @@
+// Subcommands of the sulvio CLI. Each registers its options on the app and returns the action to run.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <functional>
+
+namespace sulvio::tools {
+
+/// An action returns the process exit code.
+using Action = std::function<int()>;
+
+Action register_eval(CLI::App& app);
+
+}  // namespace sulvio::tools

@@ -1,0 +1,45 @@
+// sulvio: command line for the stereo VIO research platform. Subcommands live in cmd_*.cpp.
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
+#include <exception>
+#include <map>
+
+#include "sulvio/commands.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"sulvio: stereo visual-inertial odometry with learned measurement uncertainty"};
+  app.require_subcommand(1);
+  app.set_help_all_flag("--help-all", "Print help for every subcommand");
+  int verbose = 0;
+  bool quiet = false;
+  app.add_flag("-v,--verbose", verbose, "More log output (-vv for trace)");
+  app.add_flag("-q,--quiet", quiet, "Only warnings and errors");
+
+  std::map<const CLI::App*, sulvio::tools::Action> actions;
+  auto add = [&](const char* name, const char* help, auto reg) {
+    CLI::App* sub = app.add_subcommand(name, help);
+    actions[sub] = reg(*sub);
+  };
+  add("eval", "Evaluate an estimated trajectory against ground truth (ATE, frame-to-frame RPE, RPE)",
+      sulvio::tools::register_eval);
+
+  CLI11_PARSE(app, argc, argv);
+
+  // Logs go to stderr so that tables on stdout stay machine-readable.
+  auto logger = spdlog::stderr_color_mt("sulvio");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("[%^%l%$] %v");
+  spdlog::set_level(quiet ? spdlog::level::warn
+                          : verbose >= 2 ? spdlog::level::trace
+                          : verbose == 1 ? spdlog::level::debug
+                                         : spdlog::level::info);
+  try {
+    for (const CLI::App* sub : app.get_subcommands()) return actions.at(sub)();
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return 1;
+  }
+  return 0;
+}
