@@ -1,4 +1,27 @@
 # End-to-end checks of the sulvio CLI.
 add_test(NAME cli.help COMMAND sulvio --help)
 add_test(NAME cli.eval.help COMMAND sulvio eval --help)
-set_tests_properties(cli.eval.help PROPERTIES PASS_REGULAR_EXPRESSION "--max-diff.*0.01")
+set_tests_properties(cli.eval.help PROPERTIES PASS_REGULAR_EXPRESSION "--max-diff[^\n]*0.01")
+
+# A missing file is reported by name, with a non-zero exit code.
+add_test(NAME cli.eval.missing_file COMMAND sulvio eval --gt ${PROJECT_SOURCE_DIR}/data/nope.txt
+         --est ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_easy/groundtruth_vicon2gt.csv)
+set_tests_properties(cli.eval.missing_file PROPERTIES WILL_FAIL TRUE)
+
+# sulvio eval against an independent numpy implementation of evo's definitions, on real EuRoC
+# trajectories: the OpenVINS vicon2gt re-estimate of V1_01 and ORB-SLAM3's cam0 ground truth, both
+# against the official V1_01 ground truth.
+find_program(SULVIO_SYSTEM_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+set(V101 ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_easy)
+foreach(align none se3 sim3 posyaw)
+  add_test(NAME cli.eval.reference.vicon2gt.${align}
+           COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/../reference/check_eval.py
+                   --sulvio $<TARGET_FILE:sulvio> --gt ${V101}/groundtruth_official.txt
+                   --est ${V101}/groundtruth_vicon2gt.csv --align ${align})
+endforeach()
+foreach(align se3 posyaw)
+  add_test(NAME cli.eval.reference.cam0.${align}
+           COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/../reference/check_eval.py
+                   --sulvio $<TARGET_FILE:sulvio> --gt ${V101}/groundtruth_cam0_orbslam3.csv
+                   --est ${V101}/groundtruth_official.txt --align ${align} --max-diff 0.005)
+endforeach()

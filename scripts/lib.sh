@@ -1,0 +1,34 @@
+# Shared by scripts/demo and scripts/test: install missing Debian packages, then configure and
+# build incrementally into build/ (Release). Source it; do not run it.
+set -euo pipefail
+
+SULVIO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+SULVIO_BUILD="${SULVIO_BUILD:-$SULVIO_ROOT/build}"
+
+# Eigen 3.4, SuiteSparse (CHOLMOD), OpenCV 4.6, spdlog, CLI11, Catch2 v2, yaml-cpp, Ceres (benchmarks
+# only), numpy for the independent evaluation reference in tests/reference.
+SULVIO_PACKAGES=(cmake g++ make pkg-config libeigen3-dev libsuitesparse-dev libopencv-dev libspdlog-dev
+  libcli11-dev catch2 libyaml-cpp-dev libceres-dev python3 python3-numpy)
+
+sulvio_install_deps() {
+  local missing=()
+  for p in "${SULVIO_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if ((${#missing[@]})); then
+    echo "== installing Debian packages: ${missing[*]}"
+    local sudo=""
+    [ "$(id -u)" -eq 0 ] || sudo="sudo"
+    $sudo apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  fi
+}
+
+sulvio_build() {
+  local jobs
+  jobs="$(nproc 2>/dev/null || echo 2)"
+  if [ ! -f "$SULVIO_BUILD/CMakeCache.txt" ]; then
+    cmake -S "$SULVIO_ROOT" -B "$SULVIO_BUILD" -DCMAKE_BUILD_TYPE=Release
+  fi
+  cmake --build "$SULVIO_BUILD" -j "$jobs"
+}
