@@ -27,6 +27,8 @@ find_package(yaml-cpp REQUIRED)
 # Layers, bottom up. Each folder is one library; the allowed dependencies are the link lines
 # (see docs/architecture.md and the layering table in the style guide).
 add_subdirectory(core)
+add_subdirectory(factors)
+add_subdirectory(solver)
 add_subdirectory(tools)
 
 if(SULVIO_BUILD_TESTS)

@@ -8,6 +8,7 @@ add_library(sulvio_core
   src/trajectory_io.cpp
   src/alignment.cpp
   src/metrics.cpp
+  src/bal.cpp
 )
 add_library(sulvio::core ALIAS sulvio_core)
 target_include_directories(sulvio_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -12,11 +12,22 @@ add_executable(test_core
   core/test_euroc.cpp
   core/test_trajectory.cpp
   core/test_metrics.cpp
+  core/test_bal.cpp
 )
 target_link_libraries(test_core PRIVATE sulvio::core sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_core PRIVATE
   SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
   SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
 catch_discover_tests(test_core)
+
+add_executable(test_factors factors/test_snavely.cpp)
+target_link_libraries(test_factors PRIVATE sulvio::factors sulvio_test_main sulvio_warnings)
+catch_discover_tests(test_factors)
+
+add_executable(test_solver solver/test_solver.cpp)
+# The Schur test checks the internal linear system directly against a dense reference.
+target_include_directories(test_solver PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
+target_link_libraries(test_solver PRIVATE sulvio::solver sulvio_test_main sulvio_warnings)
+catch_discover_tests(test_solver)
 
 add_subdirectory(tools)

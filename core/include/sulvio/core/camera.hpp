@@ -25,8 +25,6 @@
 
 namespace sulvio {
 
-using Vec2 = Eigen::Vector2d;
-using Vec4 = Eigen::Vector4d;
 
 enum class DistortionModel { kNone, kRadTan, kEquidistant };
 

@@ -21,7 +21,9 @@
 
 namespace sulvio {
 
+using Vec2 = Eigen::Vector2d;
 using Vec3 = Eigen::Vector3d;
+using Vec4 = Eigen::Vector4d;
 using Mat3 = Eigen::Matrix3d;
 
 /// Skew-symmetric matrix: hat(a) * b = a x b.

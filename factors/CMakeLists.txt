@@ -1,0 +1,7 @@
+# factors: residuals with analytic Jacobians. Knows core only: not the solver, not the learners.
+add_library(sulvio_factors
+  src/snavely.cpp
+)
+add_library(sulvio::factors ALIAS sulvio_factors)
+target_include_directories(sulvio_factors PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(sulvio_factors PUBLIC sulvio::core PRIVATE sulvio_warnings)

@@ -1,0 +1,77 @@
+// Robust losses rho(s) of the squared whitened residual norm s = |L r|^2, applied by the solver.
+//
+// The solver uses Triggs' correction (Triggs, McLauchlan, Hartley, Fitzgibbon, "Bundle Adjustment - A
+// Modern Synthesis", 2000, sec. 4.3; the same as Ceres' Corrector): with rho', rho'' at s,
+//   alpha = 1 - sqrt(1 + 2 s rho''/rho')   (alpha = 0 when rho'' <= 0 or s = 0),
+//   r_c = sqrt(rho') / (1 - alpha) r,   J_c = sqrt(rho') (I - alpha r r^T / |r|^2) J,
+// so that the Gauss-Newton model of 1/2 rho(|r|^2) matches to second order. Chosen over IRLS because
+// it keeps the exact gradient and the same iterates as Ceres, which the benchmark compares against.
+#pragma once
+
+#include <cmath>
+#include <memory>
+
+namespace sulvio::solver {
+
+class Loss {
+ public:
+  virtual ~Loss() = default;
+  /// rho[0] = rho(s), rho[1] = rho'(s), rho[2] = rho''(s).
+  virtual void evaluate(double s, double rho[3]) const = 0;
+};
+
+/// rho(s) = s for s <= a^2, 2 a sqrt(s) - a^2 beyond.
+class HuberLoss final : public Loss {
+ public:
+  explicit HuberLoss(double a) : a_(a), b_(a * a) {}
+  void evaluate(double s, double rho[3]) const override {
+    if (s > b_) {
+      const double r = std::sqrt(s);
+      rho[0] = 2.0 * a_ * r - b_;
+      rho[1] = std::max(1e-300, a_ / r);
+      rho[2] = -rho[1] / (2.0 * s);
+    } else {
+      rho[0] = s, rho[1] = 1.0, rho[2] = 0.0;
+    }
+  }
+
+ private:
+  double a_, b_;
+};
+
+/// rho(s) = a^2 log(1 + s / a^2).
+class CauchyLoss final : public Loss {
+ public:
+  explicit CauchyLoss(double a) : b_(a * a), c_(1.0 / (a * a)) {}
+  void evaluate(double s, double rho[3]) const override {
+    const double sum = 1.0 + s * c_;
+    const double inv = 1.0 / sum;
+    rho[0] = b_ * std::log1p(s * c_);
+    rho[1] = std::max(1e-300, inv);
+    rho[2] = -c_ * inv * inv;
+  }
+
+ private:
+  double b_, c_;
+};
+
+/// Tukey's biweight: rho(s) = a^2/3 (1 - (1 - s/a^2)^3) for s <= a^2, a^2/3 beyond.
+class TukeyLoss final : public Loss {
+ public:
+  explicit TukeyLoss(double a) : b_(a * a) {}
+  void evaluate(double s, double rho[3]) const override {
+    if (s <= b_) {
+      const double v = 1.0 - s / b_;
+      rho[0] = b_ / 3.0 * (1.0 - v * v * v);
+      rho[1] = v * v;
+      rho[2] = -2.0 * v / b_;
+    } else {
+      rho[0] = b_ / 3.0, rho[1] = 0.0, rho[2] = 0.0;
+    }
+  }
+
+ private:
+  double b_;
+};
+
+}  // namespace sulvio::solver

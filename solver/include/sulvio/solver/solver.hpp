@@ -1,0 +1,140 @@
+// Sparse nonlinear least squares: Levenberg-Marquardt (trust region) or Gauss-Newton over a Problem,
+// with landmarks eliminated by a Schur complement and the reduced system solved by CHOLMOD
+// (supernodal Cholesky, symbolic analysis reused across iterations) or by dense Cholesky when small.
+//
+// Normal equations, with J = [F E] split into reduced (poses, velocities, biases, cameras) and
+// eliminated (landmark) columns, D the LM damping and g = J^T r:
+//
+//   [ F'F + Df   F'E      ] [dy]     [ F'r ]
+//   [ E'F        E'E + De ] [dz] = - [ E'r ]
+//
+// E'E + De is block diagonal (one 3x3 or 1x1 block V_p per landmark), so
+//
+//   S  = F'F + Df - sum_p W_p' V_p^-1 W_p,            W_p = E_p' F  (landmark p's rows)
+//   S dy = -(F'r - sum_p W_p' V_p^-1 E_p'r)
+//   dz_p = -V_p^-1 (E_p'r + W_p dy)
+//
+// Trust-region LM as Ceres' TrustRegionMinimizer with its LevenbergMarquardtStrategy (Madsen,
+// Nielsen, Tingleff, "Methods for Non-Linear Least Squares Problems", 2004, for the radius update):
+//   D = diag(J'J) clamped to [min_lm_diagonal, max_lm_diagonal], divided by the radius mu;
+//   rho = (cost - cost_new) / model_decrease; accept if rho > min_relative_decrease;
+//   accepted: mu /= max(1/3, 1 - (2 rho - 1)^3), nu = 2;  rejected: mu /= nu, nu *= 2.
+// Jacobi scaling: columns of J are scaled by 1 / (1 + |J_col|) computed once at the initial point.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "sulvio/solver/problem.hpp"
+
+namespace sulvio::solver {
+
+enum class Algorithm { kLevenbergMarquardt, kGaussNewton };
+enum class LinearSolverType { kAuto, kDense, kCholmod };
+std::string to_string(LinearSolverType t);
+
+struct SolverOptions {
+  Algorithm algorithm = Algorithm::kLevenbergMarquardt;
+  LinearSolverType linear_solver = LinearSolverType::kAuto;
+  /// kAuto uses dense Cholesky up to this reduced dimension. Measured with `sulvio bench-linear`
+  /// (docs/solver.md): dense wins below it on this 2-core machine for BA-like fill.
+  int dense_max_dim = 600;
+
+  int max_iterations = 50;
+  double max_time_s = 1e9;
+  /// Stop when |cost change| <= function_tolerance * cost.
+  double function_tolerance = 1e-6;
+  /// Stop when max |gradient| (scaled tangent) <= gradient_tolerance after a successful step.
+  double gradient_tolerance = 1e-10;
+  /// Stop when |step| <= parameter_tolerance * (|x| + parameter_tolerance).
+  double parameter_tolerance = 1e-8;
+
+  double initial_trust_region_radius = 1e4;
+  double max_trust_region_radius = 1e16;
+  double min_trust_region_radius = 1e-32;
+  double min_relative_decrease = 1e-3;
+  double min_lm_diagonal = 1e-6;
+  double max_lm_diagonal = 1e32;
+  int max_consecutive_invalid_steps = 5;
+  bool jacobi_scaling = true;
+
+  int num_threads = 1;
+
+  bool is_valid(std::string* why) const;
+};
+
+enum class Termination {
+  kConvergence,    ///< a tolerance was met
+  kNoConvergence,  ///< iteration or time limit
+  kFailure,        ///< evaluation failed at the initial point, or repeated invalid steps
+  kRankDeficient,  ///< Gauss-Newton: the normal equations are singular (gauge freedom, degenerate data)
+};
+std::string to_string(Termination t);
+
+struct IterationSummary {
+  int iteration = 0;
+  double cost = 0.0;
+  double cost_change = 0.0;
+  double gradient_max_norm = 0.0;
+  double step_norm = 0.0;
+  double relative_decrease = 0.0;
+  double trust_region_radius = 0.0;
+  bool step_is_valid = false;
+  bool step_is_successful = false;
+  double time_s = 0.0;
+};
+
+struct PhaseTimes {
+  double setup_s = 0.0;        ///< structure, symbolic analysis
+  double linearize_s = 0.0;    ///< residuals + Jacobians at accepted points
+  double residual_s = 0.0;     ///< cost-only evaluations at candidate points
+  double schur_s = 0.0;        ///< building the reduced system
+  double factorize_s = 0.0;    ///< numeric Cholesky + triangular solves
+  double backsub_s = 0.0;      ///< landmark back-substitution and model cost
+  double update_s = 0.0;       ///< retraction and bookkeeping
+  double total_s = 0.0;
+};
+
+struct SolverSummary {
+  Termination termination = Termination::kFailure;
+  std::string message;
+  int iterations = 0;  ///< linear solves attempted (successful + unsuccessful), as Ceres counts
+  int successful_steps = 0;
+  int unsuccessful_steps = 0;
+  double initial_cost = 0.0;
+  double final_cost = 0.0;
+  std::vector<IterationSummary> per_iteration;  ///< [0] is the initial point
+  PhaseTimes times;
+  LinearSolverType linear_solver_used = LinearSolverType::kDense;
+  int reduced_dim = 0;
+  int eliminated_blocks = 0;
+  /// True if the values hold a usable solution (every termination but a failure at the start).
+  bool usable() const { return termination != Termination::kFailure || iterations > 0; }
+  std::string brief() const;
+};
+
+class LinearSystem;
+
+/// Solves a Problem in place on a Values store. Keep the Solver to ask for covariances afterwards.
+class Solver {
+ public:
+  Solver(const Problem& problem, Values& values, SolverOptions options = {});
+  ~Solver();
+  Solver(const Solver&) = delete;
+  Solver& operator=(const Solver&) = delete;
+
+  SolverSummary solve();
+
+  /// Marginal covariance (in the tangent space) of one variable at the current values, from the
+  /// undamped normal equations. Returns false when the system is singular (e.g. free gauge) or the
+  /// variable is constant. Works for reduced and eliminated variables.
+  bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
+
+ private:
+  const Problem& problem_;
+  Values& values_;
+  SolverOptions options_;
+  std::unique_ptr<LinearSystem> system_;
+};
+
+}  // namespace sulvio::solver

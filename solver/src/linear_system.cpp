@@ -1,0 +1,810 @@
+#include "linear_system.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+
+#include "cholmod_backend.hpp"
+#include "sulvio/core/assert.hpp"
+
+namespace sulvio::solver {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// Storage order of a fixed R x C block stored row-major: a single column must be ColMajor for Eigen.
+template <int R, int C>
+constexpr int row_major_order() {
+  return (C == 1 && R != 1) ? Eigen::ColMajor : Eigen::RowMajor;
+}
+template <int R, int C>
+using ConstRowMap = Eigen::Map<const Eigen::Matrix<double, R, C, row_major_order<R, C>()>>;
+template <int R, int C>
+using StridedBlock = Eigen::Map<Eigen::Matrix<double, R, C>, 0, Eigen::OuterStride<>>;
+
+// Kernel ids for landmarks whose factors all have the same sizes (residual, landmark, reduced block).
+enum Kernel { kGeneric = 0, kR2P3A9 = 1, kR2P3A6 = 2, kR2P1A6 = 3, kR4P3A6 = 4 };
+int kernel_for(int r, int dp, int da) {
+  if (r == 2 && dp == 3 && da == 9) return kR2P3A9;
+  if (r == 2 && dp == 3 && da == 6) return kR2P3A6;
+  if (r == 2 && dp == 1 && da == 6) return kR2P1A6;
+  if (r == 4 && dp == 3 && da == 6) return kR4P3A6;
+  return kGeneric;
+}
+
+constexpr int kMaxSlots = 16;
+
+}  // namespace
+
+LinearSystem::LinearSystem(const Problem& problem, const Values& values, const SolverOptions& options)
+    : problem_(problem), options_(options), pool_(options.num_threads) {
+  const auto& factors = problem.factors();
+  const int nv = values.size();
+
+  // 1. Which variables to eliminate: marked, not constant, and never two in one factor.
+  std::vector<char> elim(static_cast<std::size_t>(nv), 0);
+  for (VarId v = 0; v < nv; ++v) elim[static_cast<std::size_t>(v)] = problem.eliminate(v) && !values.is_constant(v);
+  for (const auto& f : factors) {
+    SULVIO_ASSERT(static_cast<int>(f.vars.size()) == f.factor->num_variables(), "factor variable count mismatch");
+    SULVIO_ASSERT(f.factor->num_variables() <= kMaxSlots, "factor has too many variables");
+    int count = 0;
+    for (std::size_t i = 0; i < f.vars.size(); ++i) {
+      const VarId v = f.vars[i];
+      SULVIO_ASSERT(v >= 0 && v < nv, "factor refers to an unknown variable");
+      SULVIO_ASSERT(values.tangent_dim(v) == f.factor->tangent_dim(static_cast<int>(i)), "factor tangent dimension mismatch");
+      for (std::size_t k = 0; k < i; ++k) SULVIO_ASSERT(f.vars[k] != v, "factor lists a variable twice");
+      count += elim[static_cast<std::size_t>(v)];
+    }
+    if (f.sqrt_info.size() > 0) {
+      SULVIO_ASSERT(f.sqrt_info.rows() == f.factor->residual_dim() && f.sqrt_info.cols() == f.factor->residual_dim(),
+                    "sqrt_info must be residual_dim x residual_dim");
+    }
+    if (count > 1) {
+      for (VarId v : f.vars) elim[static_cast<std::size_t>(v)] = 0;
+    }
+  }
+
+  // 2. Columns: reduced blocks first, then eliminated ones.
+  var_col_.assign(static_cast<std::size_t>(nv), -1);
+  var_elim_.assign(static_cast<std::size_t>(nv), -1);
+  for (VarId v = 0; v < nv; ++v) {
+    if (values.is_constant(v) || elim[static_cast<std::size_t>(v)]) continue;
+    red_var_.push_back(v);
+    red_off_.push_back(nr_);
+    red_dim_.push_back(values.tangent_dim(v));
+    var_col_[static_cast<std::size_t>(v)] = nr_;
+    nr_ += values.tangent_dim(v);
+  }
+  std::vector<int> var_red(static_cast<std::size_t>(nv), -1);
+  for (std::size_t k = 0; k < red_var_.size(); ++k) var_red[static_cast<std::size_t>(red_var_[k])] = static_cast<int>(k);
+  int col = nr_;
+  for (VarId v = 0; v < nv; ++v) {
+    if (!elim[static_cast<std::size_t>(v)]) continue;
+    Landmark lm;
+    lm.var = v;
+    lm.dim = values.tangent_dim(v);
+    lm.col = col;
+    var_col_[static_cast<std::size_t>(v)] = col;
+    var_elim_[static_cast<std::size_t>(v)] = static_cast<int>(elim_.size());
+    col += lm.dim;
+    elim_.push_back(std::move(lm));
+  }
+  ne_ = col - nr_;
+
+  // 3. Slots, residual and Jacobian storage.
+  std::int64_t res_size = 0, jac_size = 0;
+  for (std::size_t fi = 0; fi < factors.size(); ++fi) {
+    const auto& f = factors[fi];
+    FactorInfo info;
+    info.rdim = f.factor->residual_dim();
+    info.res = static_cast<int>(res_size);
+    info.slot_begin = static_cast<int>(slots_.size());
+    info.nslots = static_cast<int>(f.vars.size());
+    info.elim_slot = -1;
+    info.pair_begin = 0;
+    for (std::size_t i = 0; i < f.vars.size(); ++i) {
+      const VarId v = f.vars[i];
+      Slot s;
+      s.var = v;
+      s.tdim = values.tangent_dim(v);
+      s.col = var_col_[static_cast<std::size_t>(v)];
+      s.red = var_red[static_cast<std::size_t>(v)];
+      s.local = -1;
+      s.jac = static_cast<int>(jac_size);
+      if (s.col >= 0) jac_size += info.rdim * s.tdim;
+      if (var_elim_[static_cast<std::size_t>(v)] >= 0) {
+        info.elim_slot = static_cast<int>(slots_.size());
+        elim_[static_cast<std::size_t>(var_elim_[static_cast<std::size_t>(v)])].factors.push_back(static_cast<int>(fi));
+      }
+      slots_.push_back(s);
+    }
+    res_size += info.rdim;
+    if (info.elim_slot < 0) plain_factors_.push_back(static_cast<int>(fi));
+    finfo_.push_back(info);
+  }
+  SULVIO_ASSERT(jac_size < (std::int64_t(1) << 31), "problem too large for 32-bit Jacobian offsets");
+  res_.assign(static_cast<std::size_t>(res_size), 0.0);
+  jac_.assign(static_cast<std::size_t>(jac_size), 0.0);
+
+  // 4. Landmarks: reduced blocks they see, local indices, W storage, kernel choice.
+  std::int64_t w_size = 0;
+  int vinv_size = 0;
+  for (auto& lm : elim_) {
+    for (int fi : lm.factors) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+      for (int k = 0; k < info.nslots; ++k) {
+        const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+        if (s.red >= 0) lm.red.push_back(s.red);
+      }
+    }
+    std::sort(lm.red.begin(), lm.red.end());
+    lm.red.erase(std::unique(lm.red.begin(), lm.red.end()), lm.red.end());
+    lm.w_cols = 0;
+    int da_common = lm.red.empty() ? 0 : red_dim_[static_cast<std::size_t>(lm.red[0])];
+    for (int a : lm.red) {
+      lm.w_cols += red_dim_[static_cast<std::size_t>(a)];
+      if (red_dim_[static_cast<std::size_t>(a)] != da_common) da_common = -1;
+    }
+    int r_common = lm.factors.empty() ? 0 : finfo_[static_cast<std::size_t>(lm.factors[0])].rdim;
+    for (int fi : lm.factors) {
+      FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+      if (info.rdim != r_common) r_common = -1;
+      for (int k = 0; k < info.nslots; ++k) {
+        Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+        if (s.red >= 0) s.local = static_cast<int>(std::lower_bound(lm.red.begin(), lm.red.end(), s.red) - lm.red.begin());
+      }
+    }
+    lm.kernel = (da_common > 0 && r_common > 0) ? kernel_for(r_common, lm.dim, da_common) : kGeneric;
+    lm.w_offset = static_cast<int>(w_size);
+    w_size += static_cast<std::int64_t>(lm.dim) * lm.w_cols;
+    vinv_off_.push_back(vinv_size);
+    vinv_size += lm.dim * lm.dim;
+  }
+  w_.assign(static_cast<std::size_t>(w_size), 0.0);
+  vinv_.assign(static_cast<std::size_t>(vinv_size), 0.0);
+  bp_.assign(static_cast<std::size_t>(ne_), 0.0);
+  landmark_ok_.assign(elim_.size(), 1);
+
+  // 5. Block pattern of the reduced system: pairs within factors and within landmarks.
+  const int nb = static_cast<int>(red_var_.size());
+  std::vector<std::vector<int>> col_rows(static_cast<std::size_t>(nb));
+  for (int a = 0; a < nb; ++a) col_rows[static_cast<std::size_t>(a)].push_back(a);
+  for (const FactorInfo& info : finfo_) {
+    for (int i = 0; i < info.nslots; ++i) {
+      const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].red;
+      if (a < 0) continue;
+      for (int j = 0; j < info.nslots; ++j) {
+        const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].red;
+        if (b >= 0 && a < b) col_rows[static_cast<std::size_t>(b)].push_back(a);
+      }
+    }
+  }
+  for (const auto& lm : elim_) {
+    for (std::size_t i = 0; i < lm.red.size(); ++i)
+      for (std::size_t j = i + 1; j < lm.red.size(); ++j) col_rows[static_cast<std::size_t>(lm.red[j])].push_back(lm.red[i]);
+  }
+  for (auto& c : col_rows) {
+    std::sort(c.begin(), c.end());
+    c.erase(std::unique(c.begin(), c.end()), c.end());
+  }
+
+  backend_ = options.linear_solver;
+  if (backend_ == LinearSolverType::kAuto) backend_ = nr_ <= options.dense_max_dim ? LinearSolverType::kDense : LinearSolverType::kCholmod;
+  if (nr_ == 0) backend_ = LinearSolverType::kDense;
+
+  col_blocks_.resize(static_cast<std::size_t>(nb));
+  col_stride_.resize(static_cast<std::size_t>(nb));
+  if (backend_ == LinearSolverType::kDense) {
+    s_size_ = static_cast<std::int64_t>(nr_) * nr_;
+    for (int b = 0; b < nb; ++b) {
+      for (int a : col_rows[static_cast<std::size_t>(b)]) col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, red_off_[static_cast<std::size_t>(a)]);
+      col_stride_[static_cast<std::size_t>(b)] = nr_;
+    }
+  } else {
+    colptr_.assign(static_cast<std::size_t>(nr_) + 1, 0);
+    std::int64_t nnz = 0;
+    for (int b = 0; b < nb; ++b) {
+      int stride = 0;
+      for (int a : col_rows[static_cast<std::size_t>(b)]) {
+        col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, stride);
+        stride += red_dim_[static_cast<std::size_t>(a)];
+      }
+      col_stride_[static_cast<std::size_t>(b)] = stride;
+      for (int j = 0; j < red_dim_[static_cast<std::size_t>(b)]; ++j) {
+        colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)] + j)] = static_cast<int>(nnz);
+        for (int a : col_rows[static_cast<std::size_t>(b)])
+          for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) rowind_.push_back(red_off_[static_cast<std::size_t>(a)] + i);
+        nnz += stride;
+      }
+    }
+    SULVIO_ASSERT(nnz < (std::int64_t(1) << 31), "reduced system too large for 32-bit CHOLMOD indices");
+    colptr_[static_cast<std::size_t>(nr_)] = static_cast<int>(nnz);
+    s_size_ = nnz;
+    cholmod_ = std::make_unique<CholmodBackend>(nr_, colptr_, rowind_);
+  }
+
+  // 6. Positions of every block pair the accumulation touches.
+  for (FactorInfo& info : finfo_) {
+    info.pair_begin = static_cast<int>(pair_pos_.size());
+    for (int i = 0; i < info.nslots; ++i) {
+      const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].red;
+      if (a < 0) continue;
+      for (int j = i; j < info.nslots; ++j) {
+        const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].red;
+        if (b < 0) continue;
+        pair_pos_.push_back(block(std::min(a, b), std::max(a, b)));
+      }
+    }
+  }
+  for (auto& lm : elim_) {
+    lm.pair_begin = static_cast<int>(pair_pos_.size());
+    for (std::size_t i = 0; i < lm.red.size(); ++i)
+      for (std::size_t j = i; j < lm.red.size(); ++j) pair_pos_.push_back(block(lm.red[i], lm.red[j]));
+  }
+
+  scale_.assign(static_cast<std::size_t>(nr_ + ne_), 1.0);
+  diag_.assign(static_cast<std::size_t>(nr_ + ne_), 0.0);
+  S_thread_.resize(static_cast<std::size_t>(pool_.size()));
+  g_thread_.resize(static_cast<std::size_t>(pool_.size()));
+}
+
+LinearSystem::~LinearSystem() = default;
+
+LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
+  const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
+  const auto it = std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(a, -1));
+  SULVIO_ASSERT(it != blocks.end() && it->first == a, "block not in the reduced pattern");
+  if (backend_ == LinearSolverType::kDense) {
+    return {static_cast<std::int64_t>(red_off_[static_cast<std::size_t>(b)]) * nr_ + it->second, nr_};
+  }
+  return {colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)])] + it->second, col_stride_[static_cast<std::size_t>(b)]};
+}
+
+// --- evaluation ------------------------------------------------------------------------------------
+
+namespace {
+/// Whitening and Triggs' robust correction of one residual (and optionally its Jacobian blocks),
+/// in place. Returns the factor's cost contribution 1/2 rho(|L r|^2).
+double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* const* J, const int* tdims, int nslots) {
+  if (f.sqrt_info.size() > 0) {
+    Eigen::Map<Eigen::VectorXd> rv(r, rdim);
+    const Eigen::VectorXd w = f.sqrt_info * rv;
+    rv = w;
+    if (J) {
+      for (int k = 0; k < nslots; ++k) {
+        if (!J[k]) continue;
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Jm(J[k], rdim, tdims[k]);
+        const Eigen::MatrixXd Jw = f.sqrt_info * Jm;
+        Jm = Jw;
+      }
+    }
+  }
+  double sq = 0.0;
+  for (int i = 0; i < rdim; ++i) sq += r[i] * r[i];
+  if (!f.loss) return 0.5 * sq;
+  double rho[3];
+  f.loss->evaluate(sq, rho);
+  const double sqrt_rho1 = std::sqrt(rho[1]);
+  double alpha = 0.0;
+  if (sq > 0.0 && rho[2] > 0.0) {
+    // Only for losses with positive curvature; the usual robust losses have rho'' <= 0.
+    alpha = 0.0;
+  } else if (sq > 0.0 && rho[2] < 0.0) {
+    const double D = 1.0 + 2.0 * sq * rho[2] / rho[1];
+    alpha = D > 0.0 ? 1.0 - std::sqrt(D) : 1.0 - 1e-8;  // D <= 0: cap the correction (as Ceres)
+  }
+  if (J) {
+    for (int k = 0; k < nslots; ++k) {
+      if (!J[k]) continue;
+      Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Jm(J[k], rdim, tdims[k]);
+      if (alpha != 0.0) {
+        Eigen::Map<const Eigen::VectorXd> rv(r, rdim);
+        const Eigen::RowVectorXd rtJ = rv.transpose() * Jm;
+        Jm -= (alpha / sq) * rv * rtJ;
+      }
+      Jm *= sqrt_rho1;
+    }
+  }
+  const double rs = sqrt_rho1 / (1.0 - alpha);
+  for (int i = 0; i < rdim; ++i) r[i] *= rs;
+  return 0.5 * rho[0];
+}
+}  // namespace
+
+bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
+  const auto& factors = problem_.factors();
+  std::vector<double> partial(static_cast<std::size_t>(pool_.size()), 0.0);
+  std::atomic<bool> ok{true};
+  pool_.parallel_for(factors.size(), [&](int t, std::size_t fi) {
+    const FactorInfo& info = finfo_[fi];
+    const double* params[kMaxSlots];
+    for (int k = 0; k < info.nslots; ++k) params[k] = values.data(slots_[static_cast<std::size_t>(info.slot_begin + k)].var);
+    double r[64];
+    double* rp = info.rdim <= 64 ? r : nullptr;
+    std::vector<double> big;
+    if (!rp) {
+      big.resize(static_cast<std::size_t>(info.rdim));
+      rp = big.data();
+    }
+    if (!factors[fi].factor->evaluate(params, rp, nullptr)) {
+      ok = false;
+      return;
+    }
+    partial[static_cast<std::size_t>(t)] += whiten_and_robustify(factors[fi], info.rdim, rp, nullptr, nullptr, 0);
+  });
+  double c = 0.0;
+  for (double p : partial) c += p;
+  *cost = c;
+  return ok && std::isfinite(c);
+}
+
+bool LinearSystem::linearize(const Values& values, double* cost, bool compute_scaling, bool use_scaling) {
+  const auto& factors = problem_.factors();
+  const int ncols = nr_ + ne_;
+  const int nt = pool_.size();
+  if (!use_scaling) std::fill(scale_.begin(), scale_.end(), 1.0);
+  // Per-thread column statistics: squared column norms and J^T r of the stored Jacobian.
+  std::vector<std::vector<double>> colsq(static_cast<std::size_t>(nt)), grad(static_cast<std::size_t>(nt));
+  std::vector<double> partial(static_cast<std::size_t>(nt), 0.0);
+  std::atomic<bool> ok{true};
+  const bool scale_now = use_scaling && !compute_scaling;
+  pool_.parallel_for(factors.size(), [&](int t, std::size_t fi) {
+    auto& cs = colsq[static_cast<std::size_t>(t)];
+    auto& gr = grad[static_cast<std::size_t>(t)];
+    if (cs.empty()) cs.assign(static_cast<std::size_t>(ncols), 0.0), gr.assign(static_cast<std::size_t>(ncols), 0.0);
+    const FactorInfo& info = finfo_[fi];
+    const double* params[kMaxSlots];
+    double* J[kMaxSlots];
+    int tdims[kMaxSlots];
+    for (int k = 0; k < info.nslots; ++k) {
+      const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+      params[k] = values.data(s.var);
+      J[k] = s.col >= 0 ? jac_.data() + s.jac : nullptr;
+      tdims[k] = s.tdim;
+    }
+    double* r = res_.data() + info.res;
+    if (!factors[fi].factor->evaluate(params, r, J)) {
+      ok = false;
+      return;
+    }
+    partial[static_cast<std::size_t>(t)] += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots);
+    for (int k = 0; k < info.nslots; ++k) {
+      const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+      if (s.col < 0) continue;
+      double* Jk = J[k];
+      for (int c = 0; c < s.tdim; ++c) {
+        const double sc = scale_now ? scale_[static_cast<std::size_t>(s.col + c)] : 1.0;
+        double n2 = 0.0, g = 0.0;
+        for (int i = 0; i < info.rdim; ++i) {
+          double& v = Jk[i * s.tdim + c];
+          v *= sc;
+          n2 += v * v;
+          g += v * r[i];
+        }
+        cs[static_cast<std::size_t>(s.col + c)] += n2;
+        gr[static_cast<std::size_t>(s.col + c)] += g;
+      }
+    }
+  });
+  double c = 0.0;
+  for (double p : partial) c += p;
+  *cost = c;
+  if (!ok || !std::isfinite(c)) return false;
+
+  std::vector<double> n2(static_cast<std::size_t>(ncols), 0.0), g(static_cast<std::size_t>(ncols), 0.0);
+  for (int t = 0; t < nt; ++t) {
+    if (colsq[static_cast<std::size_t>(t)].empty()) continue;
+    for (int i = 0; i < ncols; ++i) n2[static_cast<std::size_t>(i)] += colsq[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)], g[static_cast<std::size_t>(i)] += grad[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)];
+  }
+  if (use_scaling && compute_scaling) {
+    // Jacobi scaling from the unscaled column norms (Ceres: 1 / (1 + |J_col|)), then scale J.
+    if (options_.jacobi_scaling) {
+      for (int i = 0; i < ncols; ++i) scale_[static_cast<std::size_t>(i)] = 1.0 / (1.0 + std::sqrt(n2[static_cast<std::size_t>(i)]));
+    } else {
+      std::fill(scale_.begin(), scale_.end(), 1.0);
+    }
+    pool_.parallel_for(finfo_.size(), [&](int, std::size_t fi) {
+      const FactorInfo& info = finfo_[fi];
+      for (int k = 0; k < info.nslots; ++k) {
+        const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+        if (s.col < 0) continue;
+        double* Jk = jac_.data() + s.jac;
+        for (int i = 0; i < info.rdim; ++i)
+          for (int cc = 0; cc < s.tdim; ++cc) Jk[i * s.tdim + cc] *= scale_[static_cast<std::size_t>(s.col + cc)];
+      }
+    });
+    for (int i = 0; i < ncols; ++i) {
+      const double sc = scale_[static_cast<std::size_t>(i)];
+      n2[static_cast<std::size_t>(i)] *= sc * sc;
+      g[static_cast<std::size_t>(i)] *= sc;
+    }
+  }
+  gradient_max_norm_ = 0.0;
+  for (int i = 0; i < ncols; ++i) {
+    diag_[static_cast<std::size_t>(i)] = std::clamp(n2[static_cast<std::size_t>(i)], options_.min_lm_diagonal, options_.max_lm_diagonal);
+    gradient_max_norm_ = std::max(gradient_max_norm_, std::abs(g[static_cast<std::size_t>(i)] / scale_[static_cast<std::size_t>(i)]));
+  }
+  return true;
+}
+
+// --- reduced system -----------------------------------------------------------------------------
+
+void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* g) const {
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using Map = Eigen::Map<const RowMat>;
+  const Eigen::Map<const Eigen::VectorXd> r(res_.data() + info.res, info.rdim);
+  int pair = info.pair_begin;
+  for (int i = 0; i < info.nslots; ++i) {
+    const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
+    if (si.red < 0) continue;
+    const Map Fi(jac_.data() + si.jac, info.rdim, si.tdim);
+    Eigen::Map<Eigen::VectorXd>(g + red_off_[static_cast<std::size_t>(si.red)], si.tdim).noalias() += Fi.transpose() * r;
+    for (int j = i; j < info.nslots; ++j) {
+      const Slot& sj = slots_[static_cast<std::size_t>(info.slot_begin + j)];
+      if (sj.red < 0) continue;
+      const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
+      const Map Fj(jac_.data() + sj.jac, info.rdim, sj.tdim);
+      if (si.red <= sj.red) {
+        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, si.tdim, sj.tdim, Eigen::OuterStride<>(bp.stride)).noalias() +=
+            Fi.transpose() * Fj;
+      } else {
+        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, sj.tdim, si.tdim, Eigen::OuterStride<>(bp.stride)).noalias() +=
+            Fj.transpose() * Fi;
+      }
+    }
+  }
+}
+
+template <int R, int DP, int DA>
+bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double* d_elim) {
+  constexpr bool kFixed = R > 0;
+  const Landmark& lm = elim_[static_cast<std::size_t>(p)];
+  const int dp = lm.dim;
+  double* W = w_.data() + lm.w_offset;
+  std::fill(W, W + dp * lm.w_cols, 0.0);
+  double* b = bp_.data() + (lm.col - nr_);
+  double* Vinv = vinv_.data() + vinv_off_[static_cast<std::size_t>(p)];
+
+  if constexpr (kFixed) {
+    Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
+    Eigen::Matrix<double, DP, 1> bv = Eigen::Matrix<double, DP, 1>::Zero();
+    for (int k = 0; k < DP; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
+    for (int fi : lm.factors) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+      const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
+      const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
+      V.noalias() += E.transpose() * E;
+      bv.noalias() += E.transpose() * r;
+      int pair = info.pair_begin;
+      for (int i = 0; i < info.nslots; ++i) {
+        const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
+        if (si.red < 0) continue;
+        const ConstRowMap<R, DA> Fi(jac_.data() + si.jac);
+        Eigen::Map<Eigen::Matrix<double, DP, DA>>(W + DP * DA * si.local).noalias() += E.transpose() * Fi;
+        Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(si.red)]).noalias() += Fi.transpose() * r;
+        for (int j = i; j < info.nslots; ++j) {
+          const Slot& sj = slots_[static_cast<std::size_t>(info.slot_begin + j)];
+          if (sj.red < 0) continue;
+          const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
+          const ConstRowMap<R, DA> Fj(jac_.data() + sj.jac);
+          StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
+          if (si.red <= sj.red) {
+            blk.noalias() += Fi.transpose() * Fj;
+          } else {
+            blk.noalias() += Fj.transpose() * Fi;
+          }
+        }
+      }
+    }
+    const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
+    if (llt.info() != Eigen::Success) return false;
+    const Eigen::Matrix<double, DP, DP> Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
+    if (!Vi.allFinite()) return false;
+    Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(Vinv);
+    vinv_map = Vi;
+    Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
+    b_map = bv;
+    // S(a_i, a_j) -= W_i' Vinv W_j ;  g_a -= W_a' Vinv b.
+    const int n = static_cast<int>(lm.red.size());
+    thread_local std::vector<double> zbuf;
+    zbuf.resize(static_cast<std::size_t>(DP * DA * n));
+    const Eigen::Matrix<double, DP, 1> vb = Vi * bv;
+    for (int j = 0; j < n; ++j) {
+      const Eigen::Map<const Eigen::Matrix<double, DP, DA>> Wj(W + DP * DA * j);
+      Eigen::Map<Eigen::Matrix<double, DP, DA>>(zbuf.data() + DP * DA * j).noalias() = Vi * Wj;
+      Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])]).noalias() -=
+          Wj.transpose() * vb;
+    }
+    int pair = lm.pair_begin;
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Map<const Eigen::Matrix<double, DP, DA>> Wi(W + DP * DA * i);
+      for (int j = i; j < n; ++j) {
+        const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
+        StridedBlock<DA, DA>(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride)).noalias() -=
+            Wi.transpose() * Eigen::Map<const Eigen::Matrix<double, DP, DA>>(zbuf.data() + DP * DA * j);
+      }
+    }
+    return true;
+  } else {
+    // Generic sizes.
+    using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    const int n = static_cast<int>(lm.red.size());
+    std::vector<int> woff(static_cast<std::size_t>(n) + 1, 0);
+    for (int j = 0; j < n; ++j) woff[static_cast<std::size_t>(j) + 1] = woff[static_cast<std::size_t>(j)] + dp * red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
+    Eigen::MatrixXd V = Eigen::MatrixXd::Zero(dp, dp);
+    Eigen::VectorXd bv = Eigen::VectorXd::Zero(dp);
+    for (int k = 0; k < dp; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
+    for (int fi : lm.factors) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+      const Eigen::Map<const Eigen::VectorXd> r(res_.data() + info.res, info.rdim);
+      const Eigen::Map<const RowMat> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac, info.rdim, dp);
+      V.noalias() += E.transpose() * E;
+      bv.noalias() += E.transpose() * r;
+      for (int i = 0; i < info.nslots; ++i) {
+        const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
+        if (si.red < 0) continue;
+        const Eigen::Map<const RowMat> Fi(jac_.data() + si.jac, info.rdim, si.tdim);
+        Eigen::Map<Eigen::MatrixXd>(W + woff[static_cast<std::size_t>(si.local)], dp, si.tdim).noalias() += E.transpose() * Fi;
+      }
+      accumulate_factor(info, S, g);
+    }
+    const Eigen::LLT<Eigen::MatrixXd> llt(V);
+    if (llt.info() != Eigen::Success) return false;
+    const Eigen::MatrixXd Vi = llt.solve(Eigen::MatrixXd::Identity(dp, dp));
+    if (!Vi.allFinite()) return false;
+    Eigen::Map<Eigen::MatrixXd>(Vinv, dp, dp) = Vi;
+    Eigen::Map<Eigen::VectorXd>(b, dp) = bv;
+    const Eigen::VectorXd vb = Vi * bv;
+    std::vector<Eigen::MatrixXd> Z(static_cast<std::size_t>(n));
+    for (int j = 0; j < n; ++j) {
+      const int da = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
+      const Eigen::Map<const Eigen::MatrixXd> Wj(W + woff[static_cast<std::size_t>(j)], dp, da);
+      Z[static_cast<std::size_t>(j)] = Vi * Wj;
+      Eigen::Map<Eigen::VectorXd>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])], da).noalias() -= Wj.transpose() * vb;
+    }
+    int pair = lm.pair_begin;
+    for (int i = 0; i < n; ++i) {
+      const int dai = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(i)])];
+      const Eigen::Map<const Eigen::MatrixXd> Wi(W + woff[static_cast<std::size_t>(i)], dp, dai);
+      for (int j = i; j < n; ++j) {
+        const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
+        const int daj = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
+        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, dai, daj, Eigen::OuterStride<>(bp.stride)).noalias() -=
+            Wi.transpose() * Z[static_cast<std::size_t>(j)];
+      }
+    }
+    return true;
+  }
+}
+
+LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change,
+                                              PhaseTimes* times) {
+  auto t0 = Clock::now();
+  const int nt = pool_.size();
+  for (int t = 0; t < nt; ++t) {
+    S_thread_[static_cast<std::size_t>(t)].assign(static_cast<std::size_t>(s_size_), 0.0);
+    g_thread_[static_cast<std::size_t>(t)].assign(static_cast<std::size_t>(nr_), 0.0);
+  }
+  std::fill(landmark_ok_.begin(), landmark_ok_.end(), 1);
+  undamped_ = inverse_radius == 0.0;
+  std::vector<double> d_elim(static_cast<std::size_t>(ne_));
+  for (int i = 0; i < ne_; ++i) d_elim[static_cast<std::size_t>(i)] = diag_[static_cast<std::size_t>(nr_ + i)] * inverse_radius;
+
+  pool_.parallel_for(elim_.size(), [&](int t, std::size_t p) {
+    double* S = S_thread_[static_cast<std::size_t>(t)].data();
+    double* g = g_thread_[static_cast<std::size_t>(t)].data();
+    const double* de = d_elim.data() + (elim_[p].col - nr_);
+    bool ok;
+    switch (elim_[p].kernel) {
+      case kR2P3A9: ok = eliminate_landmark<2, 3, 9>(static_cast<int>(p), S, g, de); break;
+      case kR2P3A6: ok = eliminate_landmark<2, 3, 6>(static_cast<int>(p), S, g, de); break;
+      case kR2P1A6: ok = eliminate_landmark<2, 1, 6>(static_cast<int>(p), S, g, de); break;
+      case kR4P3A6: ok = eliminate_landmark<4, 3, 6>(static_cast<int>(p), S, g, de); break;
+      default: ok = eliminate_landmark<0, 0, 0>(static_cast<int>(p), S, g, de); break;
+    }
+    landmark_ok_[p] = ok;
+  });
+  pool_.parallel_for(plain_factors_.size(), [&](int t, std::size_t k) {
+    accumulate_factor(finfo_[static_cast<std::size_t>(plain_factors_[k])], S_thread_[static_cast<std::size_t>(t)].data(),
+                      g_thread_[static_cast<std::size_t>(t)].data());
+  });
+  double* S = S_thread_[0].data();
+  double* g = g_thread_[0].data();
+  if (nt > 1) {
+    // Reduce the per-thread copies in parallel over disjoint ranges of the value array.
+    pool_.parallel_for(static_cast<std::size_t>(nt) * 64, [&](int, std::size_t chunk) {
+      const std::int64_t n = s_size_;
+      const std::int64_t b = n * static_cast<std::int64_t>(chunk) / (static_cast<std::int64_t>(nt) * 64);
+      const std::int64_t e = n * static_cast<std::int64_t>(chunk + 1) / (static_cast<std::int64_t>(nt) * 64);
+      for (int t = 1; t < nt; ++t) {
+        const double* src = S_thread_[static_cast<std::size_t>(t)].data();
+        for (std::int64_t i = b; i < e; ++i) S[i] += src[i];
+      }
+    });
+    for (int t = 1; t < nt; ++t)
+      for (int i = 0; i < nr_; ++i) g[i] += g_thread_[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)];
+  }
+  if (times) times->schur_s += since(t0);
+  for (char ok : landmark_ok_) {
+    if (!ok) return undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
+  }
+  for (int a = 0; a < static_cast<int>(red_var_.size()); ++a) {
+    const BlockPos bp = block(a, a);
+    for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) {
+      S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i] += diag_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(a)] + i)] * inverse_radius;
+    }
+  }
+
+  // Factorize and solve S dy = -g.
+  Eigen::VectorXd y(nr_ + ne_);
+  Eigen::VectorXd rhs = -Eigen::Map<Eigen::VectorXd>(g, nr_);
+  SolveStatus status = SolveStatus::kOk;
+  if (!factorize_and_solve(&rhs, times, &status)) return status;
+  y.head(nr_) = rhs;
+
+  // Back-substitute: dz_p = -Vinv (b_p + W_p dy).
+  t0 = Clock::now();
+  pool_.parallel_for(elim_.size(), [&](int, std::size_t p) {
+    const Landmark& lm = elim_[p];
+    const int dp = lm.dim;
+    Eigen::VectorXd acc = Eigen::Map<const Eigen::VectorXd>(bp_.data() + (lm.col - nr_), dp);
+    int woff = 0;
+    for (int a : lm.red) {
+      const int da = red_dim_[static_cast<std::size_t>(a)];
+      acc.noalias() += Eigen::Map<const Eigen::MatrixXd>(w_.data() + lm.w_offset + woff, dp, da) * y.segment(red_off_[static_cast<std::size_t>(a)], da);
+      woff += dp * da;
+    }
+    y.segment(lm.col, dp).noalias() = -Eigen::Map<const Eigen::MatrixXd>(vinv_.data() + vinv_off_[p], dp, dp) * acc;
+  });
+  if (!y.allFinite()) return SolveStatus::kNotPositiveDefinite;
+
+  // Model decrease -(J y)'(r + J y / 2) with the stored (scaled) Jacobian.
+  std::vector<double> partial(static_cast<std::size_t>(nt), 0.0);
+  pool_.parallel_for(finfo_.size(), [&](int t, std::size_t fi) {
+    const FactorInfo& info = finfo_[fi];
+    thread_local std::vector<double> jyv;
+    jyv.assign(static_cast<std::size_t>(info.rdim), 0.0);
+    double* jy = jyv.data();
+    const int rd = info.rdim;
+    for (int k = 0; k < info.nslots; ++k) {
+      const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+      if (s.col < 0) continue;
+      const double* J = jac_.data() + s.jac;
+      for (int i = 0; i < rd; ++i) {
+        double acc = 0.0;
+        for (int c = 0; c < s.tdim; ++c) acc += J[i * s.tdim + c] * y[s.col + c];
+        jy[i] += acc;
+      }
+    }
+    const double* r = res_.data() + info.res;
+    double m = 0.0;
+    for (int i = 0; i < rd; ++i) m += jy[i] * (r[i] + 0.5 * jy[i]);
+    partial[static_cast<std::size_t>(t)] -= m;
+  });
+  double mc = 0.0;
+  for (double p : partial) mc += p;
+  *model_cost_change = mc;
+  delta->resize(nr_ + ne_);
+  for (int i = 0; i < nr_ + ne_; ++i) (*delta)[i] = y[i] * scale_[static_cast<std::size_t>(i)];
+  if (times) times->backsub_s += since(t0);
+  return SolveStatus::kOk;
+}
+
+bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, SolveStatus* status) {
+  const auto t0 = Clock::now();
+  factorized_ = false;
+  if (nr_ == 0) {
+    factorized_ = true;
+    return true;
+  }
+  double* S = S_thread_[0].data();
+  double max_diag = 0.0;
+  for (int a = 0; a < static_cast<int>(red_var_.size()); ++a) {
+    const BlockPos bp = block(a, a);
+    for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) max_diag = std::max(max_diag, std::abs(S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i]));
+  }
+  if (backend_ == LinearSolverType::kDense) {
+    dense_S_ = Eigen::Map<Eigen::MatrixXd>(S, nr_, nr_);
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Upper> llt(dense_S_);
+    if (llt.info() != Eigen::Success) {
+      *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
+      if (times) times->factorize_s += since(t0);
+      return false;
+    }
+    // Singular in all but round-off (gauge freedom without damping): the smallest pivot says so.
+    const double min_pivot = dense_S_.diagonal().cwiseAbs2().minCoeff();
+    if (undamped_ && !(min_pivot > 1e-13 * max_diag)) {
+      *status = SolveStatus::kRankDeficient;
+      if (times) times->factorize_s += since(t0);
+      return false;
+    }
+    llt.solveInPlace(*rhs);
+  } else {
+    if (!cholmod_->factorize(S)) {
+      *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
+      if (times) times->factorize_s += since(t0);
+      return false;
+    }
+    if (undamped_) {
+      const double rc = cholmod_->rcond();
+      if (!(rc * rc > 1e-13)) {
+        *status = SolveStatus::kRankDeficient;
+        if (times) times->factorize_s += since(t0);
+        return false;
+      }
+    }
+    Eigen::MatrixXd B = *rhs;
+    if (!cholmod_->solve(&B)) {
+      *status = SolveStatus::kNotPositiveDefinite;
+      return false;
+    }
+    *rhs = B.col(0);
+  }
+  factorized_ = true;
+  if (times) times->factorize_s += since(t0);
+  if (!rhs->allFinite()) {
+    *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
+    return false;
+  }
+  return true;
+}
+
+bool LinearSystem::solve_reduced(Eigen::MatrixXd* B) {
+  if (!factorized_) return false;
+  if (nr_ == 0) return true;
+  if (backend_ == LinearSolverType::kDense) {
+    // dense_S_ holds the factor in its upper triangle: S = U'U.
+    dense_S_.transpose().triangularView<Eigen::Lower>().solveInPlace(*B);
+    dense_S_.triangularView<Eigen::Upper>().solveInPlace(*B);
+    return B->allFinite();
+  }
+  return cholmod_->solve(B) && B->allFinite();
+}
+
+void LinearSystem::retract(Values& values, const Eigen::VectorXd& delta) const {
+  const int nv = values.size();
+  for (VarId v = 0; v < nv; ++v) {
+    const int c = var_col_[static_cast<std::size_t>(v)];
+    if (c >= 0) values.retract(v, delta.data() + c);
+  }
+}
+
+bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
+  if (v < 0 || v >= static_cast<VarId>(var_col_.size()) || var_col_[static_cast<std::size_t>(v)] < 0) return false;
+  Eigen::VectorXd delta;
+  double mc;
+  if (solve(0.0, &delta, &mc, nullptr) != SolveStatus::kOk) return false;
+  const int p = var_elim_[static_cast<std::size_t>(v)];
+  if (p < 0) {
+    const int c = var_col_[static_cast<std::size_t>(v)];
+    int d = 0;
+    for (std::size_t a = 0; a < red_var_.size(); ++a)
+      if (red_var_[a] == v) d = red_dim_[a];
+    Eigen::MatrixXd B = Eigen::MatrixXd::Zero(nr_, d);
+    for (int i = 0; i < d; ++i) B(c + i, i) = 1.0;
+    if (!solve_reduced(&B)) return false;
+    *cov = B.middleRows(c, d);
+    return true;
+  }
+  // Landmark: Sigma = Vinv + Z S^-1 Z',  Z = Vinv W_p  (dp x Nr, nonzero on the blocks it sees).
+  const Landmark& lm = elim_[static_cast<std::size_t>(p)];
+  const int dp = lm.dim;
+  const Eigen::Map<const Eigen::MatrixXd> Vi(vinv_.data() + vinv_off_[static_cast<std::size_t>(p)], dp, dp);
+  Eigen::MatrixXd Zt = Eigen::MatrixXd::Zero(nr_, dp);
+  int woff = 0;
+  for (int a : lm.red) {
+    const int da = red_dim_[static_cast<std::size_t>(a)];
+    Zt.middleRows(red_off_[static_cast<std::size_t>(a)], da) =
+        (Vi * Eigen::Map<const Eigen::MatrixXd>(w_.data() + lm.w_offset + woff, dp, da)).transpose();
+    woff += dp * da;
+  }
+  Eigen::MatrixXd X = Zt;
+  if (!solve_reduced(&X)) return false;
+  *cov = Vi + Zt.transpose() * X;
+  return cov->allFinite();
+}
+
+}  // namespace sulvio::solver

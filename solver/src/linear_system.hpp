@@ -1,0 +1,136 @@
+// Internal: linearization storage, Jacobi scaling, the Schur-complement reduced system and its
+// solution, for one Problem structure. See solver.hpp for the equations.
+//
+// Tangent layout: reduced blocks first, [0, Nr), in VarId order; eliminated blocks after, [Nr, Nr+Ne).
+// Constant variables have no columns.
+//
+// Reduced-system storage (dense or CSC upper triangle, one pattern for the whole solve): block (a, b),
+// a <= b, starts at value index pos(a, b) and its column j at pos + j * stride(b), because every
+// column of block column b has the same row pattern. Dense: pos = off_b * Nr + off_a, stride = Nr.
+#pragma once
+
+#include <Eigen/Core>
+#include <memory>
+#include <vector>
+
+#include "sulvio/solver/solver.hpp"
+#include "thread_pool.hpp"
+
+namespace sulvio::solver {
+
+class CholmodBackend;
+
+class LinearSystem {
+ public:
+  enum class SolveStatus { kOk, kNotPositiveDefinite, kRankDeficient };
+
+  LinearSystem(const Problem& problem, const Values& values, const SolverOptions& options);
+  ~LinearSystem();
+
+  int reduced_dim() const { return nr_; }
+  int eliminated_dim() const { return ne_; }
+  int eliminated_blocks() const { return static_cast<int>(elim_.size()); }
+  LinearSolverType backend() const { return backend_; }
+  int num_threads() const { return pool_.size(); }
+
+  /// Cost at values, without Jacobians and without touching the stored linearization.
+  bool evaluate_cost(const Values& values, double* cost);
+  /// Residuals and Jacobians at values (whitened, robust-corrected), then column statistics. With
+  /// compute_scaling the Jacobi scale is (re)computed from these Jacobians (Ceres: iteration 0 only).
+  /// use_scaling = false leaves the Jacobians unscaled (covariances).
+  bool linearize(const Values& values, double* cost, bool compute_scaling, bool use_scaling = true);
+  /// max |J^T r| over unscaled tangent coordinates at the last linearization.
+  double gradient_max_norm() const { return gradient_max_norm_; }
+
+  /// Solve (J'J + D/radius) y = -J'r in scaled coordinates (D = clamped diag(J'J); damping = 0 gives
+  /// Gauss-Newton) and return the unscaled tangent step delta = s .* y and the model decrease
+  /// -(J y)'(r + J y / 2).
+  SolveStatus solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change, PhaseTimes* times);
+
+  /// x <- x (+) delta for every non-constant variable.
+  void retract(Values& values, const Eigen::VectorXd& delta) const;
+
+  /// Marginal covariance of v from the last (undamped, unscaled) linearization: call linearize with
+  /// use_scaling = false first.
+  bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
+
+ private:
+  struct Slot {
+    VarId var;
+    int tdim;
+    int col;        ///< global tangent column, -1 if constant
+    int red;        ///< reduced block index, -1 if not reduced
+    int local;      ///< index into the landmark's reduced-block list (landmark factors only)
+    int jac;        ///< offset of the R x tdim row-major Jacobian in jac_
+  };
+  struct FactorInfo {
+    int rdim;
+    int res;         ///< offset in res_
+    int slot_begin;  ///< slots_[slot_begin, slot_begin + nslots)
+    int nslots;
+    int elim_slot;   ///< slot of the eliminated variable, -1 if none
+    int pair_begin;  ///< S positions of its reduced slot pairs (s <= t) in pair_pos_
+  };
+  struct Landmark {
+    VarId var;
+    int dim;
+    int col;                 ///< global tangent column
+    std::vector<int> factors;
+    std::vector<int> red;    ///< reduced blocks seen through its factors, sorted
+    int pair_begin;          ///< positions of (red[i], red[j]), i <= j, in pair_pos_
+    int w_offset;            ///< W_p blocks (dim x sum da) in w_ (column-major per block)
+    int w_cols;              ///< sum of da over red
+    int kernel;              ///< fixed-size kernel id, or 0 for the generic one
+  };
+  struct BlockPos {
+    std::int64_t pos;
+    int stride;
+  };
+
+  template <int R, int DP, int DA>
+  bool eliminate_landmark(int p, double* S, double* g, const double* d_elim) ;
+  void accumulate_factor(const FactorInfo& f, double* S, double* g) const;
+  BlockPos block(int a, int b) const;  // a <= b
+  bool factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, SolveStatus* status);
+  bool solve_reduced(Eigen::MatrixXd* B);
+
+  const Problem& problem_;
+  SolverOptions options_;
+  ThreadPool pool_;
+  int nr_ = 0, ne_ = 0;
+  std::vector<int> red_var_;   ///< reduced block -> var
+  std::vector<int> red_off_;   ///< reduced block -> column offset
+  std::vector<int> red_dim_;
+  std::vector<int> var_col_;   ///< var -> global column or -1
+  std::vector<Slot> slots_;
+  std::vector<FactorInfo> finfo_;
+  std::vector<int> plain_factors_;  ///< factors without an eliminated variable
+  std::vector<Landmark> elim_;
+  std::vector<int> var_elim_;  ///< var -> landmark index or -1
+  std::vector<BlockPos> pair_pos_;
+
+  // Reduced system pattern.
+  LinearSolverType backend_ = LinearSolverType::kDense;
+  std::int64_t s_size_ = 0;
+  std::vector<int> colptr_, rowind_;
+  std::vector<std::vector<std::pair<int, int>>> col_blocks_;  ///< per block column: (row block, row offset in column)
+  std::vector<int> col_stride_;
+  std::unique_ptr<CholmodBackend> cholmod_;
+
+  // Linearization.
+  std::vector<double> res_, jac_, cand_res_;
+  std::vector<double> scale_;      ///< Jacobi scale per column (ones if disabled)
+  std::vector<double> diag_;       ///< clamped diag(J'J) of the scaled Jacobian
+  double gradient_max_norm_ = 0.0;
+
+  // Work buffers of the last solve.
+  std::vector<std::vector<double>> S_thread_, g_thread_;
+  std::vector<double> vinv_, bp_, w_;
+  std::vector<int> vinv_off_;
+  Eigen::MatrixXd dense_S_;
+  std::vector<char> landmark_ok_;
+  bool factorized_ = false;
+  bool undamped_ = false;
+};
+
+}  // namespace sulvio::solver

@@ -1,0 +1,231 @@
+#include "sulvio/solver/solver.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+#include "linear_system.hpp"
+#include "sulvio/core/assert.hpp"
+
+namespace sulvio::solver {
+namespace {
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+}  // namespace
+
+std::string to_string(LinearSolverType t) {
+  switch (t) {
+    case LinearSolverType::kAuto: return "auto";
+    case LinearSolverType::kDense: return "dense";
+    case LinearSolverType::kCholmod: return "cholmod";
+  }
+  return "?";
+}
+
+std::string to_string(Termination t) {
+  switch (t) {
+    case Termination::kConvergence: return "CONVERGENCE";
+    case Termination::kNoConvergence: return "NO_CONVERGENCE";
+    case Termination::kFailure: return "FAILURE";
+    case Termination::kRankDeficient: return "RANK_DEFICIENT";
+  }
+  return "?";
+}
+
+bool SolverOptions::is_valid(std::string* why) const {
+  auto fail = [&](const char* m) {
+    if (why) *why = m;
+    return false;
+  };
+  if (max_iterations < 0) return fail("max_iterations must be >= 0");
+  if (!(max_time_s > 0.0)) return fail("max_time_s must be > 0");
+  if (function_tolerance < 0.0 || gradient_tolerance < 0.0 || parameter_tolerance < 0.0) return fail("tolerances must be >= 0");
+  if (!(initial_trust_region_radius > 0.0) || !(max_trust_region_radius >= initial_trust_region_radius))
+    return fail("need 0 < initial_trust_region_radius <= max_trust_region_radius");
+  if (!(min_trust_region_radius > 0.0)) return fail("min_trust_region_radius must be > 0");
+  if (!(min_relative_decrease > 0.0 && min_relative_decrease < 1.0)) return fail("min_relative_decrease must be in (0, 1)");
+  if (!(min_lm_diagonal > 0.0 && max_lm_diagonal >= min_lm_diagonal)) return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
+  if (num_threads < 1) return fail("num_threads must be >= 1");
+  if (dense_max_dim < 0) return fail("dense_max_dim must be >= 0");
+  if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
+  return true;
+}
+
+std::string SolverSummary::brief() const {
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "%s after %d iterations (%d ok, %d rejected): cost %.9g -> %.9g in %.3f s [%s, Nr=%d, %d landmarks]",
+                to_string(termination).c_str(), iterations, successful_steps, unsuccessful_steps, initial_cost, final_cost,
+                times.total_s, to_string(linear_solver_used).c_str(), reduced_dim, eliminated_blocks);
+  return std::string(buf) + (message.empty() ? "" : ": " + message);
+}
+
+Solver::Solver(const Problem& problem, Values& values, SolverOptions options)
+    : problem_(problem), values_(values), options_(std::move(options)) {
+  std::string why;
+  SULVIO_ASSERT(options_.is_valid(&why), why.c_str());
+}
+
+Solver::~Solver() = default;
+
+SolverSummary Solver::solve() {
+  const auto t_start = Clock::now();
+  SolverSummary sum;
+  auto t0 = Clock::now();
+  system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
+  sum.linear_solver_used = system_->backend();
+  sum.reduced_dim = system_->reduced_dim();
+  sum.eliminated_blocks = system_->eliminated_blocks();
+  sum.times.setup_s = since(t0);
+  auto finish = [&](Termination t, std::string msg) {
+    sum.termination = t;
+    sum.message = std::move(msg);
+    sum.times.total_s = since(t_start);
+    return sum;
+  };
+
+  const bool lm = options_.algorithm == Algorithm::kLevenbergMarquardt;
+  double cost = 0.0;
+  t0 = Clock::now();
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true)) {
+    sum.times.linearize_s += since(t0);
+    return finish(Termination::kFailure, "residual or Jacobian evaluation failed at the initial point");
+  }
+  sum.times.linearize_s += since(t0);
+  sum.initial_cost = sum.final_cost = cost;
+  {
+    IterationSummary it;
+    it.cost = cost;
+    it.gradient_max_norm = system_->gradient_max_norm();
+    it.trust_region_radius = options_.initial_trust_region_radius;
+    it.step_is_valid = it.step_is_successful = true;
+    it.time_s = since(t_start);
+    sum.per_iteration.push_back(it);
+  }
+  if (system_->gradient_max_norm() <= options_.gradient_tolerance) {
+    return finish(Termination::kConvergence, "gradient tolerance reached at the initial point");
+  }
+
+  double radius = options_.initial_trust_region_radius;
+  double decrease_factor = 2.0;
+  int invalid_in_a_row = 0;
+  double x_norm = values_.ambient_norm();
+  Eigen::VectorXd delta;
+  std::vector<double> saved;
+
+  while (true) {
+    if (sum.iterations >= options_.max_iterations) {
+      return finish(Termination::kNoConvergence, "maximum number of iterations reached");
+    }
+    if (since(t_start) >= options_.max_time_s) return finish(Termination::kNoConvergence, "maximum solver time reached");
+    const auto t_iter = Clock::now();
+    ++sum.iterations;
+    IterationSummary it;
+    it.iteration = sum.iterations;
+
+    double model_change = 0.0;
+    const auto status = system_->solve(lm ? 1.0 / radius : 0.0, &delta, &model_change, &sum.times);
+    if (!lm && status == LinearSystem::SolveStatus::kRankDeficient) {
+      return finish(Termination::kRankDeficient,
+                    "the normal equations are singular (free gauge or unobservable variables); fix variables or use LM");
+    }
+    it.step_is_valid = status == LinearSystem::SolveStatus::kOk && model_change > 0.0 && delta.allFinite();
+    if (!it.step_is_valid) {
+      if (!lm) return finish(Termination::kFailure, "Gauss-Newton step is invalid (no model decrease)");
+      if (++invalid_in_a_row >= options_.max_consecutive_invalid_steps) {
+        return finish(Termination::kFailure, "too many consecutive invalid steps (linear solver failed or no model decrease)");
+      }
+      radius /= decrease_factor;
+      decrease_factor *= 2.0;
+      ++sum.unsuccessful_steps;
+      it.cost = cost;
+      it.trust_region_radius = radius;
+      it.time_s = since(t_iter);
+      sum.per_iteration.push_back(it);
+      if (radius <= options_.min_trust_region_radius) return finish(Termination::kConvergence, "minimum trust region radius reached");
+      continue;
+    }
+    invalid_in_a_row = 0;
+
+    // Candidate point.
+    t0 = Clock::now();
+    saved = values_.raw();
+    system_->retract(values_, delta);
+    double step2 = 0.0;
+    for (std::size_t i = 0; i < saved.size(); ++i) step2 += (values_.raw()[i] - saved[i]) * (values_.raw()[i] - saved[i]);
+    it.step_norm = std::sqrt(step2);
+    sum.times.update_s += since(t0);
+    if (it.step_norm <= options_.parameter_tolerance * (x_norm + options_.parameter_tolerance)) {
+      values_.set_raw(saved);
+      it.cost = cost;
+      sum.per_iteration.push_back(it);
+      return finish(Termination::kConvergence, "parameter tolerance reached");
+    }
+    t0 = Clock::now();
+    double candidate_cost = 0.0;
+    if (!system_->evaluate_cost(values_, &candidate_cost)) candidate_cost = std::numeric_limits<double>::max();
+    sum.times.residual_s += since(t0);
+    it.cost_change = cost - candidate_cost;
+    if (std::abs(it.cost_change) <= options_.function_tolerance * cost) {
+      // As Ceres: stop at the current point; keep the candidate only if it is no worse.
+      if (candidate_cost <= cost) {
+        cost = candidate_cost;
+      } else {
+        values_.set_raw(saved);
+      }
+      it.cost = cost;
+      sum.final_cost = cost;
+      sum.per_iteration.push_back(it);
+      return finish(Termination::kConvergence, "function tolerance reached");
+    }
+    it.relative_decrease = it.cost_change / model_change;
+    const bool accept = lm ? it.relative_decrease > options_.min_relative_decrease : true;
+    if (accept) {
+      t0 = Clock::now();
+      cost = candidate_cost;
+      x_norm = values_.ambient_norm();
+      const bool ok = system_->linearize(values_, &cost, /*compute_scaling=*/false);
+      sum.times.linearize_s += since(t0);
+      if (!ok) {
+        values_.set_raw(saved);
+        return finish(Termination::kFailure, "Jacobian evaluation failed at an accepted point");
+      }
+      ++sum.successful_steps;
+      if (lm) {
+        const double q = 2.0 * it.relative_decrease - 1.0;
+        radius = std::min(options_.max_trust_region_radius, radius / std::max(1.0 / 3.0, 1.0 - q * q * q));
+        decrease_factor = 2.0;
+      }
+      it.step_is_successful = true;
+      it.gradient_max_norm = system_->gradient_max_norm();
+    } else {
+      values_.set_raw(saved);
+      radius /= decrease_factor;
+      decrease_factor *= 2.0;
+      ++sum.unsuccessful_steps;
+      it.gradient_max_norm = sum.per_iteration.back().gradient_max_norm;
+    }
+    it.cost = cost;
+    sum.final_cost = cost;
+    it.trust_region_radius = radius;
+    it.time_s = since(t_iter);
+    sum.per_iteration.push_back(it);
+    if (it.step_is_successful && it.gradient_max_norm <= options_.gradient_tolerance) {
+      return finish(Termination::kConvergence, "gradient tolerance reached");
+    }
+    if (lm && radius <= options_.min_trust_region_radius) {
+      return finish(Termination::kConvergence, "minimum trust region radius reached");
+    }
+  }
+}
+
+bool Solver::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
+  if (!system_) system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
+  double cost;
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/false, /*use_scaling=*/false)) return false;
+  const bool ok = system_->marginal_covariance(v, cov);
+  return ok;
+}
+
+}  // namespace sulvio::solver

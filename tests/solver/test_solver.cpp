@@ -1,0 +1,315 @@
+// Solver: the Schur-complement step against a dense solve of the full normal equations, LM
+// convergence to the known truth, degenerate problems, covariances, robust losses, threads.
+#include <Eigen/Dense>
+
+#include "common/numeric.hpp"
+#include "common/synthetic_ba.hpp"
+#include "linear_system.hpp"
+#include "sulvio/solver/solver.hpp"
+
+using namespace sulvio;
+using namespace sulvio::solver;
+using sulvio::test::make_synthetic_ba;
+
+namespace {
+
+/// Column layout used by LinearSystem: reduced variables (not eliminated, not constant) in id
+/// order, then eliminated ones in id order.
+std::vector<int> column_order(const Problem& pb, const Values& v) {
+  std::vector<int> order;
+  for (VarId i = 0; i < v.size(); ++i)
+    if (!v.is_constant(i) && !pb.eliminate(i)) order.push_back(i);
+  for (VarId i = 0; i < v.size(); ++i)
+    if (!v.is_constant(i) && pb.eliminate(i)) order.push_back(i);
+  return order;
+}
+
+/// Dense J (whitened) and r, assembled independently of LinearSystem.
+void dense_jacobian(const Problem& pb, const Values& v, Eigen::MatrixXd* J, Eigen::VectorXd* r) {
+  const auto order = column_order(pb, v);
+  std::vector<int> col(static_cast<std::size_t>(v.size()), -1);
+  int n = 0;
+  for (int id : order) col[static_cast<std::size_t>(id)] = n, n += v.tangent_dim(id);
+  int m = 0;
+  for (const auto& f : pb.factors()) m += f.factor->residual_dim();
+  J->setZero(m, n);
+  r->setZero(m);
+  int row = 0;
+  for (const auto& f : pb.factors()) {
+    const int rd = f.factor->residual_dim();
+    std::vector<const double*> params;
+    std::vector<std::vector<double>> jac;
+    std::vector<double*> jp;
+    for (std::size_t k = 0; k < f.vars.size(); ++k) {
+      params.push_back(v.data(f.vars[k]));
+      jac.emplace_back(static_cast<std::size_t>(rd * v.tangent_dim(f.vars[k])));
+    }
+    for (auto& j : jac) jp.push_back(j.data());
+    Eigen::VectorXd res(rd);
+    REQUIRE(f.factor->evaluate(params.data(), res.data(), jp.data()));
+    const Eigen::MatrixXd L = f.sqrt_info.size() ? f.sqrt_info : Eigen::MatrixXd::Identity(rd, rd);
+    r->segment(row, rd) = L * res;
+    for (std::size_t k = 0; k < f.vars.size(); ++k) {
+      const int c = col[static_cast<std::size_t>(f.vars[k])];
+      if (c < 0) continue;
+      const int td = v.tangent_dim(f.vars[k]);
+      const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Jk(jac[k].data(), rd, td);
+      J->block(row, c, rd, td) = L * Jk;
+    }
+    row += rd;
+  }
+}
+
+/// The LM step of the style of Ceres, computed densely: scale s = 1/(1+|J_col|), D = clamp(diag
+/// (Js'Js)), (Js'Js + D/radius) y = -Js'r, delta = s .* y.
+Eigen::VectorXd dense_step(const Eigen::MatrixXd& J, const Eigen::VectorXd& r, double inv_radius) {
+  const Eigen::VectorXd s = (1.0 + J.colwise().norm().array()).inverse().matrix().transpose();
+  const Eigen::MatrixXd Js = J * s.asDiagonal();
+  Eigen::MatrixXd H = Js.transpose() * Js;
+  const Eigen::VectorXd D = H.diagonal().cwiseMax(1e-6).cwiseMin(1e32);
+  H.diagonal() += inv_radius * D;
+  const Eigen::VectorXd y = H.ldlt().solve(-Js.transpose() * r);
+  return s.cwiseProduct(y);
+}
+
+/// A BA problem with the gauge fixed (two poses constant), plus a pose prior (plain factor) and a
+/// point prior (generic landmark kernel), so every accumulation path is used.
+test::SyntheticBa gauge_fixed_problem(unsigned seed) {
+  auto ba = make_synthetic_ba(6, 40, 0.02, 0.05, seed);
+  ba.values.set_se3(ba.poses[0], ba.true_poses[0]);
+  ba.values.set_se3(ba.poses[1], ba.true_poses[1]);
+  ba.values.set_constant(ba.poses[0]);
+  ba.values.set_constant(ba.poses[1]);
+  Eigen::MatrixXd L = Eigen::MatrixXd::Identity(6, 6) * 30.0;
+  L(0, 1) = 3.0;  // a full (non-diagonal) square-root information
+  ba.problem.add_factor(std::make_shared<test::PosePriorFactor>(ba.true_poses[3]), {ba.poses[3]}, L);
+  ba.problem.add_factor(std::make_shared<test::PointPriorFactor>(ba.true_points[5]), {ba.points[5]},
+                        Eigen::MatrixXd::Identity(3, 3) * 2.0);
+  return ba;
+}
+
+}  // namespace
+
+TEST_CASE("Schur step equals the dense solve of the full normal equations", "[solver][schur]") {
+  for (LinearSolverType backend : {LinearSolverType::kDense, LinearSolverType::kCholmod}) {
+    for (double inv_radius : {0.0, 1e-4, 1e-1}) {
+      CAPTURE(to_string(backend), inv_radius);
+      auto ba = gauge_fixed_problem(3);
+      SolverOptions opt;
+      opt.linear_solver = backend;
+      LinearSystem sys(ba.problem, ba.values, opt);
+      REQUIRE(sys.backend() == backend);
+      double cost;
+      REQUIRE(sys.linearize(ba.values, &cost, true));
+      Eigen::VectorXd delta;
+      double model_change;
+      REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+      Eigen::MatrixXd J;
+      Eigen::VectorXd r;
+      dense_jacobian(ba.problem, ba.values, &J, &r);
+      CHECK(cost == Approx(0.5 * r.squaredNorm()).epsilon(1e-12));
+      const Eigen::VectorXd ref = dense_step(J, r, inv_radius);
+      REQUIRE(delta.size() == ref.size());
+      CHECK((delta - ref).norm() <= 1e-9 * ref.norm());
+      // Model decrease: cost - 1/2 |r + J delta|^2.
+      CHECK(model_change == Approx(0.5 * r.squaredNorm() - 0.5 * (r + J * delta).squaredNorm()).epsilon(1e-9));
+    }
+  }
+}
+
+TEST_CASE("LM converges from a perturbed start to the true solution", "[solver][lm]") {
+  for (LinearSolverType backend : {LinearSolverType::kDense, LinearSolverType::kCholmod}) {
+    CAPTURE(to_string(backend));
+    auto ba = make_synthetic_ba(8, 120, 0.05, 0.2, 5);
+    // Fix the gauge with the true first two poses.
+    ba.values.set_se3(ba.poses[0], ba.true_poses[0]);
+    ba.values.set_se3(ba.poses[1], ba.true_poses[1]);
+    ba.values.set_constant(ba.poses[0]);
+    ba.values.set_constant(ba.poses[1]);
+    SolverOptions opt;
+    opt.linear_solver = backend;
+    opt.function_tolerance = 0.0;
+    opt.parameter_tolerance = 1e-14;
+    opt.max_iterations = 100;
+    Solver solver(ba.problem, ba.values, opt);
+    const SolverSummary s = solver.solve();
+    INFO(s.brief());
+    CHECK(s.termination == Termination::kConvergence);
+    CHECK(s.initial_cost > 1e3);
+    CHECK(s.final_cost < 1e-16);
+    for (std::size_t i = 0; i < ba.poses.size(); ++i) {
+      CHECK((ba.values.se3(ba.poses[i]).minus(ba.true_poses[i])).norm() < 1e-8);
+    }
+    for (std::size_t j = 0; j < ba.points.size(); ++j) {
+      CHECK((ba.values.vector(ba.points[j]) - ba.true_points[j]).norm() < 1e-8);
+    }
+    // Phase times are filled.
+    CHECK(s.times.linearize_s > 0.0);
+    CHECK(s.times.factorize_s > 0.0);
+    CHECK(s.per_iteration.size() == static_cast<std::size_t>(s.iterations) + 1);
+  }
+}
+
+TEST_CASE("Gauss-Newton converges on a gauge-fixed problem", "[solver][gn]") {
+  auto ba = gauge_fixed_problem(9);
+  SolverOptions opt;
+  opt.algorithm = Algorithm::kGaussNewton;
+  opt.max_iterations = 30;
+  Solver solver(ba.problem, ba.values, opt);
+  const SolverSummary s = solver.solve();
+  INFO(s.brief());
+  CHECK(s.termination == Termination::kConvergence);
+  CHECK(s.final_cost < 1e-12 * s.initial_cost);
+}
+
+TEST_CASE("Gauge freedom ends in a clean summary, never NaN", "[solver][degenerate]") {
+  SECTION("Gauss-Newton reports rank deficiency") {
+    auto ba = make_synthetic_ba(5, 30, 0.02, 0.05, 11);  // nothing held constant: 7-dof gauge
+    SolverOptions opt;
+    opt.algorithm = Algorithm::kGaussNewton;
+    const std::vector<double> before = ba.values.raw();
+    Solver solver(ba.problem, ba.values, opt);
+    const SolverSummary s = solver.solve();
+    INFO(s.brief());
+    CHECK(s.termination == Termination::kRankDeficient);
+    CHECK_THAT(s.message, Catch::Contains("singular"));
+    CHECK(ba.values.raw() == before);
+    Eigen::MatrixXd cov;
+    CHECK_FALSE(solver.marginal_covariance(ba.poses[2], &cov));
+  }
+  SECTION("LM's damping handles it") {
+    auto ba = make_synthetic_ba(5, 30, 0.02, 0.05, 11);
+    Solver solver(ba.problem, ba.values, {});
+    const SolverSummary s = solver.solve();
+    INFO(s.brief());
+    CHECK(s.termination == Termination::kConvergence);
+    CHECK(std::isfinite(s.final_cost));
+    CHECK(s.final_cost < 1e-10);
+    for (double x : ba.values.raw()) REQUIRE(std::isfinite(x));
+  }
+  SECTION("A point seen by one camera only (rank-deficient landmark)") {
+    auto ba = gauge_fixed_problem(2);
+    const VarId lonely = ba.values.add_vector(Vec3(0.1, 0.2, 0.3));
+    ba.problem.set_eliminate(lonely);
+    ba.problem.add_factor(std::make_shared<test::PinholeSe3Factor>(Vec2(300, 200), 400.0, Vec2(320, 240)), {ba.poses[2], lonely});
+    SolverOptions opt;
+    opt.algorithm = Algorithm::kGaussNewton;
+    const SolverSummary s = Solver(ba.problem, ba.values, opt).solve();
+    CHECK(s.termination == Termination::kRankDeficient);
+    const SolverSummary l = Solver(ba.problem, ba.values, {}).solve();
+    INFO(l.brief());
+    CHECK(l.termination == Termination::kConvergence);
+    for (double x : ba.values.raw()) REQUIRE(std::isfinite(x));
+  }
+}
+
+TEST_CASE("Marginal covariances equal the dense inverse of J'J", "[solver][covariance]") {
+  for (LinearSolverType backend : {LinearSolverType::kDense, LinearSolverType::kCholmod}) {
+    CAPTURE(to_string(backend));
+    auto ba = gauge_fixed_problem(4);
+    SolverOptions opt;
+    opt.linear_solver = backend;
+    Solver solver(ba.problem, ba.values, opt);
+    solver.solve();
+    Eigen::MatrixXd J;
+    Eigen::VectorXd r;
+    dense_jacobian(ba.problem, ba.values, &J, &r);
+    const Eigen::MatrixXd Sigma = (J.transpose() * J).inverse();
+    // Columns: reduced poses 2..5 (6 each), then the points (3 each).
+    Eigen::MatrixXd cov;
+    REQUIRE(solver.marginal_covariance(ba.poses[4], &cov));
+    CHECK_MATRIX_CLOSE(cov, Sigma.block(12, 12, 6, 6), 1e-8);
+    REQUIRE(solver.marginal_covariance(ba.points[7], &cov));
+    CHECK_MATRIX_CLOSE(cov, Sigma.block(24 + 21, 24 + 21, 3, 3), 1e-8);
+    CHECK_FALSE(solver.marginal_covariance(ba.poses[0], &cov));  // constant
+  }
+}
+
+TEST_CASE("Robust loss: Triggs-corrected LM resists an outlier", "[solver][loss]") {
+  auto run = [](std::shared_ptr<const Loss> loss) {
+    auto ba = make_synthetic_ba(6, 60, 0.01, 0.02, 21);
+    ba.values.set_se3(ba.poses[0], ba.true_poses[0]);
+    ba.values.set_se3(ba.poses[1], ba.true_poses[1]);
+    ba.values.set_constant(ba.poses[0]);
+    ba.values.set_constant(ba.poses[1]);
+    // Rebuild the factors with the loss, and corrupt 5 observations by 40 px.
+    Problem pb;
+    for (VarId p : ba.points) pb.set_eliminate(p);
+    int k = 0;
+    for (const auto& f : ba.problem.factors()) {
+      const auto* pf = dynamic_cast<const test::PinholeSe3Factor*>(f.factor.get());
+      REQUIRE(pf);
+      std::shared_ptr<const Factor> use = f.factor;
+      if (k++ % 50 == 7) {
+        // Observation of the true projection shifted by 40 px: rebuild from the truth.
+        const SE3& T = ba.true_poses[static_cast<std::size_t>(f.vars[0])];
+        const Vec3 pc = T.inverse() * ba.true_points[static_cast<std::size_t>(f.vars[1] - 6)];
+        use = std::make_shared<test::PinholeSe3Factor>(400.0 * Vec2(pc.x() / pc.z(), pc.y() / pc.z()) + Vec2(360, 240), 400.0,
+                                                       Vec2(320, 240));
+      }
+      pb.add_factor(use, f.vars, {}, loss);
+    }
+    SolverOptions opt;
+    opt.max_iterations = 100;
+    Solver(pb, ba.values, opt).solve();
+    double err = 0.0;
+    for (std::size_t i = 2; i < ba.poses.size(); ++i) err = std::max(err, ba.values.se3(ba.poses[i]).minus(ba.true_poses[i]).norm());
+    return err;
+  };
+  const double plain = run(nullptr);
+  const double huber = run(std::make_shared<HuberLoss>(1.0));
+  const double cauchy = run(std::make_shared<CauchyLoss>(1.0));
+  INFO("max pose error: plain " << plain << ", huber " << huber << ", cauchy " << cauchy);
+  CHECK(huber < 0.3 * plain);
+  CHECK(cauchy < 0.1 * plain);
+}
+
+TEST_CASE("Robust losses: rho derivatives match numeric differentiation", "[solver][loss]") {
+  const HuberLoss h(1.3);
+  const CauchyLoss c(0.7);
+  const TukeyLoss t(2.0);
+  for (const Loss* l : std::vector<const Loss*>{&h, &c, &t}) {
+    for (double s : {0.01, 0.5, 1.0, 1.5, 3.9, 10.0}) {
+      double r[3], rp[3], rm[3];
+      const double e = 1e-6;
+      l->evaluate(s, r);
+      l->evaluate(s + e, rp);
+      l->evaluate(s - e, rm);
+      CHECK(r[1] == Approx((rp[0] - rm[0]) / (2 * e)).epsilon(1e-5).margin(1e-9));
+      CHECK(r[2] == Approx((rp[1] - rm[1]) / (2 * e)).epsilon(1e-4).margin(1e-7));
+    }
+  }
+}
+
+TEST_CASE("Two threads give the same iterates as one", "[solver][threads]") {
+  std::vector<double> final_cost;
+  std::vector<std::vector<double>> final_values;
+  for (int threads : {1, 2}) {
+    auto ba = make_synthetic_ba(10, 400, 0.02, 0.05, 8);
+    ba.values.set_constant(ba.poses[0]);
+    SolverOptions opt;
+    opt.num_threads = threads;
+    opt.max_iterations = 5;
+    opt.function_tolerance = opt.gradient_tolerance = opt.parameter_tolerance = 0.0;
+    const SolverSummary s = Solver(ba.problem, ba.values, opt).solve();
+    CHECK(s.iterations == 5);
+    final_cost.push_back(s.final_cost);
+    final_values.push_back(ba.values.raw());
+  }
+  CHECK(final_cost[1] == Approx(final_cost[0]).epsilon(1e-9).margin(1e-10));
+  double diff = 0.0;
+  for (std::size_t i = 0; i < final_values[0].size(); ++i) diff = std::max(diff, std::abs(final_values[0][i] - final_values[1][i]));
+  CHECK(diff < 1e-9);
+}
+
+TEST_CASE("Solver options validate themselves", "[solver]") {
+  SolverOptions o;
+  std::string why;
+  CHECK(o.is_valid(&why));
+  o.num_threads = 0;
+  CHECK_FALSE(o.is_valid(&why));
+  CHECK_THAT(why, Catch::Contains("num_threads"));
+  o = {};
+  o.min_relative_decrease = 1.5;
+  CHECK_FALSE(o.is_valid(&why));
+}
