@@ -1,10 +1,17 @@
 # tools: executables only. spdlog sinks, CLI11 and configuration live here, nowhere below.
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(Ceres REQUIRED)
+
+# Ceres is for the benchmark comparison only: it is linked here and nowhere else.
+add_library(sulvio_bench STATIC bench/bal_runs.cpp)
+target_include_directories(sulvio_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sulvio_bench PUBLIC sulvio::core PRIVATE sulvio::solver sulvio::factors Ceres::ceres sulvio_warnings)
 
 add_executable(sulvio
   sulvio/main.cpp
   sulvio/cmd_eval.cpp
+  sulvio/cmd_bench_solver.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core spdlog::spdlog CLI11::CLI11 sulvio_warnings)
+target_link_libraries(sulvio PRIVATE sulvio::core sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)

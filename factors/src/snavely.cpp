@@ -17,8 +17,27 @@ bool SnavelyFactor::evaluate(const double* const* params, double* residual, doub
   const double* c = params[0];
   const Vec3 X(params[1][0], params[1][1], params[1][2]);
   const Vec3 w(c[0], c[1], c[2]);
-  const Mat3 R = SO3::exp(w).matrix();
-  const Vec3 P = R * X + Vec3(c[3], c[4], c[5]);
+  const bool need_jac = jacobians && (jacobians[0] || jacobians[1]);
+  // Rodrigues' formula with the coefficients shared by R(w) and Jl(w):
+  //   R = I + A W + B W^2,  Jl = I + B W + C W^2,  A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3.
+  const double t2 = w.squaredNorm();
+  const double t = std::sqrt(t2);
+  double A, B, C;
+  if (t < 1e-4) {
+    A = 1.0 - t2 / 6.0;
+    B = 0.5 - t2 / 24.0;
+    C = 1.0 / 6.0 - t2 / 120.0;
+  } else {
+    const double s = std::sin(t), co = std::cos(t);
+    A = s / t;
+    B = (1.0 - co) / t2;
+    C = (t - s) / (t2 * t);
+  }
+  const Mat3 W = hat(w);
+  const Mat3 W2 = W * W;
+  const Mat3 R = Mat3::Identity() + A * W + B * W2;
+  const Vec3 RX = R * X;
+  const Vec3 P = RX + Vec3(c[3], c[4], c[5]);
   if (!(std::abs(P.z()) > 1e-12)) return false;
   const double iz = 1.0 / P.z();
   const Eigen::Vector2d p(-P.x() * iz, -P.y() * iz);
@@ -27,22 +46,27 @@ bool SnavelyFactor::evaluate(const double* const* params, double* residual, doub
   const double d = 1.0 + r2 * (k1 + k2 * r2);
   Residual r(residual);
   r = f * d * p - uv_;
-  if (!jacobians || (!jacobians[0] && !jacobians[1])) return true;
+  if (!need_jac) return true;
 
   // dr/dP = dr/dp dp/dP
-  Eigen::Matrix2d dr_dp = (f * d) * Eigen::Matrix2d::Identity() + (2.0 * f * (k1 + 2.0 * k2 * r2)) * p * p.transpose();
+  const Eigen::Matrix2d dr_dp = (f * d) * Eigen::Matrix2d::Identity() + (2.0 * f * (k1 + 2.0 * k2 * r2)) * p * p.transpose();
   Eigen::Matrix<double, 2, 3> dp_dP;
   dp_dP << -iz, 0.0, P.x() * iz * iz, 0.0, -iz, P.y() * iz * iz;
   const Eigen::Matrix<double, 2, 3> dr_dP = dr_dp * dp_dP;
   if (jacobians[0]) {
+    // dP/dw = -R hat(X) Jr(w) = -hat(R X) R Jr(w) = -hat(R X) Jl(w).
+    const Mat3 Jl = Mat3::Identity() + B * W + C * W2;
     Jacobian<0> J(jacobians[0]);
-    J.block<2, 3>(0, 0).noalias() = -dr_dP * R * hat(X) * so3_right_jacobian(w);
+    J.block<2, 3>(0, 0).noalias() = -(dr_dP * hat(RX)) * Jl;
     J.block<2, 3>(0, 3) = dr_dP;
     J.col(6) = d * p;
     J.col(7) = (f * r2) * p;
     J.col(8) = (f * r2 * r2) * p;
   }
-  if (jacobians[1]) Jacobian<1>(jacobians[1]).noalias() = dr_dP * R;
+  if (jacobians[1]) {
+    Jacobian<1> J(jacobians[1]);
+    J.noalias() = dr_dP * R;
+  }
   return true;
 }
 

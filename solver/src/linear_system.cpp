@@ -36,6 +36,7 @@ int kernel_for(int r, int dp, int da) {
 }
 
 constexpr int kMaxSlots = 16;
+constexpr int kMaxLandmarkDim = 16;
 
 }  // namespace
 
@@ -86,6 +87,7 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     Landmark lm;
     lm.var = v;
     lm.dim = values.tangent_dim(v);
+    SULVIO_ASSERT(lm.dim <= kMaxLandmarkDim, "eliminated variables must have at most 16 dimensions");
     lm.col = col;
     var_col_[static_cast<std::size_t>(v)] = col;
     var_elim_[static_cast<std::size_t>(v)] = static_cast<int>(elim_.size());
@@ -163,6 +165,24 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     vinv_off_.push_back(vinv_size);
     vinv_size += lm.dim * lm.dim;
   }
+  // Residual and Jacobian storage in landmark order (each landmark's factors contiguous, plain factors
+  // last), so that the Schur elimination streams through memory; BAL files, for one, list the
+  // observations by camera.
+  forder_.clear();
+  for (const auto& lm : elim_) forder_.insert(forder_.end(), lm.factors.begin(), lm.factors.end());
+  forder_.insert(forder_.end(), plain_factors_.begin(), plain_factors_.end());
+  res_size = 0;
+  jac_size = 0;
+  for (int fi : forder_) {
+    FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+    info.res = static_cast<int>(res_size);
+    res_size += info.rdim;
+    for (int k = 0; k < info.nslots; ++k) {
+      Slot& sl = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+      sl.jac = static_cast<int>(jac_size);
+      if (sl.col >= 0) jac_size += info.rdim * sl.tdim;
+    }
+  }
   w_.assign(static_cast<std::size_t>(w_size), 0.0);
   vinv_.assign(static_cast<std::size_t>(vinv_size), 0.0);
   bp_.assign(static_cast<std::size_t>(ne_), 0.0);
@@ -195,24 +215,27 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
   if (backend_ == LinearSolverType::kAuto) backend_ = nr_ <= options.dense_max_dim ? LinearSolverType::kDense : LinearSolverType::kCholmod;
   if (nr_ == 0) backend_ = LinearSolverType::kDense;
 
+  // Accumulation storage: every block (a, b), a <= b, contiguous and column-major (stride da), in
+  // block-column order. Contiguous blocks keep a landmark's updates within few cache lines; the
+  // dense matrix or the CSC values for CHOLMOD are assembled from it once per solve.
   col_blocks_.resize(static_cast<std::size_t>(nb));
-  col_stride_.resize(static_cast<std::size_t>(nb));
-  if (backend_ == LinearSolverType::kDense) {
-    s_size_ = static_cast<std::int64_t>(nr_) * nr_;
-    for (int b = 0; b < nb; ++b) {
-      for (int a : col_rows[static_cast<std::size_t>(b)]) col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, red_off_[static_cast<std::size_t>(a)]);
-      col_stride_[static_cast<std::size_t>(b)] = nr_;
+  col_rowoff_.resize(static_cast<std::size_t>(nb));
+  s_size_ = 0;
+  for (int b = 0; b < nb; ++b) {
+    int rowoff = 0;
+    for (int a : col_rows[static_cast<std::size_t>(b)]) {
+      col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, s_size_);
+      col_rowoff_[static_cast<std::size_t>(b)].push_back(rowoff);
+      s_size_ += static_cast<std::int64_t>(red_dim_[static_cast<std::size_t>(a)]) * red_dim_[static_cast<std::size_t>(b)];
+      rowoff += red_dim_[static_cast<std::size_t>(a)];
     }
-  } else {
+  }
+  if (backend_ == LinearSolverType::kCholmod) {
     colptr_.assign(static_cast<std::size_t>(nr_) + 1, 0);
     std::int64_t nnz = 0;
     for (int b = 0; b < nb; ++b) {
       int stride = 0;
-      for (int a : col_rows[static_cast<std::size_t>(b)]) {
-        col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, stride);
-        stride += red_dim_[static_cast<std::size_t>(a)];
-      }
-      col_stride_[static_cast<std::size_t>(b)] = stride;
+      for (int a : col_rows[static_cast<std::size_t>(b)]) stride += red_dim_[static_cast<std::size_t>(a)];
       for (int j = 0; j < red_dim_[static_cast<std::size_t>(b)]; ++j) {
         colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)] + j)] = static_cast<int>(nnz);
         for (int a : col_rows[static_cast<std::size_t>(b)])
@@ -222,7 +245,7 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     }
     SULVIO_ASSERT(nnz < (std::int64_t(1) << 31), "reduced system too large for 32-bit CHOLMOD indices");
     colptr_[static_cast<std::size_t>(nr_)] = static_cast<int>(nnz);
-    s_size_ = nnz;
+    csc_values_.assign(static_cast<std::size_t>(nnz), 0.0);
     cholmod_ = std::make_unique<CholmodBackend>(nr_, colptr_, rowind_);
   }
 
@@ -255,12 +278,39 @@ LinearSystem::~LinearSystem() = default;
 
 LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
   const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
-  const auto it = std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(a, -1));
+  const auto it = std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(a, std::int64_t(-1)));
   SULVIO_ASSERT(it != blocks.end() && it->first == a, "block not in the reduced pattern");
+  return {it->second, red_dim_[static_cast<std::size_t>(a)]};
+}
+
+void LinearSystem::assemble(const double* S) {
+  const int nb = static_cast<int>(red_var_.size());
   if (backend_ == LinearSolverType::kDense) {
-    return {static_cast<std::int64_t>(red_off_[static_cast<std::size_t>(b)]) * nr_ + it->second, nr_};
+    dense_S_.setZero(nr_, nr_);  // also clears the factor of the previous solve outside the pattern
+    for (int b = 0; b < nb; ++b) {
+      const int db = red_dim_[static_cast<std::size_t>(b)];
+      for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(b)]) {
+        const int da = red_dim_[static_cast<std::size_t>(a)];
+        dense_S_.block(red_off_[static_cast<std::size_t>(a)], red_off_[static_cast<std::size_t>(b)], da, db) =
+            Eigen::Map<const Eigen::MatrixXd>(S + off, da, db);
+      }
+    }
+    return;
   }
-  return {colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)])] + it->second, col_stride_[static_cast<std::size_t>(b)]};
+  for (int b = 0; b < nb; ++b) {
+    const int db = red_dim_[static_cast<std::size_t>(b)];
+    const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
+    for (std::size_t k = 0; k < blocks.size(); ++k) {
+      const int a = blocks[k].first;
+      const int da = red_dim_[static_cast<std::size_t>(a)];
+      const double* src = S + blocks[k].second;
+      for (int j = 0; j < db; ++j) {
+        double* dst = csc_values_.data() + colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)] + j)] +
+                      col_rowoff_[static_cast<std::size_t>(b)][k];
+        for (int i = 0; i < da; ++i) dst[i] = src[j * da + i];
+      }
+    }
+  }
 }
 
 // --- evaluation ------------------------------------------------------------------------------------
@@ -318,7 +368,8 @@ bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
   const auto& factors = problem_.factors();
   std::vector<double> partial(static_cast<std::size_t>(pool_.size()), 0.0);
   std::atomic<bool> ok{true};
-  pool_.parallel_for(factors.size(), [&](int t, std::size_t fi) {
+  pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
+    const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
     const FactorInfo& info = finfo_[fi];
     const double* params[kMaxSlots];
     for (int k = 0; k < info.nslots; ++k) params[k] = values.data(slots_[static_cast<std::size_t>(info.slot_begin + k)].var);
@@ -347,11 +398,16 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   const int nt = pool_.size();
   if (!use_scaling) std::fill(scale_.begin(), scale_.end(), 1.0);
   // Per-thread column statistics: squared column norms and J^T r of the stored Jacobian.
-  std::vector<std::vector<double>> colsq(static_cast<std::size_t>(nt)), grad(static_cast<std::size_t>(nt));
+  auto& colsq = colsq_thread_;
+  auto& grad = grad_thread_;
+  colsq.resize(static_cast<std::size_t>(nt));
+  grad.resize(static_cast<std::size_t>(nt));
+  for (int t = 0; t < nt; ++t) colsq[static_cast<std::size_t>(t)].clear(), grad[static_cast<std::size_t>(t)].clear();
   std::vector<double> partial(static_cast<std::size_t>(nt), 0.0);
   std::atomic<bool> ok{true};
   const bool scale_now = use_scaling && !compute_scaling;
-  pool_.parallel_for(factors.size(), [&](int t, std::size_t fi) {
+  pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
+    const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
     auto& cs = colsq[static_cast<std::size_t>(t)];
     auto& gr = grad[static_cast<std::size_t>(t)];
     if (cs.empty()) cs.assign(static_cast<std::size_t>(ncols), 0.0), gr.assign(static_cast<std::size_t>(ncols), 0.0);
@@ -394,7 +450,10 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   *cost = c;
   if (!ok || !std::isfinite(c)) return false;
 
-  std::vector<double> n2(static_cast<std::size_t>(ncols), 0.0), g(static_cast<std::size_t>(ncols), 0.0);
+  std::vector<double>& n2 = colsq_;
+  std::vector<double>& g = grad_;
+  n2.assign(static_cast<std::size_t>(ncols), 0.0);
+  g.assign(static_cast<std::size_t>(ncols), 0.0);
   for (int t = 0; t < nt; ++t) {
     if (colsq[static_cast<std::size_t>(t)].empty()) continue;
     for (int i = 0; i < ncols; ++i) n2[static_cast<std::size_t>(i)] += colsq[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)], g[static_cast<std::size_t>(i)] += grad[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)];
@@ -406,8 +465,8 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
     } else {
       std::fill(scale_.begin(), scale_.end(), 1.0);
     }
-    pool_.parallel_for(finfo_.size(), [&](int, std::size_t fi) {
-      const FactorInfo& info = finfo_[fi];
+    pool_.parallel_for(forder_.size(), [&](int, std::size_t k0) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
       for (int k = 0; k < info.nslots; ++k) {
         const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
         if (s.col < 0) continue;
@@ -476,15 +535,15 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
       const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
       const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
       const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
-      V.noalias() += E.transpose() * E;
-      bv.noalias() += E.transpose() * r;
+      V.noalias() += E.transpose().lazyProduct(E);
+      bv.noalias() += E.transpose().lazyProduct(r);
       int pair = info.pair_begin;
       for (int i = 0; i < info.nslots; ++i) {
         const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
         if (si.red < 0) continue;
         const ConstRowMap<R, DA> Fi(jac_.data() + si.jac);
-        Eigen::Map<Eigen::Matrix<double, DP, DA>>(W + DP * DA * si.local).noalias() += E.transpose() * Fi;
-        Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(si.red)]).noalias() += Fi.transpose() * r;
+        Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * si.local).noalias() += Fi.transpose().lazyProduct(E);
+        Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(si.red)]).noalias() += Fi.transpose().lazyProduct(r);
         for (int j = i; j < info.nslots; ++j) {
           const Slot& sj = slots_[static_cast<std::size_t>(info.slot_begin + j)];
           if (sj.red < 0) continue;
@@ -492,9 +551,9 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
           const ConstRowMap<R, DA> Fj(jac_.data() + sj.jac);
           StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
           if (si.red <= sj.red) {
-            blk.noalias() += Fi.transpose() * Fj;
+            blk.noalias() += Fi.transpose().lazyProduct(Fj);
           } else {
-            blk.noalias() += Fj.transpose() * Fi;
+            blk.noalias() += Fj.transpose().lazyProduct(Fi);
           }
         }
       }
@@ -507,24 +566,25 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
     vinv_map = Vi;
     Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
     b_map = bv;
-    // S(a_i, a_j) -= W_i' Vinv W_j ;  g_a -= W_a' Vinv b.
+    // With Wt_a = W_a' (stored DA x DP, column-major so the products vectorize along columns of S):
+    // S(a_i, a_j) -= Wt_i (Wt_j Vinv)' ;  g_a -= Wt_a Vinv b.
     const int n = static_cast<int>(lm.red.size());
     thread_local std::vector<double> zbuf;
     zbuf.resize(static_cast<std::size_t>(DP * DA * n));
     const Eigen::Matrix<double, DP, 1> vb = Vi * bv;
     for (int j = 0; j < n; ++j) {
-      const Eigen::Map<const Eigen::Matrix<double, DP, DA>> Wj(W + DP * DA * j);
-      Eigen::Map<Eigen::Matrix<double, DP, DA>>(zbuf.data() + DP * DA * j).noalias() = Vi * Wj;
+      const Eigen::Map<const Eigen::Matrix<double, DA, DP>> Wtj(W + DP * DA * j);
+      Eigen::Map<Eigen::Matrix<double, DA, DP>>(zbuf.data() + DP * DA * j).noalias() = Wtj.lazyProduct(Vi);
       Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])]).noalias() -=
-          Wj.transpose() * vb;
+          Wtj.lazyProduct(vb);
     }
     int pair = lm.pair_begin;
     for (int i = 0; i < n; ++i) {
-      const Eigen::Map<const Eigen::Matrix<double, DP, DA>> Wi(W + DP * DA * i);
+      const Eigen::Map<const Eigen::Matrix<double, DA, DP>> Wti(W + DP * DA * i);
       for (int j = i; j < n; ++j) {
         const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
         StridedBlock<DA, DA>(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride)).noalias() -=
-            Wi.transpose() * Eigen::Map<const Eigen::Matrix<double, DP, DA>>(zbuf.data() + DP * DA * j);
+            Wti.lazyProduct(Eigen::Map<const Eigen::Matrix<double, DA, DP>>(zbuf.data() + DP * DA * j).transpose());
       }
     }
     return true;
@@ -547,7 +607,7 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
         const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
         if (si.red < 0) continue;
         const Eigen::Map<const RowMat> Fi(jac_.data() + si.jac, info.rdim, si.tdim);
-        Eigen::Map<Eigen::MatrixXd>(W + woff[static_cast<std::size_t>(si.local)], dp, si.tdim).noalias() += E.transpose() * Fi;
+        Eigen::Map<Eigen::MatrixXd>(W + woff[static_cast<std::size_t>(si.local)], si.tdim, dp).noalias() += Fi.transpose() * E;
       }
       accumulate_factor(info, S, g);
     }
@@ -561,19 +621,19 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
     std::vector<Eigen::MatrixXd> Z(static_cast<std::size_t>(n));
     for (int j = 0; j < n; ++j) {
       const int da = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
-      const Eigen::Map<const Eigen::MatrixXd> Wj(W + woff[static_cast<std::size_t>(j)], dp, da);
-      Z[static_cast<std::size_t>(j)] = Vi * Wj;
-      Eigen::Map<Eigen::VectorXd>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])], da).noalias() -= Wj.transpose() * vb;
+      const Eigen::Map<const Eigen::MatrixXd> Wtj(W + woff[static_cast<std::size_t>(j)], da, dp);
+      Z[static_cast<std::size_t>(j)] = Vi * Wtj.transpose();
+      Eigen::Map<Eigen::VectorXd>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])], da).noalias() -= Wtj * vb;
     }
     int pair = lm.pair_begin;
     for (int i = 0; i < n; ++i) {
       const int dai = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(i)])];
-      const Eigen::Map<const Eigen::MatrixXd> Wi(W + woff[static_cast<std::size_t>(i)], dp, dai);
+      const Eigen::Map<const Eigen::MatrixXd> Wti(W + woff[static_cast<std::size_t>(i)], dai, dp);
       for (int j = i; j < n; ++j) {
         const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
         const int daj = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
         Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, dai, daj, Eigen::OuterStride<>(bp.stride)).noalias() -=
-            Wi.transpose() * Z[static_cast<std::size_t>(j)];
+            Wti * Z[static_cast<std::size_t>(j)];
       }
     }
     return true;
@@ -590,7 +650,8 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   }
   std::fill(landmark_ok_.begin(), landmark_ok_.end(), 1);
   undamped_ = inverse_radius == 0.0;
-  std::vector<double> d_elim(static_cast<std::size_t>(ne_));
+  std::vector<double>& d_elim = d_elim_;
+  d_elim.resize(static_cast<std::size_t>(ne_));
   for (int i = 0; i < ne_; ++i) d_elim[static_cast<std::size_t>(i)] = diag_[static_cast<std::size_t>(nr_ + i)] * inverse_radius;
 
   pool_.parallel_for(elim_.size(), [&](int t, std::size_t p) {
@@ -650,25 +711,43 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   pool_.parallel_for(elim_.size(), [&](int, std::size_t p) {
     const Landmark& lm = elim_[p];
     const int dp = lm.dim;
-    Eigen::VectorXd acc = Eigen::Map<const Eigen::VectorXd>(bp_.data() + (lm.col - nr_), dp);
-    int woff = 0;
+    double acc[kMaxLandmarkDim];
+    const double* b = bp_.data() + (lm.col - nr_);
+    for (int k = 0; k < dp; ++k) acc[k] = b[k];
+    const double* Wt = w_.data() + lm.w_offset;
     for (int a : lm.red) {
       const int da = red_dim_[static_cast<std::size_t>(a)];
-      acc.noalias() += Eigen::Map<const Eigen::MatrixXd>(w_.data() + lm.w_offset + woff, dp, da) * y.segment(red_off_[static_cast<std::size_t>(a)], da);
-      woff += dp * da;
+      const double* ya = y.data() + red_off_[static_cast<std::size_t>(a)];
+      for (int k = 0; k < dp; ++k) {
+        double sum = 0.0;
+        for (int i = 0; i < da; ++i) sum += Wt[k * da + i] * ya[i];
+        acc[k] += sum;
+      }
+      Wt += dp * da;
     }
-    y.segment(lm.col, dp).noalias() = -Eigen::Map<const Eigen::MatrixXd>(vinv_.data() + vinv_off_[p], dp, dp) * acc;
+    const double* Vi = vinv_.data() + vinv_off_[p];
+    double* yp = y.data() + lm.col;
+    for (int i = 0; i < dp; ++i) {
+      double sum = 0.0;
+      for (int k = 0; k < dp; ++k) sum += Vi[k * dp + i] * acc[k];
+      yp[i] = -sum;
+    }
   });
   if (!y.allFinite()) return SolveStatus::kNotPositiveDefinite;
 
   // Model decrease -(J y)'(r + J y / 2) with the stored (scaled) Jacobian.
   std::vector<double> partial(static_cast<std::size_t>(nt), 0.0);
-  pool_.parallel_for(finfo_.size(), [&](int t, std::size_t fi) {
-    const FactorInfo& info = finfo_[fi];
-    thread_local std::vector<double> jyv;
-    jyv.assign(static_cast<std::size_t>(info.rdim), 0.0);
-    double* jy = jyv.data();
+  pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
+    const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
+    double jy_small[16];
+    thread_local std::vector<double> jy_large;
+    double* jy = jy_small;
+    if (info.rdim > 16) {
+      jy_large.resize(static_cast<std::size_t>(info.rdim));
+      jy = jy_large.data();
+    }
     const int rd = info.rdim;
+    std::fill(jy, jy + rd, 0.0);
     for (int k = 0; k < info.nslots; ++k) {
       const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
       if (s.col < 0) continue;
@@ -706,8 +785,8 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
     const BlockPos bp = block(a, a);
     for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) max_diag = std::max(max_diag, std::abs(S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i]));
   }
+  assemble(S);
   if (backend_ == LinearSolverType::kDense) {
-    dense_S_ = Eigen::Map<Eigen::MatrixXd>(S, nr_, nr_);
     Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Upper> llt(dense_S_);
     if (llt.info() != Eigen::Success) {
       *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
@@ -723,7 +802,7 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
     }
     llt.solveInPlace(*rhs);
   } else {
-    if (!cholmod_->factorize(S)) {
+    if (!cholmod_->factorize(csc_values_.data())) {
       *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
       if (times) times->factorize_s += since(t0);
       return false;
@@ -798,7 +877,7 @@ bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
   for (int a : lm.red) {
     const int da = red_dim_[static_cast<std::size_t>(a)];
     Zt.middleRows(red_off_[static_cast<std::size_t>(a)], da) =
-        (Vi * Eigen::Map<const Eigen::MatrixXd>(w_.data() + lm.w_offset + woff, dp, da)).transpose();
+        Eigen::Map<const Eigen::MatrixXd>(w_.data() + lm.w_offset + woff, da, dp) * Vi;
     woff += dp * da;
   }
   Eigen::MatrixXd X = Zt;

@@ -4,9 +4,9 @@
 // Tangent layout: reduced blocks first, [0, Nr), in VarId order; eliminated blocks after, [Nr, Nr+Ne).
 // Constant variables have no columns.
 //
-// Reduced-system storage (dense or CSC upper triangle, one pattern for the whole solve): block (a, b),
-// a <= b, starts at value index pos(a, b) and its column j at pos + j * stride(b), because every
-// column of block column b has the same row pattern. Dense: pos = off_b * Nr + off_a, stride = Nr.
+// Reduced-system accumulation: block (a, b), a <= b, of the fixed block pattern is stored contiguously
+// (column-major, stride da) at value index pos(a, b); the dense matrix or CHOLMOD's CSC upper
+// triangle is assembled from these blocks once per solve.
 #pragma once
 
 #include <Eigen/Core>
@@ -78,7 +78,7 @@ class LinearSystem {
     std::vector<int> factors;
     std::vector<int> red;    ///< reduced blocks seen through its factors, sorted
     int pair_begin;          ///< positions of (red[i], red[j]), i <= j, in pair_pos_
-    int w_offset;            ///< W_p blocks (dim x sum da) in w_ (column-major per block)
+    int w_offset;            ///< W_p' blocks (da x dim each, column-major) in w_
     int w_cols;              ///< sum of da over red
     int kernel;              ///< fixed-size kernel id, or 0 for the generic one
   };
@@ -92,6 +92,7 @@ class LinearSystem {
   void accumulate_factor(const FactorInfo& f, double* S, double* g) const;
   BlockPos block(int a, int b) const;  // a <= b
   bool factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, SolveStatus* status);
+  void assemble(const double* S);
   bool solve_reduced(Eigen::MatrixXd* B);
 
   const Problem& problem_;
@@ -113,14 +114,18 @@ class LinearSystem {
   LinearSolverType backend_ = LinearSolverType::kDense;
   std::int64_t s_size_ = 0;
   std::vector<int> colptr_, rowind_;
-  std::vector<std::vector<std::pair<int, int>>> col_blocks_;  ///< per block column: (row block, row offset in column)
-  std::vector<int> col_stride_;
+  std::vector<std::vector<std::pair<int, std::int64_t>>> col_blocks_;  ///< per block column: (row block, storage offset)
+  std::vector<std::vector<int>> col_rowoff_;  ///< per block column: row offset of each block within a CSC column
+  std::vector<double> csc_values_;
+  std::vector<int> forder_;                   ///< factor order of the residual/Jacobian storage
   std::unique_ptr<CholmodBackend> cholmod_;
 
   // Linearization.
   std::vector<double> res_, jac_, cand_res_;
   std::vector<double> scale_;      ///< Jacobi scale per column (ones if disabled)
   std::vector<double> diag_;       ///< clamped diag(J'J) of the scaled Jacobian
+  std::vector<std::vector<double>> colsq_thread_, grad_thread_;  ///< per-thread column statistics
+  std::vector<double> colsq_, grad_, d_elim_;
   double gradient_max_norm_ = 0.0;
 
   // Work buffers of the last solve.

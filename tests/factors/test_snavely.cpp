@@ -14,7 +14,11 @@ TEST_CASE("Snavely factor Jacobians match numeric differentiation", "[factors][b
     for (int trial = 0; trial < 5; ++trial) {
       const Vec3 axis = Vec3(n(g), n(g), n(g)).normalized();
       Eigen::Matrix<double, 9, 1> cam;
-      cam << angle * axis, 0.1 * n(g), 0.1 * n(g), 0.1 * n(g), 500.0 + 20 * n(g), -0.1 + 0.01 * n(g), 0.02 * n(g);
+      cam.head<3>() = angle * axis;
+      for (int k = 3; k < 6; ++k) cam[k] = 0.1 * n(g);
+      cam[6] = 500.0 + 20 * n(g);
+      cam[7] = -0.1 + 0.01 * n(g);
+      cam[8] = 0.02 * n(g);
       // A point in front of the camera (negative z in the camera frame, BAL convention).
       const Vec3 Pc(0.5 * n(g), 0.5 * n(g), -3.0 - std::abs(n(g)));
       const Vec3 X = SO3::exp(cam.head<3>()).inverse() * (Pc - cam.segment<3>(3));

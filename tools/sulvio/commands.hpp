@@ -10,5 +10,6 @@ namespace sulvio::tools {
 using Action = std::function<int()>;
 
 Action register_eval(CLI::App& app);
+Action register_bench_solver(CLI::App& app);
 
 }  // namespace sulvio::tools

@@ -86,7 +86,8 @@ class SE3 {
   Vec6 log(Mat6* d_xi_d_T = nullptr) const {
     const Vec3 theta = R_.log();
     Vec6 xi;
-    xi << so3_left_jacobian_inv(theta) * t_, theta;
+    xi.head<3>().noalias() = so3_left_jacobian_inv(theta) * t_;
+    xi.tail<3>() = theta;
     if (d_xi_d_T) *d_xi_d_T = se3_right_jacobian_inv(xi);
     return xi;
   }

@@ -5,7 +5,7 @@
 // bundle_adjuster), point X in R^3.
 //   P = R(w) X + t,  p = -P.xy / P.z,  d = 1 + k1 |p|^2 + k2 |p|^4,  r = f d p - uv_observed.
 // Jacobians (analytic):
-//   dP/dw = -R [X]x Jr(w)      (R(w + e) = R(w) Exp(Jr(w) e) + O(e^2), Jr the SO3 right Jacobian)
+//   dP/dw = -R [X]x Jr(w) = -[R X]x Jl(w)   (R(w + e) = R(w) Exp(Jr(w) e) + O(e^2), R Jr = Jl)
 //   dP/dt = I,  dP/dX = R
 //   dp/dP = [-1/z 0 Px/z^2; 0 -1/z Py/z^2]
 //   dr/dp = f (d I + 2 (k1 + 2 k2 |p|^2) p p^T),  dr/df = d p,  dr/dk1 = f |p|^2 p,  dr/dk2 = f |p|^4 p

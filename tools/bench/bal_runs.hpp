@@ -1,0 +1,36 @@
+// The solver benchmark on BAL problems: the same problem, start, loss and LM constants for sulvio and
+// for Ceres (SPARSE_SCHUR over SuiteSparse, points eliminated first, Jacobi scaling).
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "sulvio/core/bal.hpp"
+
+namespace sulvio::tools {
+
+struct BalRunOptions {
+  int threads = 1;
+  int iterations = 0;  ///< > 0: exactly this many LM iterations, no early stop; 0: run to convergence
+  int max_iterations = 100;
+  std::string linear_solver = "auto";  ///< sulvio only: auto | dense | cholmod
+};
+
+struct BalRun {
+  std::string solver;
+  int threads = 1;
+  int iterations = 0;
+  int successful = 0;
+  double initial_cost = 0.0, final_cost = 0.0;
+  double total_s = 0.0;          ///< wall time of the whole solve, set-up included
+  double per_iteration_s = 0.0;  ///< (total - set-up) / iterations
+  std::string termination;
+  std::map<std::string, double> phases;  ///< seconds
+};
+
+BalRun run_sulvio(const BalProblem& problem, const BalRunOptions& options);
+/// analytic = false: Ceres AutoDiffCostFunction (what Ceres' bundle_adjuster uses); true: the
+/// analytic Jacobians of sulvio::SnavelyFactor wrapped in a SizedCostFunction.
+BalRun run_ceres(const BalProblem& problem, const BalRunOptions& options, bool analytic);
+
+}  // namespace sulvio::tools
