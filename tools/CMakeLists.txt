@@ -12,6 +12,7 @@ add_executable(sulvio
   sulvio/main.cpp
   sulvio/cmd_eval.cpp
   sulvio/cmd_bench_solver.cpp
+  sulvio/cmd_bench_linear.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio PRIVATE sulvio::core sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)

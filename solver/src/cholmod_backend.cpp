@@ -54,6 +54,8 @@ bool CholmodBackend::factorize(const double* values) {
   return m.factorized;
 }
 
+double CholmodBackend::flops() const { return impl_->common.fl; }
+
 double CholmodBackend::rcond() const { return impl_->factorized ? cholmod_rcond(impl_->L, &impl_->common) : 0.0; }
 
 bool CholmodBackend::solve(Eigen::MatrixXd* B) {

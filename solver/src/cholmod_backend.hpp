@@ -21,6 +21,8 @@ class CholmodBackend {
   /// Numeric factorization of the matrix with these values (same order as rowind). False if the
   /// matrix is not positive definite.
   bool factorize(const double* values);
+  /// Floating-point operations of one numeric factorization, from the symbolic analysis.
+  double flops() const;
   /// Reciprocal condition estimate of the last factorization (cheap: from the diagonal of L).
   double rcond() const;
   /// Solve A X = B in place (B is n x k, column-major).

@@ -36,6 +36,12 @@ int kernel_for(int r, int dp, int da) {
 }
 
 constexpr int kMaxSlots = 16;
+
+/// A per-thread running sum on its own cache line (adjacent doubles written by two threads in a hot
+/// loop would bounce the line between the cores).
+struct alignas(64) PaddedSum {
+  double v = 0.0;
+};
 constexpr int kMaxLandmarkDim = 16;
 
 }  // namespace
@@ -211,9 +217,12 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     c.erase(std::unique(c.begin(), c.end()), c.end());
   }
 
+  // Backend: small systems are dense; larger ones go to CHOLMOD unless its symbolic analysis says the
+  // factor fills in so much that dense Cholesky is cheaper (flop ratio measured, docs/solver.md).
   backend_ = options.linear_solver;
   if (backend_ == LinearSolverType::kAuto) backend_ = nr_ <= options.dense_max_dim ? LinearSolverType::kDense : LinearSolverType::kCholmod;
   if (nr_ == 0) backend_ = LinearSolverType::kDense;
+  const bool auto_choice = options.linear_solver == LinearSolverType::kAuto && backend_ == LinearSolverType::kCholmod;
 
   // Accumulation storage: every block (a, b), a <= b, contiguous and column-major (stride da), in
   // block-column order. Contiguous blocks keep a landmark's updates within few cache lines; the
@@ -247,6 +256,13 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     colptr_[static_cast<std::size_t>(nr_)] = static_cast<int>(nnz);
     csc_values_.assign(static_cast<std::size_t>(nnz), 0.0);
     cholmod_ = std::make_unique<CholmodBackend>(nr_, colptr_, rowind_);
+    const double n = static_cast<double>(nr_);
+    sparse_flop_ratio_ = cholmod_->flops() / (n * n * n / 3.0);
+    if (auto_choice && sparse_flop_ratio_ >= options.dense_flop_ratio) {
+      backend_ = LinearSolverType::kDense;
+      cholmod_.reset();
+      csc_values_.clear();
+    }
   }
 
   // 6. Positions of every block pair the accumulation touches.
@@ -366,7 +382,7 @@ double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* c
 
 bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
   const auto& factors = problem_.factors();
-  std::vector<double> partial(static_cast<std::size_t>(pool_.size()), 0.0);
+  std::vector<PaddedSum> partial(static_cast<std::size_t>(pool_.size()));
   std::atomic<bool> ok{true};
   pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
@@ -384,10 +400,10 @@ bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
       ok = false;
       return;
     }
-    partial[static_cast<std::size_t>(t)] += whiten_and_robustify(factors[fi], info.rdim, rp, nullptr, nullptr, 0);
+    partial[static_cast<std::size_t>(t)].v += whiten_and_robustify(factors[fi], info.rdim, rp, nullptr, nullptr, 0);
   });
   double c = 0.0;
-  for (double p : partial) c += p;
+  for (const PaddedSum& p : partial) c += p.v;
   *cost = c;
   return ok && std::isfinite(c);
 }
@@ -403,7 +419,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   colsq.resize(static_cast<std::size_t>(nt));
   grad.resize(static_cast<std::size_t>(nt));
   for (int t = 0; t < nt; ++t) colsq[static_cast<std::size_t>(t)].clear(), grad[static_cast<std::size_t>(t)].clear();
-  std::vector<double> partial(static_cast<std::size_t>(nt), 0.0);
+  std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
   std::atomic<bool> ok{true};
   const bool scale_now = use_scaling && !compute_scaling;
   pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
@@ -426,7 +442,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
       ok = false;
       return;
     }
-    partial[static_cast<std::size_t>(t)] += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots);
+    partial[static_cast<std::size_t>(t)].v += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots);
     for (int k = 0; k < info.nslots; ++k) {
       const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
       if (s.col < 0) continue;
@@ -446,7 +462,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
     }
   });
   double c = 0.0;
-  for (double p : partial) c += p;
+  for (const PaddedSum& p : partial) c += p.v;
   *cost = c;
   if (!ok || !std::isfinite(c)) return false;
 
@@ -736,7 +752,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   if (!y.allFinite()) return SolveStatus::kNotPositiveDefinite;
 
   // Model decrease -(J y)'(r + J y / 2) with the stored (scaled) Jacobian.
-  std::vector<double> partial(static_cast<std::size_t>(nt), 0.0);
+  std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
   pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
     double jy_small[16];
@@ -761,10 +777,10 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
     const double* r = res_.data() + info.res;
     double m = 0.0;
     for (int i = 0; i < rd; ++i) m += jy[i] * (r[i] + 0.5 * jy[i]);
-    partial[static_cast<std::size_t>(t)] -= m;
+    partial[static_cast<std::size_t>(t)].v -= m;
   });
   double mc = 0.0;
-  for (double p : partial) mc += p;
+  for (const PaddedSum& p : partial) mc += p.v;
   *model_cost_change = mc;
   delta->resize(nr_ + ne_);
   for (int i = 0; i < nr_ + ne_; ++i) (*delta)[i] = y[i] * scale_[static_cast<std::size_t>(i)];

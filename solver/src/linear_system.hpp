@@ -31,6 +31,8 @@ class LinearSystem {
   int eliminated_dim() const { return ne_; }
   int eliminated_blocks() const { return static_cast<int>(elim_.size()); }
   LinearSolverType backend() const { return backend_; }
+  /// CHOLMOD's factorization flops over dense Cholesky's n^3/3, when the pattern was analysed (else 0).
+  double sparse_flop_ratio() const { return sparse_flop_ratio_; }
   int num_threads() const { return pool_.size(); }
 
   /// Cost at values, without Jacobians and without touching the stored linearization.
@@ -112,6 +114,7 @@ class LinearSystem {
 
   // Reduced system pattern.
   LinearSolverType backend_ = LinearSolverType::kDense;
+  double sparse_flop_ratio_ = 0.0;
   std::int64_t s_size_ = 0;
   std::vector<int> colptr_, rowind_;
   std::vector<std::vector<std::pair<int, std::int64_t>>> col_blocks_;  ///< per block column: (row block, storage offset)

@@ -49,6 +49,7 @@ bool SolverOptions::is_valid(std::string* why) const {
   if (!(min_lm_diagonal > 0.0 && max_lm_diagonal >= min_lm_diagonal)) return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
   if (num_threads < 1) return fail("num_threads must be >= 1");
   if (dense_max_dim < 0) return fail("dense_max_dim must be >= 0");
+  if (!(dense_flop_ratio > 0.0)) return fail("dense_flop_ratio must be > 0");
   if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
   return true;
 }
@@ -76,6 +77,7 @@ SolverSummary Solver::solve() {
   system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
   sum.linear_solver_used = system_->backend();
   sum.reduced_dim = system_->reduced_dim();
+  sum.sparse_flop_ratio = system_->sparse_flop_ratio();
   sum.eliminated_blocks = system_->eliminated_blocks();
   sum.times.setup_s = since(t0);
   auto finish = [&](Termination t, std::string msg) {

@@ -26,10 +26,11 @@ class ThreadPool {
   }
   int size() const { return n_; }
 
-  /// fn(thread_index, i) for i in [0, count), split in n contiguous chunks.
-  void parallel_for(std::size_t count, const std::function<void(int, std::size_t)>& fn) {
+  /// fn(thread_index, begin, end) once per thread over n contiguous chunks of [0, count). Threads keep
+  /// their accumulators in locals and publish once, so nothing shares a cache line in the hot loop.
+  void parallel_range(std::size_t count, const std::function<void(int, std::size_t, std::size_t)>& fn) {
     if (n_ == 1 || count < 64) {
-      for (std::size_t i = 0; i < count; ++i) fn(0, i);
+      fn(0, 0, count);
       return;
     }
     {
@@ -46,11 +47,19 @@ class ThreadPool {
     fn_ = nullptr;
   }
 
+  /// fn(thread_index, i) for i in [0, count).
+  template <typename F>
+  void parallel_for(std::size_t count, F&& fn) {
+    parallel_range(count, [&fn](int t, std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) fn(t, i);
+    });
+  }
+
  private:
   void run_chunk(int t) {
     const std::size_t b = count_ * static_cast<std::size_t>(t) / static_cast<std::size_t>(n_);
     const std::size_t e = count_ * static_cast<std::size_t>(t + 1) / static_cast<std::size_t>(n_);
-    for (std::size_t i = b; i < e; ++i) (*fn_)(t, i);
+    (*fn_)(t, b, e);
   }
   void loop(int t) {
     std::size_t seen = 0;
@@ -73,7 +82,7 @@ class ThreadPool {
   std::vector<std::thread> workers_;
   std::mutex m_;
   std::condition_variable cv_, done_cv_;
-  const std::function<void(int, std::size_t)>* fn_ = nullptr;
+  const std::function<void(int, std::size_t, std::size_t)>* fn_ = nullptr;
   std::size_t count_ = 0;
   int pending_ = 0;
   std::size_t generation_ = 0;

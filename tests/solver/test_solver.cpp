@@ -313,3 +313,39 @@ TEST_CASE("Solver options validate themselves", "[solver]") {
   o.min_relative_decrease = 1.5;
   CHECK_FALSE(o.is_valid(&why));
 }
+
+TEST_CASE("Automatic linear solver: dense when small or filled, CHOLMOD when sparse", "[solver][linear]") {
+  // 70 poses along a line, each point seen by 3 consecutive poses: a banded reduced system.
+  Values values;
+  Problem problem;
+  std::vector<VarId> poses;
+  for (int i = 0; i < 70; ++i) poses.push_back(values.add_se3(SE3(SO3(), Vec3(0.3 * i, 0, 0))));
+  values.set_constant(poses[0]);
+  for (int i = 0; i + 3 <= 70; ++i) {
+    for (int k = 0; k < 6; ++k) {
+      const Vec3 X(0.3 * i + 0.3 + 0.1 * k, 0.2 * (k % 3) - 0.2, 4.0 + 0.1 * k);
+      const VarId x = values.add_vector(X);
+      problem.set_eliminate(x);
+      for (int o = 0; o < 3; ++o) {
+        const Vec3 p = X - Vec3(0.3 * (i + o), 0, 0);
+        problem.add_factor(std::make_shared<test::PinholeSe3Factor>(400.0 * Vec2(p.x() / p.z(), p.y() / p.z()) + Vec2(320, 240), 400.0,
+                                                                    Vec2(320, 240)),
+                           {poses[static_cast<std::size_t>(i + o)], x});
+      }
+    }
+  }
+  SolverOptions opt;
+  LinearSystem banded(problem, values, opt);
+  CHECK(banded.reduced_dim() == 69 * 6);
+  CHECK(banded.sparse_flop_ratio() < opt.dense_flop_ratio);
+  CHECK(banded.backend() == LinearSolverType::kCholmod);
+  // A dense (all-see-all) problem of the same order is factorized densely.
+  auto ba = make_synthetic_ba(70, 30, 0.0, 0.0, 1);
+  LinearSystem filled(ba.problem, ba.values, opt);
+  CHECK(filled.sparse_flop_ratio() >= opt.dense_flop_ratio);
+  CHECK(filled.backend() == LinearSolverType::kDense);
+  // And a small one without any analysis.
+  auto small = make_synthetic_ba(6, 30, 0.0, 0.0, 1);
+  LinearSystem tiny(small.problem, small.values, opt);
+  CHECK(tiny.backend() == LinearSolverType::kDense);
+}

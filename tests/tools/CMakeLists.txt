@@ -25,3 +25,9 @@ foreach(align se3 posyaw)
                    --sulvio $<TARGET_FILE:sulvio> --gt ${V101}/groundtruth_cam0_orbslam3.csv
                    --est ${V101}/groundtruth_official.txt --align ${align} --max-diff 0.005)
 endforeach()
+
+# The solver benchmark on the bundled BAL subset: same final cost as Ceres after 3 iterations, JSON
+# with the documented keys.
+add_test(NAME cli.bench_solver.bal_subset
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_solver.py $<TARGET_FILE:sulvio>
+                 ${PROJECT_SOURCE_DIR}/data/bal/bal-ladybug-problem-49-7776-pre-shrink-1800.txt)

@@ -4,6 +4,7 @@
 #include <ceres/rotation.h>
 
 #include <chrono>
+#include <random>
 
 #include "sulvio/factors/snavely.hpp"
 #include "sulvio/solver/solver.hpp"
@@ -75,6 +76,8 @@ BalRun run_sulvio(const BalProblem& bal, const BalRunOptions& o) {
   r.total_s = s.times.total_s;
   r.per_iteration_s = s.iterations > 0 ? (s.times.total_s - s.times.setup_s) / s.iterations : 0.0;
   r.termination = solver::to_string(s.termination) + " (" + solver::to_string(s.linear_solver_used) + ")";
+  r.reduced_dim = s.reduced_dim;
+  r.sparse_flop_ratio = s.sparse_flop_ratio;
   r.phases = {{"setup", s.times.setup_s},         {"linearize", s.times.linearize_s}, {"residual", s.times.residual_s},
               {"schur", s.times.schur_s},         {"factorize", s.times.factorize_s}, {"backsub", s.times.backsub_s},
               {"update", s.times.update_s}};
@@ -129,6 +132,40 @@ BalRun run_ceres(const BalProblem& bal, const BalRunOptions& o, bool analytic) {
               {"linear_solver", s.linear_solver_time_in_seconds},
               {"postprocessor", s.postprocessor_time_in_seconds}};
   return r;
+}
+
+BalProblem make_synthetic_bal(int cameras, int points_per_camera, int overlap, unsigned seed) {
+  std::mt19937 g(seed);
+  std::normal_distribution<double> n(0.0, 1.0);
+  BalProblem p;
+  p.num_cameras = cameras;
+  p.cameras.resize(static_cast<std::size_t>(9 * cameras));
+  for (int c = 0; c < cameras; ++c) {
+    // Camera c at x = c along a line, looking down -z (BAL convention), t = -R * center.
+    double* cam = p.camera(c);
+    const Vec3 w(0.01 * n(g), 0.01 * n(g), 0.01 * n(g));
+    const Vec3 center(static_cast<double>(c), 0.0, 0.0);
+    const Vec3 t = -(SO3::exp(w) * center);
+    for (int k = 0; k < 3; ++k) cam[k] = w[k], cam[3 + k] = t[k];
+    cam[6] = 500.0, cam[7] = -0.05, cam[8] = 0.01;
+  }
+  for (int c = 0; c + overlap <= cameras; ++c) {
+    for (int k = 0; k < points_per_camera; ++k) {
+      const Vec3 X(c + 0.5 * (overlap - 1) + 0.3 * n(g), 0.5 * n(g), -4.0 - std::abs(n(g)));
+      const int id = p.num_points++;
+      for (int i = 0; i < 3; ++i) p.points.push_back(X[i]);
+      for (int o = 0; o < overlap; ++o) {
+        Eigen::Vector2d uv;
+        if (!SnavelyFactor::project(p.camera(c + o), X.data(), &uv)) continue;
+        p.observations.push_back({c + o, id, uv + 0.5 * Eigen::Vector2d(n(g), n(g))});
+      }
+    }
+  }
+  // Perturb the start.
+  for (double& x : p.points) x += 0.02 * n(g);
+  for (int c = 0; c < cameras; ++c)
+    for (int k = 0; k < 6; ++k) p.camera(c)[k] += 0.002 * n(g);
+  return p;
 }
 
 }  // namespace sulvio::tools

@@ -26,7 +26,13 @@ struct BalRun {
   double per_iteration_s = 0.0;  ///< (total - set-up) / iterations
   std::string termination;
   std::map<std::string, double> phases;  ///< seconds
+  int reduced_dim = 0;                   ///< sulvio only
+  double sparse_flop_ratio = 0.0;        ///< sulvio only: CHOLMOD flops / (n^3/3), if analysed
 };
+
+/// A synthetic BAL problem: cameras on a line, each point seen by `overlap` consecutive cameras
+/// (a banded reduced system whose bandwidth is the overlap), 0.5 px noise, perturbed start.
+BalProblem make_synthetic_bal(int cameras, int points_per_camera, int overlap, unsigned seed);
 
 BalRun run_sulvio(const BalProblem& problem, const BalRunOptions& options);
 /// analytic = false: Ceres AutoDiffCostFunction (what Ceres' bundle_adjuster uses); true: the

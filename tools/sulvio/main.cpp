@@ -26,6 +26,8 @@ int main(int argc, char** argv) {
       sulvio::tools::register_eval);
   add("bench-solver", "Benchmark the solver against Ceres on a BAL problem (same start, constants, iterations)",
       sulvio::tools::register_bench_solver);
+  add("bench-linear", "Measure dense Cholesky against CHOLMOD on BA reduced systems (sets the automatic choice)",
+      sulvio::tools::register_bench_linear);
 
   CLI11_PARSE(app, argc, argv);
 

@@ -36,9 +36,14 @@ std::string to_string(LinearSolverType t);
 struct SolverOptions {
   Algorithm algorithm = Algorithm::kLevenbergMarquardt;
   LinearSolverType linear_solver = LinearSolverType::kAuto;
-  /// kAuto uses dense Cholesky up to this reduced dimension. Measured with `sulvio bench-linear`
-  /// (docs/solver.md): dense wins below it on this 2-core machine for BA-like fill.
-  int dense_max_dim = 600;
+  /// kAuto: dense Cholesky up to this reduced dimension; above it CHOLMOD, unless CHOLMOD's own flop
+  /// count of the factor is at least dense_flop_ratio * n^3/3 (then dense again). Both measured with
+  /// `sulvio bench-linear` on this 2-core machine (docs/solver.md).
+  /// Measured (bench-linear, 2026-12-13): dense wins below n = 200 whatever the fill; above, dense wins
+  /// once CHOLMOD's flops exceed ~5% of n^3/3 (n = 450: ratio 0.062 dense 1.6x faster; n = 630:
+  /// ratio 0.033 CHOLMOD 1.6x faster; n = 1350: ratio 0.047 CHOLMOD 2.7x faster).
+  int dense_max_dim = 200;
+  double dense_flop_ratio = 0.05;
 
   int max_iterations = 50;
   double max_time_s = 1e9;
@@ -107,6 +112,7 @@ struct SolverSummary {
   PhaseTimes times;
   LinearSolverType linear_solver_used = LinearSolverType::kDense;
   int reduced_dim = 0;
+  double sparse_flop_ratio = 0.0;  ///< CHOLMOD flops / (n^3/3) when the pattern was analysed
   int eliminated_blocks = 0;
   /// True if the values hold a usable solution (every termination but a failure at the start).
   bool usable() const { return termination != Termination::kFailure || iterations > 0; }
