@@ -35,6 +35,7 @@ find_package(yaml-cpp REQUIRED)
 add_subdirectory(core)
 add_subdirectory(factors)
 add_subdirectory(solver)
+add_subdirectory(frontend)
 add_subdirectory(tools)
 
 if(SULVIO_BUILD_TESTS)

@@ -24,6 +24,13 @@ add_executable(test_factors factors/test_snavely.cpp)
 target_link_libraries(test_factors PRIVATE sulvio::factors sulvio_test_main sulvio_warnings)
 catch_discover_tests(test_factors)
 
+add_executable(test_frontend frontend/test_image_stream.cpp)
+target_link_libraries(test_frontend PRIVATE sulvio::frontend sulvio_test_main sulvio_warnings)
+target_compile_definitions(test_frontend PRIVATE
+  SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
+  SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+catch_discover_tests(test_frontend)
+
 add_executable(test_solver solver/test_solver.cpp)
 # The Schur test checks the internal linear system directly against a dense reference.
 target_include_directories(test_solver PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)

@@ -5,7 +5,8 @@
 // <root> may also be the mav0 folder itself.
 //
 // Images are not decoded here (core has no image library): the reader checks that each listed image
-// exists and hands out stereo frames as paths, in time order, for the frontend to load one at a time.
+// exists and hands out stereo frames as paths, in time order; frontend's StereoImageStream decodes
+// them one at a time when asked (sulvio/frontend/image_stream.hpp).
 // Bad input is an IoError naming the file and line; soft problems (unmatched stereo frames, IMU gaps,
 // dropped frames when allowed) are collected as warnings for the caller to print.
 #pragma once
