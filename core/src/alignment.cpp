@@ -54,6 +54,12 @@ Alignment align_trajectories(AlignmentMode mode, const std::vector<Vec3>& est, c
     a.R = SO3::exp(Vec3(0.0, 0.0, yaw));
   } else {
     const Eigen::JacobiSVD<Mat3> svd(sigma, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    // Fewer than 3 points, or collinear ones: the rotation is not determined; keep the identity.
+    const auto& sv = svd.singularValues();
+    if (est.size() < 3 || !(sv[1] > 1e-12 * std::max(sv[0], 1e-300))) {
+      a.t = mu_g - mu_e;
+      return a;
+    }
     Mat3 S = Mat3::Identity();
     if (svd.matrixU().determinant() * svd.matrixV().determinant() < 0.0) S(2, 2) = -1.0;
     a.R = SO3::from_matrix(svd.matrixU() * S * svd.matrixV().transpose());

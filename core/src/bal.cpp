@@ -1,5 +1,7 @@
 #include "sulvio/core/bal.hpp"
 
+#include <algorithm>
+
 #include "csv.hpp"
 #include "sulvio/core/io_error.hpp"
 
@@ -55,8 +57,10 @@ BalProblem read_bal(const std::filesystem::path& path) {
   }
   p.num_cameras = static_cast<int>(nc);
   p.num_points = static_cast<int>(np);
-  p.observations.resize(static_cast<std::size_t>(no));
-  for (auto& o : p.observations) {
+  // Grow as the file delivers: a corrupt header must not allocate gigabytes before the error.
+  p.observations.reserve(static_cast<std::size_t>(std::min<int64_t>(no, 1'000'000)));
+  for (int64_t k = 0; k < no; ++k) {
+    BalObservation o;
     const int64_t c = r.to_int64(t.next("an observation 'camera point x y'"), "camera index");
     const int64_t q = r.to_int64(t.next("the point index of an observation"), "point index");
     if (c < 0 || c >= nc) r.fail("camera index " + std::to_string(c) + " out of range [0, " + std::to_string(nc) + ")");
@@ -66,17 +70,19 @@ BalProblem read_bal(const std::filesystem::path& path) {
     o.uv.x() = r.to_double(t.next("the x coordinate of an observation"), "x");
     o.uv.y() = r.to_double(t.next("the y coordinate of an observation"), "y");
     if (t.line_has_more()) r.fail("observation line has more than 4 fields");
+    p.observations.push_back(o);
   }
-  p.cameras.resize(static_cast<std::size_t>(9 * nc));
-  for (std::size_t i = 0; i < p.cameras.size(); ++i) {
-    p.cameras[i] = r.to_double(t.next(("camera parameter " + std::to_string(i) + " of " + std::to_string(p.cameras.size())).c_str()),
-                               "camera parameter");
-  }
-  p.points.resize(static_cast<std::size_t>(3 * np));
-  for (std::size_t i = 0; i < p.points.size(); ++i) {
-    p.points[i] = r.to_double(t.next(("point coordinate " + std::to_string(i) + " of " + std::to_string(p.points.size())).c_str()),
-                              "point coordinate");
-  }
+  auto read_block = [&](std::vector<double>* out, int64_t n, const char* what) {
+    out->reserve(static_cast<std::size_t>(std::min<int64_t>(n, 10'000'000)));
+    for (int64_t i = 0; i < n; ++i) {
+      if (t.at_end()) {
+        r.fail(std::string("unexpected end of file: expected ") + what + " " + std::to_string(i) + " of " + std::to_string(n));
+      }
+      out->push_back(r.to_double(t.next(what), what));
+    }
+  };
+  read_block(&p.cameras, 9 * nc, "camera parameter");
+  read_block(&p.points, 3 * np, "point coordinate");
   if (!t.at_end()) r.fail("trailing data after the last point coordinate");
   return p;
 }

@@ -1,5 +1,6 @@
 #include "sulvio/core/camera.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 

@@ -80,7 +80,8 @@ int64_t LineReader::to_ns(std::string_view field, const char* what) const {
     fail(std::string("malformed ") + what + " '" + std::string(field) + "'");
   }
   const int64_t whole = to_int64(field.substr(0, dot), what);
-  return whole + (!frac.empty() && frac[0] >= '5' ? (whole < 0 ? -1 : 1) : 0);
+  const bool negative = !field.empty() && field.front() == '-';
+  return whole + (!frac.empty() && frac[0] >= '5' ? (negative ? -1 : 1) : 0);
 }
 
 double LineReader::to_double(std::string_view field, const char* what) const {

@@ -10,7 +10,8 @@
 
 namespace sulvio::csv {
 
-/// Reads a whole text file and hands out its data lines, skipping blank lines and '#' comments.
+/// Reads a whole text file and hands out its data lines, skipping blank lines and comment lines that
+/// start with '#' (csv headers) or '%' (OpenCV's "%YAML:1.0").
 /// Handles '\n' and '\r\n' endings and a UTF-8 byte-order mark.
 class LineReader {
  public:

@@ -78,8 +78,9 @@ std::vector<ImuSample> read_euroc_imu(const fs::path& csv_path) {
 EurocDataset EurocDataset::open(const fs::path& root, const EurocOptions& options) {
   EurocDataset ds;
   require_dir(root);
-  ds.mav0_ = fs::is_directory(root / "mav0") ? root / "mav0" : root;
-  if (!fs::is_directory(ds.mav0_ / "cam0")) throw IoError(ds.mav0_ / "cam0", "folder not found (is this an EuRoC ASL folder?)");
+  std::error_code ec;
+  ds.mav0_ = fs::is_directory(root / "mav0", ec) ? root / "mav0" : root;
+  if (!fs::is_directory(ds.mav0_ / "cam0", ec)) throw IoError(ds.mav0_ / "cam0", "folder not found (is this an EuRoC ASL folder?)");
   for (int c = 0; c < 2; ++c) {
     const std::string name = "cam" + std::to_string(c);
     require_dir(ds.mav0_ / name);
@@ -130,8 +131,9 @@ EurocDataset EurocDataset::open(const fs::path& root, const EurocOptions& option
     }
   }
   if (ds.imu_gaps_ > 0) {
-    ds.warnings_.push_back({imu_csv, 0, std::to_string(ds.imu_gaps_) + " IMU gap(s) longer than " +
-                                            std::to_string(static_cast<int>(options.imu_gap_periods)) + " nominal periods"});
+    char msg[128];
+    std::snprintf(msg, sizeof msg, "%zu IMU gap(s) longer than %g nominal periods", ds.imu_gaps_, options.imu_gap_periods);
+    ds.warnings_.push_back({imu_csv, 0, msg});
   }
 
   const fs::path gt_csv = ds.mav0_ / "state_groundtruth_estimate0" / "data.csv";

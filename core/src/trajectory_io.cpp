@@ -1,6 +1,7 @@
 #include "sulvio/core/trajectory_io.hpp"
 
 #include <cinttypes>
+#include <cmath>
 #include <cstdio>
 #include <memory>
 

@@ -49,23 +49,23 @@ bool SnavelyFactor::evaluate(const double* const* params, double* residual, doub
   if (!need_jac) return true;
 
   // dr/dP = dr/dp dp/dP
-  const Eigen::Matrix2d dr_dp = (f * d) * Eigen::Matrix2d::Identity() + (2.0 * f * (k1 + 2.0 * k2 * r2)) * p * p.transpose();
-  Eigen::Matrix<double, 2, 3> dp_dP;
-  dp_dP << -iz, 0.0, P.x() * iz * iz, 0.0, -iz, P.y() * iz * iz;
-  const Eigen::Matrix<double, 2, 3> dr_dP = dr_dp * dp_dP;
+  const Eigen::Matrix2d d_r_d_p = (f * d) * Eigen::Matrix2d::Identity() + (2.0 * f * (k1 + 2.0 * k2 * r2)) * p * p.transpose();
+  Eigen::Matrix<double, 2, 3> d_p_d_P;
+  d_p_d_P << -iz, 0.0, P.x() * iz * iz, 0.0, -iz, P.y() * iz * iz;
+  const Eigen::Matrix<double, 2, 3> d_r_d_P = d_r_d_p * d_p_d_P;
   if (jacobians[0]) {
     // dP/dw = -R hat(X) Jr(w) = -hat(R X) R Jr(w) = -hat(R X) Jl(w).
     const Mat3 Jl = Mat3::Identity() + B * W + C * W2;
     Jacobian<0> J(jacobians[0]);
-    J.block<2, 3>(0, 0).noalias() = -(dr_dP * hat(RX)) * Jl;
-    J.block<2, 3>(0, 3) = dr_dP;
+    J.block<2, 3>(0, 0).noalias() = -(d_r_d_P * hat(RX)) * Jl;
+    J.block<2, 3>(0, 3) = d_r_d_P;
     J.col(6) = d * p;
     J.col(7) = (f * r2) * p;
     J.col(8) = (f * r2 * r2) * p;
   }
   if (jacobians[1]) {
     Jacobian<1> J(jacobians[1]);
-    J.noalias() = dr_dP * R;
+    J.noalias() = d_r_d_P * R;
   }
   return true;
 }

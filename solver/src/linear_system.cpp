@@ -353,15 +353,12 @@ double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* c
   if (!f.loss) return 0.5 * sq;
   double rho[3];
   f.loss->evaluate(sq, rho);
+  // Triggs' correction as Ceres' Corrector: the curvature term only where rho'' > 0 (then D > 1);
+  // where rho'' <= 0 (Huber and Cauchy outliers, Tukey) the residual and Jacobian are scaled by
+  // sqrt(rho') alone, which keeps the model's Hessian positive semi-definite.
   const double sqrt_rho1 = std::sqrt(rho[1]);
   double alpha = 0.0;
-  if (sq > 0.0 && rho[2] > 0.0) {
-    // Only for losses with positive curvature; the usual robust losses have rho'' <= 0.
-    alpha = 0.0;
-  } else if (sq > 0.0 && rho[2] < 0.0) {
-    const double D = 1.0 + 2.0 * sq * rho[2] / rho[1];
-    alpha = D > 0.0 ? 1.0 - std::sqrt(D) : 1.0 - 1e-8;  // D <= 0: cap the correction (as Ceres)
-  }
+  if (sq > 0.0 && rho[2] > 0.0) alpha = 1.0 - std::sqrt(1.0 + 2.0 * sq * rho[2] / rho[1]);
   if (J) {
     for (int k = 0; k < nslots; ++k) {
       if (!J[k]) continue;
@@ -408,11 +405,10 @@ bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
   return ok && std::isfinite(c);
 }
 
-bool LinearSystem::linearize(const Values& values, double* cost, bool compute_scaling, bool use_scaling) {
+bool LinearSystem::linearize(const Values& values, double* cost, bool compute_scaling) {
   const auto& factors = problem_.factors();
   const int ncols = nr_ + ne_;
   const int nt = pool_.size();
-  if (!use_scaling) std::fill(scale_.begin(), scale_.end(), 1.0);
   // Per-thread column statistics: squared column norms and J^T r of the stored Jacobian.
   auto& colsq = colsq_thread_;
   auto& grad = grad_thread_;
@@ -421,7 +417,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   for (int t = 0; t < nt; ++t) colsq[static_cast<std::size_t>(t)].clear(), grad[static_cast<std::size_t>(t)].clear();
   std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
   std::atomic<bool> ok{true};
-  const bool scale_now = use_scaling && !compute_scaling;
+  const bool scale_now = !compute_scaling;
   pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
     auto& cs = colsq[static_cast<std::size_t>(t)];
@@ -474,7 +470,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
     if (colsq[static_cast<std::size_t>(t)].empty()) continue;
     for (int i = 0; i < ncols; ++i) n2[static_cast<std::size_t>(i)] += colsq[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)], g[static_cast<std::size_t>(i)] += grad[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)];
   }
-  if (use_scaling && compute_scaling) {
+  if (compute_scaling) {
     // Jacobi scaling from the unscaled column norms (Ceres: 1 / (1 + |J_col|)), then scale J.
     if (options_.jacobi_scaling) {
       for (int i = 0; i < ncols; ++i) scale_[static_cast<std::size_t>(i)] = 1.0 / (1.0 + std::sqrt(n2[static_cast<std::size_t>(i)]));
@@ -824,8 +820,9 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
       return false;
     }
     if (undamped_) {
+      // cholmod_rcond is (min L_ii / max L_ii)^2 for LL': the same test as the dense pivot check.
       const double rc = cholmod_->rcond();
-      if (!(rc * rc > 1e-13)) {
+      if (!(rc > 1e-13)) {
         *status = SolveStatus::kRankDeficient;
         if (times) times->factorize_s += since(t0);
         return false;
@@ -881,8 +878,9 @@ bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
     Eigen::MatrixXd B = Eigen::MatrixXd::Zero(nr_, d);
     for (int i = 0; i < d; ++i) B(c + i, i) = 1.0;
     if (!solve_reduced(&B)) return false;
-    *cov = B.middleRows(c, d);
-    return true;
+    const Eigen::Map<const Eigen::VectorXd> s(scale_.data() + c, d);
+    *cov = s.asDiagonal() * B.middleRows(c, d) * s.asDiagonal();
+    return cov->allFinite();
   }
   // Landmark: Sigma = Vinv + Z S^-1 Z',  Z = Vinv W_p  (dp x Nr, nonzero on the blocks it sees).
   const Landmark& lm = elim_[static_cast<std::size_t>(p)];
@@ -898,7 +896,8 @@ bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
   }
   Eigen::MatrixXd X = Zt;
   if (!solve_reduced(&X)) return false;
-  *cov = Vi + Zt.transpose() * X;
+  const Eigen::Map<const Eigen::VectorXd> s(scale_.data() + lm.col, dp);
+  *cov = s.asDiagonal() * (Vi + Zt.transpose() * X) * s.asDiagonal();
   return cov->allFinite();
 }
 

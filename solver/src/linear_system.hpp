@@ -39,8 +39,7 @@ class LinearSystem {
   bool evaluate_cost(const Values& values, double* cost);
   /// Residuals and Jacobians at values (whitened, robust-corrected), then column statistics. With
   /// compute_scaling the Jacobi scale is (re)computed from these Jacobians (Ceres: iteration 0 only).
-  /// use_scaling = false leaves the Jacobians unscaled (covariances).
-  bool linearize(const Values& values, double* cost, bool compute_scaling, bool use_scaling = true);
+  bool linearize(const Values& values, double* cost, bool compute_scaling);
   /// max |J^T r| over unscaled tangent coordinates at the last linearization.
   double gradient_max_norm() const { return gradient_max_norm_; }
 
@@ -52,8 +51,8 @@ class LinearSystem {
   /// x <- x (+) delta for every non-constant variable.
   void retract(Values& values, const Eigen::VectorXd& delta) const;
 
-  /// Marginal covariance of v from the last (undamped, unscaled) linearization: call linearize with
-  /// use_scaling = false first.
+  /// Marginal covariance of v (unscaled tangent) from the undamped normal equations at the last
+  /// linearization: the scaled system is solved and the Jacobi scale undone, cov = s Sigma_s s'.
   bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
 
  private:
@@ -124,7 +123,7 @@ class LinearSystem {
   std::unique_ptr<CholmodBackend> cholmod_;
 
   // Linearization.
-  std::vector<double> res_, jac_, cand_res_;
+  std::vector<double> res_, jac_;
   std::vector<double> scale_;      ///< Jacobi scale per column (ones if disabled)
   std::vector<double> diag_;       ///< clamped diag(J'J) of the scaled Jacobian
   std::vector<std::vector<double>> colsq_thread_, grad_thread_;  ///< per-thread column statistics

@@ -75,6 +75,8 @@ SolverSummary Solver::solve() {
   SolverSummary sum;
   auto t0 = Clock::now();
   system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
+  structure_constant_.resize(static_cast<std::size_t>(values_.size()));
+  for (VarId i = 0; i < values_.size(); ++i) structure_constant_[static_cast<std::size_t>(i)] = values_.is_constant(i);
   sum.linear_solver_used = system_->backend();
   sum.reduced_dim = system_->reduced_dim();
   sum.sparse_flop_ratio = system_->sparse_flop_ratio();
@@ -142,6 +144,7 @@ SolverSummary Solver::solve() {
       decrease_factor *= 2.0;
       ++sum.unsuccessful_steps;
       it.cost = cost;
+      it.gradient_max_norm = sum.per_iteration.back().gradient_max_norm;
       it.trust_region_radius = radius;
       it.time_s = since(t_iter);
       sum.per_iteration.push_back(it);
@@ -166,22 +169,25 @@ SolverSummary Solver::solve() {
     }
     t0 = Clock::now();
     double candidate_cost = 0.0;
-    if (!system_->evaluate_cost(values_, &candidate_cost)) candidate_cost = std::numeric_limits<double>::max();
+    if (!system_->evaluate_cost(values_, &candidate_cost)) candidate_cost = std::numeric_limits<double>::infinity();
     sum.times.residual_s += since(t0);
     it.cost_change = cost - candidate_cost;
     if (std::abs(it.cost_change) <= options_.function_tolerance * cost) {
-      // As Ceres: stop at the current point; keep the candidate only if it is no worse.
-      if (candidate_cost <= cost) {
-        cost = candidate_cost;
-      } else {
-        values_.set_raw(saved);
-      }
+      // As Ceres: stop at the current (last accepted) point; the candidate is discarded.
+      values_.set_raw(saved);
       it.cost = cost;
-      sum.final_cost = cost;
+      it.trust_region_radius = radius;
+      it.gradient_max_norm = sum.per_iteration.back().gradient_max_norm;
+      it.time_s = since(t_iter);
       sum.per_iteration.push_back(it);
       return finish(Termination::kConvergence, "function tolerance reached");
     }
+    if (!lm && !std::isfinite(candidate_cost)) {
+      values_.set_raw(saved);
+      return finish(Termination::kFailure, "residual evaluation failed at the Gauss-Newton step");
+    }
     it.relative_decrease = it.cost_change / model_change;
+    // Gauss-Newton takes every step, uphill ones included (there is no trust region to shrink).
     const bool accept = lm ? it.relative_decrease > options_.min_relative_decrease : true;
     if (accept) {
       t0 = Clock::now();
@@ -223,11 +229,18 @@ SolverSummary Solver::solve() {
 }
 
 bool Solver::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
-  if (!system_) system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
+  // The column layout depends on which variables are constant: rebuild it if that changed since the
+  // solve (or if there was none).
+  std::vector<char> constant(static_cast<std::size_t>(values_.size()));
+  for (VarId i = 0; i < values_.size(); ++i) constant[static_cast<std::size_t>(i)] = values_.is_constant(i);
+  const bool rebuild = !system_ || constant != structure_constant_;
+  if (rebuild) {
+    system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
+    structure_constant_ = constant;
+  }
   double cost;
-  if (!system_->linearize(values_, &cost, /*compute_scaling=*/false, /*use_scaling=*/false)) return false;
-  const bool ok = system_->marginal_covariance(v, cov);
-  return ok;
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/rebuild)) return false;
+  return system_->marginal_covariance(v, cov);
 }
 
 }  // namespace sulvio::solver

@@ -167,3 +167,15 @@ TEST_CASE("Statistics follow numpy (population std, averaged median)", "[core][m
   CHECK(s.min == 1.0);
   CHECK(s.max == 4.0);
 }
+
+TEST_CASE("Alignment of too few or collinear points keeps the identity rotation", "[core][metrics]") {
+  const std::vector<Vec3> est = {Vec3(0, 0, 0), Vec3(1, 0, 0)};
+  const std::vector<Vec3> gt = {Vec3(5, 1, 0), Vec3(6, 1, 0)};
+  const Alignment a = align_trajectories(AlignmentMode::kSE3, est, gt);
+  CHECK(rotation_angle(a.R, SO3()) < 1e-15);
+  CHECK(a.t.isApprox(Vec3(5, 1, 0)));
+  const std::vector<Vec3> line_e = {Vec3(0, 0, 0), Vec3(1, 1, 1), Vec3(2, 2, 2)};
+  const Alignment b = align_trajectories(AlignmentMode::kSim3, line_e, line_e);
+  CHECK(rotation_angle(b.R, SO3()) < 1e-15);
+  CHECK(b.scale == 1.0);
+}

@@ -349,3 +349,21 @@ TEST_CASE("Automatic linear solver: dense when small or filled, CHOLMOD when spa
   LinearSystem tiny(small.problem, small.values, opt);
   CHECK(tiny.backend() == LinearSolverType::kDense);
 }
+
+TEST_CASE("Covariance after fixing the gauge rebuilds the structure", "[solver][covariance]") {
+  auto ba = gauge_fixed_problem(6);
+  ba.values.set_constant(ba.poses[0], false);
+  ba.values.set_constant(ba.poses[1], false);
+  Solver solver(ba.problem, ba.values, {});
+  solver.solve();
+  Eigen::MatrixXd cov;
+  // The pose priors pin one pose; the gauge is otherwise free: singular without fixing.
+  ba.values.set_constant(ba.poses[0]);
+  ba.values.set_constant(ba.poses[1]);
+  REQUIRE(solver.marginal_covariance(ba.poses[4], &cov));
+  Eigen::MatrixXd J;
+  Eigen::VectorXd r;
+  dense_jacobian(ba.problem, ba.values, &J, &r);
+  const Eigen::MatrixXd Sigma = (J.transpose() * J).inverse();
+  CHECK_MATRIX_CLOSE(cov, Sigma.block(12, 12, 6, 6), 1e-8);
+}

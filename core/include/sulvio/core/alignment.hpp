@@ -34,9 +34,9 @@ struct Alignment {
   SE3 apply(const SE3& T_w_b) const { return SE3(R * T_w_b.so3(), apply(T_w_b.translation())); }
 };
 
-/// Best alignment of est onto gt (same length, index-associated). Needs >= 3 non-collinear points for
-/// se3/sim3 and >= 2 distinct points for posyaw; fewer gives the identity rotation and a translation
-/// that matches the centroids.
+/// Best alignment of est onto gt (same length, index-associated). se3/sim3 need >= 3 non-collinear
+/// points: with fewer (or collinear ones) the result is the identity rotation, unit scale and the
+/// translation that matches the centroids. posyaw with a single point gives yaw 0.
 Alignment align_trajectories(AlignmentMode mode, const std::vector<Vec3>& est, const std::vector<Vec3>& gt);
 
 }  // namespace sulvio

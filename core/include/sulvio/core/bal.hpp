@@ -1,8 +1,8 @@
 // Reader for "Bundle Adjustment in the Large" problems (Agarwal, Snavely, Seitz, Szeliski, ECCV 2010).
 //
 // Text format: "<num_cameras> <num_points> <num_observations>", then one line "cam point x y" per
-// observation, then 9 parameters per camera (Rodrigues r[3], t[3], f, k1, k2) and 3 per point, one
-// number per line (whitespace-separated tokens are accepted anywhere). Camera model (Snavely):
+// observation (exactly 4 fields), then 9 parameters per camera (Rodrigues r[3], t[3], f, k1, k2) and
+// 3 per point, one number per line in the official files (any whitespace layout is accepted there). Camera model (Snavely):
 //   P = R(r) X + t,  p = -P.xy / P.z,  uv = f (1 + k1 |p|^2 + k2 |p|^4) p.
 #pragma once
 

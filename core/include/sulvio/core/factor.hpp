@@ -44,6 +44,7 @@ class Factor {
   /// residual: residual_dim doubles (output). jacobians: null, or one pointer per variable slot, each
   /// null (not needed, e.g. a constant variable) or residual_dim x tangent_dim(i) row-major (output).
   /// Returns false on numerical failure (a point behind the camera, ...): the solver rejects the step.
+  /// Must be reentrant: the solver evaluates different factors (and the same one) from several threads.
   virtual bool evaluate(const double* const* params, double* residual, double* const* jacobians) const = 0;
 };
 

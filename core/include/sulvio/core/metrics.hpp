@@ -15,8 +15,9 @@
 // the same quantity without arccos' loss of precision near zero.
 //
 // RPE over distance d: for every start i, j is the first pose with travelled gt distance
-// s_j - s_i >= d; E = (T_gt_i^-1 T_gt_j)^-1 (T_est_i^-1 T_est_j), e_t = |t_E|, e_R = |Log(R_E)|
-// (evo's RPE error with all pairs; the start spacing follows rpg_trajectory_evaluation).
+// s_j - s_i >= d (our rule, KITTI-devkit style; evo and rpg_trajectory_evaluation pick the pose whose
+// distance is closest to d within a tolerance instead); E = (T_gt_i^-1 T_gt_j)^-1 (T_est_i^-1 T_est_j),
+// e_t = |t_E|, e_R = |Log(R_E)| (evo's relative error).
 #pragma once
 
 #include <utility>

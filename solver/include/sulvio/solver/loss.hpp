@@ -1,11 +1,12 @@
 // Robust losses rho(s) of the squared whitened residual norm s = |L r|^2, applied by the solver.
 //
 // The solver uses Triggs' correction (Triggs, McLauchlan, Hartley, Fitzgibbon, "Bundle Adjustment - A
-// Modern Synthesis", 2000, sec. 4.3; the same as Ceres' Corrector): with rho', rho'' at s,
-//   alpha = 1 - sqrt(1 + 2 s rho''/rho')   (alpha = 0 when rho'' <= 0 or s = 0),
-//   r_c = sqrt(rho') / (1 - alpha) r,   J_c = sqrt(rho') (I - alpha r r^T / |r|^2) J,
-// so that the Gauss-Newton model of 1/2 rho(|r|^2) matches to second order. Chosen over IRLS because
-// it keeps the exact gradient and the same iterates as Ceres, which the benchmark compares against.
+// Modern Synthesis", 2000, sec. 4.3), exactly as Ceres' Corrector applies it: with rho', rho'' at s,
+//   alpha = 1 - sqrt(1 + 2 s rho''/rho')   where rho'' > 0 and s > 0, alpha = 0 otherwise,
+//   r_c = sqrt(rho') / (1 - alpha) r,   J_c = sqrt(rho') (I - alpha r r^T / |r|^2) J.
+// For the robust losses here rho'' <= 0, so the step is the IRLS one (weights rho') with the exact
+// gradient J' rho' r; the curvature term would make the model indefinite. Chosen to give the same
+// iterates as Ceres, which the benchmark compares against.
 #pragma once
 
 #include <cmath>

@@ -49,7 +49,7 @@ struct SolverOptions {
   double max_time_s = 1e9;
   /// Stop when |cost change| <= function_tolerance * cost.
   double function_tolerance = 1e-6;
-  /// Stop when max |gradient| (scaled tangent) <= gradient_tolerance after a successful step.
+  /// Stop when max |J'r| (unscaled tangent) <= gradient_tolerance after a successful step.
   double gradient_tolerance = 1e-10;
   /// Stop when |step| <= parameter_tolerance * (|x| + parameter_tolerance).
   double parameter_tolerance = 1e-8;
@@ -133,7 +133,8 @@ class Solver {
 
   /// Marginal covariance (in the tangent space) of one variable at the current values, from the
   /// undamped normal equations. Returns false when the system is singular (e.g. free gauge) or the
-  /// variable is constant. Works for reduced and eliminated variables.
+  /// variable is constant. Works for reduced and eliminated variables. Each call relinearizes and
+  /// refactorizes (no caching yet).
   bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
 
  private:
@@ -141,6 +142,7 @@ class Solver {
   Values& values_;
   SolverOptions options_;
   std::unique_ptr<LinearSystem> system_;
+  std::vector<char> structure_constant_;  ///< constant flags system_ was built with
 };
 
 }  // namespace sulvio::solver
