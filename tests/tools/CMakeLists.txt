@@ -31,3 +31,9 @@ endforeach()
 add_test(NAME cli.bench_solver.bal_subset
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_solver.py $<TARGET_FILE:sulvio>
                  ${PROJECT_SOURCE_DIR}/data/bal/bal-ladybug-problem-49-7776-pre-shrink-1800.txt)
+# With robust losses the iterates must still be Ceres' (Triggs' correction as Ceres applies it).
+foreach(loss huber cauchy)
+  add_test(NAME cli.bench_solver.bal_subset_${loss}
+           COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_solver.py $<TARGET_FILE:sulvio>
+                   ${PROJECT_SOURCE_DIR}/data/bal/bal-ladybug-problem-49-7776-pre-shrink-1800.txt --loss ${loss} --loss-scale 2)
+endforeach()

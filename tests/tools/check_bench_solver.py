@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Runs `sulvio bench-solver --iterations 3` on a BAL file and checks the JSON: the documented keys,
+"""Runs `sulvio bench-solver --iterations 3 [extra args]` on a BAL file and checks the JSON: the documented keys,
 exactly 3 iterations for every solver, identical initial cost, and final costs within 1e-6 relative.
 Speed is not checked here (benchmarks print figures; tests do not time)."""
 import json
@@ -7,10 +7,10 @@ import subprocess
 import sys
 import tempfile
 
-sulvio, bal = sys.argv[1], sys.argv[2]
+sulvio, bal, extra = sys.argv[1], sys.argv[2], sys.argv[3:]
 with tempfile.NamedTemporaryFile(suffix=".json") as tmp:
-    subprocess.run([sulvio, "-q", "bench-solver", "--bal", bal, "--iterations", "3", "--json", tmp.name], check=True,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run([sulvio, "-q", "bench-solver", "--bal", bal, "--iterations", "3", "--json", tmp.name] + extra,
+                   check=True, stdout=subprocess.DEVNULL)
     doc = json.load(open(tmp.name))
 errors = []
 for k in ["cameras", "points", "observations"]:

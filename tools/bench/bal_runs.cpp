@@ -51,8 +51,11 @@ BalRun run_sulvio(const BalProblem& bal, const BalRunOptions& o) {
   solver::Problem problem;
   for (int c = 0; c < p.num_cameras; ++c) values.add_vector(p.camera(c), 9);
   for (int j = 0; j < p.num_points; ++j) problem.set_eliminate(values.add_vector(p.point(j), 3));
+  std::shared_ptr<const solver::Loss> loss;
+  if (o.loss == "huber") loss = std::make_shared<solver::HuberLoss>(o.loss_scale);
+  if (o.loss == "cauchy") loss = std::make_shared<solver::CauchyLoss>(o.loss_scale);
   for (const auto& ob : p.observations) {
-    problem.add_factor(std::make_shared<SnavelyFactor>(ob.uv), {ob.camera, p.num_cameras + ob.point});
+    problem.add_factor(std::make_shared<SnavelyFactor>(ob.uv), {ob.camera, p.num_cameras + ob.point}, {}, loss);
   }
   solver::SolverOptions opt;
   opt.num_threads = o.threads;
@@ -92,7 +95,10 @@ BalRun run_ceres(const BalProblem& bal, const BalRunOptions& o, bool analytic) {
     ceres::CostFunction* cf =
         analytic ? static_cast<ceres::CostFunction*>(new SnavelyAnalytic(ob.uv))
                  : new ceres::AutoDiffCostFunction<SnavelyAutodiff, 2, 9, 3>(new SnavelyAutodiff(ob.uv));
-    problem.AddResidualBlock(cf, nullptr, p.camera(ob.camera), p.point(ob.point));
+    ceres::LossFunction* loss = nullptr;  // owned by the problem
+    if (o.loss == "huber") loss = new ceres::HuberLoss(o.loss_scale);
+    if (o.loss == "cauchy") loss = new ceres::CauchyLoss(o.loss_scale);
+    problem.AddResidualBlock(cf, loss, p.camera(ob.camera), p.point(ob.point));
   }
   ceres::Solver::Options opt;
   opt.linear_solver_type = ceres::SPARSE_SCHUR;

@@ -14,6 +14,8 @@ struct BalRunOptions {
   int iterations = 0;  ///< > 0: exactly this many LM iterations, no early stop; 0: run to convergence
   int max_iterations = 100;
   std::string linear_solver = "auto";  ///< sulvio only: auto | dense | cholmod
+  std::string loss = "none";           ///< none | huber | cauchy (same definition in both solvers)
+  double loss_scale = 1.0;             ///< a in pixels
 };
 
 struct BalRun {

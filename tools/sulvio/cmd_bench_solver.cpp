@@ -14,7 +14,8 @@ namespace sulvio::tools {
 namespace {
 
 struct BenchArgs {
-  std::string bal, json, linear = "auto";
+  std::string bal, json, linear = "auto", loss = "none";
+  double loss_scale = 1.0;
   std::vector<int> threads = {1};
   int iterations = 0;
   std::vector<std::string> solvers = {"sulvio", "ceres_autodiff", "ceres_analytic"};
@@ -29,6 +30,8 @@ int run_bench(const BenchArgs& a) {
     o.threads = t;
     o.iterations = a.iterations;
     o.linear_solver = a.linear;
+    o.loss = a.loss;
+    o.loss_scale = a.loss_scale;
     for (const std::string& s : a.solvers) {
       spdlog::debug("running {} with {} thread(s)", s, t);
       if (s == "sulvio") runs.push_back(run_sulvio(p, o));
@@ -38,9 +41,10 @@ int run_bench(const BenchArgs& a) {
   }
 
   const double nobs = static_cast<double>(p.observations.size());
-  std::printf("bench-solver %s: %d cameras, %d points, %zu observations, %s\n\n", a.bal.c_str(), p.num_cameras,
+  std::printf("bench-solver %s: %d cameras, %d points, %zu observations, %s, loss %s\n\n", a.bal.c_str(), p.num_cameras,
               p.num_points, p.observations.size(),
-              a.iterations > 0 ? ("exactly " + std::to_string(a.iterations) + " LM iterations").c_str() : "run to convergence");
+              a.iterations > 0 ? ("exactly " + std::to_string(a.iterations) + " LM iterations").c_str() : "run to convergence",
+              a.loss == "none" ? "none" : (a.loss + " " + std::to_string(a.loss_scale) + " px").c_str());
   std::printf("  %-15s %3s %5s %17s %17s %9s %10s %11s %9s  %s\n", "solver", "thr", "iter", "initial cost", "final cost",
               "total s", "ms/iter", "us/obs/iter", "vs ceres", "termination");
   for (const BalRun& r : runs) {
@@ -77,7 +81,7 @@ int run_bench(const BenchArgs& a) {
         .value("points", p.num_points)
         .value("observations", p.observations.size())
         .end_object();
-    j.value("fixed_iterations", a.iterations);
+    j.value("fixed_iterations", a.iterations).value("loss", a.loss).value("loss_scale", a.loss_scale);
     j.begin_array("runs");
     for (const BalRun& r : runs) {
       j.begin_object()
@@ -121,6 +125,10 @@ Action register_bench_solver(CLI::App& app) {
   app.add_option("--linear", a->linear, "sulvio's reduced-system solver")
       ->check(CLI::IsMember({"auto", "dense", "cholmod"}))
       ->capture_default_str();
+  app.add_option("--loss", a->loss, "Robust loss for every observation, the same in every solver")
+      ->check(CLI::IsMember({"none", "huber", "cauchy"}))
+      ->capture_default_str();
+  app.add_option("--loss-scale", a->loss_scale, "Loss scale a [px]")->check(CLI::PositiveNumber)->capture_default_str();
   app.add_option("--json", a->json, "Write the results as JSON to this file");
   return [a] { return run_bench(*a); };
 }
