@@ -367,3 +367,50 @@ TEST_CASE("Covariance after fixing the gauge rebuilds the structure", "[solver][
   const Eigen::MatrixXd Sigma = (J.transpose() * J).inverse();
   CHECK_MATRIX_CLOSE(cov, Sigma.block(12, 12, 6, 6), 1e-8);
 }
+
+TEST_CASE("The test factors' analytic Jacobians match numeric differentiation", "[solver][jacobian]") {
+  const SE3 T(SO3::exp(Vec3(0.2, -0.4, 0.9)), Vec3(0.3, -0.2, -1.0));
+  const Vec3 X = T * Vec3(0.4, -0.3, 3.0);
+  double pose[7];
+  store_se3(T, pose);
+  const test::PinholeSe3Factor f(Vec2(300, 200), 400.0, Vec2(320, 240));
+  const double* params[2] = {pose, X.data()};
+  Vec2 r;
+  Eigen::Matrix<double, 2, 6, Eigen::RowMajor> J0;
+  Eigen::Matrix<double, 2, 3, Eigen::RowMajor> J1;
+  double* jac[2] = {J0.data(), J1.data()};
+  REQUIRE(f.evaluate(params, r.data(), jac));
+  const auto n0 = test::numeric_jacobian<2, 6>([&](const Vec6& d) {
+    double p2[7];
+    store_se3(T.plus(d), p2);
+    const double* pp[2] = {p2, X.data()};
+    Vec2 r2 = Vec2::Zero();
+    REQUIRE(f.evaluate(pp, r2.data(), nullptr));
+    return Vec2(r2 - r);
+  });
+  const auto n1 = test::numeric_jacobian<2, 3>([&](const Vec3& d) {
+    const Vec3 X2 = X + d;
+    const double* pp[2] = {pose, X2.data()};
+    Vec2 r2 = Vec2::Zero();
+    REQUIRE(f.evaluate(pp, r2.data(), nullptr));
+    return Vec2(r2 - r);
+  });
+  CHECK_MATRIX_CLOSE(Eigen::MatrixXd(J0), Eigen::MatrixXd(n0), 1e-6);
+  CHECK_MATRIX_CLOSE(Eigen::MatrixXd(J1), Eigen::MatrixXd(n1), 1e-6);
+
+  const test::PosePriorFactor prior(SE3(SO3::exp(Vec3(0.1, 0.0, -0.2)), Vec3(1, 2, 3)));
+  const double* pp[1] = {pose};
+  Vec6 rp;
+  Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Jp;
+  double* jp[1] = {Jp.data()};
+  REQUIRE(prior.evaluate(pp, rp.data(), jp));
+  const auto np = test::numeric_jacobian<6, 6>([&](const Vec6& d) {
+    double p2[7];
+    store_se3(T.plus(d), p2);
+    const double* q[1] = {p2};
+    Vec6 r2 = Vec6::Zero();
+    REQUIRE(prior.evaluate(q, r2.data(), nullptr));
+    return Vec6(r2 - rp);
+  });
+  CHECK_MATRIX_CLOSE(Eigen::MatrixXd(Jp), Eigen::MatrixXd(np), 1e-6);
+}
