@@ -4,6 +4,7 @@ add_library(sulvio_factors
   src/imu_preintegration.cpp
   src/imu_factor.cpp
   src/reprojection.cpp
+  src/marginalization.cpp
 )
 add_library(sulvio::factors ALIAS sulvio_factors)
 target_include_directories(sulvio_factors PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

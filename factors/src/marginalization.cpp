@@ -1,0 +1,132 @@
+#include "sulvio/factors/marginalization.hpp"
+
+#include <Eigen/Eigenvalues>
+
+#include "sulvio/core/assert.hpp"
+
+namespace sulvio {
+
+MarginalPrior::MarginalPrior(std::vector<MarginalizationVariable> kept, Eigen::MatrixXd J, Eigen::VectorXd r0)
+    : kept_(std::move(kept)), J_(std::move(J)), r0_(std::move(r0)) {
+  int off = 0;
+  for (const auto& v : kept_) {
+    offset_.push_back(off);
+    off += v.tangent_dim();
+  }
+  SULVIO_ASSERT(J_.cols() == off && J_.rows() == r0_.size(), "marginal prior dimensions mismatch");
+}
+
+bool MarginalPrior::evaluate(const double* const* params, double* residual, double* const* jacobians) const {
+  Eigen::VectorXd d(J_.cols());
+  std::vector<Mat6> jr_inv(kept_.size());
+  for (std::size_t i = 0; i < kept_.size(); ++i) {
+    const auto& v = kept_[i];
+    if (v.is_se3) {
+      d.segment<6>(offset_[i]) = load_se3(params[i]).minus(load_se3(v.x0.data()), jacobians ? &jr_inv[i] : nullptr);
+    } else {
+      for (int k = 0; k < v.tangent_dim(); ++k) d[offset_[i] + k] = params[i][k] - v.x0[static_cast<std::size_t>(k)];
+    }
+  }
+  Eigen::Map<Eigen::VectorXd> r(residual, r0_.size());
+  r = r0_ + J_ * d;
+  if (jacobians) {
+    for (std::size_t i = 0; i < kept_.size(); ++i) {
+      if (!jacobians[i]) continue;
+      const int td = kept_[i].tangent_dim();
+      Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Ji(jacobians[i], J_.rows(), td);
+      if (kept_[i].is_se3) {
+        Ji = J_.middleCols(offset_[i], 6) * jr_inv[i];
+      } else {
+        Ji = J_.middleCols(offset_[i], td);
+      }
+    }
+  }
+  return r.allFinite();
+}
+
+std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVariable>& vars,
+                                           const std::vector<MarginalizationFactor>& factors, std::vector<int>* kept_index,
+                                           double eigen_threshold) {
+  // Columns: marginalized variables first, then kept ones, each in list order.
+  std::vector<int> col(vars.size(), -1);
+  int nm = 0, n = 0;
+  for (int pass = 0; pass < 2; ++pass) {
+    for (std::size_t i = 0; i < vars.size(); ++i) {
+      if (vars[i].marginalize == (pass == 0)) {
+        col[i] = n;
+        n += vars[i].tangent_dim();
+      }
+    }
+    if (pass == 0) nm = n;
+  }
+  const int nk = n - nm;
+  if (nk == 0) return nullptr;
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
+  Eigen::VectorXd b = Eigen::VectorXd::Zero(n);
+  for (const auto& f : factors) {
+    const int rd = f.factor->residual_dim();
+    std::vector<const double*> params;
+    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
+    std::vector<double*> jp;
+    for (std::size_t k = 0; k < f.vars.size(); ++k) {
+      const auto& v = vars[static_cast<std::size_t>(f.vars[k])];
+      SULVIO_ASSERT(f.factor->tangent_dim(static_cast<int>(k)) == v.tangent_dim(), "factor tangent dimension mismatch");
+      params.push_back(v.x0.data());
+      jac.emplace_back(rd, v.tangent_dim());
+    }
+    for (auto& j : jac) jp.push_back(j.data());
+    Eigen::VectorXd r(rd);
+    if (!f.factor->evaluate(params.data(), r.data(), jp.data())) return nullptr;
+    Eigen::MatrixXd J = Eigen::MatrixXd::Zero(rd, n);
+    for (std::size_t k = 0; k < f.vars.size(); ++k) {
+      const int c = col[static_cast<std::size_t>(f.vars[k])];
+      J.middleCols(c, jac[k].cols()) = jac[k];
+    }
+    if (f.sqrt_info.size() > 0) {
+      J = f.sqrt_info * J;
+      r = f.sqrt_info * r;
+    }
+    H.noalias() += J.transpose() * J;
+    b.noalias() += J.transpose() * r;
+  }
+  // Schur complement of the marginalized block (pseudo-inverse through its eigen-decomposition, so a
+  // marginalized variable without information does not poison the prior).
+  Eigen::MatrixXd Hs = H.bottomRightCorner(nk, nk);
+  Eigen::VectorXd bs = b.tail(nk);
+  if (nm > 0) {
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> em(H.topLeftCorner(nm, nm));
+    const Eigen::VectorXd lm = em.eigenvalues();
+    Eigen::VectorXd inv = Eigen::VectorXd::Zero(nm);
+    for (int i = 0; i < nm; ++i)
+      if (lm[i] > eigen_threshold * std::max(lm.maxCoeff(), 1e-300)) inv[i] = 1.0 / lm[i];
+    const Eigen::MatrixXd Hmm_inv = em.eigenvectors() * inv.asDiagonal() * em.eigenvectors().transpose();
+    const Eigen::MatrixXd Hkm = H.bottomLeftCorner(nk, nm);
+    Hs.noalias() -= Hkm * Hmm_inv * Hkm.transpose();
+    bs.noalias() -= Hkm * Hmm_inv * b.head(nm);
+  }
+  // Square-root form.
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (Hs + Hs.transpose()));
+  const Eigen::VectorXd l = es.eigenvalues();
+  const double lmax = std::max(l.maxCoeff(), 1e-300);
+  std::vector<int> keep;
+  for (int i = 0; i < nk; ++i)
+    if (l[i] > eigen_threshold * lmax) keep.push_back(i);
+  Eigen::MatrixXd Js(static_cast<int>(keep.size()), nk);
+  Eigen::VectorXd r0(static_cast<int>(keep.size()));
+  for (std::size_t q = 0; q < keep.size(); ++q) {
+    const int i = keep[q];
+    const double s = std::sqrt(l[i]);
+    Js.row(static_cast<int>(q)) = s * es.eigenvectors().col(i).transpose();
+    r0[static_cast<int>(q)] = es.eigenvectors().col(i).dot(bs) / s;
+  }
+  std::vector<MarginalizationVariable> kept;
+  if (kept_index) kept_index->clear();
+  for (std::size_t i = 0; i < vars.size(); ++i) {
+    if (vars[i].marginalize) continue;
+    kept.push_back(vars[i]);
+    if (kept_index) kept_index->push_back(static_cast<int>(i));
+  }
+  return std::make_shared<MarginalPrior>(std::move(kept), std::move(Js), std::move(r0));
+}
+
+}  // namespace sulvio
