@@ -4,7 +4,7 @@ find_package(CLI11 REQUIRED)
 find_package(Ceres REQUIRED)
 
 # Ceres is for the benchmark comparison only: it is linked here and nowhere else.
-add_library(sulvio_bench STATIC bench/bal_runs.cpp)
+add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp)
 target_include_directories(sulvio_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio_bench PUBLIC sulvio::core PRIVATE sulvio::solver sulvio::factors Ceres::ceres sulvio_warnings)
 
@@ -13,6 +13,7 @@ add_executable(sulvio
   sulvio/cmd_eval.cpp
   sulvio/cmd_bench_solver.cpp
   sulvio/cmd_bench_linear.cpp
+  sulvio/cmd_bench_window.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio PRIVATE sulvio::core sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)

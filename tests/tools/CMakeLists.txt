@@ -37,3 +37,9 @@ foreach(loss huber cauchy)
            COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_solver.py $<TARGET_FILE:sulvio>
                    ${PROJECT_SOURCE_DIR}/data/bal/bal-ladybug-problem-49-7776-pre-shrink-1800.txt --loss ${loss} --loss-scale 2)
 endforeach()
+
+# A VIO window through both solvers: the IMU, reprojection and prior factors and the SE3 manifold
+# must give Ceres the same iterates.
+add_test(NAME cli.bench_window.same_as_ceres
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_window.py $<TARGET_FILE:sulvio>
+                 ${PROJECT_SOURCE_DIR}/data/euroc/calibration/mav0)

@@ -12,5 +12,6 @@ using Action = std::function<int()>;
 Action register_eval(CLI::App& app);
 Action register_bench_solver(CLI::App& app);
 Action register_bench_linear(CLI::App& app);
+Action register_bench_window(CLI::App& app);
 
 }  // namespace sulvio::tools

@@ -28,6 +28,8 @@ int main(int argc, char** argv) {
       sulvio::tools::register_bench_solver);
   add("bench-linear", "Measure dense Cholesky against CHOLMOD on BA reduced systems (sets the automatic choice)",
       sulvio::tools::register_bench_linear);
+  add("bench-window", "Benchmark the solver against Ceres on a VIO window (IMU, stereo reprojection, priors)",
+      sulvio::tools::register_bench_window);
 
   CLI11_PARSE(app, argc, argv);
 

@@ -1,0 +1,272 @@
+#include "bench/vio_window.hpp"
+
+#include <ceres/ceres.h>
+
+#include <random>
+
+#include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/reprojection.hpp"
+#include "sulvio/solver/solver.hpp"
+
+namespace sulvio::tools {
+namespace {
+
+/// A smooth handheld-like motion (closed form; body rate by a central difference on SO3).
+struct Motion {
+  Vec3 p(double t) const { return Vec3(0.8 * std::sin(0.9 * t), 0.6 * std::cos(0.7 * t), 0.2 * std::sin(1.3 * t)); }
+  Vec3 v(double t) const { return Vec3(0.72 * std::cos(0.9 * t), -0.42 * std::sin(0.7 * t), 0.26 * std::cos(1.3 * t)); }
+  Vec3 a(double t) const { return Vec3(-0.648 * std::sin(0.9 * t), -0.294 * std::cos(0.7 * t), -0.338 * std::sin(1.3 * t)); }
+  SO3 R(double t) const { return SO3::exp(Vec3(0.15 * std::sin(t), 0.1 * std::cos(0.8 * t), 0.4 * t)); }
+  Vec3 gyro(double t) const {
+    const double h = 1e-5;
+    return (R(t - h).inverse() * R(t + h)).log() / (2.0 * h);
+  }
+  Vec3 accel(double t) const { return R(t).inverse() * (a(t) - default_gravity()); }
+};
+
+/// Ceres SE3 manifold on sulvio's storage [qx qy qz qw tx ty tz] with sulvio's right retraction.
+/// The Plus Jacobian is the "lift" [I6; 0]: the adapter below hands Ceres tangent Jacobians padded
+/// with a zero column, so that Ceres' product J_ambient * PlusJacobian is the tangent Jacobian.
+class Se3Lift final : public ceres::Manifold {
+ public:
+  int AmbientSize() const override { return 7; }
+  int TangentSize() const override { return 6; }
+  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
+    store_se3(load_se3(x).plus(Eigen::Map<const Vec6>(delta)), x_plus_delta);
+    return true;
+  }
+  bool PlusJacobian(const double*, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, 7, 6, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    J.topRows<6>().setIdentity();
+    return true;
+  }
+  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
+    Eigen::Map<Vec6> d(y_minus_x);
+    d = load_se3(y).minus(load_se3(x));
+    return true;
+  }
+  bool MinusJacobian(const double*, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    J.leftCols<6>().setIdentity();
+    return true;
+  }
+};
+
+/// Any sulvio factor as a Ceres cost function, whitened by its square-root information.
+class FactorCost final : public ceres::CostFunction {
+ public:
+  FactorCost(std::shared_ptr<const Factor> f, std::vector<bool> se3, Eigen::MatrixXd L)
+      : f_(std::move(f)), se3_(std::move(se3)), L_(std::move(L)) {
+    set_num_residuals(f_->residual_dim());
+    for (std::size_t i = 0; i < se3_.size(); ++i) mutable_parameter_block_sizes()->push_back(se3_[i] ? 7 : f_->tangent_dim(static_cast<int>(i)));
+  }
+  bool Evaluate(const double* const* params, double* residuals, double** jacobians) const override {
+    const int rd = f_->residual_dim();
+    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jt(se3_.size());
+    std::vector<double*> jp(se3_.size(), nullptr);
+    if (jacobians) {
+      for (std::size_t i = 0; i < se3_.size(); ++i) {
+        if (!jacobians[i]) continue;
+        jt[i].resize(rd, f_->tangent_dim(static_cast<int>(i)));
+        jp[i] = jt[i].data();
+      }
+    }
+    Eigen::VectorXd r(rd);
+    if (!f_->evaluate(params, r.data(), jacobians ? jp.data() : nullptr)) return false;
+    Eigen::Map<Eigen::VectorXd>(residuals, rd) = L_ * r;
+    if (jacobians) {
+      for (std::size_t i = 0; i < se3_.size(); ++i) {
+        if (!jacobians[i]) continue;
+        const int amb = se3_[i] ? 7 : static_cast<int>(jt[i].cols());
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> J(jacobians[i], rd, amb);
+        J.setZero();
+        J.leftCols(jt[i].cols()) = L_ * jt[i];
+      }
+    }
+    return true;
+  }
+
+ private:
+  std::shared_ptr<const Factor> f_;
+  std::vector<bool> se3_;
+  Eigen::MatrixXd L_;
+};
+
+struct WindowProblem {
+  // Variables (ambient storage) and their kinds; the factors over them.
+  std::vector<std::vector<double>> vars;
+  std::vector<bool> is_se3, is_landmark;
+  struct F {
+    std::shared_ptr<const Factor> factor;
+    std::vector<int> vars;
+    Eigen::MatrixXd L;
+  };
+  std::vector<F> factors;
+  int observations = 0;
+};
+
+WindowProblem build(const VioWindowOptions& o) {
+  const CameraCalibration c0 = load_euroc_camera(o.calibration / "cam0" / "sensor.yaml", "cam0");
+  const CameraCalibration c1 = load_euroc_camera(o.calibration / "cam1" / "sensor.yaml", "cam1");
+  const ImuNoise noise = ImuNoise::from(load_euroc_imu(o.calibration / "imu0" / "sensor.yaml"));
+  const Motion m;
+  std::mt19937 g(o.seed);
+  std::normal_distribution<double> n(0.0, 1.0);
+  WindowProblem w;
+  auto add = [&](std::vector<double> x, bool se3, bool lm) {
+    w.vars.push_back(std::move(x));
+    w.is_se3.push_back(se3);
+    w.is_landmark.push_back(lm);
+    return static_cast<int>(w.vars.size() - 1);
+  };
+  std::vector<int> pose, vel, bias;
+  std::vector<SE3> truth;
+  const Vec6 b_true = (Vec6() << 0.002, -0.001, 0.003, 0.05, -0.03, 0.08).finished();
+  for (int k = 0; k < o.keyframes; ++k) {
+    const double t = k * o.keyframe_dt_s;
+    truth.emplace_back(m.R(t), m.p(t));
+    std::vector<double> T(7);
+    store_se3(k == 0 ? truth.back() : truth.back().plus(0.01 * Vec6(n(g), n(g), n(g), n(g), n(g), n(g))), T.data());
+    pose.push_back(add(T, true, false));
+    const Vec3 v = m.v(t) + (k == 0 ? Vec3::Zero() : Vec3(0.02 * n(g), 0.02 * n(g), 0.02 * n(g)));
+    vel.push_back(add({v.x(), v.y(), v.z()}, false, false));
+    bias.push_back(add(std::vector<double>(6, 0.0), false, false));
+  }
+  // Prior on the first state (gauge and bias scale).
+  w.factors.push_back({std::make_shared<Se3PriorFactor>(truth[0]), {pose[0]}, 1e3 * Eigen::MatrixXd::Identity(6, 6)});
+  w.factors.push_back({std::make_shared<VectorPriorFactor<3>>(m.v(0.0)), {vel[0]}, 1e2 * Eigen::MatrixXd::Identity(3, 3)});
+  w.factors.push_back({std::make_shared<VectorPriorFactor<6>>(Vec6::Zero()), {bias[0]}, 10.0 * Eigen::MatrixXd::Identity(6, 6)});
+  // IMU between keyframes, noise-free samples of the motion with the true biases added.
+  for (int k = 0; k + 1 < o.keyframes; ++k) {
+    auto pre = std::make_shared<ImuPreintegration>(Vec3::Zero(), Vec3::Zero(), noise);
+    const int steps = static_cast<int>(std::lround(o.keyframe_dt_s * 200.0));
+    const double dt = o.keyframe_dt_s / steps;
+    for (int s = 0; s < steps; ++s) {
+      const double t0 = k * o.keyframe_dt_s + s * dt, t1 = t0 + dt;
+      pre->integrate(dt, m.gyro(t0) + b_true.head<3>(), m.accel(t0) + b_true.tail<3>(), m.gyro(t1) + b_true.head<3>(),
+                     m.accel(t1) + b_true.tail<3>());
+    }
+    w.factors.push_back({std::make_shared<ImuFactor>(pre), {pose[static_cast<std::size_t>(k)], vel[static_cast<std::size_t>(k)],
+                                                           bias[static_cast<std::size_t>(k)], pose[static_cast<std::size_t>(k + 1)],
+                                                           vel[static_cast<std::size_t>(k + 1)]},
+                         sqrt_information(pre->covariance())});
+    w.factors.push_back({std::make_shared<BiasRandomWalkFactor>(), {bias[static_cast<std::size_t>(k)], bias[static_cast<std::size_t>(k + 1)]},
+                         sqrt_information(BiasRandomWalkFactor::covariance(noise, o.keyframe_dt_s))});
+  }
+  // Landmarks in front of the rig, observed in both cameras where visible.
+  for (int l = 0; l < o.landmarks; ++l) {
+    const int k0 = static_cast<int>(std::uniform_int_distribution<int>(0, o.keyframes - 1)(g));
+    const Vec3 X = truth[static_cast<std::size_t>(k0)] * c0.T_b_c * Vec3(1.5 * n(g), 1.0 * n(g), 2.0 + 4.0 * std::abs(n(g)));
+    std::vector<WindowProblem::F> obs;
+    const int id = static_cast<int>(w.vars.size());
+    for (int k = 0; k < o.keyframes; ++k) {
+      for (const CameraCalibration* c : {&c0, &c1}) {
+        Vec2 uv;
+        if (!c->model->project((truth[static_cast<std::size_t>(k)] * c->T_b_c).inverse() * X, &uv) || !c->model->in_image(uv, 2.0)) continue;
+        // Per-observation information: anisotropic, correlated, different for every observation.
+        const double sx = o.pixel_sigma * (0.7 + 0.6 * std::abs(n(g))), sy = o.pixel_sigma * (0.7 + 0.6 * std::abs(n(g)));
+        Eigen::Matrix2d L;
+        L << 1.0 / sx, 0.2 / sx, 0.0, 1.0 / sy;
+        obs.push_back({std::make_shared<ReprojectionFactor>(c->model, c->T_b_c, uv + Vec2(sx * n(g), sy * n(g))),
+                       {pose[static_cast<std::size_t>(k)], id}, Eigen::MatrixXd(L)});
+      }
+    }
+    if (obs.size() < 3) continue;
+    add({X.x() + 0.05 * n(g), X.y() + 0.05 * n(g), X.z() + 0.05 * n(g)}, false, true);
+    w.observations += static_cast<int>(obs.size());
+    for (auto& f : obs) w.factors.push_back(std::move(f));
+  }
+  return w;
+}
+
+}  // namespace
+
+VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions& o) {
+  const WindowProblem w = build(window);
+  VioWindowRuns out;
+  out.keyframes = window.keyframes;
+  out.observations = w.observations;
+  for (bool lm : w.is_landmark) out.landmarks += lm;
+
+  {  // sulvio
+    solver::Values values;
+    solver::Problem problem;
+    for (std::size_t i = 0; i < w.vars.size(); ++i) {
+      const int id = w.is_se3[i] ? values.add_se3(load_se3(w.vars[i].data())) : values.add_vector(w.vars[i].data(), static_cast<int>(w.vars[i].size()));
+      if (w.is_landmark[i]) problem.set_eliminate(id);
+    }
+    for (const auto& f : w.factors) problem.add_factor(f.factor, f.vars, f.L);
+    solver::SolverOptions opt;
+    opt.num_threads = o.threads;
+    if (o.iterations > 0) {
+      opt.max_iterations = o.iterations;
+      opt.function_tolerance = opt.gradient_tolerance = opt.parameter_tolerance = 0.0;
+    } else {
+      opt.max_iterations = o.max_iterations;
+    }
+    const solver::SolverSummary s = solver::Solver(problem, values, opt).solve();
+    BalRun& r = out.sulvio;
+    r.solver = "sulvio";
+    r.threads = o.threads;
+    r.iterations = s.iterations;
+    r.successful = s.successful_steps;
+    r.initial_cost = s.initial_cost;
+    r.final_cost = s.final_cost;
+    r.total_s = s.times.total_s;
+    r.per_iteration_s = s.iterations > 0 ? (s.times.total_s - s.times.setup_s) / s.iterations : 0.0;
+    r.termination = solver::to_string(s.termination) + " (" + solver::to_string(s.linear_solver_used) + ")";
+    r.phases = {{"setup", s.times.setup_s}, {"linearize", s.times.linearize_s}, {"schur", s.times.schur_s},
+                {"factorize", s.times.factorize_s}, {"residual", s.times.residual_s}, {"backsub", s.times.backsub_s}};
+  }
+  {  // Ceres, same factors through the adapter
+    std::vector<std::vector<double>> vars = w.vars;
+    ceres::Problem problem;
+    auto* ordering = new ceres::ParameterBlockOrdering;
+    for (std::size_t i = 0; i < vars.size(); ++i) {
+      problem.AddParameterBlock(vars[i].data(), static_cast<int>(vars[i].size()));
+      if (w.is_se3[i]) problem.SetManifold(vars[i].data(), new Se3Lift);
+      ordering->AddElementToGroup(vars[i].data(), w.is_landmark[i] ? 0 : 1);
+    }
+    for (const auto& f : w.factors) {
+      std::vector<bool> se3;
+      std::vector<double*> blocks;
+      for (int v : f.vars) {
+        se3.push_back(w.is_se3[static_cast<std::size_t>(v)]);
+        blocks.push_back(vars[static_cast<std::size_t>(v)].data());
+      }
+      problem.AddResidualBlock(new FactorCost(f.factor, se3, f.L), nullptr, blocks);
+    }
+    ceres::Solver::Options opt;
+    opt.linear_solver_type = ceres::SPARSE_SCHUR;
+    opt.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
+    opt.jacobi_scaling = true;
+    opt.num_threads = o.threads;
+    opt.logging_type = ceres::SILENT;
+    opt.linear_solver_ordering.reset(ordering);
+    if (o.iterations > 0) {
+      opt.max_num_iterations = o.iterations;
+      opt.function_tolerance = opt.gradient_tolerance = opt.parameter_tolerance = 0.0;
+    } else {
+      opt.max_num_iterations = o.max_iterations;
+    }
+    ceres::Solver::Summary s;
+    ceres::Solve(opt, &problem, &s);
+    BalRun& r = out.ceres;
+    r.solver = "ceres_analytic";
+    r.threads = o.threads;
+    r.iterations = static_cast<int>(s.iterations.size()) - 1;
+    r.successful = s.num_successful_steps - 1;
+    r.initial_cost = s.initial_cost;
+    r.final_cost = s.final_cost;
+    r.total_s = s.total_time_in_seconds;
+    r.per_iteration_s = r.iterations > 0 ? s.minimizer_time_in_seconds / r.iterations : 0.0;
+    r.termination = ceres::TerminationTypeToString(s.termination_type);
+    r.phases = {{"preprocessor", s.preprocessor_time_in_seconds}, {"jacobian", s.jacobian_evaluation_time_in_seconds},
+                {"linear_solver", s.linear_solver_time_in_seconds}, {"residual", s.residual_evaluation_time_in_seconds}};
+  }
+  return out;
+}
+
+}  // namespace sulvio::tools

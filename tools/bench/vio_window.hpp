@@ -1,0 +1,28 @@
+// The solver benchmark on a VIO window: keyframes with pose, velocity and IMU biases, preintegrated
+// IMU factors, bias random walks, a prior on the first state, and stereo reprojections of landmarks
+// with per-observation 2x2 information, solved by sulvio and by Ceres on the same factors.
+#pragma once
+
+#include <filesystem>
+
+#include "bench/bal_runs.hpp"
+
+namespace sulvio::tools {
+
+struct VioWindowOptions {
+  int keyframes = 10;
+  double keyframe_dt_s = 0.25;
+  int landmarks = 400;
+  double pixel_sigma = 0.7;
+  unsigned seed = 1;
+  std::filesystem::path calibration;  ///< EuRoC mav0 folder with cam0/cam1/imu0 sensor.yaml
+};
+
+struct VioWindowRuns {
+  int keyframes = 0, landmarks = 0, observations = 0;
+  BalRun sulvio, ceres;
+};
+
+VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions& run);
+
+}  // namespace sulvio::tools
