@@ -1,4 +1,5 @@
 #include "bench/bal_runs.hpp"
+#include "bench/run_common.hpp"
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -57,6 +58,10 @@ BalRun run_sulvio(const BalProblem& bal, const BalRunOptions& o) {
   for (const auto& ob : p.observations) {
     problem.add_factor(std::make_shared<SnavelyFactor>(ob.uv), {ob.camera, p.num_cameras + ob.point}, {}, loss);
   }
+  return sulvio_run(solver::Solver(problem, values, sulvio_options(o)).solve(), o.threads);
+}
+
+solver::SolverOptions sulvio_options(const BalRunOptions& o) {
   solver::SolverOptions opt;
   opt.num_threads = o.threads;
   opt.linear_solver = o.linear_solver == "dense"     ? solver::LinearSolverType::kDense
@@ -68,10 +73,13 @@ BalRun run_sulvio(const BalProblem& bal, const BalRunOptions& o) {
   } else {
     opt.max_iterations = o.max_iterations;
   }
-  const solver::SolverSummary s = solver::Solver(problem, values, opt).solve();
+  return opt;
+}
+
+BalRun sulvio_run(const solver::SolverSummary& s, int threads) {
   BalRun r;
   r.solver = "sulvio";
-  r.threads = o.threads;
+  r.threads = threads;
   r.iterations = s.iterations;
   r.successful = s.successful_steps;
   r.initial_cost = s.initial_cost;
@@ -84,6 +92,44 @@ BalRun run_sulvio(const BalProblem& bal, const BalRunOptions& o) {
   r.phases = {{"setup", s.times.setup_s},         {"linearize", s.times.linearize_s}, {"residual", s.times.residual_s},
               {"schur", s.times.schur_s},         {"factorize", s.times.factorize_s}, {"backsub", s.times.backsub_s},
               {"update", s.times.update_s}};
+  return r;
+}
+
+void set_ceres_options(const BalRunOptions& o, ceres::ParameterBlockOrdering* ordering, ceres::Solver::Options* opt) {
+  opt->linear_solver_type = ceres::SPARSE_SCHUR;
+  opt->sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
+  opt->trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
+  opt->jacobi_scaling = true;
+  opt->num_threads = o.threads;
+  opt->minimizer_progress_to_stdout = false;
+  opt->logging_type = ceres::SILENT;
+  opt->linear_solver_ordering.reset(ordering);
+  if (o.iterations > 0) {
+    opt->max_num_iterations = o.iterations;
+    opt->function_tolerance = opt->gradient_tolerance = opt->parameter_tolerance = 0.0;
+  } else {
+    opt->max_num_iterations = o.max_iterations;
+  }
+}
+
+BalRun ceres_run(const ceres::Solver::Summary& s, const std::string& name, int threads) {
+  BalRun r;
+  r.solver = name;
+  r.threads = threads;
+  // Ceres lists iteration 0 (the initial evaluation) as a successful step; count linear solves only.
+  r.iterations = static_cast<int>(s.iterations.size()) - 1;
+  r.successful = s.num_successful_steps - 1;
+  r.initial_cost = s.initial_cost;
+  r.final_cost = s.final_cost;
+  r.total_s = s.total_time_in_seconds;
+  r.per_iteration_s = r.iterations > 0 ? s.minimizer_time_in_seconds / r.iterations : 0.0;
+  r.termination = ceres::TerminationTypeToString(s.termination_type);
+  r.phases = {{"preprocessor", s.preprocessor_time_in_seconds},
+              {"minimizer", s.minimizer_time_in_seconds},
+              {"residual", s.residual_evaluation_time_in_seconds},
+              {"jacobian", s.jacobian_evaluation_time_in_seconds},
+              {"linear_solver", s.linear_solver_time_in_seconds},
+              {"postprocessor", s.postprocessor_time_in_seconds}};
   return r;
 }
 
@@ -100,44 +146,14 @@ BalRun run_ceres(const BalProblem& bal, const BalRunOptions& o, bool analytic) {
     if (o.loss == "cauchy") loss = new ceres::CauchyLoss(o.loss_scale);
     problem.AddResidualBlock(cf, loss, p.camera(ob.camera), p.point(ob.point));
   }
-  ceres::Solver::Options opt;
-  opt.linear_solver_type = ceres::SPARSE_SCHUR;
-  opt.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
-  opt.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
-  opt.jacobi_scaling = true;
-  opt.num_threads = o.threads;
-  opt.minimizer_progress_to_stdout = false;
-  opt.logging_type = ceres::SILENT;
   auto* ordering = new ceres::ParameterBlockOrdering;
   for (int j = 0; j < p.num_points; ++j) ordering->AddElementToGroup(p.point(j), 0);
   for (int c = 0; c < p.num_cameras; ++c) ordering->AddElementToGroup(p.camera(c), 1);
-  opt.linear_solver_ordering.reset(ordering);
-  if (o.iterations > 0) {
-    opt.max_num_iterations = o.iterations;
-    opt.function_tolerance = opt.gradient_tolerance = opt.parameter_tolerance = 0.0;
-  } else {
-    opt.max_num_iterations = o.max_iterations;
-  }
+  ceres::Solver::Options opt;
+  set_ceres_options(o, ordering, &opt);
   ceres::Solver::Summary s;
   ceres::Solve(opt, &problem, &s);
-  BalRun r;
-  r.solver = analytic ? "ceres_analytic" : "ceres_autodiff";
-  r.threads = o.threads;
-  // Ceres lists iteration 0 (the initial evaluation) as a successful step; count linear solves only.
-  r.iterations = static_cast<int>(s.iterations.size()) - 1;
-  r.successful = s.num_successful_steps - 1;
-  r.initial_cost = s.initial_cost;
-  r.final_cost = s.final_cost;
-  r.total_s = s.total_time_in_seconds;
-  r.per_iteration_s = r.iterations > 0 ? s.minimizer_time_in_seconds / r.iterations : 0.0;
-  r.termination = ceres::TerminationTypeToString(s.termination_type);
-  r.phases = {{"preprocessor", s.preprocessor_time_in_seconds},
-              {"minimizer", s.minimizer_time_in_seconds},
-              {"residual", s.residual_evaluation_time_in_seconds},
-              {"jacobian", s.jacobian_evaluation_time_in_seconds},
-              {"linear_solver", s.linear_solver_time_in_seconds},
-              {"postprocessor", s.postprocessor_time_in_seconds}};
-  return r;
+  return ceres_run(s, analytic ? "ceres_analytic" : "ceres_autodiff", o.threads);
 }
 
 BalProblem make_synthetic_bal(int cameras, int points_per_camera, int overlap, unsigned seed) {

@@ -1,5 +1,7 @@
 #include "bench/vio_window.hpp"
 
+#include "bench/run_common.hpp"
+
 #include <ceres/ceres.h>
 
 #include <random>
@@ -198,27 +200,7 @@ VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions
       if (w.is_landmark[i]) problem.set_eliminate(id);
     }
     for (const auto& f : w.factors) problem.add_factor(f.factor, f.vars, f.L);
-    solver::SolverOptions opt;
-    opt.num_threads = o.threads;
-    if (o.iterations > 0) {
-      opt.max_iterations = o.iterations;
-      opt.function_tolerance = opt.gradient_tolerance = opt.parameter_tolerance = 0.0;
-    } else {
-      opt.max_iterations = o.max_iterations;
-    }
-    const solver::SolverSummary s = solver::Solver(problem, values, opt).solve();
-    BalRun& r = out.sulvio;
-    r.solver = "sulvio";
-    r.threads = o.threads;
-    r.iterations = s.iterations;
-    r.successful = s.successful_steps;
-    r.initial_cost = s.initial_cost;
-    r.final_cost = s.final_cost;
-    r.total_s = s.times.total_s;
-    r.per_iteration_s = s.iterations > 0 ? (s.times.total_s - s.times.setup_s) / s.iterations : 0.0;
-    r.termination = solver::to_string(s.termination) + " (" + solver::to_string(s.linear_solver_used) + ")";
-    r.phases = {{"setup", s.times.setup_s}, {"linearize", s.times.linearize_s}, {"schur", s.times.schur_s},
-                {"factorize", s.times.factorize_s}, {"residual", s.times.residual_s}, {"backsub", s.times.backsub_s}};
+    out.sulvio = sulvio_run(solver::Solver(problem, values, sulvio_options(o)).solve(), o.threads);
   }
   {  // Ceres, same factors through the adapter
     std::vector<std::vector<double>> vars = w.vars;
@@ -239,32 +221,10 @@ VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions
       problem.AddResidualBlock(new FactorCost(f.factor, se3, f.L), nullptr, blocks);
     }
     ceres::Solver::Options opt;
-    opt.linear_solver_type = ceres::SPARSE_SCHUR;
-    opt.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
-    opt.jacobi_scaling = true;
-    opt.num_threads = o.threads;
-    opt.logging_type = ceres::SILENT;
-    opt.linear_solver_ordering.reset(ordering);
-    if (o.iterations > 0) {
-      opt.max_num_iterations = o.iterations;
-      opt.function_tolerance = opt.gradient_tolerance = opt.parameter_tolerance = 0.0;
-    } else {
-      opt.max_num_iterations = o.max_iterations;
-    }
+    set_ceres_options(o, ordering, &opt);
     ceres::Solver::Summary s;
     ceres::Solve(opt, &problem, &s);
-    BalRun& r = out.ceres;
-    r.solver = "ceres_analytic";
-    r.threads = o.threads;
-    r.iterations = static_cast<int>(s.iterations.size()) - 1;
-    r.successful = s.num_successful_steps - 1;
-    r.initial_cost = s.initial_cost;
-    r.final_cost = s.final_cost;
-    r.total_s = s.total_time_in_seconds;
-    r.per_iteration_s = r.iterations > 0 ? s.minimizer_time_in_seconds / r.iterations : 0.0;
-    r.termination = ceres::TerminationTypeToString(s.termination_type);
-    r.phases = {{"preprocessor", s.preprocessor_time_in_seconds}, {"jacobian", s.jacobian_evaluation_time_in_seconds},
-                {"linear_solver", s.linear_solver_time_in_seconds}, {"residual", s.residual_evaluation_time_in_seconds}};
+    out.ceres = ceres_run(s, "ceres_analytic", o.threads);
   }
   return out;
 }

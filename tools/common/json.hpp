@@ -3,8 +3,11 @@
 
 #include <cmath>
 #include <cstdio>
+#include <fstream>
 #include <string>
 #include <vector>
+
+#include "sulvio/core/io_error.hpp"
 
 namespace sulvio::tools {
 
@@ -100,5 +103,12 @@ class JsonWriter {
   std::string out_;
   std::vector<bool> first_;
 };
+
+/// Write a document to a file; IoError naming the file if that fails.
+inline void write_json_file(const std::string& path, const JsonWriter& j) {
+  std::ofstream out(path);
+  out << j.str() << "\n";
+  if (!out) throw IoError(path, "cannot write JSON");
+}
 
 }  // namespace sulvio::tools

@@ -100,9 +100,7 @@ int run_bench(const BenchArgs& a) {
       j.end_object().end_object();
     }
     j.end_array().end_object();
-    std::ofstream out(a.json);
-    out << j.str() << "\n";
-    if (!out) throw IoError(a.json, "cannot write JSON");
+    write_json_file(a.json, j);
     spdlog::info("wrote {}", a.json);
   }
   return 0;

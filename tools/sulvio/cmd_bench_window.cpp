@@ -60,9 +60,8 @@ int run_bench_window(const WindowArgs& a) {
   }
   j.end_array().end_object();
   if (!a.json.empty()) {
-    std::ofstream out(a.json);
-    out << j.str() << "\n";
-    if (!out) throw IoError(a.json, "cannot write JSON");
+    write_json_file(a.json, j);
+    spdlog::info("wrote {}", a.json);
   }
   return 0;
 }
