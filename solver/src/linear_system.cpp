@@ -166,6 +166,13 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
       }
     }
     lm.kernel = (da_common > 0 && r_common > 0) ? kernel_for(r_common, lm.dim, da_common) : kGeneric;
+    lm.one_block_per_factor = true;
+    for (int fi : lm.factors) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+      int reduced = 0;
+      for (int k = 0; k < info.nslots; ++k) reduced += slots_[static_cast<std::size_t>(info.slot_begin + k)].red >= 0;
+      if (reduced != 1) lm.one_block_per_factor = false;
+    }
     lm.w_offset = static_cast<int>(w_size);
     w_size += static_cast<std::int64_t>(lm.dim) * lm.w_cols;
     vinv_off_.push_back(vinv_size);
@@ -278,6 +285,17 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
       }
     }
   }
+  // Landmarks whose factors each touch one reduced block: positions per factor pair (f <= g).
+  for (auto& lm : elim_) {
+    if (!lm.one_block_per_factor || lm.kernel == kGeneric) continue;
+    lm.fpair_begin = static_cast<int>(pair_pos_.size());
+    for (std::size_t f = 0; f < lm.factors.size(); ++f) {
+      for (std::size_t h = f; h < lm.factors.size(); ++h) {
+        const int a = reduced_block_of(lm.factors[f]), b = reduced_block_of(lm.factors[h]);
+        pair_pos_.push_back(block(std::min(a, b), std::max(a, b)));
+      }
+    }
+  }
   for (auto& lm : elim_) {
     lm.pair_begin = static_cast<int>(pair_pos_.size());
     for (std::size_t i = 0; i < lm.red.size(); ++i)
@@ -291,6 +309,22 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
 }
 
 LinearSystem::~LinearSystem() = default;
+
+int LinearSystem::reduced_block_of(int fi) const {
+  const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+  for (int k = 0; k < info.nslots; ++k) {
+    const int r = slots_[static_cast<std::size_t>(info.slot_begin + k)].red;
+    if (r >= 0) return r;
+  }
+  return -1;
+}
+
+int LinearSystem::reduced_slot_of(int fi) const {
+  const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+  for (int k = 0; k < info.nslots; ++k)
+    if (slots_[static_cast<std::size_t>(info.slot_begin + k)].red >= 0) return info.slot_begin + k;
+  return -1;
+}
 
 LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
   const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
@@ -652,6 +686,89 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
   }
 }
 
+// Landmarks whose factors each touch one reduced block a_f (BAL, mono/stereo reprojection): with
+// P_f = E_f V^-1 (R x DP) and M_fg = P_f E_g' (R x R), the Schur complement's contribution is
+//   S(a_f, a_f) += F_f' (I - M_ff) F_f,   S(a_f, a_g) -= F_f' M_fg F_g  (f < g),
+//   g_a_f += F_f' (r_f - P_f E'r),
+// the rank-R form of W' V^-1 W that also folds in F'F: (R x R) products instead of (DA x DP x DA).
+template <int R, int DP, int DA>
+bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const double* d_elim) {
+  const Landmark& lm = elim_[static_cast<std::size_t>(p)];
+  double* W = w_.data() + lm.w_offset;
+  std::fill(W, W + DP * lm.w_cols, 0.0);
+  double* b = bp_.data() + (lm.col - nr_);
+  double* Vinv = vinv_.data() + vinv_off_[static_cast<std::size_t>(p)];
+  const std::size_t nf = lm.factors.size();
+  Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
+  Eigen::Matrix<double, DP, 1> bv = Eigen::Matrix<double, DP, 1>::Zero();
+  for (int k = 0; k < DP; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
+  for (int fi : lm.factors) {
+    const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+    const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
+    const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
+    V.noalias() += E.transpose().lazyProduct(E);
+    bv.noalias() += E.transpose().lazyProduct(r);
+    const Slot& s = slots_[static_cast<std::size_t>(reduced_slot_of(fi))];
+    Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * s.local).noalias() +=
+        ConstRowMap<R, DA>(jac_.data() + s.jac).transpose().lazyProduct(E);
+  }
+  const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
+  if (llt.info() != Eigen::Success) return false;
+  const Eigen::Matrix<double, DP, DP> Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
+  if (!Vi.allFinite()) return false;
+  Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(Vinv);
+  vinv_map = Vi;
+  Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
+  b_map = bv;
+  const Eigen::Matrix<double, DP, 1> vb = Vi.lazyProduct(bv);
+  // Per factor: P_f, F_f, its block, and the gradient term.
+  thread_local std::vector<double> pbuf;
+  pbuf.resize(nf * R * DP);
+  for (std::size_t f = 0; f < nf; ++f) {
+    const FactorInfo& info = finfo_[static_cast<std::size_t>(lm.factors[f])];
+    const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
+    Eigen::Map<Eigen::Matrix<double, R, DP>> P(pbuf.data() + f * R * DP);
+    P.noalias() = E.lazyProduct(Vi);
+    const Slot& s = slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[f]))];
+    const ConstRowMap<R, DA> F(jac_.data() + s.jac);
+    const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
+    const Eigen::Matrix<double, R, 1> q = r - E.lazyProduct(vb);
+    Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(s.red)]).noalias() += F.transpose().lazyProduct(q);
+  }
+  int pair = lm.fpair_begin;
+  for (std::size_t f = 0; f < nf; ++f) {
+    const Eigen::Map<const Eigen::Matrix<double, R, DP>> Pf(pbuf.data() + f * R * DP);
+    const Slot& sf = slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[f]))];
+    const ConstRowMap<R, DA> Ff(jac_.data() + sf.jac);
+    for (std::size_t h = f; h < nf; ++h) {
+      const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
+      const FactorInfo& ih = finfo_[static_cast<std::size_t>(lm.factors[h])];
+      const ConstRowMap<R, DP> Eh(jac_.data() + slots_[static_cast<std::size_t>(ih.elim_slot)].jac);
+      const Slot& sh = slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[h]))];
+      const ConstRowMap<R, DA> Fh(jac_.data() + sh.jac);
+      StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
+      Eigen::Matrix<double, R, R> M = Pf.lazyProduct(Eh.transpose());
+      if (h == f) {
+        M = Eigen::Matrix<double, R, R>::Identity() - M;
+        const Eigen::Matrix<double, R, DA> T = M.lazyProduct(Ff);
+        blk.noalias() += Ff.transpose().lazyProduct(T);
+      } else if (sf.red < sh.red) {
+        const Eigen::Matrix<double, R, DA> T = M.lazyProduct(Fh);
+        blk.noalias() -= Ff.transpose().lazyProduct(T);
+      } else if (sf.red > sh.red) {
+        const Eigen::Matrix<double, R, DA> T = M.transpose().lazyProduct(Ff);
+        blk.noalias() -= Fh.transpose().lazyProduct(T);
+      } else {
+        // Two factors on the same block (stereo): X + X'.
+        const Eigen::Matrix<double, R, DA> T = M.lazyProduct(Fh);
+        const Eigen::Matrix<double, DA, DA> X = Ff.transpose().lazyProduct(T);
+        blk.noalias() -= X + X.transpose();
+      }
+    }
+  }
+  return true;
+}
+
 LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change,
                                               PhaseTimes* times) {
   auto t0 = Clock::now();
@@ -671,6 +788,16 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
     double* g = g_thread_[static_cast<std::size_t>(t)].data();
     const double* de = d_elim.data() + (elim_[p].col - nr_);
     bool ok;
+    if (elim_[p].one_block_per_factor && elim_[p].kernel != kGeneric) {
+      switch (elim_[p].kernel) {
+        case kR2P3A9: ok = eliminate_landmark_rank<2, 3, 9>(static_cast<int>(p), S, g, de); break;
+        case kR2P3A6: ok = eliminate_landmark_rank<2, 3, 6>(static_cast<int>(p), S, g, de); break;
+        case kR2P1A6: ok = eliminate_landmark_rank<2, 1, 6>(static_cast<int>(p), S, g, de); break;
+        default: ok = eliminate_landmark_rank<4, 3, 6>(static_cast<int>(p), S, g, de); break;
+      }
+      landmark_ok_[p] = ok;
+      return;
+    }
     switch (elim_[p].kernel) {
       case kR2P3A9: ok = eliminate_landmark<2, 3, 9>(static_cast<int>(p), S, g, de); break;
       case kR2P3A6: ok = eliminate_landmark<2, 3, 6>(static_cast<int>(p), S, g, de); break;
