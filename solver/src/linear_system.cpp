@@ -173,6 +173,16 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
       for (int k = 0; k < info.nslots; ++k) reduced += slots_[static_cast<std::size_t>(info.slot_begin + k)].red >= 0;
       if (reduced != 1) lm.one_block_per_factor = false;
     }
+    if (lm.one_block_per_factor && lm.kernel != kGeneric) {
+      // The rank-R form pays per factor pair, the W form per block pair (plus F'F per factor): pick the
+      // cheaper in multiply-adds. BAL (one factor per block) takes rank-R; stereo tracks seen in many
+      // frames (two factors per block) take W.
+      const double nf = static_cast<double>(lm.factors.size()), nb = static_cast<double>(lm.red.size());
+      const double R = r_common, P = lm.dim, A = da_common;
+      const double rank_cost = nf * (nf + 1) / 2 * (R * R * P + R * R * A + R * A * A);
+      const double w_cost = nb * (nb + 1) / 2 * (A * P * A) + nf * (A * A * R + A * R * P);
+      lm.one_block_per_factor = rank_cost < w_cost;
+    }
     lm.w_offset = static_cast<int>(w_size);
     w_size += static_cast<std::int64_t>(lm.dim) * lm.w_cols;
     vinv_off_.push_back(vinv_size);
