@@ -35,7 +35,7 @@ catch_discover_tests(test_frontend)
 add_executable(test_solver solver/test_solver.cpp)
 # The Schur test checks the internal linear system directly against a dense reference.
 target_include_directories(test_solver PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
-target_link_libraries(test_solver PRIVATE sulvio::solver sulvio_test_main sulvio_warnings)
+target_link_libraries(test_solver PRIVATE sulvio::solver sulvio::factors sulvio_test_main sulvio_warnings)
 catch_discover_tests(test_solver)
 
 add_subdirectory(tools)

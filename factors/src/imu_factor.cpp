@@ -92,10 +92,14 @@ Eigen::Matrix<double, 6, 6> BiasRandomWalkFactor::covariance(const ImuNoise& noi
 }
 
 Eigen::MatrixXd sqrt_information(const Eigen::MatrixXd& cov) {
-  const Eigen::MatrixXd info = cov.inverse();
-  const Eigen::LLT<Eigen::MatrixXd> llt(0.5 * (info + info.transpose()));
+  // cov = C C' (C lower) => cov^-1 = C^-T C^-1, so L = C^-1 (lower triangular). Factoring cov itself
+  // fails on a zero pivot, where inverting first would let NaN through.
+  const Eigen::LLT<Eigen::MatrixXd> llt(0.5 * (cov + cov.transpose()));
   SULVIO_ASSERT(llt.info() == Eigen::Success, "covariance must be symmetric positive definite");
-  return llt.matrixU();
+  Eigen::MatrixXd L = Eigen::MatrixXd::Identity(cov.rows(), cov.cols());
+  llt.matrixL().solveInPlace(L);
+  SULVIO_ASSERT(L.allFinite(), "covariance must be symmetric positive definite");
+  return L;
 }
 
 }  // namespace sulvio

@@ -56,6 +56,9 @@ void ImuPreintegration::propagate(const Step& s) {
   A.block<3, 3>(6, 3) = Mat3::Identity() * dt;
   Eigen::Matrix<double, 9, 6> B = Eigen::Matrix<double, 9, 6>::Zero();
   B.block<3, 3>(0, 0) = Jr * dt;
+  // Gyro noise also turns dR_mid = dR_k Exp(w_m dt / 2), hence the mid-step acceleration.
+  B.block<3, 3>(3, 0) = -0.5 * R_mid * A_hat * Jr_h * dt * dt;
+  B.block<3, 3>(6, 0) = -0.25 * R_mid * A_hat * Jr_h * dt * dt * dt;
   B.block<3, 3>(3, 3) = R_mid * dt;
   B.block<3, 3>(6, 3) = 0.5 * R_mid * dt * dt;
   Eigen::Matrix<double, 6, 1> q;
@@ -104,6 +107,7 @@ ImuPreintegration ImuPreintegration::integrate_window(const std::vector<ImuSampl
   ImuSample prev = at(t0_ns);
   auto it = std::upper_bound(samples.begin(), samples.end(), t0_ns, [](int64_t x, const ImuSample& s) { return x < s.t_ns; });
   for (; it != samples.end() && it->t_ns < t1_ns; ++it) {
+    if (it->t_ns == prev.t_ns) continue;  // a repeated stamp adds no time
     pre.integrate(static_cast<double>(it->t_ns - prev.t_ns) * 1e-9, prev.gyro_rad_s, prev.accel_m_s2, it->gyro_rad_s, it->accel_m_s2);
     prev = *it;
   }

@@ -166,22 +166,22 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
       }
     }
     lm.kernel = (da_common > 0 && r_common > 0) ? kernel_for(r_common, lm.dim, da_common) : kGeneric;
-    lm.one_block_per_factor = true;
+    lm.use_rank_path = true;
     for (int fi : lm.factors) {
       const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
       int reduced = 0;
       for (int k = 0; k < info.nslots; ++k) reduced += slots_[static_cast<std::size_t>(info.slot_begin + k)].red >= 0;
-      if (reduced != 1) lm.one_block_per_factor = false;
+      if (reduced != 1) lm.use_rank_path = false;
     }
-    if (lm.one_block_per_factor && lm.kernel != kGeneric) {
+    if (lm.use_rank_path && lm.kernel != kGeneric) {
       // The rank-R form pays per factor pair, the W form per block pair (plus F'F per factor): pick the
-      // cheaper in multiply-adds. BAL (one factor per block) takes rank-R; stereo tracks seen in many
-      // frames (two factors per block) take W.
+      // cheaper in multiply-adds. BAL (one factor per block) takes rank-R; tracks with several factors
+      // per block (stereo: two) take W unless the blocks are large.
       const double nf = static_cast<double>(lm.factors.size()), nb = static_cast<double>(lm.red.size());
       const double R = r_common, P = lm.dim, A = da_common;
-      const double rank_cost = nf * (nf + 1) / 2 * (R * R * P + R * R * A + R * A * A);
+      const double rank_cost = nf * (nf + 1) / 2 * (R * R * P + R * R * A + R * A * A) + nf * (R * P * P + A * R + A * R * P);
       const double w_cost = nb * (nb + 1) / 2 * (A * P * A) + nf * (A * A * R + A * R * P);
-      lm.one_block_per_factor = rank_cost < w_cost;
+      lm.use_rank_path = rank_cost < w_cost;
     }
     lm.w_offset = static_cast<int>(w_size);
     w_size += static_cast<std::int64_t>(lm.dim) * lm.w_cols;
@@ -297,7 +297,7 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
   }
   // Landmarks whose factors each touch one reduced block: positions per factor pair (f <= g).
   for (auto& lm : elim_) {
-    if (!lm.one_block_per_factor || lm.kernel == kGeneric) continue;
+    if (!lm.use_rank_path || lm.kernel == kGeneric) continue;
     lm.fpair_begin = static_cast<int>(pair_pos_.size());
     for (std::size_t f = 0; f < lm.factors.size(); ++f) {
       for (std::size_t h = f; h < lm.factors.size(); ++h) {
@@ -769,7 +769,7 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
         const Eigen::Matrix<double, R, DA> T = M.transpose().lazyProduct(Ff);
         blk.noalias() -= Fh.transpose().lazyProduct(T);
       } else {
-        // Two factors on the same block (stereo): X + X'.
+        // Two factors on the same block (a camera observing the point twice): X + X'.
         const Eigen::Matrix<double, R, DA> T = M.lazyProduct(Fh);
         const Eigen::Matrix<double, DA, DA> X = Ff.transpose().lazyProduct(T);
         blk.noalias() -= X + X.transpose();
@@ -798,7 +798,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
     double* g = g_thread_[static_cast<std::size_t>(t)].data();
     const double* de = d_elim.data() + (elim_[p].col - nr_);
     bool ok;
-    if (elim_[p].one_block_per_factor && elim_[p].kernel != kGeneric) {
+    if (elim_[p].use_rank_path && elim_[p].kernel != kGeneric) {
       switch (elim_[p].kernel) {
         case kR2P3A9: ok = eliminate_landmark_rank<2, 3, 9>(static_cast<int>(p), S, g, de); break;
         case kR2P3A6: ok = eliminate_landmark_rank<2, 3, 6>(static_cast<int>(p), S, g, de); break;

@@ -82,7 +82,7 @@ class LinearSystem {
     int w_offset;            ///< W_p' blocks (da x dim each, column-major) in w_
     int w_cols;              ///< sum of da over red
     int kernel;              ///< fixed-size kernel id, or 0 for the generic one
-    bool one_block_per_factor = false;  ///< every factor touches exactly one reduced block (rank-R path)
+    bool use_rank_path = false;  ///< every factor touches one reduced block and the rank-R form is cheaper
     int fpair_begin = 0;     ///< positions of the blocks of factor pairs (f <= g) in pair_pos_
   };
   struct BlockPos {
@@ -94,7 +94,7 @@ class LinearSystem {
   bool eliminate_landmark(int p, double* S, double* g, const double* d_elim) ;
   void accumulate_factor(const FactorInfo& f, double* S, double* g) const;
   BlockPos block(int a, int b) const;  // a <= b
-  int reduced_block_of(int fi) const;  // the only reduced block of a factor (one_block_per_factor)
+  int reduced_block_of(int fi) const;  // the only reduced block of a factor (use_rank_path)
   int reduced_slot_of(int fi) const;
   template <int R, int DP, int DA>
   bool eliminate_landmark_rank(int p, double* S, double* g, const double* d_elim);

@@ -1,10 +1,12 @@
 // Solver: the Schur-complement step against a dense solve of the full normal equations, LM
 // convergence to the known truth, degenerate problems, covariances, robust losses, threads.
 #include <Eigen/Dense>
+#include <algorithm>
 
 #include "common/numeric.hpp"
 #include "common/synthetic_ba.hpp"
 #include "linear_system.hpp"
+#include "sulvio/factors/snavely.hpp"
 #include "sulvio/solver/solver.hpp"
 
 using namespace sulvio;
@@ -413,4 +415,48 @@ TEST_CASE("The test factors' analytic Jacobians match numeric differentiation", 
     return Vec6(r2 - rp);
   });
   CHECK_MATRIX_CLOSE(Eigen::MatrixXd(Jp), Eigen::MatrixXd(np), 1e-6);
+}
+
+TEST_CASE("Schur step with the rank-R kernel: any factor order, repeated observations", "[solver][schur]") {
+  // BAL-style cameras (R^9) and points, observations in shuffled order, and some points observed twice
+  // by the same camera: every orientation branch of the rank-R form against the dense solve.
+  std::mt19937 g(13);
+  std::normal_distribution<double> n(0.0, 1.0);
+  Values values;
+  Problem problem;
+  std::vector<VarId> cams, pts;
+  for (int c = 0; c < 12; ++c) {
+    Eigen::Matrix<double, 9, 1> cam;
+    cam << 0.05 * n(g), 0.05 * n(g), 0.05 * n(g), 0.25 * c, 0.1 * n(g), 0.1 * n(g), 500.0, -0.05, 0.01;
+    cams.push_back(values.add_vector(cam));
+  }
+  std::vector<std::pair<int, int>> obs;
+  for (int j = 0; j < 40; ++j) {
+    pts.push_back(values.add_vector(Vec3(0.5 * n(g) + 1.2, 0.5 * n(g), -4.0 - std::abs(n(g)))));
+    problem.set_eliminate(pts.back());
+    // Every 5th point is seen by all 12 cameras and twice by one: many blocks, so the rank-R form is
+    // still the cheaper one and its same-block branch runs.
+    for (int c = 0; c < 12; ++c)
+      if (j % 5 == 0 || (j + c) % 3 != 0) obs.emplace_back(c, j);
+    if (j % 5 == 0) obs.emplace_back(j % 12, j);
+  }
+  std::shuffle(obs.begin(), obs.end(), g);
+  for (const auto& [c, j] : obs) {
+    problem.add_factor(std::make_shared<SnavelyFactor>(Eigen::Vector2d(20.0 * n(g), 20.0 * n(g))),
+                       {cams[static_cast<std::size_t>(c)], pts[static_cast<std::size_t>(j)]});
+  }
+  for (double inv_radius : {1e-3, 1e-1}) {
+    SolverOptions opt;
+    LinearSystem sys(problem, values, opt);
+    double cost;
+    REQUIRE(sys.linearize(values, &cost, true));
+    Eigen::VectorXd delta;
+    double model_change;
+    REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+    Eigen::MatrixXd J;
+    Eigen::VectorXd r;
+    dense_jacobian(problem, values, &J, &r);
+    const Eigen::VectorXd ref = dense_step(J, r, inv_radius);
+    CHECK((delta - ref).norm() <= 1e-9 * ref.norm());
+  }
 }

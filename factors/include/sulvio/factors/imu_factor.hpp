@@ -26,7 +26,10 @@ inline Vec3 default_gravity() { return Vec3(0.0, 0.0, -9.81); }
 
 class ImuFactor final : public SizedFactor<9, 6, 3, 6, 6, 3> {
  public:
-  /// The preintegration is shared so that the caller can re-integrate it at new biases between solves.
+  /// The preintegration is read-only here. When the bias estimate leaves the linearization point
+  /// (ImuPreintegration::needs_reintegration), the caller re-integrates a copy between solves and
+  /// builds a new factor with a new sqrt-information from its covariance; never during a solve, since
+  /// evaluate() runs on several threads.
   explicit ImuFactor(std::shared_ptr<const ImuPreintegration> pre, const Vec3& gravity_w = default_gravity())
       : pre_(std::move(pre)), g_(gravity_w) {}
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
@@ -46,8 +49,8 @@ class BiasRandomWalkFactor final : public SizedFactor<6, 6, 6> {
   static Eigen::Matrix<double, 6, 6> covariance(const ImuNoise& noise, double dt_s);
 };
 
-/// Upper-triangular L with L' L = cov^-1, the square-root information the solver whitens with.
-/// Contract: cov symmetric positive definite.
+/// Lower-triangular L with L' L = cov^-1 (L = C^-1 for cov = C C'), the square-root information the
+/// solver whitens with. Contract: cov symmetric positive definite (a zero or NaN pivot aborts).
 Eigen::MatrixXd sqrt_information(const Eigen::MatrixXd& cov);
 
 }  // namespace sulvio

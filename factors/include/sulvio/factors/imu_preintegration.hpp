@@ -11,9 +11,9 @@
 // Covariance of the error state [dtheta; dv; dp] (right perturbation dR = dR^ Exp(dtheta); eq. 62-63
 // with the midpoint rotation), noise discretized from the densities as sigma_d = sigma / sqrt(dt):
 //   Sigma_k+1 = A Sigma_k A' + B diag(sigma_g^2 / dt I, sigma_a^2 / dt I) B'
-//   A = [Exp(w_m dt)'                       0     0]      B = [Jr(w_m dt) dt   0                   ]
-//       [-dR_mid [a_m]x Exp(w_m dt/2)' dt   I     0]          [0               dR_mid dt           ]
-//       [-1/2 dR_mid [a_m]x Exp(w_m dt/2)' dt^2  I dt  I]     [0               1/2 dR_mid dt^2     ]
+//   A = [Exp(w_m dt)'                       0     0]   B = [Jr(w_m dt) dt                          0                ]
+//       [-dR_mid [a_m]x Exp(w_m dt/2)' dt   I     0]       [-1/2 dR_mid [a_m]x Jr(w_m dt/2) dt^2    dR_mid dt        ]
+//       [-1/2 dR_mid [a_m]x Exp(w_m dt/2)' dt^2  I dt  I]  [-1/4 dR_mid [a_m]x Jr(w_m dt/2) dt^3    1/2 dR_mid dt^2  ]
 //
 // Bias Jacobians (appendix B, same recursion with dR_mid): with J = d dR / d b_g and
 // K = Exp(w_m dt/2)' J - Jr(w_m dt/2) dt/2 (the Jacobian of dR_mid):
