@@ -89,23 +89,35 @@ std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVari
     H.noalias() += J.transpose() * J;
     b.noalias() += J.transpose() * r;
   }
-  // Schur complement of the marginalized block (pseudo-inverse through its eigen-decomposition, so a
-  // marginalized variable without information does not poison the prior).
+  // Eigen-decompositions are taken after Jacobi scaling (unit diagonal): the blocks mix units whose
+  // information differs by 1e6 and more (biases against pixels), and a threshold relative to the
+  // largest eigenvalue of the unscaled matrix would be meaningless.
+  auto jacobi = [](const Eigen::MatrixXd& A) {
+    Eigen::VectorXd d = A.diagonal();
+    for (int i = 0; i < d.size(); ++i) d[i] = d[i] > 0.0 ? 1.0 / std::sqrt(d[i]) : 1.0;
+    return d;
+  };
+  // Schur complement of the marginalized block (pseudo-inverse, so that a marginalized variable
+  // without information does not poison the prior).
   Eigen::MatrixXd Hs = H.bottomRightCorner(nk, nk);
   Eigen::VectorXd bs = b.tail(nk);
   if (nm > 0) {
-    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> em(H.topLeftCorner(nm, nm));
+    const Eigen::VectorXd dm = jacobi(H.topLeftCorner(nm, nm));
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> em(dm.asDiagonal() * H.topLeftCorner(nm, nm) * dm.asDiagonal());
     const Eigen::VectorXd lm = em.eigenvalues();
     Eigen::VectorXd inv = Eigen::VectorXd::Zero(nm);
     for (int i = 0; i < nm; ++i)
       if (lm[i] > eigen_threshold * std::max(lm.maxCoeff(), 1e-300)) inv[i] = 1.0 / lm[i];
-    const Eigen::MatrixXd Hmm_inv = em.eigenvectors() * inv.asDiagonal() * em.eigenvectors().transpose();
+    const Eigen::MatrixXd Hmm_inv = dm.asDiagonal() * em.eigenvectors() * inv.asDiagonal() * em.eigenvectors().transpose() * dm.asDiagonal();
     const Eigen::MatrixXd Hkm = H.bottomLeftCorner(nk, nm);
     Hs.noalias() -= Hkm * Hmm_inv * Hkm.transpose();
     bs.noalias() -= Hkm * Hmm_inv * b.head(nm);
   }
-  // Square-root form.
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (Hs + Hs.transpose()));
+  // Square-root form of the scaled matrix: Hs = Dk^-1 (V L V') Dk^-1 gives J* = L^1/2 V' Dk^-1 and
+  // r0 = L^-1/2 V' Dk b*.
+  const Eigen::VectorXd dk = jacobi(Hs);
+  const Eigen::MatrixXd Hs_scaled = dk.asDiagonal() * (0.5 * (Hs + Hs.transpose())) * dk.asDiagonal();
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Hs_scaled);
   const Eigen::VectorXd l = es.eigenvalues();
   const double lmax = std::max(l.maxCoeff(), 1e-300);
   std::vector<int> keep;
@@ -113,19 +125,30 @@ std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVari
     if (l[i] > eigen_threshold * lmax) keep.push_back(i);
   Eigen::MatrixXd Js(static_cast<int>(keep.size()), nk);
   Eigen::VectorXd r0(static_cast<int>(keep.size()));
+  const Eigen::VectorXd dk_b = dk.cwiseProduct(bs);
   for (std::size_t q = 0; q < keep.size(); ++q) {
     const int i = keep[q];
     const double s = std::sqrt(l[i]);
-    Js.row(static_cast<int>(q)) = s * es.eigenvectors().col(i).transpose();
-    r0[static_cast<int>(q)] = es.eigenvectors().col(i).dot(bs) / s;
+    Js.row(static_cast<int>(q)) = s * es.eigenvectors().col(i).transpose() * dk.cwiseInverse().asDiagonal();
+    r0[static_cast<int>(q)] = es.eigenvectors().col(i).dot(dk_b) / s;
   }
+  // Kept variables the prior says nothing about (zero columns) are left out of it, so that it does
+  // not tie, say, a landmark to the prior and keep it from being eliminated.
   std::vector<MarginalizationVariable> kept;
+  std::vector<int> cols;
   if (kept_index) kept_index->clear();
   for (std::size_t i = 0; i < vars.size(); ++i) {
     if (vars[i].marginalize) continue;
+    const int c = col[i] - nm, td = vars[i].tangent_dim();
+    if (Js.middleCols(c, td).cwiseAbs().maxCoeff() == 0.0 && Hs.block(c, c, td, td).cwiseAbs().maxCoeff() == 0.0) continue;
     kept.push_back(vars[i]);
+    for (int k = 0; k < td; ++k) cols.push_back(c + k);
     if (kept_index) kept_index->push_back(static_cast<int>(i));
   }
+  if (kept.empty()) return nullptr;
+  Eigen::MatrixXd Jk(Js.rows(), static_cast<int>(cols.size()));
+  for (std::size_t k = 0; k < cols.size(); ++k) Jk.col(static_cast<int>(k)) = Js.col(cols[k]);
+  Js = Jk;
   return std::make_shared<MarginalPrior>(std::move(kept), std::move(Js), std::move(r0));
 }
 

@@ -189,3 +189,14 @@ TEST_CASE("Marginal prior: exact linear model and Jacobians away from x0", "[fac
     CHECK_MATRIX_CLOSE(Eigen::MatrixXd(J[static_cast<std::size_t>(i)]), num, 1e-6);
   }
 }
+
+TEST_CASE("Kept variables without information are left out of the prior", "[factors][marginalization]") {
+  Window w = make_window();
+  w.vars.push_back(vec_var(Vec3(1, 2, 3), false));  // touched by no factor
+  std::vector<int> kept;
+  const auto prior = marginalize(w.vars, w.factors, &kept);
+  REQUIRE(prior);
+  CHECK(static_cast<int>(kept.size()) == prior->num_variables());
+  CHECK(kept.size() == w.vars.size() - 4);
+  CHECK(std::find(kept.begin(), kept.end(), static_cast<int>(w.vars.size()) - 1) == kept.end());
+}

@@ -6,9 +6,9 @@
 // point x0 (m: marginalized, k: kept):
 //   H = J'J, b = J'r,   H* = H_kk - H_km H_mm^-1 H_mk,   b* = b_k - H_km H_mm^-1 b_m
 // The prior is kept in square-root form, which is better conditioned than storing H*: from the
-// eigen-decomposition H* = V diag(l) V' (eigenvalues below eps * l_max dropped, the rank is the
-// residual dimension),
-//   J* = diag(sqrt(l)) V',  r0 = diag(1/sqrt(l)) V' b*,   so 1/2 |r0 + J* d|^2 = 1/2 d'H*d + b*'d + c.
+// eigen-decomposition of the Jacobi-scaled D H* D = V diag(l) V' (D = diag(H*)^-1/2; eigenvalues
+// below eps * l_max dropped, the rank is the residual dimension),
+//   J* = diag(sqrt(l)) V' D^-1,  r0 = diag(1/sqrt(l)) V' D b*,  so 1/2 |r0 + J* d|^2 = 1/2 d'H*d + b*'d + c.
 // First-estimate Jacobians: the prior stays linear in d = x (-) x0 about the recorded x0 (Log(x0^-1 x)
 // for SE3, x - x0 for vectors), so J* never changes as the window slides; its Jacobian with respect
 // to the solver's tangent is J* Jr^-1(d) for SE3 blocks (the derivative of the linear model itself).
@@ -60,9 +60,10 @@ class MarginalPrior final : public Factor {
   Eigen::VectorXd r0_;
 };
 
-/// Linearize the factors at the variables' x0 and marginalize the flagged variables. Returns null if
-/// a factor fails to evaluate or nothing is kept. kept_index (optional) receives, per kept variable,
-/// its index in vars, in the prior's variable order.
+/// Linearize the factors at the variables' x0 and marginalize the flagged variables. Kept variables
+/// without any information in the result are left out of the prior. Returns null if a factor fails to
+/// evaluate or nothing is kept. kept_index (optional) receives, per variable of the prior, its index
+/// in vars. eigen_threshold is relative to the largest eigenvalue after Jacobi scaling.
 std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVariable>& vars,
                                            const std::vector<MarginalizationFactor>& factors,
                                            std::vector<int>* kept_index = nullptr, double eigen_threshold = 1e-12);
