@@ -13,6 +13,7 @@ add_executable(test_core
   core/test_trajectory.cpp
   core/test_metrics.cpp
   core/test_bal.cpp
+  core/test_spline.cpp
 )
 target_link_libraries(test_core PRIVATE sulvio::core sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_core PRIVATE

@@ -5,6 +5,7 @@
 
 #include "common/numeric.hpp"
 #include "sulvio/core/euroc.hpp"
+#include "sulvio/core/spline.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 
@@ -265,4 +266,23 @@ TEST_CASE("Real V1_02 IMU: whitened residuals at ground truth are plausible", "[
   CHECK(chi2.size() >= 25);
   CHECK(median > 9.0);
   CHECK(median < 2000.0);
+}
+
+TEST_CASE("Noise-free IMU of a spline fitted to real motion reproduces it over 5 s", "[factors][imu][spline]") {
+  Trajectory gt = read_trajectory(fs::path(SULVIO_DATA_DIR) / "euroc" / "V1_01_easy" / "groundtruth_official.txt");
+  gt.resize(3000);
+  const SplineTrajectory s = SplineTrajectory::fit(gt, 50'000'000);
+  const int64_t t0 = s.start_ns() + 100'000'000, t1 = t0 + 5'000'000'000LL;
+  std::vector<ImuSample> imu;
+  for (int64_t t = t0; t <= t1; t += 5'000'000) imu.push_back(s.imu(t, kG));
+  const ImuPreintegration pre = ImuPreintegration::integrate_window(imu, t0, t1, Vec3::Zero(), Vec3::Zero(), euroc_noise());
+  const auto a = s.evaluate(t0), b = s.evaluate(t1);
+  const Mat3 RiT = a.T_w_b.rotation_matrix().transpose();
+  const double dt = 5.0;
+  const Vec3 dp = RiT * (b.T_w_b.translation() - a.T_w_b.translation() - a.v_w * dt - 0.5 * kG * dt * dt);
+  const double e_rot = ((a.T_w_b.so3().inverse() * b.T_w_b.so3()).inverse() * pre.delta_R()).log().norm();
+  const double e_pos = (pre.delta_p() - dp).norm();
+  INFO("5 s of V1_01 motion: rotation " << e_rot << " rad, position " << e_pos << " m");
+  CHECK(e_rot < 1e-4);
+  CHECK(e_pos < 1e-3);
 }
