@@ -3,6 +3,11 @@ find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Ceres REQUIRED)
 
+# The simulator's building blocks (issue 3 grows this into `sulvio simulate`).
+add_library(sulvio_sim STATIC sim/imu_synthesis.cpp)
+target_include_directories(sulvio_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sulvio_sim PUBLIC sulvio::core sulvio::factors PRIVATE sulvio_warnings)
+
 # Ceres is for the benchmark comparison only: it is linked here and nowhere else.
 add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp)
 target_include_directories(sulvio_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
