@@ -1001,11 +1001,19 @@ void LinearSystem::retract(Values& values, const Eigen::VectorXd& delta) const {
   }
 }
 
-bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
-  if (v < 0 || v >= static_cast<VarId>(var_col_.size()) || var_col_[static_cast<std::size_t>(v)] < 0) return false;
+bool LinearSystem::factorize_undamped() {
   Eigen::VectorXd delta;
   double mc;
-  if (solve(0.0, &delta, &mc, nullptr) != SolveStatus::kOk) return false;
+  return solve(0.0, &delta, &mc, nullptr) == SolveStatus::kOk;
+}
+
+bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
+  return factorize_undamped() && covariance_from_factorization(v, cov);
+}
+
+bool LinearSystem::covariance_from_factorization(VarId v, Eigen::MatrixXd* cov) {
+  if (v < 0 || v >= static_cast<VarId>(var_col_.size()) || var_col_[static_cast<std::size_t>(v)] < 0) return false;
+  if (!factorized_ || !undamped_) return false;
   const int p = var_elim_[static_cast<std::size_t>(v)];
   if (p < 0) {
     const int c = var_col_[static_cast<std::size_t>(v)];

@@ -54,6 +54,9 @@ class LinearSystem {
   /// Marginal covariance of v (unscaled tangent) from the undamped normal equations at the last
   /// linearization: the scaled system is solved and the Jacobi scale undone, cov = s Sigma_s s'.
   bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
+  /// Build and factorize the undamped system once; then covariance_from_factorization() per variable.
+  bool factorize_undamped();
+  bool covariance_from_factorization(VarId v, Eigen::MatrixXd* cov);
 
  private:
   struct Slot {

@@ -228,9 +228,8 @@ SolverSummary Solver::solve() {
   }
 }
 
-bool Solver::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
-  // The column layout depends on which variables are constant: rebuild it if that changed since the
-  // solve (or if there was none).
+bool Solver::marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs) {
+  covs->assign(vars.size(), Eigen::MatrixXd());
   std::vector<char> constant(static_cast<std::size_t>(values_.size()));
   for (VarId i = 0; i < values_.size(); ++i) constant[static_cast<std::size_t>(i)] = values_.is_constant(i);
   const bool rebuild = !system_ || constant != structure_constant_;
@@ -239,8 +238,17 @@ bool Solver::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
     structure_constant_ = constant;
   }
   double cost;
-  if (!system_->linearize(values_, &cost, /*compute_scaling=*/rebuild)) return false;
-  return system_->marginal_covariance(v, cov);
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/rebuild) || !system_->factorize_undamped()) return false;
+  bool all = true;
+  for (std::size_t k = 0; k < vars.size(); ++k) all &= system_->covariance_from_factorization(vars[k], &(*covs)[k]);
+  return all;
+}
+
+bool Solver::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
+  std::vector<Eigen::MatrixXd> covs;
+  const bool ok = marginal_covariances({v}, &covs);
+  *cov = covs.front();
+  return ok;
 }
 
 }  // namespace sulvio::solver

@@ -460,3 +460,21 @@ TEST_CASE("Schur step with the rank-R kernel: any factor order, repeated observa
     CHECK((delta - ref).norm() <= 1e-9 * ref.norm());
   }
 }
+
+TEST_CASE("Batch marginal covariances equal the single ones", "[solver][covariance]") {
+  auto ba = gauge_fixed_problem(4);
+  Solver solver(ba.problem, ba.values, {});
+  solver.solve();
+  std::vector<VarId> vars = {ba.poses[2], ba.points[0], ba.points[7], ba.poses[5]};
+  std::vector<Eigen::MatrixXd> covs;
+  REQUIRE(solver.marginal_covariances(vars, &covs));
+  for (std::size_t k = 0; k < vars.size(); ++k) {
+    Eigen::MatrixXd c;
+    REQUIRE(solver.marginal_covariance(vars[k], &c));
+    CHECK_MATRIX_CLOSE(covs[k], c, 1e-12);
+  }
+  vars.push_back(ba.poses[0]);  // constant: no covariance, the others still delivered
+  CHECK_FALSE(solver.marginal_covariances(vars, &covs));
+  CHECK(covs[1].rows() == 3);
+  CHECK(covs.back().size() == 0);
+}

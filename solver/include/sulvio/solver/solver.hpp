@@ -134,8 +134,11 @@ class Solver {
   /// Marginal covariance (in the tangent space) of one variable at the current values, from the
   /// undamped normal equations. Returns false when the system is singular (e.g. free gauge) or the
   /// variable is constant. Works for reduced and eliminated variables. Each call relinearizes and
-  /// refactorizes (no caching yet).
+  /// refactorizes; use marginal_covariances() for many variables.
   bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
+  /// Marginal covariances of many variables from one linearization and factorization (what the
+  /// learners need for every landmark). False if any fails; failed entries are left empty.
+  bool marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs);
 
  private:
   const Problem& problem_;
