@@ -37,6 +37,22 @@ int kernel_for(int r, int dp, int da) {
 
 constexpr int kMaxSlots = 16;
 
+/// V^-1 of a landmark's (damped) block by Cholesky, stored with E'r for the back-substitution.
+/// False if V is not positive definite.
+template <int DP>
+bool invert_landmark_block(const Eigen::Matrix<double, DP, DP>& V, const Eigen::Matrix<double, DP, 1>& bv, double* vinv,
+                           double* b, Eigen::Matrix<double, DP, DP>* Vi) {
+  const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
+  if (llt.info() != Eigen::Success) return false;
+  *Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
+  if (!Vi->allFinite()) return false;
+  Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(vinv);
+  vinv_map = *Vi;
+  Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
+  b_map = bv;
+  return true;
+}
+
 /// A per-thread running sum on its own cache line (adjacent doubles written by two threads in a hot
 /// loop would bounce the line between the cores).
 struct alignas(64) PaddedSum {
@@ -614,14 +630,8 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
         }
       }
     }
-    const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
-    if (llt.info() != Eigen::Success) return false;
-    const Eigen::Matrix<double, DP, DP> Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
-    if (!Vi.allFinite()) return false;
-    Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(Vinv);
-    vinv_map = Vi;
-    Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
-    b_map = bv;
+    Eigen::Matrix<double, DP, DP> Vi;
+    if (!invert_landmark_block<DP>(V, bv, Vinv, b, &Vi)) return false;
     // With Wt_a = W_a' (stored DA x DP, column-major so the products vectorize along columns of S):
     // S(a_i, a_j) -= Wt_i (Wt_j Vinv)' ;  g_a -= Wt_a Vinv b.
     const int n = static_cast<int>(lm.red.size());
@@ -722,14 +732,8 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
     Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * s.local).noalias() +=
         ConstRowMap<R, DA>(jac_.data() + s.jac).transpose().lazyProduct(E);
   }
-  const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
-  if (llt.info() != Eigen::Success) return false;
-  const Eigen::Matrix<double, DP, DP> Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
-  if (!Vi.allFinite()) return false;
-  Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(Vinv);
-  vinv_map = Vi;
-  Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
-  b_map = bv;
+  Eigen::Matrix<double, DP, DP> Vi;
+  if (!invert_landmark_block<DP>(V, bv, Vinv, b, &Vi)) return false;
   const Eigen::Matrix<double, DP, 1> vb = Vi.lazyProduct(bv);
   // Per factor: P_f, F_f, its block, and the gradient term.
   thread_local std::vector<double> pbuf;

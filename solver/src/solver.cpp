@@ -13,6 +13,12 @@ namespace sulvio::solver {
 namespace {
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+/// Which variables are constant: the column layout of a LinearSystem depends on exactly this.
+std::vector<char> constant_flags(const Values& v) {
+  std::vector<char> c(static_cast<std::size_t>(v.size()));
+  for (VarId i = 0; i < v.size(); ++i) c[static_cast<std::size_t>(i)] = v.is_constant(i);
+  return c;
+}
 }  // namespace
 
 std::string to_string(LinearSolverType t) {
@@ -75,8 +81,7 @@ SolverSummary Solver::solve() {
   SolverSummary sum;
   auto t0 = Clock::now();
   system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
-  structure_constant_.resize(static_cast<std::size_t>(values_.size()));
-  for (VarId i = 0; i < values_.size(); ++i) structure_constant_[static_cast<std::size_t>(i)] = values_.is_constant(i);
+  structure_constant_ = constant_flags(values_);
   sum.linear_solver_used = system_->backend();
   sum.reduced_dim = system_->reduced_dim();
   sum.sparse_flop_ratio = system_->sparse_flop_ratio();
@@ -230,8 +235,7 @@ SolverSummary Solver::solve() {
 
 bool Solver::marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs) {
   covs->assign(vars.size(), Eigen::MatrixXd());
-  std::vector<char> constant(static_cast<std::size_t>(values_.size()));
-  for (VarId i = 0; i < values_.size(); ++i) constant[static_cast<std::size_t>(i)] = values_.is_constant(i);
+  const std::vector<char> constant = constant_flags(values_);
   const bool rebuild = !system_ || constant != structure_constant_;
   if (rebuild) {
     system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
