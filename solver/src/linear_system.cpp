@@ -722,13 +722,17 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
   Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
   Eigen::Matrix<double, DP, 1> bv = Eigen::Matrix<double, DP, 1>::Zero();
   for (int k = 0; k < DP; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
-  for (int fi : lm.factors) {
-    const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+  // Each factor's reduced slot, found once (the pair loop below visits every factor nf times).
+  thread_local std::vector<const Slot*> fslot;
+  fslot.resize(nf);
+  for (std::size_t f = 0; f < nf; ++f) fslot[f] = &slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[f]))];
+  for (std::size_t f = 0; f < nf; ++f) {
+    const FactorInfo& info = finfo_[static_cast<std::size_t>(lm.factors[f])];
     const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
     const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
     V.noalias() += E.transpose().lazyProduct(E);
     bv.noalias() += E.transpose().lazyProduct(r);
-    const Slot& s = slots_[static_cast<std::size_t>(reduced_slot_of(fi))];
+    const Slot& s = *fslot[f];
     Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * s.local).noalias() +=
         ConstRowMap<R, DA>(jac_.data() + s.jac).transpose().lazyProduct(E);
   }
@@ -743,7 +747,7 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
     const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
     Eigen::Map<Eigen::Matrix<double, R, DP>> P(pbuf.data() + f * R * DP);
     P.noalias() = E.lazyProduct(Vi);
-    const Slot& s = slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[f]))];
+    const Slot& s = *fslot[f];
     const ConstRowMap<R, DA> F(jac_.data() + s.jac);
     const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
     const Eigen::Matrix<double, R, 1> q = r - E.lazyProduct(vb);
@@ -752,13 +756,13 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
   int pair = lm.fpair_begin;
   for (std::size_t f = 0; f < nf; ++f) {
     const Eigen::Map<const Eigen::Matrix<double, R, DP>> Pf(pbuf.data() + f * R * DP);
-    const Slot& sf = slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[f]))];
+    const Slot& sf = *fslot[f];
     const ConstRowMap<R, DA> Ff(jac_.data() + sf.jac);
     for (std::size_t h = f; h < nf; ++h) {
       const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
       const FactorInfo& ih = finfo_[static_cast<std::size_t>(lm.factors[h])];
       const ConstRowMap<R, DP> Eh(jac_.data() + slots_[static_cast<std::size_t>(ih.elim_slot)].jac);
-      const Slot& sh = slots_[static_cast<std::size_t>(reduced_slot_of(lm.factors[h]))];
+      const Slot& sh = *fslot[h];
       const ConstRowMap<R, DA> Fh(jac_.data() + sh.jac);
       StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
       Eigen::Matrix<double, R, R> M = Pf.lazyProduct(Eh.transpose());
