@@ -1,5 +1,6 @@
 # frontend: image work only. OpenCV is private: public headers use sulvio::GrayImage.
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc)
+find_package(ZLIB REQUIRED)
 
 add_library(sulvio_frontend
   src/image_stream.cpp
@@ -7,4 +8,4 @@ add_library(sulvio_frontend
 add_library(sulvio::frontend ALIAS sulvio_frontend)
 target_include_directories(sulvio_frontend PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(sulvio_frontend SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(sulvio_frontend PUBLIC sulvio::core PRIVATE ${OpenCV_LIBS} sulvio_warnings)
+target_link_libraries(sulvio_frontend PUBLIC sulvio::core PRIVATE ${OpenCV_LIBS} ZLIB::ZLIB sulvio_warnings)

@@ -3,10 +3,20 @@ find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Ceres REQUIRED)
 
-# The simulator's building blocks (issue 3 grows this into `sulvio simulate`).
-add_library(sulvio_sim STATIC sim/imu_synthesis.cpp)
+find_package(yaml-cpp REQUIRED)
+find_package(Threads REQUIRED)
+
+# The simulator (`sulvio simulate`): spline motion, IMU synthesis, scene, textures, rendering, ASL
+# output and the truth API that tests and `sulvio track` score against.
+add_library(sulvio_sim STATIC
+  sim/imu_synthesis.cpp
+  sim/texture.cpp
+  sim/scene.cpp
+  sim/renderer.cpp
+  sim/simulation.cpp
+)
 target_include_directories(sulvio_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio_sim PUBLIC sulvio::core sulvio::factors PRIVATE sulvio_warnings)
+target_link_libraries(sulvio_sim PUBLIC sulvio::core sulvio::factors PRIVATE sulvio::frontend yaml-cpp Threads::Threads sulvio_warnings)
 
 # Ceres is for the benchmark comparison only: it is linked here and nowhere else.
 add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp)
@@ -19,6 +29,7 @@ add_executable(sulvio
   sulvio/cmd_bench_solver.cpp
   sulvio/cmd_bench_linear.cpp
   sulvio/cmd_bench_window.cpp
+  sulvio/cmd_simulate.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)
+target_link_libraries(sulvio PRIVATE sulvio::core sulvio_sim sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)

@@ -58,11 +58,12 @@ TrajectoryFormat detect_trajectory_format(const fs::path& path) {
   r.fail("unrecognised trajectory format: expected TUM 't x y z qx qy qz qw' or EuRoC csv");
 }
 
-Trajectory read_trajectory(const fs::path& path) {
-  return detect_trajectory_format(path) == TrajectoryFormat::kTum ? read_tum(path) : read_euroc_poses(path);
+Trajectory read_trajectory(const fs::path& path, std::vector<std::size_t>* source_lines) {
+  return detect_trajectory_format(path) == TrajectoryFormat::kTum ? read_tum(path, source_lines) : read_euroc_poses(path, source_lines);
 }
 
-Trajectory read_tum(const fs::path& path) {
+Trajectory read_tum(const fs::path& path, std::vector<std::size_t>* source_lines) {
+  if (source_lines) source_lines->clear();
   csv::LineReader r(path);
   csv::MonotonicCheck mono;
   Trajectory out;
@@ -78,12 +79,14 @@ Trajectory read_tum(const fs::path& path) {
                  qw = r.to_double(f[7], "qw");
     p.T_w_b = SE3(checked_quaternion(qw, qx, qy, qz, r), t);
     out.push_back(p);
+    if (source_lines) source_lines->push_back(r.line_number());
   }
   if (out.empty()) throw IoError(path, "no data rows (empty trajectory)");
   return out;
 }
 
-Trajectory read_euroc_poses(const fs::path& path) {
+Trajectory read_euroc_poses(const fs::path& path, std::vector<std::size_t>* source_lines) {
+  if (source_lines) source_lines->clear();
   csv::LineReader r(path);
   csv::MonotonicCheck mono;
   Trajectory out;
@@ -99,6 +102,7 @@ Trajectory read_euroc_poses(const fs::path& path) {
                                      r.to_double(f[7], "qz"), r),
                   t);
     out.push_back(p);
+    if (source_lines) source_lines->push_back(r.line_number());
   }
   if (out.empty()) throw IoError(path, "no data rows (empty trajectory)");
   return out;

@@ -13,5 +13,6 @@ Action register_eval(CLI::App& app);
 Action register_bench_solver(CLI::App& app);
 Action register_bench_linear(CLI::App& app);
 Action register_bench_window(CLI::App& app);
+Action register_simulate(CLI::App& app);
 
 }  // namespace sulvio::tools

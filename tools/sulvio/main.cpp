@@ -24,6 +24,8 @@ int main(int argc, char** argv) {
   };
   add("eval", "Evaluate an estimated trajectory against ground truth (ATE, frame-to-frame RPE, RPE)",
       sulvio::tools::register_eval);
+  add("simulate", "Render an EuRoC-format stereo-inertial sequence from a real trajectory and calibration",
+      sulvio::tools::register_simulate);
   add("bench-solver", "Benchmark the solver against Ceres on a BAL problem (same start, constants, iterations)",
       sulvio::tools::register_bench_solver);
   add("bench-linear", "Measure dense Cholesky against CHOLMOD on BA reduced systems (sets the automatic choice)",

@@ -31,6 +31,10 @@ class SplineTrajectory {
   static SplineTrajectory fit(const Trajectory& poses, int64_t dt_ns);
 
   int64_t start_ns() const { return t0_ + dt_; }
+  int64_t knot0_ns() const { return t0_; }
+  int64_t knot_spacing_ns() const { return dt_; }
+  const std::vector<Vec3>& control_positions() const { return p_; }
+  const std::vector<SO3>& control_rotations() const { return R_; }
   int64_t end_ns() const { return t0_ + static_cast<int64_t>(p_.size() - 2) * dt_ - 1; }
 
   struct State {

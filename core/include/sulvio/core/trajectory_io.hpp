@@ -17,10 +17,11 @@ TrajectoryFormat detect_trajectory_format(const std::filesystem::path& path);
 
 /// Read either format (detected). Timestamps must strictly increase; NaN/inf, non-unit quaternions
 /// (|q| off by more than 1e-3) and short rows are errors.
-Trajectory read_trajectory(const std::filesystem::path& path);
-Trajectory read_tum(const std::filesystem::path& path);
+/// source_lines, if given, receives the 1-based file line of every pose (for later error messages).
+Trajectory read_trajectory(const std::filesystem::path& path, std::vector<std::size_t>* source_lines = nullptr);
+Trajectory read_tum(const std::filesystem::path& path, std::vector<std::size_t>* source_lines = nullptr);
 /// EuRoC-style csv with at least t_ns, p, q_wxyz (extra columns are ignored).
-Trajectory read_euroc_poses(const std::filesystem::path& path);
+Trajectory read_euroc_poses(const std::filesystem::path& path, std::vector<std::size_t>* source_lines = nullptr);
 /// Full EuRoC ground truth (17 columns: t, p, q_wxyz, v, b_w, b_a).
 std::vector<GroundTruthState> read_euroc_groundtruth(const std::filesystem::path& path);
 

@@ -13,6 +13,12 @@ namespace sulvio {
 /// for a missing, unreadable, corrupt or 16-bit image.
 GrayImage load_gray_image(const std::filesystem::path& path);
 
+/// Encode an 8-bit grayscale image as PNG (zlib level `compression`, 0-9) and write it. Throws
+/// IoError naming the file if it cannot be written.
+void save_gray_png(const std::filesystem::path& path, const GrayImage& image, int compression = 1);
+/// The PNG bytes of an image, without touching the disk.
+std::vector<std::uint8_t> encode_gray_png(const GrayImage& image, int compression = 1);
+
 struct StereoImages {
   std::size_t index = 0;  ///< position in dataset.stereo_frames()
   int64_t t_ns = 0;

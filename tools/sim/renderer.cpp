@@ -1,0 +1,194 @@
+#include "sim/renderer.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "sim/random.hpp"
+#include "sulvio/core/assert.hpp"
+
+namespace sulvio::sim {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+}  // namespace
+
+CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptions& options)
+    : cam_(camera), opt_(options), w_(camera.width()), h_(camera.height()) {
+  SULVIO_ASSERT(w_ > 0 && h_ > 0, "camera without an image size");
+  SULVIO_ASSERT(opt_.vignetting >= 0.0 && opt_.vignetting < 1.0 && opt_.max_blur_samples >= 1 && opt_.blur_step_px > 0.0,
+                "bad photometric options");
+  const std::size_t n = static_cast<std::size_t>(w_) * static_cast<std::size_t>(h_);
+  bearing_.assign(n, Vec3::Zero());
+  for (int y = 0; y < h_; ++y)
+    for (int x = 0; x < w_; ++x) {
+      Vec3 b;
+      if (cam_.unproject(Vec2(x, y), &b)) bearing_[static_cast<std::size_t>(y * w_ + x)] = b.normalized();
+    }
+  auto B = [&](int x, int y) -> const Vec3& { return bearing_[static_cast<std::size_t>(std::clamp(y, 0, h_ - 1) * w_ + std::clamp(x, 0, w_ - 1))]; };
+  pixel_angle_.assign(n, 0.0f);
+  vignette_.assign(n, 1.0f);
+  double cos4_min = 1.0;
+  for (int y = 0; y < h_; ++y)
+    for (int x = 0; x < w_; ++x) {
+      const Vec3& b = B(x, y);
+      if (b.isZero()) continue;
+      const double ax = (B(x + 1, y) - B(x - 1, y)).norm() / (x == 0 || x == w_ - 1 ? 1.0 : 2.0);
+      const double ay = (B(x, y + 1) - B(x, y - 1)).norm() / (y == 0 || y == h_ - 1 ? 1.0 : 2.0);
+      pixel_angle_[static_cast<std::size_t>(y * w_ + x)] = static_cast<float>(std::sqrt(ax * ay));
+      cos4_min = std::min(cos4_min, std::pow(b.z(), 4));
+    }
+  for (std::size_t i = 0; i < n; ++i)
+    if (!bearing_[i].isZero() && cos4_min < 1.0)
+      vignette_[i] = static_cast<float>(1.0 - opt_.vignetting * (1.0 - std::pow(bearing_[i].z(), 4)) / (1.0 - cos4_min));
+  // Tiles: a cone around the centre ray that contains every pixel ray of the tile.
+  tiles_x_ = (w_ + kTile - 1) / kTile;
+  tiles_y_ = (h_ + kTile - 1) / kTile;
+  tiles_.resize(static_cast<std::size_t>(tiles_x_ * tiles_y_));
+  for (int ty = 0; ty < tiles_y_; ++ty)
+    for (int tx = 0; tx < tiles_x_; ++tx) {
+      const int x0 = tx * kTile, y0 = ty * kTile, x1 = std::min(w_, x0 + kTile), y1 = std::min(h_, y0 + kTile);
+      Vec3 axis = Vec3::Zero();
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x) axis += B(x, y);
+      Tile& t = tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)];
+      t.axis_c = axis.isZero() ? Vec3(0, 0, 1) : axis.normalized();
+      double half = 0.0;
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x)
+          if (!B(x, y).isZero()) half = std::max(half, std::acos(std::clamp(B(x, y).dot(t.axis_c), -1.0, 1.0)));
+      half += 1e-3;  // margin for rounding
+      t.cos_half = std::cos(half);
+      t.sin_half = std::sin(half);
+    }
+}
+
+void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, const SE3& T_w_c, std::vector<float>* radiance,
+                                  std::vector<float>* range_m) const {
+  const std::size_t n = static_cast<std::size_t>(w_) * static_cast<std::size_t>(h_);
+  radiance->assign(n, 0.0f);
+  if (range_m) range_m->assign(n, 0.0f);
+  const Eigen::Matrix3d R = T_w_c.so3().matrix();
+  const Vec3 o = T_w_c.translation();
+  // Bounding spheres of the boxes in the camera frame, for the per-tile cone test.
+  const int objects = scene.objects();
+  struct Sphere {
+    Vec3 dir;
+    double cos_b, sin_b;
+    bool always;
+  };
+  std::vector<Sphere> spheres(static_cast<std::size_t>(objects));
+  for (int k = 1; k < objects; ++k) {
+    const Vec3 v = R.transpose() * (scene.sphere_center(k) - o);
+    const double dist = v.norm(), r = scene.sphere_radius(k);
+    Sphere& s = spheres[static_cast<std::size_t>(k)];
+    s.always = dist <= r * 1.0001;
+    s.dir = s.always ? Vec3::Zero() : Vec3(v / dist);
+    s.sin_b = s.always ? 1.0 : r / dist;
+    s.cos_b = std::sqrt(std::max(0.0, 1.0 - s.sin_b * s.sin_b));
+  }
+  std::vector<int> list;
+  list.reserve(static_cast<std::size_t>(objects));
+  Scene::PatchCache cache;
+  for (int ty = 0; ty < tiles_y_; ++ty)
+    for (int tx = 0; tx < tiles_x_; ++tx) {
+      const Tile& t = tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)];
+      list.clear();
+      for (int k = 1; k < objects; ++k) {
+        const Sphere& s = spheres[static_cast<std::size_t>(k)];
+        // Inside the cone widened by the sphere's angular radius: angle(dir, axis) <= half + beta.
+        if (s.always || s.dir.dot(t.axis_c) >= t.cos_half * s.cos_b - t.sin_half * s.sin_b) list.push_back(k);
+      }
+      const int x0 = tx * kTile, y0 = ty * kTile, x1 = std::min(w_, x0 + kTile), y1 = std::min(h_, y0 + kTile);
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x) {
+          const std::size_t i = static_cast<std::size_t>(y * w_ + x);
+          const Vec3& b = bearing_[i];
+          if (b.isZero()) continue;
+          const Vec3 d = R * b;
+          const auto hit = scene.intersect(o, d, list.data(), static_cast<int>(list.size()));
+          if (!hit) continue;
+          const double cos_inc = std::abs(d[(hit->face % 6) / 2]);  // the face normal is an axis
+          const double footprint = hit->t * pixel_angle_[i] / std::sqrt(std::max(cos_inc, 0.05));
+          (*radiance)[i] = static_cast<float>(scene.radiance(bank, hit->face, hit->p_w, footprint, &cache));
+          if (range_m) (*range_m)[i] = static_cast<float>(hit->t);
+        }
+    }
+}
+
+void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const ExposurePoses& poses, double gain, std::uint64_t noise_seed,
+                            GrayImage* image, std::vector<float>* range_out, RenderTimings* timings) const {
+  auto t0 = Clock::now();
+  std::vector<float> sharp, range;
+  render_sharp(scene, bank, poses.mid, &sharp, &range);
+  if (timings) timings->raycast_ms += ms_since(t0);
+
+  // Motion blur (see the header): per tile, flow = f_rot + f_trans / range.
+  t0 = Clock::now();
+  std::vector<float> blurred = sharp;
+  const SE3 T_s_m = poses.start.inverse() * poses.mid, T_e_m = poses.end.inverse() * poses.mid;
+  const bool moving = !(T_s_m.log().isZero(0.0) && T_e_m.log().isZero(0.0));
+  if (moving) {
+    auto sample = [&](double x, double y) {
+      x = std::clamp(x, 0.0, static_cast<double>(w_ - 1));
+      y = std::clamp(y, 0.0, static_cast<double>(h_ - 1));
+      const int xi = std::min(static_cast<int>(x), w_ - 2), yi = std::min(static_cast<int>(y), h_ - 2);
+      const float ax = static_cast<float>(x - xi), ay = static_cast<float>(y - yi);
+      const float* p = &sharp[static_cast<std::size_t>(yi * w_ + xi)];
+      const float top = p[0] + ax * (p[1] - p[0]), bot = p[w_] + ax * (p[w_ + 1] - p[w_]);
+      return top + ay * (bot - top);
+    };
+    for (int ty = 0; ty < tiles_y_; ++ty)
+      for (int tx = 0; tx < tiles_x_; ++tx) {
+        const Vec3& a = tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)].axis_c;
+        Vec2 u0, u1, v0, v1;
+        // A point at infinity along the axis moves by rotation only; a point at 1 m adds translation.
+        if (!cam_.project(T_s_m.so3() * a, &u0) || !cam_.project(T_e_m.so3() * a, &u1) || !cam_.project(T_s_m * a, &v0) ||
+            !cam_.project(T_e_m * a, &v1))
+          continue;
+        const Vec2 f_rot = u1 - u0, f_trans = (v1 - v0) - f_rot;
+        const int x0 = tx * kTile, y0 = ty * kTile, x1 = std::min(w_, x0 + kTile), y1 = std::min(h_, y0 + kTile);
+        for (int y = y0; y < y1; ++y)
+          for (int x = x0; x < x1; ++x) {
+            const std::size_t i = static_cast<std::size_t>(y * w_ + x);
+            if (range[i] <= 0.0f) continue;
+            const Vec2 f = f_rot + f_trans / static_cast<double>(range[i]);
+            const double len = f.norm();
+            if (len < 0.25) continue;
+            const int ns = std::min(opt_.max_blur_samples, static_cast<int>(std::ceil(len / opt_.blur_step_px)) + 1);
+            float acc = 0.0f;
+            for (int k = 0; k < ns; ++k) {
+              const double s = static_cast<double>(k) / (ns - 1) - 0.5;
+              acc += sample(x + s * f.x(), y + s * f.y());
+            }
+            blurred[i] = acc / static_cast<float>(ns);
+          }
+      }
+  }
+  if (timings) timings->blur_ms += ms_since(t0);
+
+  // Vignetting, gain, noise (variance read^2 + shot * DN), quantization.
+  t0 = Clock::now();
+  image->width = w_;
+  image->height = h_;
+  image->pixels.resize(blurred.size());
+  const float white = static_cast<float>(opt_.white_dn * gain);
+  const float read2 = static_cast<float>(opt_.read_noise_dn * opt_.read_noise_dn), shot = static_cast<float>(opt_.shot_noise_dn);
+  const bool noisy = read2 > 0.0f || shot > 0.0f;
+  const std::uint64_t base = mix64(noise_seed);
+  for (std::size_t i = 0; i < blurred.size(); i += 2) {
+    float n[2] = {0.0f, 0.0f};
+    if (noisy) normal_pair(base + i, &n[0], &n[1]);
+    for (std::size_t k = 0; k < 2 && i + k < blurred.size(); ++k) {
+      float dn = white * vignette_[i + k] * blurred[i + k];
+      if (noisy) dn += std::sqrt(read2 + shot * std::max(dn, 0.0f)) * n[k];
+      image->pixels[i + k] = static_cast<std::uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f);  // round half up
+    }
+  }
+  if (timings) timings->photometric_ms += ms_since(t0);
+  if (range_out) *range_out = std::move(range);
+}
+
+}  // namespace sulvio::sim

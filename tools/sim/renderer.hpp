@@ -1,0 +1,74 @@
+// Renders one camera of the rig: every pixel is undistorted to a ray through the calibration's own
+// model (so the images carry the real distortion), the ray meets the scene, and the surface texture
+// is sampled trilinearly at the level of detail of the pixel's footprint (mip-mapping against
+// aliasing). Then, in order: motion blur, vignetting, exposure gain, sensor noise, 8-bit quantization.
+//
+// Motion blur averages the sharp image along each pixel's image motion during the exposure. The
+// motion is linearized per 16 x 16 tile as flow(p) = f_rot + f_trans / depth(p) (f_rot: the motion of a
+// point at infinity, f_trans: the extra motion of a point at 1 m), which keeps depth discontinuities
+// and costs a few bilinear samples per pixel; occlusion changes within the exposure are ignored.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "sim/scene.hpp"
+#include "sulvio/core/camera.hpp"
+#include "sulvio/core/image.hpp"
+#include "sulvio/core/se3.hpp"
+
+namespace sulvio::sim {
+
+struct PhotometricOptions {
+  double white_dn = 215.0;        ///< DN of radiance 1 at gain 1, no vignetting
+  double vignetting = 0.0;        ///< fraction of brightness lost at the image's most oblique pixel (cos^4 law)
+  double read_noise_dn = 0.0;     ///< sensor noise: variance = read^2 + shot * DN
+  double shot_noise_dn = 0.0;     ///< DN per unit of shot-noise variance
+  int max_blur_samples = 16;
+  double blur_step_px = 0.5;      ///< samples along the motion are at most this far apart
+};
+
+/// Camera poses at the start, middle and end of the exposure (T_w_c). The frame's timestamp is the
+/// middle; the sharp image and the truth API use it.
+struct ExposurePoses {
+  SE3 start, mid, end;
+};
+
+struct RenderTimings {
+  double raycast_ms = 0.0;  ///< ray-scene intersection and texture sampling
+  double blur_ms = 0.0;
+  double photometric_ms = 0.0;
+};
+
+class CameraRenderer {
+ public:
+  CameraRenderer(const CameraModel& camera, const PhotometricOptions& options);
+
+  /// Render at exposure gain `gain` (1: nominal); noise_seed selects the noise (same seed, same bytes).
+  /// range_m, if given, receives the range along each pixel's ray at the middle pose (0: no surface).
+  void render(const Scene& scene, const TextureBank& bank, const ExposurePoses& poses, double gain, std::uint64_t noise_seed,
+              GrayImage* image, std::vector<float>* range_m = nullptr, RenderTimings* timings = nullptr) const;
+
+  /// Radiance before blur and photometric effects (for tests and the blur check).
+  void render_sharp(const Scene& scene, const TextureBank& bank, const SE3& T_w_c, std::vector<float>* radiance,
+                    std::vector<float>* range_m) const;
+
+  int width() const { return w_; }
+  int height() const { return h_; }
+
+ private:
+  static constexpr int kTile = 16;
+  struct Tile {
+    Vec3 axis_c;        ///< unit ray of the tile centre
+    double cos_half, sin_half;  ///< half-angle of the cone containing every pixel ray of the tile
+  };
+  const CameraModel& cam_;
+  PhotometricOptions opt_;
+  int w_, h_, tiles_x_, tiles_y_;
+  std::vector<Vec3> bearing_;       ///< unit rays, camera frame (zero where the model is invalid)
+  std::vector<float> pixel_angle_;  ///< rad, square root of the pixel's solid angle
+  std::vector<float> vignette_;
+  std::vector<Tile> tiles_;
+};
+
+}  // namespace sulvio::sim

@@ -1,0 +1,266 @@
+#include "sim/scene.hpp"
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <limits>
+
+#include "sim/random.hpp"
+#include "sulvio/core/assert.hpp"
+
+namespace sulvio::sim {
+namespace {
+
+constexpr double kEps = 1e-9;
+
+/// Distance from a point to an axis-aligned box (0 inside).
+double box_distance(const Box& b, const Vec3& p) {
+  const Vec3 d = (b.lo - p).cwiseMax(p - b.hi).cwiseMax(Vec3::Zero());
+  return d.norm();
+}
+
+/// log2 to about 0.01 (enough for a level of detail): exponent plus a quadratic in the mantissa.
+double fast_log2(double x) {
+  const auto bits = std::bit_cast<std::uint64_t>(x);  // x > 0, normal
+  const int e = static_cast<int>((bits >> 52) & 0x7ff) - 1023;
+  const double t = std::bit_cast<double>((bits & 0x000fffffffffffffULL) | 0x3ff0000000000000ULL) - 1.0;  // mantissa - 1, [0, 1)
+  return e + t * (1.3465 - 0.3465 * t);
+}
+
+bool overlaps(const Box& a, const Box& b, double gap) {
+  for (int k = 0; k < 3; ++k)
+    if (a.hi[k] + gap <= b.lo[k] || b.hi[k] + gap <= a.lo[k]) return false;
+  return true;
+}
+
+}  // namespace
+
+SceneDescription generate_scene(const std::vector<Vec3>& path, std::uint64_t seed, const SceneGenerationOptions& o) {
+  SULVIO_ASSERT(!path.empty(), "a scene needs a path to enclose");
+  SULVIO_ASSERT(o.margin_min_m >= 1.0 && o.margin_max_m >= o.margin_min_m, "the room must be at least 1 m beyond the path");
+  Rng rng(hash_combine(seed, 0x5ce9e));
+  SceneDescription d;
+  d.seed = seed;
+  Vec3 lo = path.front(), hi = path.front();
+  for (const Vec3& p : path) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  for (int k = 0; k < 2; ++k) {
+    d.room.lo[k] = lo[k] - rng.uniform(o.margin_min_m, o.margin_max_m);
+    d.room.hi[k] = hi[k] + rng.uniform(o.margin_min_m, o.margin_max_m);
+  }
+  d.room.lo.z() = lo.z() - rng.uniform(o.margin_min_m * 0.8 + 0.2, o.margin_min_m);  // >= 1 m below
+  d.room.hi.z() = hi.z() + rng.uniform(o.margin_min_m * 0.8 + 0.2, o.margin_max_m * 0.8);
+  // Grow a small room symmetrically to the minimum size (a short path still sees far walls).
+  for (int k = 0; k < 3; ++k) {
+    const double want = k < 2 ? o.min_extent_m : o.min_height_m;
+    const double grow = want - (d.room.hi[k] - d.room.lo[k]);
+    if (grow <= 0.0) continue;
+    const double below = k < 2 ? 0.5 * grow : 0.3 * grow;
+    d.room.lo[k] -= below;
+    d.room.hi[k] += grow - below;
+  }
+  const Box& room = d.room;
+  const Vec3 extent = room.hi - room.lo;
+  const double area = extent.x() * extent.y(), perimeter = 2.0 * (extent.x() + extent.y());
+
+  // Subsample the path for the clearance test.
+  std::vector<Vec3> samples;
+  for (std::size_t i = 0; i < path.size(); i += std::max<std::size_t>(1, path.size() / 2000)) samples.push_back(path[i]);
+  auto clear = [&](const Box& b) {
+    for (const Vec3& p : samples)
+      if (box_distance(b, p) < o.clearance_m) return false;
+    for (const Box& other : d.boxes)
+      if (overlaps(b, other, 0.05)) return false;
+    return true;
+  };
+  auto place = [&](int count, auto make) {
+    for (int placed = 0, attempt = 0; placed < count && attempt < 4000; ++attempt) {
+      Box b = make();
+      b.albedo = rng.uniform(0.6, 1.0);
+      if (!clear(b)) continue;
+      d.boxes.push_back(b);
+      ++placed;
+    }
+  };
+  // Boxes on the floor.
+  place(static_cast<int>(std::lround(area / o.floor_m2_per_box)), [&] {
+    const Vec3 size(rng.uniform(0.3, 1.4), rng.uniform(0.3, 1.4), rng.uniform(0.3, std::min(2.0, 0.8 * extent.z())));
+    Box b;
+    b.lo = Vec3(rng.uniform(room.lo.x(), room.hi.x() - size.x()), rng.uniform(room.lo.y(), room.hi.y() - size.y()), room.lo.z());
+    b.hi = b.lo + size;
+    return b;
+  });
+  // Pillars, floor to ceiling.
+  place(static_cast<int>(std::lround(area / o.floor_m2_per_pillar)), [&] {
+    const double s = rng.uniform(0.25, 0.45);
+    Box b;
+    b.lo = Vec3(rng.uniform(room.lo.x() + 0.3, room.hi.x() - 0.3 - s), rng.uniform(room.lo.y() + 0.3, room.hi.y() - 0.3 - s), room.lo.z());
+    b.hi = Vec3(b.lo.x() + s, b.lo.y() + s, room.hi.z());
+    return b;
+  });
+  // Boxes against a wall, at any height (shelves, cabinets).
+  place(static_cast<int>(std::lround(perimeter / o.wall_m_per_box)), [&] {
+    const int wall = rng.integer(0, 3);
+    const Vec3 size(rng.uniform(0.3, 1.5), rng.uniform(0.3, 1.5), rng.uniform(0.2, 0.8));
+    Box b;
+    b.lo = Vec3(rng.uniform(room.lo.x(), room.hi.x() - size.x()), rng.uniform(room.lo.y(), room.hi.y() - size.y()),
+                rng.uniform(room.lo.z(), room.hi.z() - size.z()));
+    if (wall == 0) b.lo.x() = room.lo.x();
+    if (wall == 1) b.lo.x() = room.hi.x() - size.x();
+    if (wall == 2) b.lo.y() = room.lo.y();
+    if (wall == 3) b.lo.y() = room.hi.y() - size.y();
+    b.hi = b.lo + size;
+    return b;
+  });
+  return d;
+}
+
+Scene::Scene(SceneDescription description) : d_(std::move(description)) {
+  SULVIO_ASSERT((d_.room.hi - d_.room.lo).minCoeff() > 0.0, "room must have a positive size");
+  SULVIO_ASSERT(d_.patch_m > 0.0 && d_.texel_min_m > 0.0 && d_.texel_max_m >= d_.texel_min_m, "bad patch or texel size");
+  centers_.push_back(0.5 * (d_.room.lo + d_.room.hi));
+  radii_.push_back(0.5 * (d_.room.hi - d_.room.lo).norm());
+  for (const Box& b : d_.boxes) {
+    SULVIO_ASSERT((b.hi - b.lo).minCoeff() > 0.0, "box must have a positive size");
+    centers_.push_back(0.5 * (b.lo + b.hi));
+    radii_.push_back(0.5 * (b.hi - b.lo).norm());
+  }
+  const Vec3 light = Vec3(0.3, 0.5, 1.0).normalized();
+  const int faces = 6 * objects();
+  shade_.resize(static_cast<std::size_t>(faces));
+  face_markers_.resize(static_cast<std::size_t>(faces));
+  for (int f = 0; f < faces; ++f) {
+    const int object = f / 6;
+    const double albedo = object == 0 ? d_.room.albedo : d_.boxes[static_cast<std::size_t>(object - 1)].albedo;
+    shade_[static_cast<std::size_t>(f)] = albedo * (0.65 + 0.35 * std::max(0.0, normal(f).dot(light)));
+  }
+  for (std::size_t m = 0; m < d_.markers.size(); ++m) {
+    const Vec3& c = d_.markers[m].center_w;
+    bool placed = false;
+    for (int f = 0; f < faces && !placed; ++f) {
+      const int object = f / 6, axis = (f % 6) / 2;
+      const Box& b = object == 0 ? d_.room : d_.boxes[static_cast<std::size_t>(object - 1)];
+      const bool plus = f % 2 == 1;
+      // Room faces with the normal along +axis lie at lo; box faces with the normal along +axis at hi.
+      const double plane = object == 0 ? (plus ? b.lo[axis] : b.hi[axis]) : (plus ? b.hi[axis] : b.lo[axis]);
+      if (std::abs(c[axis] - plane) > 1e-9) continue;
+      bool inside = true;
+      for (int k = 0; k < 3; ++k)
+        if (k != axis && (c[k] < b.lo[k] || c[k] > b.hi[k])) inside = false;
+      if (inside) face_markers_[static_cast<std::size_t>(f)].push_back(static_cast<int>(m)), placed = true;
+    }
+    SULVIO_ASSERT(placed, "a marker must lie on a face of the scene");
+  }
+}
+
+std::optional<Hit> Scene::intersect(const Vec3& o, const Vec3& d) const {
+  std::vector<int> all(d_.boxes.size());
+  for (std::size_t k = 0; k < all.size(); ++k) all[k] = static_cast<int>(k) + 1;
+  return intersect(o, d, all.data(), static_cast<int>(all.size()));
+}
+
+std::optional<Hit> Scene::intersect(const Vec3& o, const Vec3& d, const int* objects, int count) const {
+  const Vec3 inv(1.0 / d.x(), 1.0 / d.y(), 1.0 / d.z());  // +-inf for a zero component: slab tests stay right
+  Hit best;
+  best.t = std::numeric_limits<double>::infinity();
+  // Room, from the inside: the nearest exit plane.
+  {
+    const Box& r = d_.room;
+    for (int a = 0; a < 3; ++a) {
+      if (d[a] == 0.0) continue;
+      const double t = ((d[a] > 0.0 ? r.hi[a] : r.lo[a]) - o[a]) * inv[a];
+      if (t > kEps && t < best.t) {
+        best.t = t;
+        best.face = 2 * a + (d[a] > 0.0 ? 0 : 1);
+      }
+    }
+  }
+  for (int i = 0; i < count; ++i) {
+    const int k = objects[i];
+    const Box& b = d_.boxes[static_cast<std::size_t>(k - 1)];
+    double tnear = -std::numeric_limits<double>::infinity(), tfar = std::numeric_limits<double>::infinity();
+    int axis = -1;
+    for (int a = 0; a < 3; ++a) {
+      double t0 = (b.lo[a] - o[a]) * inv[a], t1 = (b.hi[a] - o[a]) * inv[a];
+      if (std::isnan(t0) || std::isnan(t1)) {  // d[a] == 0 and o on a slab plane
+        if (o[a] < b.lo[a] || o[a] > b.hi[a]) tfar = -1.0;
+        continue;
+      }
+      if (t0 > t1) std::swap(t0, t1);
+      if (t0 > tnear) tnear = t0, axis = a;
+      tfar = std::min(tfar, t1);
+    }
+    if (axis < 0 || tnear > tfar || tnear <= kEps || tnear >= best.t) continue;
+    best.t = tnear;
+    best.face = 6 * k + 2 * axis + (d[axis] > 0.0 ? 0 : 1);
+  }
+  if (best.face < 0) return std::nullopt;
+  best.p_w = o + best.t * d;
+  return best;
+}
+
+Vec3 Scene::normal(int face) const {
+  Vec3 n = Vec3::Zero();
+  n[(face % 6) / 2] = face % 2 == 1 ? 1.0 : -1.0;
+  return n;
+}
+
+void Scene::face_coordinates(int face, const Vec3& p, double* u, double* v) const {
+  const int axis = (face % 6) / 2;
+  if (axis == 0) *u = p.y(), *v = p.z();
+  else if (axis == 1) *u = p.x(), *v = p.z();
+  else *u = p.x(), *v = p.y();
+}
+
+Patch Scene::patch(int face, double u, double v) const {
+  return patch_cell(face, static_cast<std::int64_t>(std::floor(u / d_.patch_m)), static_cast<std::int64_t>(std::floor(v / d_.patch_m)));
+}
+
+Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
+  std::uint64_t h = hash_combine(hash_combine(hash_combine(d_.seed, static_cast<std::uint64_t>(face)), static_cast<std::uint64_t>(i)),
+                                 static_cast<std::uint64_t>(j));
+  auto next = [&h] { h = mix64(h); return to_unit(h); };
+  // Kind frequencies: corner-rich textures most often, then blobs, patterns, edges and blanks.
+  static constexpr double cumulative[kTextureKinds] = {0.20, 0.38, 0.50, 0.60, 0.66, 0.76, 0.89, 1.0};
+  const double r = next();
+  int kind = 0;
+  while (kind < kTextureKinds - 1 && r > cumulative[kind]) ++kind;
+  Patch p;
+  p.kind = static_cast<TextureKind>(kind);
+  p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, next());
+  p.contrast = d_.contrast_scale * (next() < 0.15 ? 0.05 + 0.15 * next() : 0.3 + 0.7 * next());
+  p.mean = 0.3 + 0.4 * next();
+  p.offset_u = next() * d_.texture_size;
+  p.offset_v = next() * d_.texture_size;
+  return p;
+}
+
+double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, double footprint_m, PatchCache* cache) const {
+  double u = 0.0, v = 0.0;
+  face_coordinates(face, p_w, &u, &v);
+  const auto i = static_cast<std::int64_t>(std::floor(u / d_.patch_m)), j = static_cast<std::int64_t>(std::floor(v / d_.patch_m));
+  PatchCache local;
+  PatchCache& pc = cache ? *cache : local;
+  if (pc.face != face || pc.i != i || pc.j != j) pc = {face, i, j, patch_cell(face, i, j)};
+  const Patch& p = pc.patch;
+  double value = p.mean;
+  if (p.contrast > 0.0) {
+    const double inv_texel = 1.0 / p.texel_m;
+    const double lod = fast_log2(std::max(footprint_m, 1e-12) * inv_texel);
+    // Reduce to one period of the tile in double, so that the float sampler keeps its precision.
+    const double n = d_.texture_size;
+    double tu = u * inv_texel + p.offset_u, tv = v * inv_texel + p.offset_v;
+    tu -= n * std::floor(tu / n);
+    tv -= n * std::floor(tv / n);
+    const double t = bank.get(p.kind).sample(tu, tv, lod);
+    value = std::clamp(p.mean + p.contrast * (t - 0.5), 0.0, 1.0);
+  }
+  value *= face_shade(face);
+  for (int m : face_markers_[static_cast<std::size_t>(face)]) {
+    const Marker& mk = d_.markers[static_cast<std::size_t>(m)];
+    const double r2 = (p_w - mk.center_w).squaredNorm() / (mk.sigma_m * mk.sigma_m);
+    if (r2 < 50.0) value += mk.amplitude * std::exp(-0.5 * r2);
+  }
+  return value;
+}
+
+}  // namespace sulvio::sim

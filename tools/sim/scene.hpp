@@ -1,0 +1,118 @@
+// The simulator's world: a room (floor, walls, ceiling) sized to enclose a trajectory, with boxes
+// and pillars inside, all axis-aligned so that a ray meets them by slab tests. Every face is tiled
+// into square patches; each patch draws a texture kind, a texel size, a contrast and a brightness
+// from the seed, so that texture quality varies across walls and therefore across images.
+// Markers are analytic Gaussian dots, exactly locatable in an image (the rendering check of tests).
+//
+// The description is plain data (written to and read from mav0/sim/scene.yaml), so that the truth of
+// a simulated folder can be rebuilt from the folder alone.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "sim/texture.hpp"
+#include "sulvio/core/so3.hpp"
+
+namespace sulvio::sim {
+
+struct Box {
+  Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();  ///< corners, world frame, m
+  double albedo = 1.0;                         ///< multiplies every patch of the box
+};
+
+/// A Gaussian dot of intensity `amplitude` (added to the surface radiance) and standard deviation
+/// sigma_m (m), centred on a face: it must lie on the face's plane.
+struct Marker {
+  Vec3 center_w = Vec3::Zero();
+  double sigma_m = 0.01;
+  double amplitude = 0.5;
+};
+
+struct SceneDescription {
+  std::uint64_t seed = 1;       ///< patches and textures derive from it
+  Box room;                     ///< seen from the inside
+  std::vector<Box> boxes;       ///< solid, seen from the outside
+  std::vector<Marker> markers;
+  double patch_m = 1.0;         ///< side of a texture patch on a face, m
+  double texel_min_m = 0.0015;  ///< range of texel sizes drawn per patch, m
+  double texel_max_m = 0.006;
+  double contrast_scale = 1.0;  ///< multiplies every patch's contrast (0: untextured, for tests)
+  int texture_size = 1024;
+};
+
+/// Options for generating a scene around a trajectory.
+struct SceneGenerationOptions {
+  double margin_min_m = 1.5;     ///< room walls are at least this far beyond the path's bounding box
+  double margin_max_m = 3.0;
+  double min_extent_m = 9.0;     ///< the room is at least this long and wide (depths up to ~10 m)
+  double min_height_m = 3.5;
+  double floor_m2_per_box = 6.0;     ///< box count from the floor area
+  double floor_m2_per_pillar = 25.0;
+  double wall_m_per_box = 6.0;       ///< boxes fixed to the walls at random heights, from the perimeter
+  double clearance_m = 0.5;      ///< minimum distance from any box to the path
+};
+
+/// A room and objects around the sampled path positions (m, world frame), deterministic by seed.
+SceneDescription generate_scene(const std::vector<Vec3>& path_w, std::uint64_t seed, const SceneGenerationOptions& options = {});
+
+/// Appearance of one texture patch.
+struct Patch {
+  TextureKind kind = TextureKind::kFlat;
+  double texel_m = 0.003;
+  double contrast = 1.0;   ///< multiplies (texture - 0.5)
+  double mean = 0.5;       ///< radiance offset, [0, 1]
+  double offset_u = 0.0, offset_v = 0.0;  ///< texel offsets, so that patches of one kind differ
+};
+
+struct Hit {
+  double t = 0.0;          ///< ray parameter (range for a unit direction), m
+  Vec3 p_w = Vec3::Zero();
+  int face = -1;           ///< 6 * object + 2 * axis + (normal along +axis); object 0 is the room
+};
+
+class Scene {
+ public:
+  explicit Scene(SceneDescription description);
+  const SceneDescription& description() const { return d_; }
+
+  /// Number of objects (the room is object 0, then the boxes).
+  int objects() const { return static_cast<int>(d_.boxes.size()) + 1; }
+  /// Bounding sphere of object k >= 1 (for culling).
+  const Vec3& sphere_center(int k) const { return centers_[static_cast<std::size_t>(k)]; }
+  double sphere_radius(int k) const { return radii_[static_cast<std::size_t>(k)]; }
+
+  /// First surface along the ray o + t d (t > 0), over every object.
+  std::optional<Hit> intersect(const Vec3& o_w, const Vec3& d_w) const;
+  /// The same over the room and the listed boxes (object indices >= 1) only.
+  std::optional<Hit> intersect(const Vec3& o_w, const Vec3& d_w, const int* objects, int count) const;
+
+  /// Unit outward normal (towards the viewer) of a face.
+  Vec3 normal(int face) const;
+  /// Texture coordinates (m) of a point on a face: the two world axes in the face's plane.
+  void face_coordinates(int face, const Vec3& p_w, double* u, double* v) const;
+  /// The patch under face coordinates (u, v).
+  Patch patch(int face, double u, double v) const;
+  Patch patch_cell(int face, std::int64_t i, std::int64_t j) const;
+  /// Shade factor of a face (object albedo times a fixed directional light).
+  double face_shade(int face) const { return shade_[static_cast<std::size_t>(face)]; }
+
+  /// Remembers the last patch looked up (neighbouring pixels nearly always share it).
+  struct PatchCache {
+    int face = -1;
+    std::int64_t i = 0, j = 0;
+    Patch patch;
+  };
+  /// Radiance in [0, ~1] at a point of a face, filtered for a pixel footprint of footprint_m (m).
+  double radiance(const TextureBank& bank, int face, const Vec3& p_w, double footprint_m, PatchCache* cache = nullptr) const;
+
+ private:
+  SceneDescription d_;
+  std::vector<Vec3> centers_;
+  std::vector<double> radii_;
+  std::vector<double> shade_;
+  std::vector<std::vector<int>> face_markers_;
+};
+
+}  // namespace sulvio::sim

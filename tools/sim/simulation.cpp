@@ -1,0 +1,579 @@
+#include "sim/simulation.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <exception>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include "sim/random.hpp"
+#include "sulvio/core/assert.hpp"
+#include "sulvio/core/io_error.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+#include "sulvio/frontend/image_stream.hpp"
+
+namespace sulvio::sim {
+namespace fs = std::filesystem;
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+constexpr int kFormatVersion = 1;
+constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
+constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
+
+fs::path mav0_of(const fs::path& dir) { return fs::exists(dir / "mav0") ? dir / "mav0" : dir; }
+
+fs::path require_file(const fs::path& p, const std::string& what) {
+  std::error_code ec;
+  if (!fs::is_regular_file(p, ec)) throw IoError(p, what + " not found");
+  return p;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  if (!in) throw IoError(p, "cannot open");
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void write_text(const fs::path& p, const std::string& text) {
+  std::FILE* f = std::fopen(p.c_str(), "wb");
+  if (!f) throw IoError(p, "cannot open for writing");
+  const bool ok = std::fwrite(text.data(), 1, text.size(), f) == text.size();
+  if (std::fclose(f) != 0 || !ok) throw IoError(p, "write failed (disk full?)");
+}
+
+std::string fmt17(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+// The spline's control points as text (%.17g round-trips every double exactly).
+std::string spline_text(int64_t t0, int64_t dt, const std::vector<Vec3>& p, const std::vector<SO3>& R) {
+  std::string s = "# spline control points: t0_ns dt_ns, then px py pz qx qy qz qw per knot\n";
+  s += std::to_string(t0) + " " + std::to_string(dt) + "\n";
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    const Eigen::Quaterniond& q = R[k].quaternion();
+    s += fmt17(p[k].x()) + " " + fmt17(p[k].y()) + " " + fmt17(p[k].z()) + " " + fmt17(q.x()) + " " + fmt17(q.y()) + " " + fmt17(q.z()) +
+         " " + fmt17(q.w()) + "\n";
+  }
+  return s;
+}
+
+SplineTrajectory parse_spline(const std::string& text, const fs::path& file) {
+  std::istringstream in(text);
+  std::string line;
+  std::size_t line_no = 0;
+  int64_t t0 = 0, dt = 0;
+  bool header = false;
+  std::vector<Vec3> p;
+  std::vector<SO3> R;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream f(line);
+    if (!header) {
+      if (!(f >> t0 >> dt) || dt <= 0) throw IoError(file, line_no, "expected 't0_ns dt_ns'");
+      header = true;
+      continue;
+    }
+    double v[7];
+    for (double& x : v)
+      if (!(f >> x) || !std::isfinite(x)) throw IoError(file, line_no, "expected 7 finite numbers 'px py pz qx qy qz qw'");
+    p.emplace_back(v[0], v[1], v[2]);
+    R.emplace_back(Eigen::Quaterniond(v[6], v[3], v[4], v[5]));
+  }
+  if (p.size() < 4) throw IoError(file, "fewer than 4 control points");
+  return SplineTrajectory(t0, dt, std::move(p), std::move(R));
+}
+
+template <typename T>
+T get(const YAML::Node& node, const char* key, const fs::path& file) {
+  const YAML::Node c = node[key];
+  if (!c) throw IoError(file, std::string("missing key '") + key + "'");
+  try {
+    return c.as<T>();
+  } catch (const YAML::Exception&) {
+    throw IoError(file, c.Mark().line + 1, std::string("malformed value of '") + key + "'");
+  }
+}
+
+Vec3 get_vec(const YAML::Node& node, const char* key, const fs::path& file) {
+  const YAML::Node c = node[key];
+  if (!c || !c.IsSequence() || c.size() != 3) throw IoError(file, std::string("'") + key + "' must be a list of 3 numbers");
+  try {
+    return Vec3(c[0].as<double>(), c[1].as<double>(), c[2].as<double>());
+  } catch (const YAML::Exception&) {
+    throw IoError(file, c.Mark().line + 1, std::string("malformed numbers in '") + key + "'");
+  }
+}
+
+// Scale the four noise densities of an imu0/sensor.yaml, keeping everything else byte for byte.
+std::string scale_imu_yaml(const std::string& text, double k) {
+  if (k == 1.0) return text;
+  static const char* keys[] = {"gyroscope_noise_density:", "gyroscope_random_walk:", "accelerometer_noise_density:",
+                               "accelerometer_random_walk:"};
+  std::istringstream in(text);
+  std::string line, out;
+  while (std::getline(in, line)) {
+    for (const char* key : keys) {
+      const std::size_t at = line.find(key);
+      if (at == std::string::npos) continue;
+      const std::size_t v = at + std::string(key).size();
+      std::size_t end = line.find('#', v);
+      const std::string value = line.substr(v, end == std::string::npos ? std::string::npos : end - v);
+      const std::string rest = end == std::string::npos ? "" : "   " + line.substr(end);
+      char buf[64];
+      std::snprintf(buf, sizeof buf, " %.9g", std::stod(value) * k);
+      line = line.substr(0, v) + buf + rest + "  # x" + fmt17(k) + " by the simulator preset";
+    }
+    out += line + "\n";
+  }
+  return out;
+}
+
+}  // namespace
+
+Preset preset(const std::string& name) {
+  Preset p;
+  p.name = name;
+  if (name == "easy") {
+    p.photometric.vignetting = 0.15;
+    p.photometric.read_noise_dn = 0.8;
+    p.photometric.shot_noise_dn = 0.02;
+  } else if (name == "medium") {
+    p.exposure_s = 0.006;
+    p.gain_amplitude = 0.15;
+    p.gain_period_s = 10.0;
+    p.contrast_scale = 0.8;
+    p.photometric.vignetting = 0.3;
+    p.photometric.read_noise_dn = 1.5;
+    p.photometric.shot_noise_dn = 0.05;
+  } else if (name == "hard") {
+    p.imu_noise_scale = 2.0;
+    p.bias_gyro_rad_s = 0.02;
+    p.bias_accel_m_s2 = 0.1;
+    p.exposure_s = 0.015;
+    p.gain_amplitude = 0.3;
+    p.gain_period_s = 6.0;
+    p.contrast_scale = 0.6;
+    p.photometric.vignetting = 0.45;
+    p.photometric.read_noise_dn = 3.0;
+    p.photometric.shot_noise_dn = 0.1;
+  } else {
+    throw std::invalid_argument("unknown preset '" + name + "' (easy, medium, hard)");
+  }
+  return p;
+}
+
+Simulation Simulation::create(const Trajectory& traj, const fs::path& file, const std::vector<std::size_t>& lines, const fs::path& calib,
+                              const SimulationOptions& o) {
+  if (traj.size() < 2) throw IoError(file, "the trajectory needs at least 2 poses");
+  SULVIO_ASSERT(lines.empty() || lines.size() == traj.size(), "one source line per pose");
+  if (!(o.start_s >= 0.0) || !(o.seconds >= 0.0)) throw std::invalid_argument("--start and --seconds must be >= 0");
+  auto line_of = [&](std::size_t i) { return lines.empty() ? std::size_t{0} : lines[i]; };
+
+  Simulation s;
+  s.preset_ = o.preset;
+  s.seed_ = o.seed;
+  // Calibration.
+  const fs::path mav0 = mav0_of(calib);
+  s.calibration_dir_ = mav0;
+  s.cams_[0] = load_euroc_camera(require_file(mav0 / "cam0" / "sensor.yaml", "calibration"), "cam0");
+  s.cams_[1] = load_euroc_camera(require_file(mav0 / "cam1" / "sensor.yaml", "calibration"), "cam1");
+  s.imu_ = load_euroc_imu(require_file(mav0 / "imu0" / "sensor.yaml", "calibration"));
+  if (!(s.imu_.rate_hz > 0.0) || !(s.cams_[0].rate_hz > 0.0)) throw IoError(mav0, "sensor.yaml rates must be positive");
+
+  // The window, with margins for the spline's support and for the exposure.
+  const int64_t first = traj.front().t_ns;
+  const int64_t want0 = first + static_cast<int64_t>(std::llround(o.start_s * 1e9));
+  const int64_t want1 = o.seconds > 0.0 ? want0 + static_cast<int64_t>(std::llround(o.seconds * 1e9)) : traj.back().t_ns;
+  if (want0 >= traj.back().t_ns)
+    throw IoError(file, "--start " + std::to_string(o.start_s) + " s is past the end of the trajectory (" +
+                            std::to_string(1e-9 * static_cast<double>(traj.back().t_ns - first)) + " s long)");
+  Trajectory crop;
+  for (std::size_t i = 0; i < traj.size(); ++i) {
+    if (traj[i].t_ns < want0 - 500'000'000 || traj[i].t_ns > want1 + 500'000'000) continue;
+    if (!crop.empty() && traj[i].t_ns - crop.back().t_ns > kMaxGapNs && traj[i].t_ns > want0 && crop.back().t_ns < want1)
+      throw IoError(file, line_of(i),
+                    "gap of " + std::to_string(1e-9 * static_cast<double>(traj[i].t_ns - crop.back().t_ns)) +
+                        " s in the trajectory before this pose (the simulator accepts at most 0.1 s)");
+    crop.push_back(traj[i]);
+  }
+  if (crop.size() < 4) throw IoError(file, "fewer than 4 poses in the simulated window");
+  const SplineTrajectory fitted = SplineTrajectory::fit(crop, o.knot_spacing_ns);
+  s.t0_ = std::max(want0, fitted.start_ns() + kEdgeMarginNs);
+  s.t1_ = std::min(want1, fitted.end_ns() - kEdgeMarginNs);
+  if (s.t1_ - s.t0_ < 1'000'000'000) throw IoError(file, "the simulated window is shorter than 1 s (check --start and --seconds)");
+  // Round-trip the control points through their text form, so that a folder's load() rebuilds
+  // exactly this spline.
+  s.motion_ = std::make_shared<SplineTrajectory>(parse_spline(
+      spline_text(fitted.knot0_ns(), fitted.knot_spacing_ns(), fitted.control_positions(), fitted.control_rotations()), file));
+
+  // Scene around the path of both cameras.
+  std::vector<Vec3> path;
+  for (int64_t t = s.t0_; t <= s.t1_; t += 20'000'000) {
+    const SE3 T = s.motion_->evaluate(t).T_w_b;
+    path.push_back(T.translation());
+    for (int c = 0; c < 2; ++c) path.push_back((T * s.cams_[c].T_b_c).translation());
+  }
+  SceneDescription scene;
+  if (o.scene_override) {
+    scene = *o.scene_override;
+  } else {
+    scene = generate_scene(path, o.seed, o.scene);
+    scene.contrast_scale = o.preset.contrast_scale;
+  }
+  s.scene_ = std::make_shared<Scene>(std::move(scene));
+
+  Rng rng(hash_combine(o.seed, 0xb1a5));
+  for (int k = 0; k < 3; ++k) s.bias_gyro0_[k] = o.preset.bias_gyro_rad_s * rng.normal();
+  for (int k = 0; k < 3; ++k) s.bias_accel0_[k] = o.preset.bias_accel_m_s2 * rng.normal();
+  s.gain_phase_[0] = rng.uniform(0.0, 2.0 * M_PI);
+  s.gain_phase_[1] = rng.uniform(0.0, 2.0 * M_PI);
+  s.finish_setup();
+  return s;
+}
+
+void Simulation::finish_setup() {
+  const int64_t imu_period = static_cast<int64_t>(std::llround(1e9 / imu_.rate_hz));
+  const int64_t cam_period = static_cast<int64_t>(std::llround(1e9 / cams_[0].rate_hz));
+  imu_times_.clear();
+  frame_times_.clear();
+  for (int64_t t = t0_; t <= t1_; t += imu_period) imu_times_.push_back(t);
+  for (int64_t t = t0_; t <= t1_; t += cam_period) frame_times_.push_back(t);
+  SULVIO_ASSERT(preset_.exposure_s >= 0.0 && preset_.exposure_s * 1e9 < 2.0 * kEdgeMarginNs, "exposure longer than the window margin");
+}
+
+SE3 Simulation::T_w_b(int64_t t_ns) const { return motion_->evaluate(t_ns).T_w_b; }
+SE3 Simulation::T_w_c(int cam, int64_t t_ns) const { return T_w_b(t_ns) * cams_[cam].T_b_c; }
+
+double Simulation::gain(int64_t t_ns) const {
+  const double tau = 1e-9 * static_cast<double>(t_ns - t0_), P = preset_.gain_period_s;
+  return 1.0 + preset_.gain_amplitude * (0.7 * std::sin(2.0 * M_PI * tau / P + gain_phase_[0]) +
+                                         0.3 * std::sin(2.0 * M_PI * tau / (0.37 * P) + gain_phase_[1]));
+}
+
+std::optional<SurfacePoint> Simulation::point_at(int cam, int64_t t_ns, const Vec2& uv) const {
+  Vec3 b;
+  if (!cams_[cam].model->unproject(uv, &b)) return std::nullopt;
+  const SE3 T = T_w_c(cam, t_ns);
+  const Vec3 d = T.so3() * b.normalized();
+  const auto hit = scene_->intersect(T.translation(), d);
+  if (!hit) return std::nullopt;
+  SurfacePoint sp;
+  sp.p_w = hit->p_w;
+  sp.range_m = hit->t;
+  sp.depth_m = (T.inverse() * hit->p_w).z();
+  sp.face = hit->face;
+  return sp;
+}
+
+std::optional<Vec2> Simulation::project(int cam, int64_t t_ns, const Vec3& p_w, bool check_visible) const {
+  const SE3 T = T_w_c(cam, t_ns);
+  Vec2 uv;
+  if (!cams_[cam].model->project(T.inverse() * p_w, &uv) || !cams_[cam].model->in_image(uv)) return std::nullopt;
+  if (check_visible) {
+    const Vec3 v = p_w - T.translation();
+    const double dist = v.norm();
+    const auto hit = scene_->intersect(T.translation(), v / dist);
+    if (!hit || hit->t < dist - 1e-6 * (1.0 + dist)) return std::nullopt;
+  }
+  return uv;
+}
+
+const TextureBank& Simulation::bank() const {
+  static std::mutex m;
+  std::lock_guard<std::mutex> lock(m);
+  if (!bank_) bank_ = std::make_shared<TextureBank>(hash_combine(seed_, 0x7e47), scene_->description().texture_size);
+  return *bank_;
+}
+
+const CameraRenderer& Simulation::renderer(int cam) const {
+  static std::mutex m;
+  std::lock_guard<std::mutex> lock(m);
+  if (!renderers_[cam]) renderers_[cam] = std::make_shared<CameraRenderer>(*cams_[cam].model, preset_.photometric);
+  return *renderers_[cam];
+}
+
+GrayImage Simulation::render(int cam, std::size_t frame, std::vector<float>* range_m, RenderTimings* timings) const {
+  SULVIO_ASSERT(frame < frame_times_.size() && (cam == 0 || cam == 1), "no such frame or camera");
+  const int64_t t = frame_times_[frame];
+  const int64_t half = static_cast<int64_t>(std::llround(0.5 * preset_.exposure_s * 1e9));
+  const ExposurePoses poses{T_w_c(cam, t - half), T_w_c(cam, t), T_w_c(cam, t + half)};
+  GrayImage image;
+  const std::uint64_t noise_seed = hash_combine(hash_combine(seed_, static_cast<std::uint64_t>(cam) + 0x1a9e), frame);
+  renderer(cam).render(*scene_, bank(), poses, gain(t), noise_seed, &image, range_m, timings);
+  return image;
+}
+
+SynthesizedImu Simulation::imu() const {
+  ImuSynthesisOptions io;
+  io.rate_hz = imu_.rate_hz;
+  io.noise = ImuNoise::from(imu_);
+  io.noise_scale = preset_.imu_noise_scale;
+  io.initial_bias_gyro = bias_gyro0_;
+  io.initial_bias_accel = bias_accel0_;
+  io.seed = hash_combine(seed_, 0x1b0);
+  return synthesize_imu(*motion_, t0_, t1_, io);
+}
+
+namespace {
+
+void emit_box(YAML::Emitter& e, const Box& b) {
+  e << YAML::Flow << YAML::BeginMap << YAML::Key << "lo" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+  for (int k = 0; k < 3; ++k) e << fmt17(b.lo[k]);
+  e << YAML::EndSeq << YAML::Key << "hi" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+  for (int k = 0; k < 3; ++k) e << fmt17(b.hi[k]);
+  e << YAML::EndSeq << YAML::Key << "albedo" << YAML::Value << fmt17(b.albedo) << YAML::EndMap;
+}
+
+void emit_vec(YAML::Emitter& e, const char* key, const Vec3& v) {
+  e << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
+  for (int k = 0; k < 3; ++k) e << fmt17(v[k]);
+  e << YAML::EndSeq;
+}
+
+Box read_box(const YAML::Node& n, const fs::path& file) {
+  Box b;
+  b.lo = get_vec(n, "lo", file);
+  b.hi = get_vec(n, "hi", file);
+  b.albedo = get<double>(n, "albedo", file);
+  return b;
+}
+
+}  // namespace
+
+WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress& progress) const {
+  const auto t_start = Clock::now();
+  WriteStats st;
+  const fs::path mav0 = out / "mav0";
+  std::error_code ec;
+  if (fs::exists(mav0, ec)) {
+    if (!overwrite) throw IoError(mav0, "already exists; pass --overwrite to replace it");
+    fs::remove_all(mav0, ec);
+    if (ec) throw IoError(mav0, "cannot remove: " + ec.message());
+  }
+  for (const char* d : {"cam0/data", "cam1/data", "imu0", "state_groundtruth_estimate0", "sim"}) {
+    fs::create_directories(mav0 / d, ec);
+    if (ec) throw IoError(mav0 / d, "cannot create: " + ec.message());
+  }
+  // Sensor descriptions: the calibration's own files, byte for byte (the IMU densities scaled when
+  // the preset scales the noise).
+  write_text(mav0 / "cam0" / "sensor.yaml", read_text(calibration_dir_ / "cam0" / "sensor.yaml"));
+  write_text(mav0 / "cam1" / "sensor.yaml", read_text(calibration_dir_ / "cam1" / "sensor.yaml"));
+  const std::string imu_yaml = read_text(calibration_dir_ / "imu0" / "sensor.yaml");
+  write_text(mav0 / "imu0" / "sensor.yaml", imu_yaml_scaled_ ? imu_yaml : scale_imu_yaml(imu_yaml, preset_.imu_noise_scale));
+  for (const char* extra : {"body.yaml", "state_groundtruth_estimate0/sensor.yaml"})
+    if (fs::is_regular_file(calibration_dir_ / extra, ec)) write_text(mav0 / extra, read_text(calibration_dir_ / extra));
+
+  // IMU and ground truth.
+  auto t = Clock::now();
+  const SynthesizedImu imu_data = imu();
+  {
+    std::string s = "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n";
+    char buf[256];
+    for (const ImuSample& m : imu_data.samples) {
+      std::snprintf(buf, sizeof buf, "%lld,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", static_cast<long long>(m.t_ns), m.gyro_rad_s.x(),
+                    m.gyro_rad_s.y(), m.gyro_rad_s.z(), m.accel_m_s2.x(), m.accel_m_s2.y(), m.accel_m_s2.z());
+      s += buf;
+    }
+    write_text(mav0 / "imu0" / "data.csv", s);
+  }
+  write_euroc_groundtruth(mav0 / "state_groundtruth_estimate0" / "data.csv", imu_data.truth);
+  for (const char* cam : {"cam0", "cam1"}) {
+    std::string s = "#timestamp [ns],filename\n";
+    for (int64_t ft : frame_times_) s += std::to_string(ft) + "," + std::to_string(ft) + ".png\n";
+    write_text(mav0 / cam / "data.csv", s);
+  }
+  st.imu_samples = imu_data.samples.size();
+
+  // The record from which load() rebuilds this simulation.
+  {
+    const SceneDescription& d = scene_->description();
+    YAML::Emitter e;
+    e << YAML::Comment("sulvio simulation record: rebuilds the truth (and the images) of this folder");
+    e << YAML::BeginMap;
+    e << YAML::Key << "format_version" << YAML::Value << kFormatVersion;
+    e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
+    e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
+    emit_vec(e, "initial_bias_gyro", bias_gyro0_);
+    emit_vec(e, "initial_bias_accel", bias_accel0_);
+    e << YAML::Key << "gain_phase" << YAML::Value << YAML::Flow << YAML::BeginSeq << fmt17(gain_phase_[0]) << fmt17(gain_phase_[1]) << YAML::EndSeq;
+    e << YAML::Key << "preset" << YAML::Value << YAML::BeginMap;
+    e << YAML::Key << "name" << YAML::Value << preset_.name;
+    const std::pair<const char*, double> values[] = {{"imu_noise_scale", preset_.imu_noise_scale},
+                                                     {"bias_gyro_rad_s", preset_.bias_gyro_rad_s},
+                                                     {"bias_accel_m_s2", preset_.bias_accel_m_s2},
+                                                     {"exposure_s", preset_.exposure_s},
+                                                     {"gain_amplitude", preset_.gain_amplitude},
+                                                     {"gain_period_s", preset_.gain_period_s},
+                                                     {"contrast_scale", preset_.contrast_scale},
+                                                     {"white_dn", preset_.photometric.white_dn},
+                                                     {"vignetting", preset_.photometric.vignetting},
+                                                     {"read_noise_dn", preset_.photometric.read_noise_dn},
+                                                     {"shot_noise_dn", preset_.photometric.shot_noise_dn},
+                                                     {"blur_step_px", preset_.photometric.blur_step_px}};
+    for (const auto& [k, v] : values) e << YAML::Key << k << YAML::Value << fmt17(v);
+    e << YAML::Key << "max_blur_samples" << YAML::Value << preset_.photometric.max_blur_samples;
+    e << YAML::EndMap;
+    e << YAML::Key << "scene" << YAML::Value << YAML::BeginMap;
+    e << YAML::Key << "seed" << YAML::Value << std::to_string(d.seed);
+    e << YAML::Key << "patch_m" << YAML::Value << fmt17(d.patch_m);
+    e << YAML::Key << "texel_min_m" << YAML::Value << fmt17(d.texel_min_m) << YAML::Key << "texel_max_m" << YAML::Value << fmt17(d.texel_max_m);
+    e << YAML::Key << "contrast_scale" << YAML::Value << fmt17(d.contrast_scale);
+    e << YAML::Key << "texture_size" << YAML::Value << d.texture_size;
+    e << YAML::Key << "room" << YAML::Value;
+    emit_box(e, d.room);
+    e << YAML::Key << "boxes" << YAML::Value << YAML::BeginSeq;
+    for (const Box& b : d.boxes) emit_box(e, b);
+    e << YAML::EndSeq;
+    e << YAML::Key << "markers" << YAML::Value << YAML::BeginSeq;
+    for (const Marker& m : d.markers) {
+      e << YAML::Flow << YAML::BeginMap;
+      emit_vec(e, "center", m.center_w);
+      e << YAML::Key << "sigma_m" << YAML::Value << fmt17(m.sigma_m) << YAML::Key << "amplitude" << YAML::Value << fmt17(m.amplitude)
+        << YAML::EndMap;
+    }
+    e << YAML::EndSeq << YAML::EndMap << YAML::EndMap;
+    write_text(mav0 / "sim" / "scene.yaml", std::string(e.c_str()) + "\n");
+    write_text(mav0 / "sim" / "spline.txt",
+               spline_text(motion_->knot0_ns(), motion_->knot_spacing_ns(), motion_->control_positions(), motion_->control_rotations()));
+  }
+  st.imu_ms = ms_since(t);
+
+  // Images: one thread per camera; each image depends only on (seed, camera, frame).
+  bank();
+  renderer(0);
+  renderer(1);
+  const std::size_t n = frame_times_.size();
+  std::atomic<std::size_t> done[2] = {0, 0};
+  std::mutex report;
+  std::exception_ptr failure[2];
+  RenderTimings timings[2];
+  double encode_ms[2] = {0, 0}, write_ms[2] = {0, 0};
+  std::atomic<bool> stop{false};
+  auto work = [&](int cam) {
+    try {
+      const fs::path dir = mav0 / (cam == 0 ? "cam0" : "cam1") / "data";
+      for (std::size_t f = 0; f < n && !stop; ++f) {
+        const GrayImage image = render(cam, f, nullptr, &timings[cam]);
+        auto te = Clock::now();
+        const std::vector<std::uint8_t> png = encode_gray_png(image);  // zlib Huffman-only: fastest and smallest on noisy images
+        encode_ms[cam] += ms_since(te);
+        te = Clock::now();
+        write_text(dir / (std::to_string(frame_times_[f]) + ".png"), std::string(png.begin(), png.end()));
+        write_ms[cam] += ms_since(te);
+        done[cam] = f + 1;
+        if (cam == 0 && progress) {
+          std::lock_guard<std::mutex> lock(report);
+          progress(std::min(done[0].load(), done[1].load()), n);
+        }
+      }
+    } catch (...) {
+      failure[cam] = std::current_exception();
+      stop = true;
+    }
+  };
+  std::thread other(work, 1);
+  work(0);
+  other.join();
+  for (const auto& f : failure)
+    if (f) std::rethrow_exception(f);
+  if (progress) progress(n, n);
+  st.frames = n;
+  for (int c = 0; c < 2; ++c) {
+    st.render.raycast_ms += timings[c].raycast_ms;
+    st.render.blur_ms += timings[c].blur_ms;
+    st.render.photometric_ms += timings[c].photometric_ms;
+    st.encode_ms += encode_ms[c];
+    st.write_ms += write_ms[c];
+  }
+  st.seconds_total = 1e-3 * ms_since(t_start);
+  return st;
+}
+
+Simulation Simulation::load(const fs::path& root) {
+  const fs::path mav0 = mav0_of(root);
+  const fs::path record = require_file(mav0 / "sim" / "scene.yaml", "simulation record (not a folder written by 'sulvio simulate'?)");
+  YAML::Node y;
+  try {
+    y = YAML::LoadFile(record.string());
+  } catch (const YAML::Exception& e) {
+    throw IoError(record, e.mark.line + 1, e.msg);
+  }
+  if (get<int>(y, "format_version", record) != kFormatVersion) throw IoError(record, "unsupported format_version");
+  Simulation s;
+  s.calibration_dir_ = mav0;
+  s.imu_yaml_scaled_ = true;
+  s.cams_[0] = load_euroc_camera(require_file(mav0 / "cam0" / "sensor.yaml", "camera calibration"), "cam0");
+  s.cams_[1] = load_euroc_camera(require_file(mav0 / "cam1" / "sensor.yaml", "camera calibration"), "cam1");
+  // The IMU file may hold scaled densities; the record's scale applies to the originals.
+  s.imu_ = load_euroc_imu(require_file(mav0 / "imu0" / "sensor.yaml", "IMU calibration"));
+  s.seed_ = std::stoull(get<std::string>(y, "seed", record));
+  s.t0_ = std::stoll(get<std::string>(y, "t_start_ns", record));
+  s.t1_ = std::stoll(get<std::string>(y, "t_end_ns", record));
+  s.bias_gyro0_ = get_vec(y, "initial_bias_gyro", record);
+  s.bias_accel0_ = get_vec(y, "initial_bias_accel", record);
+  const YAML::Node phase = y["gain_phase"];
+  if (!phase || phase.size() != 2) throw IoError(record, "'gain_phase' must be a list of 2 numbers");
+  s.gain_phase_[0] = phase[0].as<double>();
+  s.gain_phase_[1] = phase[1].as<double>();
+  const YAML::Node p = y["preset"];
+  if (!p) throw IoError(record, "missing key 'preset'");
+  Preset& pr = s.preset_;
+  pr.name = get<std::string>(p, "name", record);
+  pr.imu_noise_scale = get<double>(p, "imu_noise_scale", record);
+  pr.bias_gyro_rad_s = get<double>(p, "bias_gyro_rad_s", record);
+  pr.bias_accel_m_s2 = get<double>(p, "bias_accel_m_s2", record);
+  pr.exposure_s = get<double>(p, "exposure_s", record);
+  pr.gain_amplitude = get<double>(p, "gain_amplitude", record);
+  pr.gain_period_s = get<double>(p, "gain_period_s", record);
+  pr.contrast_scale = get<double>(p, "contrast_scale", record);
+  pr.photometric.white_dn = get<double>(p, "white_dn", record);
+  pr.photometric.vignetting = get<double>(p, "vignetting", record);
+  pr.photometric.read_noise_dn = get<double>(p, "read_noise_dn", record);
+  pr.photometric.shot_noise_dn = get<double>(p, "shot_noise_dn", record);
+  pr.photometric.blur_step_px = get<double>(p, "blur_step_px", record);
+  pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
+  if (pr.imu_noise_scale != 1.0) {
+    const double k = 1.0 / pr.imu_noise_scale;
+    s.imu_.gyro_noise_density *= k;
+    s.imu_.gyro_random_walk *= k;
+    s.imu_.accel_noise_density *= k;
+    s.imu_.accel_random_walk *= k;
+  }
+  const YAML::Node sc = y["scene"];
+  if (!sc) throw IoError(record, "missing key 'scene'");
+  SceneDescription d;
+  d.seed = std::stoull(get<std::string>(sc, "seed", record));
+  d.patch_m = get<double>(sc, "patch_m", record);
+  d.texel_min_m = get<double>(sc, "texel_min_m", record);
+  d.texel_max_m = get<double>(sc, "texel_max_m", record);
+  d.contrast_scale = get<double>(sc, "contrast_scale", record);
+  d.texture_size = get<int>(sc, "texture_size", record);
+  if (!sc["room"]) throw IoError(record, "missing key 'room'");
+  d.room = read_box(sc["room"], record);
+  for (const YAML::Node& b : sc["boxes"]) d.boxes.push_back(read_box(b, record));
+  for (const YAML::Node& m : sc["markers"]) d.markers.push_back({get_vec(m, "center", record), get<double>(m, "sigma_m", record), get<double>(m, "amplitude", record)});
+  s.scene_ = std::make_shared<Scene>(std::move(d));
+  const fs::path spline = require_file(mav0 / "sim" / "spline.txt", "simulation spline");
+  s.motion_ = std::make_shared<SplineTrajectory>(parse_spline(read_text(spline), spline));
+  if (s.t0_ < s.motion_->start_ns() + kEdgeMarginNs / 2 || s.t1_ > s.motion_->end_ns() - kEdgeMarginNs / 2)
+    throw IoError(record, "t_start_ns / t_end_ns outside the spline of sim/spline.txt");
+  s.finish_setup();
+  return s;
+}
+
+}  // namespace sulvio::sim

@@ -1,0 +1,83 @@
+// sulvio simulate: render an EuRoC-format stereo-inertial sequence from a real trajectory and
+// calibration (tools/sim/simulation.hpp), print progress and the time per stage.
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+
+#include "common/json.hpp"
+#include "sim/simulation.hpp"
+#include "sulvio/commands.hpp"
+#include "sulvio/core/euroc.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+
+namespace sulvio::tools {
+
+Action register_simulate(CLI::App& app) {
+  struct Opts {
+    std::string trajectory, calib, out, preset = "easy", json;
+    double start = 0.0, seconds = 0.0;
+    std::uint64_t seed = 1;
+    bool overwrite = false;
+  };
+  auto o = std::make_shared<Opts>();
+  app.add_option("--trajectory", o->trajectory, "Body (IMU) trajectory: TUM .txt (seconds) or EuRoC .csv (ns)")->required();
+  app.add_option("--calib", o->calib, "Calibration folder with cam0/, cam1/, imu0/ sensor.yaml (or its parent holding mav0/)")->required();
+  app.add_option("--out", o->out, "Output folder; the sequence goes to OUT/mav0")->required();
+  app.add_option("--start", o->start, "Start, seconds after the trajectory's first pose")->check(CLI::NonNegativeNumber);
+  app.add_option("--seconds", o->seconds, "Length in seconds (0: to the end)")->check(CLI::NonNegativeNumber);
+  app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
+  app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard"}));
+  app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
+  app.add_option("--json", o->json, "Write the statistics as JSON");
+  return [o] {
+    std::vector<std::size_t> lines;
+    const Trajectory traj = read_trajectory(o->trajectory, &lines);
+    sim::SimulationOptions so;
+    so.start_s = o->start;
+    so.seconds = o->seconds;
+    so.seed = o->seed;
+    so.preset = sim::preset(o->preset);
+    const sim::Simulation s = sim::Simulation::create(traj, o->trajectory, lines, o->calib, so);
+    const auto& d = s.scene().description();
+    spdlog::info("simulating {:.2f} s ({} stereo frames, {} IMU samples), preset {}, seed {}", 1e-9 * static_cast<double>(s.end_ns() - s.start_ns()),
+                 s.frame_times().size(), s.imu_times().size(), s.preset().name, s.seed());
+    spdlog::info("scene: room {:.1f} x {:.1f} x {:.1f} m, {} boxes and pillars", d.room.hi.x() - d.room.lo.x(), d.room.hi.y() - d.room.lo.y(),
+                 d.room.hi.z() - d.room.lo.z(), d.boxes.size());
+    std::size_t last = 0;
+    const sim::WriteStats st = s.write(o->out, o->overwrite, [&](std::size_t done, std::size_t total) {
+      if (done == total || done >= last + std::max<std::size_t>(1, total / 10)) {
+        spdlog::info("  {:5.1f}%  {}/{} stereo frames", 100.0 * static_cast<double>(done) / static_cast<double>(total), done, total);
+        last = done;
+      }
+    });
+    // Round trip: the project's own EuRoC reader must open what was written.
+    const EurocDataset ds = EurocDataset::open(o->out, EurocOptions{.require_groundtruth = true});
+    const double n = static_cast<double>(st.frames);
+    std::printf("wrote %s/mav0: %zu stereo frames, %zu IMU samples, %zu ground-truth rows (EuRoC reader: %zu pairs, %zu warnings)\n",
+                o->out.c_str(), st.frames, st.imu_samples, ds.groundtruth().size(), ds.stereo_frames().size(), ds.warnings().size());
+    std::printf("%.1f stereo frames/s (%.2f s wall, 2 threads)\n", n / st.seconds_total, st.seconds_total);
+    std::printf("per stereo frame, CPU ms summed over both cameras:\n");
+    std::printf("  ray casting + texture  %7.2f\n  motion blur            %7.2f\n  photometric + noise    %7.2f\n  PNG encoding           %7.2f\n"
+                "  file output            %7.2f\n",
+                st.render.raycast_ms / n, st.render.blur_ms / n, st.render.photometric_ms / n, st.encode_ms / n, st.write_ms / n);
+    std::printf("  IMU, ground truth and csv files (once): %.1f ms\n", st.imu_ms);
+    if (!o->json.empty()) {
+      JsonWriter j;
+      j.begin_object();
+      j.value("frames", st.frames);
+      j.value("imu_samples", st.imu_samples);
+      j.value("stereo_fps", n / st.seconds_total);
+      j.value("seconds_wall", st.seconds_total);
+      j.value("ms_raycast", st.render.raycast_ms / n);
+      j.value("ms_blur", st.render.blur_ms / n);
+      j.value("ms_photometric", st.render.photometric_ms / n);
+      j.value("ms_encode", st.encode_ms / n);
+      j.value("ms_write", st.write_ms / n);
+      j.end_object();
+      write_json_file(o->json, j);
+    }
+    return 0;
+  };
+}
+
+}  // namespace sulvio::tools
