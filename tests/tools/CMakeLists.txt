@@ -43,3 +43,21 @@ endforeach()
 add_test(NAME cli.bench_window.same_as_ceres
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_bench_window.py $<TARGET_FILE:sulvio>
                  ${PROJECT_SOURCE_DIR}/data/euroc/calibration/mav0)
+
+# The simulator on the bundled trajectory and calibration: a complete ASL folder that the EuRoC
+# reader opens (31 stereo pairs: 1.5 s at 20 Hz, both ends), no silent overwrite, missing calibration named.
+set(SIM_OUT ${CMAKE_CURRENT_BINARY_DIR}/sim_cli)
+add_test(NAME cli.simulate.short
+         COMMAND sulvio simulate --trajectory ${V101}/groundtruth_official.txt --calib ${PROJECT_SOURCE_DIR}/data/euroc/calibration
+                 --out ${SIM_OUT} --start 5 --seconds 1.5 --seed 3 --preset medium --overwrite --json ${SIM_OUT}.json)
+set_tests_properties(cli.simulate.short PROPERTIES FIXTURES_SETUP sim_cli
+                     PASS_REGULAR_EXPRESSION "EuRoC reader: 31 pairs, 0 warnings")
+add_test(NAME cli.simulate.no_overwrite
+         COMMAND sulvio simulate --trajectory ${V101}/groundtruth_official.txt --calib ${PROJECT_SOURCE_DIR}/data/euroc/calibration
+                 --out ${SIM_OUT} --seconds 1.5)
+set_tests_properties(cli.simulate.no_overwrite PROPERTIES FIXTURES_REQUIRED sim_cli
+                     PASS_REGULAR_EXPRESSION "sim_cli/mav0: already exists; pass --overwrite")
+add_test(NAME cli.simulate.missing_calibration
+         COMMAND sulvio simulate --trajectory ${V101}/groundtruth_official.txt --calib ${CMAKE_CURRENT_BINARY_DIR}/no_calibration
+                 --out ${CMAKE_CURRENT_BINARY_DIR}/sim_none --seconds 1.5)
+set_tests_properties(cli.simulate.missing_calibration PROPERTIES PASS_REGULAR_EXPRESSION "no_calibration/cam0/sensor.yaml: calibration not found")

@@ -72,34 +72,43 @@ void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, c
   if (range_m) range_m->assign(n, 0.0f);
   const Eigen::Matrix3d R = T_w_c.so3().matrix();
   const Vec3 o = T_w_c.translation();
-  // Bounding spheres of the boxes in the camera frame, for the per-tile cone test.
+  // Culling spheres of the boxes in the camera frame, for the per-tile cone test.
   const int objects = scene.objects();
   struct Sphere {
     Vec3 dir;
     double cos_b, sin_b;
     bool always;
+    int object;
   };
-  std::vector<Sphere> spheres(static_cast<std::size_t>(objects));
-  for (int k = 1; k < objects; ++k) {
-    const Vec3 v = R.transpose() * (scene.sphere_center(k) - o);
-    const double dist = v.norm(), r = scene.sphere_radius(k);
-    Sphere& s = spheres[static_cast<std::size_t>(k)];
-    s.always = dist <= r * 1.0001;
+  std::vector<Sphere> spheres;
+  spheres.reserve(scene.culling_spheres().size());
+  for (const Scene::Sphere& c : scene.culling_spheres()) {
+    const Vec3 v = R.transpose() * (c.center - o);
+    const double dist = v.norm();
+    Sphere s;
+    s.always = dist <= c.radius * 1.0001;
     s.dir = s.always ? Vec3::Zero() : Vec3(v / dist);
-    s.sin_b = s.always ? 1.0 : r / dist;
+    s.sin_b = s.always ? 1.0 : c.radius / dist;
     s.cos_b = std::sqrt(std::max(0.0, 1.0 - s.sin_b * s.sin_b));
+    s.object = c.object;
+    spheres.push_back(s);
   }
   std::vector<int> list;
+  std::vector<char> listed(static_cast<std::size_t>(objects), 0);
   list.reserve(static_cast<std::size_t>(objects));
   Scene::PatchCache cache;
   for (int ty = 0; ty < tiles_y_; ++ty)
     for (int tx = 0; tx < tiles_x_; ++tx) {
       const Tile& t = tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)];
+      for (int k : list) listed[static_cast<std::size_t>(k)] = 0;
       list.clear();
-      for (int k = 1; k < objects; ++k) {
-        const Sphere& s = spheres[static_cast<std::size_t>(k)];
+      for (const Sphere& s : spheres) {
+        if (listed[static_cast<std::size_t>(s.object)]) continue;
         // Inside the cone widened by the sphere's angular radius: angle(dir, axis) <= half + beta.
-        if (s.always || s.dir.dot(t.axis_c) >= t.cos_half * s.cos_b - t.sin_half * s.sin_b) list.push_back(k);
+        if (s.always || s.dir.dot(t.axis_c) >= t.cos_half * s.cos_b - t.sin_half * s.sin_b) {
+          list.push_back(s.object);
+          listed[static_cast<std::size_t>(s.object)] = 1;
+        }
       }
       const int x0 = tx * kTile, y0 = ty * kTile, x1 = std::min(w_, x0 + kTile), y1 = std::min(h_, y0 + kTile);
       for (int y = y0; y < y1; ++y)
@@ -158,10 +167,22 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
             const double len = f.norm();
             if (len < 0.25) continue;
             const int ns = std::min(opt_.max_blur_samples, static_cast<int>(std::ceil(len / opt_.blur_step_px)) + 1);
+            const double hx = 0.5 * std::abs(f.x()), hy = 0.5 * std::abs(f.y());
+            const bool inside = x - hx >= 0.0 && y - hy >= 0.0 && x + hx < w_ - 1 && y + hy < h_ - 1;
             float acc = 0.0f;
+            const double step = 1.0 / (ns - 1);
             for (int k = 0; k < ns; ++k) {
-              const double s = static_cast<double>(k) / (ns - 1) - 0.5;
-              acc += sample(x + s * f.x(), y + s * f.y());
+              const double s = k * step - 0.5;
+              const double sx = x + s * f.x(), sy = y + s * f.y();
+              if (inside) {  // no clamping needed: plain bilinear
+                const int xi = static_cast<int>(sx), yi = static_cast<int>(sy);
+                const float ax = static_cast<float>(sx - xi), ay = static_cast<float>(sy - yi);
+                const float* p = &sharp[static_cast<std::size_t>(yi * w_ + xi)];
+                const float top = p[0] + ax * (p[1] - p[0]), bot = p[w_] + ax * (p[w_ + 1] - p[w_]);
+                acc += top + ay * (bot - top);
+              } else {
+                acc += sample(sx, sy);
+              }
             }
             blurred[i] = acc / static_cast<float>(ns);
           }
@@ -178,10 +199,10 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
   const float read2 = static_cast<float>(opt_.read_noise_dn * opt_.read_noise_dn), shot = static_cast<float>(opt_.shot_noise_dn);
   const bool noisy = read2 > 0.0f || shot > 0.0f;
   const std::uint64_t base = mix64(noise_seed);
-  for (std::size_t i = 0; i < blurred.size(); i += 2) {
-    float n[2] = {0.0f, 0.0f};
-    if (noisy) normal_pair(base + i, &n[0], &n[1]);
-    for (std::size_t k = 0; k < 2 && i + k < blurred.size(); ++k) {
+  for (std::size_t i = 0; i < blurred.size(); i += 4) {
+    float n[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+    if (noisy) normal4(base + i, n);
+    for (std::size_t k = 0; k < 4 && i + k < blurred.size(); ++k) {
       float dn = white * vignette_[i + k] * blurred[i + k];
       if (noisy) dn += std::sqrt(read2 + shot * std::max(dn, 0.0f)) * n[k];
       image->pixels[i + k] = static_cast<std::uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f);  // round half up

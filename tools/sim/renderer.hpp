@@ -25,7 +25,7 @@ struct PhotometricOptions {
   double read_noise_dn = 0.0;     ///< sensor noise: variance = read^2 + shot * DN
   double shot_noise_dn = 0.0;     ///< DN per unit of shot-noise variance
   int max_blur_samples = 16;
-  double blur_step_px = 0.5;      ///< samples along the motion are at most this far apart
+  double blur_step_px = 1.0;      ///< samples along the motion are at most this far apart (the sharp image is already mip-filtered)
 };
 
 /// Camera poses at the start, middle and end of the exposure (T_w_c). The frame's timestamp is the

@@ -117,12 +117,19 @@ SceneDescription generate_scene(const std::vector<Vec3>& path, std::uint64_t see
 Scene::Scene(SceneDescription description) : d_(std::move(description)) {
   SULVIO_ASSERT((d_.room.hi - d_.room.lo).minCoeff() > 0.0, "room must have a positive size");
   SULVIO_ASSERT(d_.patch_m > 0.0 && d_.texel_min_m > 0.0 && d_.texel_max_m >= d_.texel_min_m, "bad patch or texel size");
-  centers_.push_back(0.5 * (d_.room.lo + d_.room.hi));
-  radii_.push_back(0.5 * (d_.room.hi - d_.room.lo).norm());
-  for (const Box& b : d_.boxes) {
+  for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
+    const Box& b = d_.boxes[k];
     SULVIO_ASSERT((b.hi - b.lo).minCoeff() > 0.0, "box must have a positive size");
-    centers_.push_back(0.5 * (b.lo + b.hi));
-    radii_.push_back(0.5 * (b.hi - b.lo).norm());
+    const Vec3 size = b.hi - b.lo;
+    const double side = std::max(size.minCoeff(), 0.2);
+    int n[3];
+    for (int a = 0; a < 3; ++a) n[a] = std::max(1, static_cast<int>(std::ceil(size[a] / (1.5 * side))));
+    const Vec3 step(size.x() / n[0], size.y() / n[1], size.z() / n[2]);
+    for (int i = 0; i < n[0]; ++i)
+      for (int j = 0; j < n[1]; ++j)
+        for (int l = 0; l < n[2]; ++l)
+          spheres_.push_back({b.lo + Vec3((i + 0.5) * step.x(), (j + 0.5) * step.y(), (l + 0.5) * step.z()), 0.5 * step.norm(),
+                              static_cast<int>(k) + 1});
   }
   const Vec3 light = Vec3(0.3, 0.5, 1.0).normalized();
   const int faces = 6 * objects();

@@ -45,13 +45,13 @@ struct SceneDescription {
 /// Options for generating a scene around a trajectory.
 struct SceneGenerationOptions {
   double margin_min_m = 1.5;     ///< room walls are at least this far beyond the path's bounding box
-  double margin_max_m = 3.0;
-  double min_extent_m = 9.0;     ///< the room is at least this long and wide (depths up to ~10 m)
+  double margin_max_m = 4.0;
+  double min_extent_m = 12.0;    ///< the room is at least this long and wide (depths beyond 10 m)
   double min_height_m = 3.5;
   double floor_m2_per_box = 6.0;     ///< box count from the floor area
   double floor_m2_per_pillar = 25.0;
   double wall_m_per_box = 6.0;       ///< boxes fixed to the walls at random heights, from the perimeter
-  double clearance_m = 0.5;      ///< minimum distance from any box to the path
+  double clearance_m = 0.4;      ///< minimum distance from any box to the path (cameras get ~0.5 m close)
 };
 
 /// A room and objects around the sampled path positions (m, world frame), deterministic by seed.
@@ -79,9 +79,14 @@ class Scene {
 
   /// Number of objects (the room is object 0, then the boxes).
   int objects() const { return static_cast<int>(d_.boxes.size()) + 1; }
-  /// Bounding sphere of object k >= 1 (for culling).
-  const Vec3& sphere_center(int k) const { return centers_[static_cast<std::size_t>(k)]; }
-  double sphere_radius(int k) const { return radii_[static_cast<std::size_t>(k)]; }
+  /// Spheres that together bound object k >= 1, for culling: a box is cut into near-cubic chunks
+  /// along its long axes, so that a pillar is not one sphere as tall as the room.
+  struct Sphere {
+    Vec3 center;
+    double radius;
+    int object;
+  };
+  const std::vector<Sphere>& culling_spheres() const { return spheres_; }
 
   /// First surface along the ray o + t d (t > 0), over every object.
   std::optional<Hit> intersect(const Vec3& o_w, const Vec3& d_w) const;
@@ -109,8 +114,7 @@ class Scene {
 
  private:
   SceneDescription d_;
-  std::vector<Vec3> centers_;
-  std::vector<double> radii_;
+  std::vector<Sphere> spheres_;
   std::vector<double> shade_;
   std::vector<std::vector<int>> face_markers_;
 };

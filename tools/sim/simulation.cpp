@@ -318,7 +318,7 @@ GrayImage Simulation::render(int cam, std::size_t frame, std::vector<float>* ran
   return image;
 }
 
-SynthesizedImu Simulation::imu() const {
+SynthesizedImu Simulation::imu(bool add_noise) const {
   ImuSynthesisOptions io;
   io.rate_hz = imu_.rate_hz;
   io.noise = ImuNoise::from(imu_);
@@ -326,6 +326,7 @@ SynthesizedImu Simulation::imu() const {
   io.initial_bias_gyro = bias_gyro0_;
   io.initial_bias_accel = bias_accel0_;
   io.seed = hash_combine(seed_, 0x1b0);
+  io.add_noise = add_noise;
   return synthesize_imu(*motion_, t0_, t1_, io);
 }
 
@@ -468,7 +469,12 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     try {
       const fs::path dir = mav0 / (cam == 0 ? "cam0" : "cam1") / "data";
       for (std::size_t f = 0; f < n && !stop; ++f) {
-        const GrayImage image = render(cam, f, nullptr, &timings[cam]);
+        const bool sample_depth = cam == 0 && f % 10 == 0;
+        std::vector<float> range;
+        const GrayImage image = render(cam, f, sample_depth ? &range : nullptr, &timings[cam]);
+        if (sample_depth)
+          for (std::size_t i = 0; i < range.size(); i += 97)
+            if (range[i] > 0.0f) st.depth_samples_m.push_back(range[i]);
         auto te = Clock::now();
         const std::vector<std::uint8_t> png = encode_gray_png(image);  // zlib Huffman-only: fastest and smallest on noisy images
         encode_ms[cam] += ms_since(te);
@@ -476,7 +482,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
         write_text(dir / (std::to_string(frame_times_[f]) + ".png"), std::string(png.begin(), png.end()));
         write_ms[cam] += ms_since(te);
         done[cam] = f + 1;
-        if (cam == 0 && progress) {
+        if (cam == 0 && progress && f + 1 < n) {
           std::lock_guard<std::mutex> lock(report);
           progress(std::min(done[0].load(), done[1].load()), n);
         }

@@ -65,6 +65,7 @@ struct WriteStats {
   double encode_ms = 0.0;      ///< PNG encoding, both cameras
   double write_ms = 0.0;       ///< file output of the images
   double imu_ms = 0.0;         ///< IMU synthesis and csv files
+  std::vector<float> depth_samples_m;  ///< cam0 ranges on a pixel grid of every 10th frame (a summary of the scene's depths)
 };
 
 class Simulation {
@@ -103,8 +104,9 @@ class Simulation {
 
   /// Render image `frame` (index into frame_times()) of camera cam. range_m: see CameraRenderer.
   GrayImage render(int cam, std::size_t frame, std::vector<float>* range_m = nullptr, RenderTimings* timings = nullptr) const;
-  /// The noisy IMU and the true states at imu_times() (same seed, same samples).
-  SynthesizedImu imu() const;
+  /// The IMU and the true states at imu_times() (same seed, same samples). add_noise = false gives
+  /// the ideal samples plus the constant initial biases.
+  SynthesizedImu imu(bool add_noise = true) const;
 
   using Progress = std::function<void(std::size_t frames_done, std::size_t frames_total)>;
   /// Write the ASL folder <out>/mav0. Refuses a folder that already holds a mav0/ unless overwrite

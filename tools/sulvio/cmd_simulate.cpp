@@ -2,6 +2,7 @@
 // calibration (tools/sim/simulation.hpp), print progress and the time per stage.
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cstdio>
 
 #include "common/json.hpp"
@@ -61,6 +62,10 @@ Action register_simulate(CLI::App& app) {
                 "  file output            %7.2f\n",
                 st.render.raycast_ms / n, st.render.blur_ms / n, st.render.photometric_ms / n, st.encode_ms / n, st.write_ms / n);
     std::printf("  IMU, ground truth and csv files (once): %.1f ms\n", st.imu_ms);
+    std::vector<float> depth = st.depth_samples_m;
+    std::sort(depth.begin(), depth.end());
+    auto q = [&](double f) { return depth.empty() ? 0.0 : static_cast<double>(depth[static_cast<std::size_t>(f * static_cast<double>(depth.size() - 1))]); };
+    std::printf("scene range along cam0 rays (m): min %.2f, 5%% %.2f, median %.2f, 95%% %.2f, max %.2f\n", q(0.0), q(0.05), q(0.5), q(0.95), q(1.0));
     if (!o->json.empty()) {
       JsonWriter j;
       j.begin_object();
@@ -73,6 +78,9 @@ Action register_simulate(CLI::App& app) {
       j.value("ms_photometric", st.render.photometric_ms / n);
       j.value("ms_encode", st.encode_ms / n);
       j.value("ms_write", st.write_ms / n);
+      j.value("range_min_m", q(0.0));
+      j.value("range_median_m", q(0.5));
+      j.value("range_max_m", q(1.0));
       j.end_object();
       write_json_file(o->json, j);
     }

@@ -1,0 +1,378 @@
+// The simulator against independent computation: its noise-free IMU integrated from the initial
+// state must reproduce the ground truth; markers found in rendered images must sit where the
+// calibration projects them (both cameras, so T_BS too); the truth API must agree with itself and
+// the renderer; the same seed must give the same bytes, and the folder must read back through the
+// EuRoC reader and rebuild the same simulation; bad input must name the file and line.
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "common/numeric.hpp"
+#include "sim/simulation.hpp"
+#include "sulvio/core/euroc.hpp"
+#include "sulvio/core/io_error.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+#include "sulvio/factors/imu_preintegration.hpp"
+#include "sulvio/frontend/image_stream.hpp"
+
+using namespace sulvio;
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kData = SULVIO_DATA_DIR;
+const fs::path kGt = kData / "euroc" / "V1_01_easy" / "groundtruth_official.txt";
+const fs::path kCalib = kData / "euroc" / "calibration";
+const fs::path kTmp = SULVIO_TEST_TMP;
+
+struct Input {
+  Trajectory traj;
+  std::vector<std::size_t> lines;
+};
+const Input& input() {
+  static const Input in = [] {
+    Input i;
+    i.traj = read_trajectory(kGt, &i.lines);
+    return i;
+  }();
+  return in;
+}
+
+sim::Simulation make(double start_s, double seconds, std::uint64_t seed, sim::SimulationOptions o = {}) {
+  o.start_s = start_s;
+  o.seconds = seconds;
+  o.seed = seed;
+  return sim::Simulation::create(input().traj, kGt, input().lines, kCalib, o);
+}
+
+std::string read_bytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+/// Every regular file under dir, relative path -> bytes.
+std::map<std::string, std::string> tree(const fs::path& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) out[fs::relative(e.path(), dir).string()] = read_bytes(e.path());
+  return out;
+}
+
+sim::Preset noise_free() {
+  sim::Preset p = sim::preset("easy");
+  p.exposure_s = 0.0;
+  p.gain_amplitude = 0.0;
+  p.photometric.vignetting = 0.0;
+  p.photometric.read_noise_dn = 0.0;
+  p.photometric.shot_noise_dn = 0.0;
+  return p;
+}
+
+}  // namespace
+
+TEST_CASE("Simulator: noise-free IMU reproduces the ground truth after 5 s", "[tools][sim]") {
+  const sim::Simulation s = make(20.0, 5.2, 1);
+  const sim::SynthesizedImu imu = s.imu(false);
+  const GroundTruthState& a = imu.truth.front();
+  // The written ground truth is the spline itself.
+  CHECK(a.T_w_b.translation().isApprox(s.T_w_b(a.t_ns).translation(), 1e-15));
+  const int64_t t1 = a.t_ns + 5'000'000'000LL;
+  const auto pre = ImuPreintegration::integrate_window(imu.samples, a.t_ns, t1, a.b_g, a.b_a, ImuNoise::from(s.imu_calibration()));
+  const GroundTruthState& b = *std::find_if(imu.truth.begin(), imu.truth.end(), [&](const GroundTruthState& x) { return x.t_ns == t1; });
+  const Vec3 g(0, 0, -9.81);
+  const double T = pre.dt_s();
+  const SO3 R = a.T_w_b.so3() * pre.delta_R();
+  const Vec3 p = a.T_w_b.translation() + a.v_w * T + 0.5 * g * T * T + a.T_w_b.so3() * pre.delta_p();
+  const double rot_err = (R.inverse() * b.T_w_b.so3()).log().norm(), pos_err = (p - b.T_w_b.translation()).norm();
+  INFO("after 5 s: rotation " << rot_err << " rad, position " << pos_err << " m");
+  CHECK(rot_err < 1e-4);
+  CHECK(pos_err < 1e-3);
+  // The noisy IMU differs from the ideal one by about the white-noise level.
+  const sim::SynthesizedImu noisy = s.imu(true);
+  double sq = 0.0;
+  for (std::size_t k = 0; k < noisy.samples.size(); ++k)
+    sq += (noisy.samples[k].gyro_rad_s - imu.samples[k].gyro_rad_s - (noisy.truth[k].b_g - imu.truth[k].b_g)).squaredNorm();
+  const double measured = std::sqrt(sq / (3.0 * static_cast<double>(noisy.samples.size())));
+  const double expected = s.imu_calibration().gyro_noise_density * std::sqrt(s.imu_calibration().rate_hz);
+  CHECK(measured == Approx(expected).epsilon(0.05));
+}
+
+TEST_CASE("Simulator: markers in the images sit where the calibration projects them, in both cameras", "[tools][sim]") {
+  // A first simulation gives the scene; markers go on surfaces that cam0 sees at chosen pixels.
+  sim::SimulationOptions o;
+  o.preset = noise_free();
+  const sim::Simulation base = make(30.0, 1.2, 7, o);
+  sim::SceneDescription scene = base.scene().description();
+  scene.contrast_scale = 0.0;  // flat faces: the marker is the only structure
+  scene.patch_m = 1000.0;      // one patch (one brightness) per face
+  struct Planned {
+    std::size_t frame;
+    Vec3 p_w;
+    double sigma_m;
+  };
+  std::vector<Planned> planned;
+  const double fx = 458.654;
+  for (std::size_t frame : {std::size_t{2}, std::size_t{15}})
+    for (const Vec2& uv : {Vec2(376, 240), Vec2(120, 90), Vec2(640, 400), Vec2(650, 80), Vec2(100, 390)}) {
+      const auto sp = base.point_at(0, base.frame_times()[frame], uv);
+      REQUIRE(sp);
+      // 1.5 px standard deviation in the image.
+      planned.push_back({frame, sp->p_w, 1.5 * sp->depth_m / fx});
+      scene.markers.push_back({sp->p_w, 1.5 * sp->depth_m / fx, 0.3});
+    }
+  o.scene_override = scene;
+  const sim::Simulation s = make(30.0, 1.2, 7, o);
+  REQUIRE(s.frame_times() == base.frame_times());
+
+  int measured = 0;
+  double worst = 0.0;
+  for (int cam = 0; cam < 2; ++cam)
+    for (const Planned& m : planned) {
+      const int64_t t = s.frame_times()[m.frame];
+      const auto uv = s.project(cam, t, m.p_w);
+      if (!uv) continue;
+      // The marker must be alone on one face within 5 sigma, and other markers far away.
+      const auto centre_hit = s.point_at(cam, t, uv->array().round().matrix());
+      REQUIRE(centre_hit);
+      const double sigma_px = m.sigma_m * fx / centre_hit->depth_m;
+      const int r = static_cast<int>(std::ceil(5.0 * sigma_px));
+      const int cx = static_cast<int>(std::lround(uv->x())), cy = static_cast<int>(std::lround(uv->y()));
+      if (cx - r < 0 || cy - r < 0 || cx + r >= 752 || cy + r >= 480) continue;
+      bool clean = true;
+      for (int y = cy - r; y <= cy + r && clean; ++y)
+        for (int x = cx - r; x <= cx + r && clean; ++x) {
+          const auto h = s.point_at(cam, t, Vec2(x, y));
+          clean = h && h->face == centre_hit->face;
+        }
+      for (const Planned& other : planned)
+        if (&other != &m && (other.p_w - m.p_w).norm() < 12.0 * m.sigma_m) clean = false;
+      if (!clean) continue;
+      const GrayImage img = s.render(cam, m.frame);
+      // Background: the median of the window's border; centroid of the excess.
+      std::vector<double> ring;
+      for (int k = -r; k <= r; ++k) {
+        ring.push_back(img.at(cx + k, cy - r));
+        ring.push_back(img.at(cx + k, cy + r));
+        ring.push_back(img.at(cx - r, cy + k));
+        ring.push_back(img.at(cx + r, cy + k));
+      }
+      std::nth_element(ring.begin(), ring.begin() + static_cast<std::ptrdiff_t>(ring.size() / 2), ring.end());
+      const double bg = ring[ring.size() / 2];
+      double sw = 0.0, sx = 0.0, sy = 0.0;
+      for (int y = cy - r; y <= cy + r; ++y)
+        for (int x = cx - r; x <= cx + r; ++x) {
+          const double w = img.at(x, y) - bg;
+          sw += w, sx += w * x, sy += w * y;
+        }
+      // The dot is there (a tilted face shrinks it by the cosine of the tilt).
+      REQUIRE(sw > 0.2 * 0.3 * 215.0 * 2.0 * M_PI * sigma_px * sigma_px);
+      const Vec2 found(sx / sw, sy / sw);
+      const double err = (found - *uv).norm();
+      INFO("cam" << cam << " frame " << m.frame << ": projected " << uv->transpose() << ", found " << found.transpose());
+      CHECK(err < 0.05);
+      worst = std::max(worst, err);
+      ++measured;
+    }
+  INFO("markers measured: " << measured << ", worst error " << worst << " px");
+  CHECK(measured >= 10);  // both cameras contribute
+  WARN("marker centroid vs calibration projection: " << measured << " markers, worst " << worst << " px");
+}
+
+TEST_CASE("Simulator: the truth API agrees with itself and with the renderer's depths", "[tools][sim]") {
+  const sim::Simulation s = make(40.0, 1.2, 11);
+  const std::size_t frame = 5;
+  const int64_t t = s.frame_times()[frame];
+  std::vector<float> range;
+  s.render(0, frame, &range);
+  int checked = 0, hidden = 0, stereo = 0;
+  double depth_min = 1e9, depth_max = 0.0;
+  for (int y = 3; y < 480; y += 37)
+    for (int x = 5; x < 752; x += 41) {
+      const auto sp = s.point_at(0, t, Vec2(x, y));
+      REQUIRE(sp);
+      ++checked;
+      // Back through the calibration to the same pixel, and the renderer's range is the truth's.
+      const auto uv = s.project(0, t, sp->p_w);
+      REQUIRE(uv);
+      CHECK((*uv - Vec2(x, y)).norm() < 1e-6);
+      CHECK(std::abs(range[static_cast<std::size_t>(y * 752 + x)] - sp->range_m) < 1e-5 * (1.0 + sp->range_m));
+      CHECK(sp->depth_m > 0.3);
+      depth_min = std::min(depth_min, sp->depth_m), depth_max = std::max(depth_max, sp->depth_m);
+      // Seen from cam1 through T_BS, the same point is either visible where cam1's own ray meets it,
+      // or hidden behind something nearer.
+      if (const auto uv1 = s.project(1, t, sp->p_w, false)) {
+        const auto sp1 = s.point_at(1, t, *uv1);
+        REQUIRE(sp1);
+        const double d1 = (sp->p_w - s.T_w_c(1, t).translation()).norm();
+        if (s.project(1, t, sp->p_w)) {
+          CHECK((sp1->p_w - sp->p_w).norm() < 1e-6);
+          ++stereo;
+        } else {
+          CHECK(sp1->range_m < d1);
+          ++hidden;
+        }
+      }
+      // A point farther along the same ray is hidden behind the surface.
+      const SE3 T = s.T_w_c(0, t);
+      const Vec3 behind = T.translation() + (sp->p_w - T.translation()) * 1.2;
+      CHECK_FALSE(s.project(0, t, behind));
+      CHECK(s.project(0, t, behind, false));
+    }
+  INFO("checked " << checked << ", seen by cam1 " << stereo << ", hidden from cam1 " << hidden);
+  CHECK(stereo > checked / 2);
+  CHECK(depth_max > 3.0 * depth_min);
+}
+
+TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back and rebuilds the simulation", "[tools][sim]") {
+  const fs::path a = kTmp / "sim_a", b = kTmp / "sim_b", c = kTmp / "sim_c";
+  for (const fs::path& p : {a, b, c}) fs::remove_all(p);
+  const sim::Simulation s = make(12.0, 1.0, 5);
+  s.write(a, false);
+  make(12.0, 1.0, 5).write(b, false);
+  const auto ta = tree(a / "mav0"), tb = tree(b / "mav0");
+  REQUIRE(ta.size() == tb.size());
+  CHECK(ta.size() == 2 * s.frame_times().size() + 11);  // images + 4 csv + 5 yaml + 2 sim files
+  for (const auto& [name, bytes] : ta) {
+    INFO(name);
+    CHECK(tb.at(name) == bytes);
+  }
+  make(12.0, 1.0, 6).write(c, false);
+  const std::string first = std::to_string(s.frame_times()[0]) + ".png";
+  CHECK(read_bytes(c / "mav0" / "cam0" / "data" / first) != ta.at("cam0/data/" + first));
+
+  // The project's EuRoC reader takes it as a real sequence.
+  const EurocDataset ds = EurocDataset::open(a, EurocOptions{.require_groundtruth = true});
+  CHECK(ds.warnings().empty());
+  REQUIRE(ds.stereo_frames().size() == s.frame_times().size());
+  REQUIRE(ds.imu().size() == s.imu_times().size());
+  CHECK(ds.imu_gap_count() == 0);
+  const sim::SynthesizedImu imu = s.imu();
+  for (std::size_t k = 0; k < imu.samples.size(); k += 37) {
+    CHECK(ds.imu()[k].t_ns == imu.samples[k].t_ns);
+    CHECK(ds.imu()[k].accel_m_s2 == imu.samples[k].accel_m_s2);  // %.17g: exact
+    const GroundTruthState& g = ds.groundtruth()[k];
+    CHECK((g.T_w_b.translation() - s.T_w_b(g.t_ns).translation()).norm() < 1e-8);
+    CHECK((g.b_g - imu.truth[k].b_g).norm() < 1e-9);
+  }
+  CHECK(ds.cam1().T_b_c.translation().isApprox(s.camera(1).T_b_c.translation(), 1e-15));
+  // Images decode to what the simulation renders, and the folder alone rebuilds the simulation.
+  StereoImageStream stream(ds);
+  StereoImages frame;
+  REQUIRE(stream.next(&frame));
+  const sim::Simulation again = sim::Simulation::load(a);
+  CHECK(frame.cam0.pixels == again.render(0, 0).pixels);
+  CHECK(frame.cam1.pixels == again.render(1, 0).pixels);
+  CHECK(again.frame_times() == s.frame_times());
+  const int64_t t = s.frame_times()[7];
+  CHECK(again.T_w_c(1, t).translation() == s.T_w_c(1, t).translation());
+  const auto p0 = s.point_at(0, t, Vec2(300, 200)), p1 = again.point_at(0, t, Vec2(300, 200));
+  REQUIRE((p0 && p1));
+  CHECK(p0->p_w == p1->p_w);
+
+  // An existing folder is not overwritten unless asked.
+  CHECK_THROWS_WITH(s.write(a, false), Catch::Contains("already exists"));
+  CHECK(fs::exists(a / "mav0" / "cam0" / "data" / first));
+  CHECK_NOTHROW(s.write(a, true));
+}
+
+TEST_CASE("Simulator: bad input is an error naming the file and line", "[tools][sim]") {
+  const Input& in = input();
+  // A gap of 0.5 s inside the window.
+  Trajectory gapped;
+  std::vector<std::size_t> lines;
+  const int64_t t0 = in.traj.front().t_ns;
+  std::size_t after_gap = 0;
+  for (std::size_t i = 0; i < in.traj.size(); ++i) {
+    const double rel = 1e-9 * static_cast<double>(in.traj[i].t_ns - t0);
+    if (rel > 3.0 && rel < 3.5) continue;
+    if (rel >= 3.5 && after_gap == 0) after_gap = in.lines[i];
+    gapped.push_back(in.traj[i]);
+    lines.push_back(in.lines[i]);
+  }
+  sim::SimulationOptions o;
+  o.seconds = 6.0;
+  try {
+    sim::Simulation::create(gapped, kGt, lines, kCalib, o);
+    FAIL("a gap must be rejected");
+  } catch (const IoError& e) {
+    CHECK(e.file() == kGt);
+    CHECK(e.line() == after_gap);
+    CHECK_THAT(e.what(), Catch::Contains("gap of 0.5"));
+  }
+  // Unsorted rows and NaN: the trajectory reader names the line.
+  fs::create_directories(kTmp);
+  const fs::path bad = kTmp / "bad_gt.txt";
+  {
+    std::ofstream f(bad);
+    f << "# t x y z qx qy qz qw\n1.0 0 0 0 0 0 0 1\n1.1 0 0 0 0 0 0 1\n1.05 0 0 0 0 0 0 1\n";
+  }
+  CHECK_THROWS_WITH(read_trajectory(bad), Catch::Contains("bad_gt.txt:4"));
+  {
+    std::ofstream f(bad);
+    f << "1.0 0 0 0 0 0 0 1\n1.1 0 nan 0 0 0 0 1\n";
+  }
+  CHECK_THROWS_WITH(read_trajectory(bad), Catch::Contains("bad_gt.txt:2"));
+  // A missing calibration names the file it looked for.
+  try {
+    sim::Simulation::create(in.traj, kGt, in.lines, kTmp / "no_such_calibration", o);
+    FAIL("a missing calibration must be rejected");
+  } catch (const IoError& e) {
+    CHECK(e.file().filename() == "sensor.yaml");
+    CHECK_THAT(e.what(), Catch::Contains("no_such_calibration"));
+  }
+  // A start past the end.
+  o.start_s = 1e4;
+  CHECK_THROWS_WITH(sim::Simulation::create(in.traj, kGt, in.lines, kCalib, o), Catch::Contains("past the end"));
+  CHECK_THROWS_AS(sim::preset("extreme"), std::invalid_argument);
+}
+
+TEST_CASE("Simulator: sensor noise has the preset's variance; blur follows the exposure", "[tools][sim]") {
+  sim::SimulationOptions o;
+  o.preset = sim::preset("medium");
+  o.preset.exposure_s = 0.0;
+  const sim::Simulation noisy = make(50.0, 1.2, 21, o);
+  sim::SimulationOptions q = o;
+  q.preset.photometric.read_noise_dn = 0.0;
+  q.preset.photometric.shot_noise_dn = 0.0;
+  q.scene_override = noisy.scene().description();
+  const sim::Simulation clean = make(50.0, 1.2, 21, q);
+  const GrayImage a = noisy.render(0, 4), b = clean.render(0, 4);
+  // Normalized residuals; both images are quantized (variance 1/12 each).
+  double sum = 0.0, sum2 = 0.0;
+  std::size_t n = 0;
+  const auto& ph = o.preset.photometric;
+  for (std::size_t i = 0; i < a.pixels.size(); ++i) {
+    const double dn = b.pixels[i];
+    if (dn < 30 || dn > 220) continue;
+    const double sigma2 = ph.read_noise_dn * ph.read_noise_dn + ph.shot_noise_dn * dn + 2.0 / 12.0;
+    const double z = (a.pixels[i] - dn) / std::sqrt(sigma2);
+    sum += z, sum2 += z * z, ++n;
+  }
+  REQUIRE(n > 100000);
+  const double mean = sum / static_cast<double>(n), var = sum2 / static_cast<double>(n) - mean * mean;
+  INFO("normalized noise: mean " << mean << ", variance " << var << " over " << n << " pixels");
+  CHECK(std::abs(mean) < 0.02);
+  CHECK(var == Approx(1.0).epsilon(0.06));
+
+  // Longer exposures smear: the mean gradient drops, and a zero exposure leaves the sharp image.
+  auto gradient = [](const GrayImage& g) {
+    double s = 0.0;
+    for (int y = 1; y < g.height - 1; ++y)
+      for (int x = 1; x < g.width - 1; ++x) s += std::abs(g.at(x + 1, y) - g.at(x - 1, y)) + std::abs(g.at(x, y + 1) - g.at(x, y - 1));
+    return s / (g.width * g.height);
+  };
+  sim::SimulationOptions blur = q;
+  blur.preset.exposure_s = 0.03;
+  const sim::Simulation blurred = make(50.0, 1.2, 21, blur);
+  double sharp_sum = 0.0, blurred_sum = 0.0;
+  for (std::size_t f : {std::size_t{3}, std::size_t{9}, std::size_t{16}}) {
+    sharp_sum += gradient(clean.render(0, f));
+    blurred_sum += gradient(blurred.render(0, f));
+  }
+  INFO("mean |gradient|: sharp " << sharp_sum / 3 << ", 30 ms exposure " << blurred_sum / 3);
+  CHECK(blurred_sum < 0.9 * sharp_sum);
+}
