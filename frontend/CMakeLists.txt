@@ -1,9 +1,10 @@
 # frontend: image work only. OpenCV is private: public headers use sulvio::GrayImage.
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs imgproc video calib3d)
 find_package(ZLIB REQUIRED)
 
 add_library(sulvio_frontend
   src/image_stream.cpp
+  src/stereo_frontend.cpp
 )
 add_library(sulvio::frontend ALIAS sulvio_frontend)
 target_include_directories(sulvio_frontend PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

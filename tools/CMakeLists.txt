@@ -17,6 +17,8 @@ add_library(sulvio_sim STATIC
 )
 target_include_directories(sulvio_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio_sim PUBLIC sulvio::core sulvio::factors PRIVATE sulvio::frontend yaml-cpp Threads::Threads sulvio_warnings)
+# Same seed, same bytes, also across machines that differ in FMA support (-march=native).
+target_compile_options(sulvio_sim PRIVATE -ffp-contract=off)
 
 # Ceres is for the benchmark comparison only: it is linked here and nowhere else.
 add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp)
@@ -30,6 +32,7 @@ add_executable(sulvio
   sulvio/cmd_bench_linear.cpp
   sulvio/cmd_bench_window.cpp
   sulvio/cmd_simulate.cpp
+  sulvio/cmd_track.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core sulvio_sim sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)
+target_link_libraries(sulvio PRIVATE sulvio::core sulvio::frontend sulvio_sim sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)

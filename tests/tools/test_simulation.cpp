@@ -120,9 +120,10 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
     for (const Vec2& uv : {Vec2(376, 240), Vec2(120, 90), Vec2(640, 400), Vec2(650, 80), Vec2(100, 390)}) {
       const auto sp = base.point_at(0, base.frame_times()[frame], uv);
       REQUIRE(sp);
-      // 1.5 px standard deviation in the image.
-      planned.push_back({frame, sp->p_w, 1.5 * sp->depth_m / fx});
-      scene.markers.push_back({sp->p_w, 1.5 * sp->depth_m / fx, 0.3});
+      // 1 px standard deviation in the image: small, because on a tilted face perspective moves a
+      // dot's centroid off its centre's projection by about sigma^2 tan(tilt) / f (0.03 px at 1.5 px).
+      planned.push_back({frame, sp->p_w, 1.0 * sp->depth_m / fx});
+      scene.markers.push_back({sp->p_w, 1.0 * sp->depth_m / fx, 0.4});
     }
   o.scene_override = scene;
   const sim::Simulation s = make(30.0, 1.2, 7, o);
@@ -139,7 +140,8 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
       const auto centre_hit = s.point_at(cam, t, uv->array().round().matrix());
       REQUIRE(centre_hit);
       const double sigma_px = m.sigma_m * fx / centre_hit->depth_m;
-      const int r = static_cast<int>(std::ceil(5.0 * sigma_px));
+      // 3.5 sigma: wider windows only add the quantization noise of background pixels far out.
+      const int r = static_cast<int>(std::ceil(3.5 * sigma_px));
       const int cx = static_cast<int>(std::lround(uv->x())), cy = static_cast<int>(std::lround(uv->y()));
       if (cx - r < 0 || cy - r < 0 || cx + r >= 752 || cy + r >= 480) continue;
       bool clean = true;
@@ -169,7 +171,7 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
           sw += w, sx += w * x, sy += w * y;
         }
       // The dot is there (a tilted face shrinks it by the cosine of the tilt).
-      REQUIRE(sw > 0.2 * 0.3 * 215.0 * 2.0 * M_PI * sigma_px * sigma_px);
+      REQUIRE(sw > 0.2 * 0.4 * 215.0 * 2.0 * M_PI * sigma_px * sigma_px);
       const Vec2 found(sx / sw, sy / sw);
       const double err = (found - *uv).norm();
       INFO("cam" << cam << " frame " << m.frame << ": projected " << uv->transpose() << ", found " << found.transpose());
@@ -230,9 +232,11 @@ TEST_CASE("Simulator: the truth API agrees with itself and with the renderer's d
 TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back and rebuilds the simulation", "[tools][sim]") {
   const fs::path a = kTmp / "sim_a", b = kTmp / "sim_b", c = kTmp / "sim_c";
   for (const fs::path& p : {a, b, c}) fs::remove_all(p);
-  const sim::Simulation s = make(12.0, 1.0, 5);
+  sim::SimulationOptions hard;
+  hard.preset = sim::preset("hard");  // IMU noise x2: the written sensor.yaml carries scaled densities
+  const sim::Simulation s = make(12.0, 1.0, 5, hard);
   s.write(a, false);
-  make(12.0, 1.0, 5).write(b, false);
+  make(12.0, 1.0, 5, hard).write(b, false);
   const auto ta = tree(a / "mav0"), tb = tree(b / "mav0");
   REQUIRE(ta.size() == tb.size());
   CHECK(ta.size() == 2 * s.frame_times().size() + 11);  // images + 4 csv + 5 yaml + 2 sim files
@@ -240,7 +244,7 @@ TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back 
     INFO(name);
     CHECK(tb.at(name) == bytes);
   }
-  make(12.0, 1.0, 6).write(c, false);
+  make(12.0, 1.0, 6, hard).write(c, false);
   const std::string first = std::to_string(s.frame_times()[0]) + ".png";
   CHECK(read_bytes(c / "mav0" / "cam0" / "data" / first) != ta.at("cam0/data/" + first));
 
@@ -267,6 +271,16 @@ TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back 
   CHECK(frame.cam0.pixels == again.render(0, 0).pixels);
   CHECK(frame.cam1.pixels == again.render(1, 0).pixels);
   CHECK(again.frame_times() == s.frame_times());
+  StereoImages later;
+  stream.seek(13);
+  REQUIRE(stream.next(&later));
+  CHECK(later.cam1.pixels == again.render(1, 13).pixels);
+  // The IMU rebuilt from the folder is the written one (the yaml's scaled densities undone).
+  CHECK(again.imu_calibration().gyro_noise_density == Approx(s.imu_calibration().gyro_noise_density).epsilon(1e-8));
+  const sim::SynthesizedImu imu_again = again.imu();
+  REQUIRE(imu_again.samples.size() == ds.imu().size());
+  for (std::size_t k = 0; k < ds.imu().size(); k += 53) CHECK(imu_again.samples[k].gyro_rad_s == ds.imu()[k].gyro_rad_s);
+  CHECK(ds.imu_calibration().gyro_noise_density == Approx(2.0 * s.imu_calibration().gyro_noise_density).epsilon(1e-8));
   const int64_t t = s.frame_times()[7];
   CHECK(again.T_w_c(1, t).translation() == s.T_w_c(1, t).translation());
   const auto p0 = s.point_at(0, t, Vec2(300, 200)), p1 = again.point_at(0, t, Vec2(300, 200));
@@ -277,6 +291,10 @@ TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back 
   CHECK_THROWS_WITH(s.write(a, false), Catch::Contains("already exists"));
   CHECK(fs::exists(a / "mav0" / "cam0" / "data" / first));
   CHECK_NOTHROW(s.write(a, true));
+  CHECK_FALSE(fs::exists(a / "mav0.partial"));
+  // Never over an input: a loaded simulation written back onto its own folder is refused.
+  CHECK_THROWS_WITH(again.write(a, true), Catch::Contains("would overwrite an input"));
+  CHECK(fs::exists(a / "mav0" / "cam0" / "data" / first));
 }
 
 TEST_CASE("Simulator: bad input is an error naming the file and line", "[tools][sim]") {
@@ -358,21 +376,41 @@ TEST_CASE("Simulator: sensor noise has the preset's variance; blur follows the e
   CHECK(std::abs(mean) < 0.02);
   CHECK(var == Approx(1.0).epsilon(0.06));
 
-  // Longer exposures smear: the mean gradient drops, and a zero exposure leaves the sharp image.
-  auto gradient = [](const GrayImage& g) {
-    double s = 0.0;
-    for (int y = 1; y < g.height - 1; ++y)
-      for (int x = 1; x < g.width - 1; ++x) s += std::abs(g.at(x + 1, y) - g.at(x - 1, y)) + std::abs(g.at(x, y + 1) - g.at(x, y - 1));
-    return s / (g.width * g.height);
-  };
+  // Motion blur against an independent reference: the average of sharp renderings at 24 instants
+  // spread over the exposure (24) (away from depth edges, where the image-space blur ignores occlusion).
   sim::SimulationOptions blur = q;
-  blur.preset.exposure_s = 0.03;
-  const sim::Simulation blurred = make(50.0, 1.2, 21, blur);
-  double sharp_sum = 0.0, blurred_sum = 0.0;
+  blur.preset.exposure_s = 0.08;  // V1_01 is slow: a long exposure makes the blur matter
+  blur.preset.photometric.vignetting = 0.0;
+  const sim::Simulation blurred = make(114.0, 1.2, 21, blur);
+  double err_sum = 0.0, sharp_diff = 0.0;
+  std::size_t used = 0;
   for (std::size_t f : {std::size_t{3}, std::size_t{9}, std::size_t{16}}) {
-    sharp_sum += gradient(clean.render(0, f));
-    blurred_sum += gradient(blurred.render(0, f));
+    const int64_t t = blurred.frame_times()[f];
+    const GrayImage img = blurred.render(0, f);
+    const double white = blur.preset.photometric.white_dn * blurred.gain(t);
+    std::vector<double> ref(img.pixels.size(), 0.0);
+    std::vector<float> rad, range, range_mid;
+    for (int k = 0; k < 24; ++k) {
+      const int64_t tk = t + static_cast<int64_t>(std::llround((-0.5 + (k + 0.5) / 24.0) * 0.08e9));
+      blurred.render_sharp(0, tk, &rad, &range);
+      for (std::size_t i = 0; i < ref.size(); ++i) ref[i] += white * rad[i] / 24.0;
+    }
+    blurred.render_sharp(0, t, &rad, &range_mid);
+    for (int y = 20; y < img.height - 20; ++y)
+      for (int x = 20; x < img.width - 20; ++x) {
+        const std::size_t i = static_cast<std::size_t>(y * img.width + x);
+        bool smooth = range_mid[i] > 0.0f;
+        for (int d = -6; d <= 6 && smooth; d += 3)
+          for (int e = -6; e <= 6 && smooth; e += 3)
+            smooth = std::abs(range_mid[static_cast<std::size_t>((y + d) * img.width + x + e)] - range_mid[i]) < 0.02f * range_mid[i];
+        if (!smooth) continue;
+        err_sum += std::abs(img.pixels[i] - ref[i]);
+        sharp_diff += std::abs(white * rad[i] - ref[i]);
+        ++used;
+      }
   }
-  INFO("mean |gradient|: sharp " << sharp_sum / 3 << ", 30 ms exposure " << blurred_sum / 3);
-  CHECK(blurred_sum < 0.9 * sharp_sum);
+  REQUIRE(used > 100000);
+  INFO("80 ms exposure: mean |blurred - reference| " << err_sum / used << " DN; |sharp - reference| " << sharp_diff / used << " DN");
+  CHECK(err_sum / used < 1.0);                 // quantization alone is 0.25
+  CHECK(sharp_diff / used > 3.0 * err_sum / used);  // the motion is large enough to matter
 }

@@ -1,8 +1,8 @@
 #include "sim/imu_synthesis.hpp"
 
 #include <cmath>
-#include <random>
 
+#include "sim/random.hpp"
 #include "sulvio/core/assert.hpp"
 
 namespace sulvio::sim {
@@ -14,9 +14,12 @@ SynthesizedImu synthesize_imu(const SplineTrajectory& motion, int64_t t0_ns, int
   const double k = o.noise_scale;
   const double sg = k * o.noise.gyro_noise_density / std::sqrt(dt), sa = k * o.noise.accel_noise_density / std::sqrt(dt);
   const double rg = k * o.noise.gyro_random_walk * std::sqrt(dt), ra = k * o.noise.accel_random_walk * std::sqrt(dt);
-  std::mt19937_64 rng(o.seed);
-  std::normal_distribution<double> n(0.0, 1.0);
-  auto draw = [&] { return Vec3(n(rng), n(rng), n(rng)); };
+  Rng rng(o.seed);  // not std::normal_distribution: its output differs between standard libraries
+  auto draw = [&] {
+    Vec3 v;
+    for (int i = 0; i < 3; ++i) v[i] = rng.normal();
+    return v;
+  };
   SynthesizedImu out;
   Vec3 bg = o.initial_bias_gyro, ba = o.initial_bias_accel;
   for (int64_t t = t0_ns; t <= t1_ns; t += period_ns) {

@@ -1,6 +1,6 @@
 // IMU synthesis for the simulator: ideal samples of a SplineTrajectory, plus white noise discretized
 // as sigma / sqrt(dt) and bias random walks b_k+1 = b_k + sigma_rw sqrt(dt) n, from the densities of
-// imu0/sensor.yaml (scaled by a preset). Deterministic for a given seed on a given standard library.
+// imu0/sensor.yaml (scaled by a preset). Deterministic for a given seed (sim/random.hpp).
 #pragma once
 
 #include <cstdint>

@@ -119,9 +119,7 @@ void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, c
           const Vec3 d = R * b;
           const auto hit = scene.intersect(o, d, list.data(), static_cast<int>(list.size()));
           if (!hit) continue;
-          const double cos_inc = std::abs(d[(hit->face % 6) / 2]);  // the face normal is an axis
-          const double footprint = hit->t * pixel_angle_[i] / std::sqrt(std::max(cos_inc, 0.05));
-          (*radiance)[i] = static_cast<float>(scene.radiance(bank, hit->face, hit->p_w, footprint, &cache));
+          (*radiance)[i] = static_cast<float>(scene.radiance(bank, hit->face, hit->p_w, d, hit->t * pixel_angle_[i], &cache));
           if (range_m) (*range_m)[i] = static_cast<float>(hit->t);
         }
     }

@@ -4,6 +4,8 @@
 #include <bit>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
+#include <string>
 
 #include "sim/random.hpp"
 #include "sulvio/core/assert.hpp"
@@ -83,9 +85,12 @@ SceneDescription generate_scene(const std::vector<Vec3>& path, std::uint64_t see
   };
   // Boxes on the floor.
   place(static_cast<int>(std::lround(area / o.floor_m2_per_box)), [&] {
-    const Vec3 size(rng.uniform(0.3, 1.4), rng.uniform(0.3, 1.4), rng.uniform(0.3, std::min(2.0, 0.8 * extent.z())));
+    // One draw per statement: the order of evaluation of arguments is unspecified.
+    Vec3 size;
+    for (int k = 0; k < 3; ++k) size[k] = rng.uniform(0.3, k < 2 ? 1.4 : std::min(2.0, 0.8 * extent.z()));
     Box b;
-    b.lo = Vec3(rng.uniform(room.lo.x(), room.hi.x() - size.x()), rng.uniform(room.lo.y(), room.hi.y() - size.y()), room.lo.z());
+    b.lo.z() = room.lo.z();
+    for (int k = 0; k < 2; ++k) b.lo[k] = rng.uniform(room.lo[k], room.hi[k] - size[k]);
     b.hi = b.lo + size;
     return b;
   });
@@ -93,17 +98,18 @@ SceneDescription generate_scene(const std::vector<Vec3>& path, std::uint64_t see
   place(static_cast<int>(std::lround(area / o.floor_m2_per_pillar)), [&] {
     const double s = rng.uniform(0.25, 0.45);
     Box b;
-    b.lo = Vec3(rng.uniform(room.lo.x() + 0.3, room.hi.x() - 0.3 - s), rng.uniform(room.lo.y() + 0.3, room.hi.y() - 0.3 - s), room.lo.z());
+    b.lo.z() = room.lo.z();
+    for (int k = 0; k < 2; ++k) b.lo[k] = rng.uniform(room.lo[k] + 0.3, room.hi[k] - 0.3 - s);
     b.hi = Vec3(b.lo.x() + s, b.lo.y() + s, room.hi.z());
     return b;
   });
   // Boxes against a wall, at any height (shelves, cabinets).
   place(static_cast<int>(std::lround(perimeter / o.wall_m_per_box)), [&] {
     const int wall = rng.integer(0, 3);
-    const Vec3 size(rng.uniform(0.3, 1.5), rng.uniform(0.3, 1.5), rng.uniform(0.2, 0.8));
+    Vec3 size;
+    for (int k = 0; k < 3; ++k) size[k] = k < 2 ? rng.uniform(0.3, 1.5) : rng.uniform(0.2, 0.8);
     Box b;
-    b.lo = Vec3(rng.uniform(room.lo.x(), room.hi.x() - size.x()), rng.uniform(room.lo.y(), room.hi.y() - size.y()),
-                rng.uniform(room.lo.z(), room.hi.z() - size.z()));
+    for (int k = 0; k < 3; ++k) b.lo[k] = rng.uniform(room.lo[k], room.hi[k] - size[k]);
     if (wall == 0) b.lo.x() = room.lo.x();
     if (wall == 1) b.lo.x() = room.hi.x() - size.x();
     if (wall == 2) b.lo.y() = room.lo.y();
@@ -115,11 +121,15 @@ SceneDescription generate_scene(const std::vector<Vec3>& path, std::uint64_t see
 }
 
 Scene::Scene(SceneDescription description) : d_(std::move(description)) {
-  SULVIO_ASSERT((d_.room.hi - d_.room.lo).minCoeff() > 0.0, "room must have a positive size");
-  SULVIO_ASSERT(d_.patch_m > 0.0 && d_.texel_min_m > 0.0 && d_.texel_max_m >= d_.texel_min_m, "bad patch or texel size");
+  // A description may come from a file (mav0/sim/scene.yaml): bad values throw, the caller names the file.
+  if (!((d_.room.hi - d_.room.lo).minCoeff() > 0.0)) throw std::invalid_argument("the room must have a positive size");
+  if (!(d_.patch_m > 0.0 && d_.texel_min_m > 0.0 && d_.texel_max_m >= d_.texel_min_m)) throw std::invalid_argument("bad patch or texel size");
+  if (d_.texture_size < 64 || (d_.texture_size & (d_.texture_size - 1)) != 0 || d_.texture_size > 8192)
+    throw std::invalid_argument("texture_size must be a power of two in 64..8192");
+  if (!(d_.contrast_scale >= 0.0)) throw std::invalid_argument("contrast_scale must be >= 0");
   for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
     const Box& b = d_.boxes[k];
-    SULVIO_ASSERT((b.hi - b.lo).minCoeff() > 0.0, "box must have a positive size");
+    if (!((b.hi - b.lo).minCoeff() > 0.0)) throw std::invalid_argument("every box must have a positive size");
     const Vec3 size = b.hi - b.lo;
     const double side = std::max(size.minCoeff(), 0.2);
     int n[3];
@@ -155,7 +165,7 @@ Scene::Scene(SceneDescription description) : d_(std::move(description)) {
         if (k != axis && (c[k] < b.lo[k] || c[k] > b.hi[k])) inside = false;
       if (inside) face_markers_[static_cast<std::size_t>(f)].push_back(static_cast<int>(m)), placed = true;
     }
-    SULVIO_ASSERT(placed, "a marker must lie on a face of the scene");
+    if (!placed) throw std::invalid_argument("marker " + std::to_string(m) + " does not lie on a face of the scene");
   }
 }
 
@@ -241,7 +251,10 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
   return p;
 }
 
-double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, double footprint_m, PatchCache* cache) const {
+double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, const Vec3& d_w, double pixel_m, PatchCache* cache) const {
+  const int axis = (face % 6) / 2;
+  const double cos_inc = std::max(std::abs(d_w[axis]), 0.05);  // the face normal is an axis
+  const double footprint_m = pixel_m / std::sqrt(cos_inc);
   double u = 0.0, v = 0.0;
   face_coordinates(face, p_w, &u, &v);
   const auto i = static_cast<std::int64_t>(std::floor(u / d_.patch_m)), j = static_cast<std::int64_t>(std::floor(v / d_.patch_m));
@@ -263,9 +276,19 @@ double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, doubl
   }
   value *= face_shade(face);
   for (int m : face_markers_[static_cast<std::size_t>(face)]) {
+    // The dot convolved with the pixel's footprint on the face: along the slope (the ray projected
+    // onto the face) the footprint is 1/cos longer. The integral of the dot is kept.
     const Marker& mk = d_.markers[static_cast<std::size_t>(m)];
-    const double r2 = (p_w - mk.center_w).squaredNorm() / (mk.sigma_m * mk.sigma_m);
-    if (r2 < 50.0) value += mk.amplitude * std::exp(-0.5 * r2);
+    Vec3 slope = d_w;
+    slope[axis] = 0.0;
+    const double sn = slope.norm();
+    slope = sn > 1e-12 ? Vec3(slope / sn) : Vec3::Unit((axis + 1) % 3);
+    const Vec3 off = p_w - mk.center_w;
+    const double a = off.dot(slope), b2 = std::max(0.0, off.squaredNorm() - a * a);
+    const double s2 = mk.sigma_m * mk.sigma_m;
+    const double va = s2 + pixel_m * pixel_m / (12.0 * cos_inc * cos_inc), vb = s2 + pixel_m * pixel_m / 12.0;
+    const double q = a * a / va + b2 / vb;
+    if (q < 50.0) value += mk.amplitude * s2 / std::sqrt(va * vb) * std::exp(-0.5 * q);
   }
   return value;
 }

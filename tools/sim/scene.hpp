@@ -74,6 +74,7 @@ struct Hit {
 
 class Scene {
  public:
+  /// Throws std::invalid_argument for an inconsistent description (sizes, a marker off every face).
   explicit Scene(SceneDescription description);
   const SceneDescription& description() const { return d_; }
 
@@ -109,8 +110,12 @@ class Scene {
     std::int64_t i = 0, j = 0;
     Patch patch;
   };
-  /// Radiance in [0, ~1] at a point of a face, filtered for a pixel footprint of footprint_m (m).
-  double radiance(const TextureBank& bank, int face, const Vec3& p_w, double footprint_m, PatchCache* cache = nullptr) const;
+  /// Radiance in [0, ~1] at a point of a face seen along the unit ray d_w, filtered for the pixel
+  /// that sees it: the pixel covers pixel_m across the ray (range x pixel angle) and pixel_m / cos
+  /// (incidence) along the face's slope. Textures take the level of detail of the geometric mean;
+  /// markers are convolved with that anisotropic footprint as a Gaussian (std 1/sqrt(12) of each
+  /// extent, as a box pixel's), analytic anti-aliasing that keeps their centroid.
+  double radiance(const TextureBank& bank, int face, const Vec3& p_w, const Vec3& d_w, double pixel_m, PatchCache* cache = nullptr) const;
 
  private:
   SceneDescription d_;

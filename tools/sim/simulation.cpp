@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <exception>
 #include <fstream>
 #include <mutex>
@@ -120,22 +121,27 @@ Vec3 get_vec(const YAML::Node& node, const char* key, const fs::path& file) {
 }
 
 // Scale the four noise densities of an imu0/sensor.yaml, keeping everything else byte for byte.
-std::string scale_imu_yaml(const std::string& text, double k) {
+std::string scale_imu_yaml(const std::string& text, double k, const fs::path& file) {
   if (k == 1.0) return text;
   static const char* keys[] = {"gyroscope_noise_density:", "gyroscope_random_walk:", "accelerometer_noise_density:",
                                "accelerometer_random_walk:"};
   std::istringstream in(text);
   std::string line, out;
+  std::size_t line_no = 0;
   while (std::getline(in, line)) {
+    ++line_no;
+    const std::size_t first = line.find_first_not_of(" \t");
     for (const char* key : keys) {
-      const std::size_t at = line.find(key);
-      if (at == std::string::npos) continue;
-      const std::size_t v = at + std::string(key).size();
-      std::size_t end = line.find('#', v);
+      if (first == std::string::npos || line.compare(first, std::string(key).size(), key) != 0) continue;  // keys at the line start only
+      const std::size_t v = first + std::string(key).size();
+      const std::size_t end = line.find('#', v);
       const std::string value = line.substr(v, end == std::string::npos ? std::string::npos : end - v);
       const std::string rest = end == std::string::npos ? "" : "   " + line.substr(end);
+      char* stop = nullptr;
+      const double x = std::strtod(value.c_str(), &stop);
+      if (stop == value.c_str() || !std::isfinite(x)) throw IoError(file, line_no, std::string("expected a number after '") + key + "'");
       char buf[64];
-      std::snprintf(buf, sizeof buf, " %.9g", std::stod(value) * k);
+      std::snprintf(buf, sizeof buf, " %.9g", x * k);
       line = line.substr(0, v) + buf + rest + "  # x" + fmt17(k) + " by the simulator preset";
     }
     out += line + "\n";
@@ -189,19 +195,21 @@ Simulation Simulation::create(const Trajectory& traj, const fs::path& file, cons
   s.seed_ = o.seed;
   // Calibration.
   const fs::path mav0 = mav0_of(calib);
-  s.calibration_dir_ = mav0;
+  s.inputs_ = {fs::weakly_canonical(mav0), fs::weakly_canonical(file)};
   s.cams_[0] = load_euroc_camera(require_file(mav0 / "cam0" / "sensor.yaml", "calibration"), "cam0");
   s.cams_[1] = load_euroc_camera(require_file(mav0 / "cam1" / "sensor.yaml", "calibration"), "cam1");
   s.imu_ = load_euroc_imu(require_file(mav0 / "imu0" / "sensor.yaml", "calibration"));
+  s.read_sensor_files(mav0, false);
   if (!(s.imu_.rate_hz > 0.0) || !(s.cams_[0].rate_hz > 0.0)) throw IoError(mav0, "sensor.yaml rates must be positive");
 
   // The window, with margins for the spline's support and for the exposure.
   const int64_t first = traj.front().t_ns;
+  const double duration_s = 1e-9 * static_cast<double>(traj.back().t_ns - first);
+  if (o.start_s >= duration_s)  // before converting to ns: no overflow for huge values
+    throw IoError(file, "--start " + std::to_string(o.start_s) + " s is past the end of the trajectory (" + std::to_string(duration_s) + " s long)");
   const int64_t want0 = first + static_cast<int64_t>(std::llround(o.start_s * 1e9));
-  const int64_t want1 = o.seconds > 0.0 ? want0 + static_cast<int64_t>(std::llround(o.seconds * 1e9)) : traj.back().t_ns;
-  if (want0 >= traj.back().t_ns)
-    throw IoError(file, "--start " + std::to_string(o.start_s) + " s is past the end of the trajectory (" +
-                            std::to_string(1e-9 * static_cast<double>(traj.back().t_ns - first)) + " s long)");
+  const int64_t want1 =
+      o.seconds > 0.0 && o.start_s + o.seconds < duration_s ? want0 + static_cast<int64_t>(std::llround(o.seconds * 1e9)) : traj.back().t_ns;
   Trajectory crop;
   for (std::size_t i = 0; i < traj.size(); ++i) {
     if (traj[i].t_ns < want0 - 500'000'000 || traj[i].t_ns > want1 + 500'000'000) continue;
@@ -253,7 +261,14 @@ void Simulation::finish_setup() {
   frame_times_.clear();
   for (int64_t t = t0_; t <= t1_; t += imu_period) imu_times_.push_back(t);
   for (int64_t t = t0_; t <= t1_; t += cam_period) frame_times_.push_back(t);
-  SULVIO_ASSERT(preset_.exposure_s >= 0.0 && preset_.exposure_s * 1e9 < 2.0 * kEdgeMarginNs, "exposure longer than the window margin");
+  const auto& ph = preset_.photometric;
+  if (!(preset_.exposure_s >= 0.0 && preset_.exposure_s < 0.1)) throw std::invalid_argument("exposure_s must be in [0, 0.1)");
+  if (!(ph.vignetting >= 0.0 && ph.vignetting < 1.0) || ph.max_blur_samples < 1 || !(ph.blur_step_px > 0.0) || !(ph.read_noise_dn >= 0.0) ||
+      !(ph.shot_noise_dn >= 0.0) || !(ph.white_dn > 0.0) || !(preset_.gain_period_s > 0.0) || !(preset_.imu_noise_scale > 0.0))
+    throw std::invalid_argument("photometric or noise values out of range");
+  const int64_t half = static_cast<int64_t>(std::llround(0.5 * preset_.exposure_s * 1e9));
+  if (t0_ - half < motion_->start_ns() || t1_ + half > motion_->end_ns() || t1_ <= t0_)
+    throw std::invalid_argument("the simulated window (with half an exposure each side) is not inside the spline");
 }
 
 SE3 Simulation::T_w_b(int64_t t_ns) const { return motion_->evaluate(t_ns).T_w_b; }
@@ -318,6 +333,11 @@ GrayImage Simulation::render(int cam, std::size_t frame, std::vector<float>* ran
   return image;
 }
 
+void Simulation::render_sharp(int cam, int64_t t_ns, std::vector<float>* radiance, std::vector<float>* range_m) const {
+  SULVIO_ASSERT(cam == 0 || cam == 1, "no such camera");
+  renderer(cam).render_sharp(*scene_, bank(), T_w_c(cam, t_ns), radiance, range_m);
+}
+
 SynthesizedImu Simulation::imu(bool add_noise) const {
   ImuSynthesisOptions io;
   io.rate_hz = imu_.rate_hz;
@@ -356,28 +376,43 @@ Box read_box(const YAML::Node& n, const fs::path& file) {
 
 }  // namespace
 
+void Simulation::read_sensor_files(const fs::path& mav0, bool imu_already_scaled) {
+  // Kept in memory: write() must not depend on the input still being there (it may be replaced).
+  sensor_files_.clear();
+  sensor_files_.emplace_back("cam0/sensor.yaml", read_text(mav0 / "cam0" / "sensor.yaml"));
+  sensor_files_.emplace_back("cam1/sensor.yaml", read_text(mav0 / "cam1" / "sensor.yaml"));
+  const std::string imu = read_text(mav0 / "imu0" / "sensor.yaml");
+  sensor_files_.emplace_back("imu0/sensor.yaml", imu_already_scaled ? imu : scale_imu_yaml(imu, preset_.imu_noise_scale, mav0 / "imu0" / "sensor.yaml"));
+  std::error_code ec;
+  for (const char* extra : {"body.yaml", "state_groundtruth_estimate0/sensor.yaml"})
+    if (fs::is_regular_file(mav0 / extra, ec)) sensor_files_.emplace_back(extra, read_text(mav0 / extra));
+}
+
 WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress& progress) const {
   const auto t_start = Clock::now();
   WriteStats st;
-  const fs::path mav0 = out / "mav0";
+  // Everything goes to mav0.partial first; the finished folder replaces mav0 only at the end, so a
+  // failed run leaves any previous mav0 as it was.
+  const fs::path target = out / "mav0", mav0 = out / "mav0.partial";
   std::error_code ec;
-  if (fs::exists(mav0, ec)) {
-    if (!overwrite) throw IoError(mav0, "already exists; pass --overwrite to replace it");
-    fs::remove_all(mav0, ec);
-    if (ec) throw IoError(mav0, "cannot remove: " + ec.message());
+  const bool exists = fs::exists(target, ec);
+  if (exists && !overwrite) throw IoError(target, "already exists; pass --overwrite to replace it");
+  if (exists) {
+    const fs::path canon = fs::weakly_canonical(target);
+    for (const fs::path& in : inputs_) {
+      const auto rel = in.lexically_relative(canon);
+      if (!rel.empty() && *rel.begin() != "..")
+        throw IoError(target, "would overwrite an input of this simulation (" + in.string() + "); choose another --out");
+    }
   }
+  fs::remove_all(mav0, ec);
   for (const char* d : {"cam0/data", "cam1/data", "imu0", "state_groundtruth_estimate0", "sim"}) {
     fs::create_directories(mav0 / d, ec);
     if (ec) throw IoError(mav0 / d, "cannot create: " + ec.message());
   }
   // Sensor descriptions: the calibration's own files, byte for byte (the IMU densities scaled when
   // the preset scales the noise).
-  write_text(mav0 / "cam0" / "sensor.yaml", read_text(calibration_dir_ / "cam0" / "sensor.yaml"));
-  write_text(mav0 / "cam1" / "sensor.yaml", read_text(calibration_dir_ / "cam1" / "sensor.yaml"));
-  const std::string imu_yaml = read_text(calibration_dir_ / "imu0" / "sensor.yaml");
-  write_text(mav0 / "imu0" / "sensor.yaml", imu_yaml_scaled_ ? imu_yaml : scale_imu_yaml(imu_yaml, preset_.imu_noise_scale));
-  for (const char* extra : {"body.yaml", "state_groundtruth_estimate0/sensor.yaml"})
-    if (fs::is_regular_file(calibration_dir_ / extra, ec)) write_text(mav0 / extra, read_text(calibration_dir_ / extra));
+  for (const auto& [name, text] : sensor_files_) write_text(mav0 / name, text);
 
   // IMU and ground truth.
   auto t = Clock::now();
@@ -506,6 +541,12 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     st.encode_ms += encode_ms[c];
     st.write_ms += write_ms[c];
   }
+  if (exists) {
+    fs::remove_all(target, ec);
+    if (ec) throw IoError(target, "cannot remove the previous folder: " + ec.message() + " (the new one is in mav0.partial)");
+  }
+  fs::rename(mav0, target, ec);
+  if (ec) throw IoError(mav0, "cannot rename to mav0: " + ec.message());
   st.seconds_total = 1e-3 * ms_since(t_start);
   return st;
 }
@@ -520,9 +561,18 @@ Simulation Simulation::load(const fs::path& root) {
     throw IoError(record, e.mark.line + 1, e.msg);
   }
   if (get<int>(y, "format_version", record) != kFormatVersion) throw IoError(record, "unsupported format_version");
+  try {
+    return load_record(y, record, mav0);
+  } catch (const IoError&) {
+    throw;
+  } catch (const std::exception& e) {  // std::stoull, yaml-cpp conversions, invalid values
+    throw IoError(record, std::string("invalid simulation record: ") + e.what());
+  }
+}
+
+Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, const fs::path& mav0) {
   Simulation s;
-  s.calibration_dir_ = mav0;
-  s.imu_yaml_scaled_ = true;
+  s.inputs_ = {fs::weakly_canonical(mav0)};
   s.cams_[0] = load_euroc_camera(require_file(mav0 / "cam0" / "sensor.yaml", "camera calibration"), "cam0");
   s.cams_[1] = load_euroc_camera(require_file(mav0 / "cam1" / "sensor.yaml", "camera calibration"), "cam1");
   // The IMU file may hold scaled densities; the record's scale applies to the originals.
@@ -576,8 +626,7 @@ Simulation Simulation::load(const fs::path& root) {
   s.scene_ = std::make_shared<Scene>(std::move(d));
   const fs::path spline = require_file(mav0 / "sim" / "spline.txt", "simulation spline");
   s.motion_ = std::make_shared<SplineTrajectory>(parse_spline(read_text(spline), spline));
-  if (s.t0_ < s.motion_->start_ns() + kEdgeMarginNs / 2 || s.t1_ > s.motion_->end_ns() - kEdgeMarginNs / 2)
-    throw IoError(record, "t_start_ns / t_end_ns outside the spline of sim/spline.txt");
+  s.read_sensor_files(mav0, true);
   s.finish_setup();
   return s;
 }

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <utility>
 #include <memory>
 #include <optional>
 #include <string>
@@ -22,6 +23,10 @@
 #include "sim/scene.hpp"
 #include "sulvio/core/camera.hpp"
 #include "sulvio/core/spline.hpp"
+
+namespace YAML {
+class Node;
+}
 
 namespace sulvio::sim {
 
@@ -104,18 +109,23 @@ class Simulation {
 
   /// Render image `frame` (index into frame_times()) of camera cam. range_m: see CameraRenderer.
   GrayImage render(int cam, std::size_t frame, std::vector<float>* range_m = nullptr, RenderTimings* timings = nullptr) const;
+  /// Radiance (before blur and photometric effects, white = 1) and range of camera cam at any t_ns.
+  void render_sharp(int cam, int64_t t_ns, std::vector<float>* radiance, std::vector<float>* range_m) const;
   /// The IMU and the true states at imu_times() (same seed, same samples). add_noise = false gives
   /// the ideal samples plus the constant initial biases.
   SynthesizedImu imu(bool add_noise = true) const;
 
   using Progress = std::function<void(std::size_t frames_done, std::size_t frames_total)>;
-  /// Write the ASL folder <out>/mav0. Refuses a folder that already holds a mav0/ unless overwrite
-  /// (which removes it first, so that no stale image stays). Two threads, one per camera.
+  /// Write the ASL folder <out>/mav0. Refuses an existing <out>/mav0 unless overwrite, and always
+  /// refuses one that holds this simulation's inputs. Writes into <out>/mav0.partial and renames it
+  /// at the end, so a failed run leaves a previous mav0 intact. Two threads, one per camera.
   WriteStats write(const std::filesystem::path& out, bool overwrite, const Progress& progress = {}) const;
 
  private:
   Simulation() = default;
   void finish_setup();
+  void read_sensor_files(const std::filesystem::path& mav0, bool imu_already_scaled);
+  static Simulation load_record(const YAML::Node& record, const std::filesystem::path& file, const std::filesystem::path& mav0);
   const CameraRenderer& renderer(int cam) const;
   const TextureBank& bank() const;
 
@@ -123,8 +133,9 @@ class Simulation {
   std::shared_ptr<const Scene> scene_;
   CameraCalibration cams_[2];
   ImuCalibration imu_;
-  std::filesystem::path calibration_dir_;  ///< where the sensor.yaml files are copied from
-  bool imu_yaml_scaled_ = false;           ///< its imu0/sensor.yaml already carries the preset's scale
+  /// sensor.yaml (and body.yaml) texts to write, relative path -> bytes.
+  std::vector<std::pair<std::string, std::string>> sensor_files_;
+  std::vector<std::filesystem::path> inputs_;  ///< canonical input paths write() must never delete
   Preset preset_;
   std::uint64_t seed_ = 1;
   int64_t t0_ = 0, t1_ = 0;

@@ -79,7 +79,7 @@ std::string to_string(TextureKind k) {
 }
 
 std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed) {
-  SULVIO_ASSERT(n >= 16 && (n & (n - 1)) == 0, "texture size must be a power of two >= 16");
+  SULVIO_ASSERT(n >= 64 && (n & (n - 1)) == 0, "texture size must be a power of two >= 64");
   Canvas c(n);
   Rng rng(seed);
   switch (kind) {
@@ -91,7 +91,11 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
         for (int k = 0; k < count; ++k) {
           const int w = std::max(2, static_cast<int>(s * rng.uniform(0.5, 1.5)));
           const int h = std::max(2, static_cast<int>(s * rng.uniform(0.5, 1.5)));
-          c.rect(rng.integer(0, n - 1), rng.integer(0, n - 1), w, h, static_cast<float>(rng.uniform()));
+          // One draw per statement: the order of evaluation of arguments is unspecified.
+          const int x = rng.integer(0, n - 1);
+          const int y = rng.integer(0, n - 1);
+          const auto v = static_cast<float>(rng.uniform());
+          c.rect(x, y, w, h, v);
         }
       }
       add_value_noise(c, 4, 0.03f, rng.next());
@@ -105,7 +109,13 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
       add_value_noise(c, n / 16, 0.1f, rng.next());
       for (double r = n / 24.0; r >= 1.5; r /= 2.0) {
         const int count = static_cast<int>(0.12 * n * n / (M_PI * r * r));
-        for (int k = 0; k < count; ++k) c.disc(rng.uniform(0, n), rng.uniform(0, n), r * rng.uniform(0.6, 1.2), static_cast<float>(rng.uniform()));
+        for (int k = 0; k < count; ++k) {
+          const double x = rng.uniform(0, n);
+          const double y = rng.uniform(0, n);
+          const double radius = r * rng.uniform(0.6, 1.2);
+          const auto v = static_cast<float>(rng.uniform());
+          c.disc(x, y, radius, v);
+        }
       }
       break;
     }

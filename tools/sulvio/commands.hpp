@@ -14,5 +14,6 @@ Action register_bench_solver(CLI::App& app);
 Action register_bench_linear(CLI::App& app);
 Action register_bench_window(CLI::App& app);
 Action register_simulate(CLI::App& app);
+Action register_track(CLI::App& app);
 
 }  // namespace sulvio::tools

@@ -1,0 +1,145 @@
+// The image layer of the VIO: Shi-Tomasi corners with grid bucketing, pyramidal KLT tracking with a
+// forward-backward check (optionally predicted by the gyro rotation), left-to-right stereo KLT seeded
+// from the rig geometry with epipolar, disparity and backward checks, RANSAC (2-point with a gyro
+// rotation, or 5-point essential), persistent ids, and per-observation quality signals for the
+// uncertainty learners. It sees images and the calibration only; OpenCV stays inside.
+//
+// References: Shi, Tomasi, "Good features to track", CVPR 1994; Bouguet, "Pyramidal implementation
+// of the Lucas Kanade feature tracker", Intel 2000 (OpenCV's calcOpticalFlowPyrLK); Kneip, Chli,
+// Siegwart, "Robust real-time visual odometry with a single camera and an IMU", BMVC 2011 (2-point
+// RANSAC given the rotation); Nister, "An efficient solution to the five-point relative pose
+// problem", PAMI 2004 (OpenCV's findEssentialMat).
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "sulvio/core/camera.hpp"
+#include "sulvio/core/image.hpp"
+
+namespace sulvio {
+
+/// Quality signals of one observation. To add one: a new enumerator before kCount, its name in
+/// quality_signal_name(), and its computation in StereoFrontend (one place, stereo_frontend.cpp).
+/// Learners read them by enumerator; absent values (no stereo match) are NaN.
+enum class QualitySignal : int {
+  kDetectorScore = 0,     ///< Shi-Tomasi min eigenvalue at detection (image gradients in DN/px, 7x7 window, mean)
+  kKltResidual,           ///< mean absolute patch difference of the temporal KLT, DN (0 at detection)
+  kForwardBackwardError,  ///< px, temporal KLT tracked back to the previous frame (0 at detection)
+  kPyramidLevel,          ///< pyramid level with the strongest scale-normalized corner response at detection
+  kStereoEpipolarError,   ///< px in cam1 (distance to the epipolar line of the cam0 point); NaN without a match
+  kGradientStrength,      ///< mean gradient magnitude in a 7x7 window at the current position, DN/px
+  kTrackAge,              ///< frames since detection (0: detected in this frame)
+  kCount
+};
+inline constexpr int kQualitySignalCount = static_cast<int>(QualitySignal::kCount);
+const char* quality_signal_name(QualitySignal s);
+
+struct QualitySignals {
+  std::array<double, kQualitySignalCount> values;
+  QualitySignals() { values.fill(std::numeric_limits<double>::quiet_NaN()); }
+  double operator[](QualitySignal s) const { return values[static_cast<std::size_t>(s)]; }
+  double& operator[](QualitySignal s) { return values[static_cast<std::size_t>(s)]; }
+};
+
+/// One feature in one stereo frame.
+struct FeatureObservation {
+  std::uint64_t id = 0;        ///< persistent over the track
+  Vec2 px0 = Vec2::Zero();     ///< cam0 pixel (distorted, pixel centres at integers)
+  Vec2 xy0 = Vec2::Zero();     ///< cam0 undistorted normalized coordinates (z = 1)
+  bool stereo = false;         ///< matched in cam1
+  Vec2 px1 = Vec2::Zero();     ///< cam1 pixel, when stereo
+  Vec2 xy1 = Vec2::Zero();     ///< cam1 undistorted normalized coordinates, when stereo
+  int age = 0;                 ///< frames since detection
+  QualitySignals quality;
+};
+
+struct FrontendTimings {
+  double pyramid_ms = 0, temporal_ms = 0, ransac_ms = 0, detect_ms = 0, stereo_ms = 0, signals_ms = 0, total_ms = 0;
+};
+
+struct FrameRecord {
+  int64_t t_ns = 0;
+  std::vector<FeatureObservation> features;
+  std::size_t tracked = 0;         ///< features carried over from the previous frame
+  std::size_t detected = 0;        ///< new features
+  std::size_t rejected_fb = 0;     ///< lost to the forward-backward check or KLT failure
+  std::size_t rejected_ransac = 0;
+  std::size_t stereo_matches = 0;
+  FrontendTimings timings;
+};
+
+enum class RansacModel { kAuto, kTwoPointGyro, kEssential5pt, kNone };
+
+struct FrontendOptions {
+  // Preprocessing.
+  enum class Equalization { kNone, kHistogram, kClahe } equalization = Equalization::kNone;
+  double clahe_clip = 3.0;
+  // Detection.
+  int target_features = 200;
+  double min_distance_px = 15.0;
+  int grid_cols = 8, grid_rows = 6;
+  double quality_level = 0.001;    ///< GFTT: corners weaker than this fraction of the strongest in a cell are dropped
+  double min_detector_score = 2.0; ///< absolute floor on the min eigenvalue (mean over the window, DN^2/px^2)
+  int border_px = 8;
+  // KLT.
+  int klt_window = 21;
+  int pyramid_levels = 3;          ///< levels above the base (OpenCV maxLevel)
+  int klt_iterations = 30;
+  double klt_epsilon = 0.01;
+  double max_fb_error_px = 0.5;
+  // Stereo.
+  double stereo_max_epipolar_px = 1.5;
+  double stereo_min_depth_m = 0.1, stereo_max_depth_m = 100.0;
+  double stereo_default_depth_m = 3.0;  ///< seeds the right KLT of a new feature
+  double stereo_max_lr_error_px = 0.7;  ///< right-to-left check
+  // RANSAC.
+  RansacModel ransac = RansacModel::kAuto;  ///< auto: 2-point with a gyro rotation, else 5-point
+  double ransac_threshold_px = 1.0;
+  double ransac_confidence = 0.999;
+  int ransac_max_iterations = 200;
+  std::uint64_t ransac_seed = 7;
+
+  bool is_valid(std::string* why) const;
+};
+
+/// Set the number of threads OpenCV may use (1 for the single-threaded figures).
+void set_frontend_threads(int threads);
+
+class StereoFrontend {
+ public:
+  /// cam0 and cam1 of the rig (T_b_c of each gives the stereo extrinsic). Throws
+  /// std::invalid_argument if !options.is_valid().
+  StereoFrontend(const CameraCalibration& cam0, const CameraCalibration& cam1, const FrontendOptions& options = {});
+  ~StereoFrontend();
+  StereoFrontend(StereoFrontend&&) noexcept;
+  StereoFrontend& operator=(StereoFrontend&&) noexcept;
+
+  /// Process one stereo pair. R_c0prev_c0cur, if given, is the rotation of cam0 from the previous
+  /// frame to this one (from the gyro; maps cur-frame directions into the prev frame): it predicts
+  /// feature positions and drives 2-point RANSAC. The images must have the calibration's size.
+  FrameRecord process(int64_t t_ns, const GrayImage& cam0, const GrayImage& cam1, const std::optional<Mat3>& R_c0prev_c0cur = std::nullopt);
+
+  /// Forget the previous frame (after a gap): the next frame detects afresh; ids keep increasing.
+  void reset();
+
+  /// Write a colour image of the last frame: tracks (previous -> current position, colour by age),
+  /// stereo matches (cam1 beside cam0), detections. Throws IoError if it cannot be written.
+  void write_debug_image(const std::filesystem::path& png) const;
+
+  const FrontendOptions& options() const { return opt_; }
+
+ private:
+  struct State;
+  FrontendOptions opt_;
+  std::unique_ptr<State> s_;
+};
+
+}  // namespace sulvio

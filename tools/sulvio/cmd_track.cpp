@@ -1,0 +1,255 @@
+// sulvio track: the stereo frontend alone over an EuRoC folder. Per-frame and summary statistics,
+// the track-length histogram, ms per stereo frame with the stage breakdown, and on a simulated
+// folder (mav0/sim/) the errors against the simulator's truth.
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <map>
+#include <numeric>
+
+#include "common/json.hpp"
+#include "sim/simulation.hpp"
+#include "sulvio/commands.hpp"
+#include "sulvio/core/euroc.hpp"
+#include "sulvio/core/io_error.hpp"
+#include "sulvio/frontend/image_stream.hpp"
+#include "sulvio/frontend/stereo_frontend.hpp"
+
+namespace sulvio::tools {
+namespace {
+
+double median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+double mean(const std::vector<double>& v) { return v.empty() ? std::nan("") : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size()); }
+double percentile(std::vector<double> v, double q) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
+}
+
+/// Rotation of the body from t0 to t1 by the gyro (midpoint rule), bias removed.
+Mat3 gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1, const Vec3& bias) {
+  const std::vector<ImuSample> imu = ds.imu_between(t0 - 10'000'000, t1 + 10'000'000);
+  SO3 R;
+  for (std::size_t k = 0; k + 1 < imu.size(); ++k) {
+    const int64_t a = std::max(imu[k].t_ns, t0), b = std::min(imu[k + 1].t_ns, t1);
+    if (b <= a) continue;
+    const Vec3 w = 0.5 * (imu[k].gyro_rad_s + imu[k + 1].gyro_rad_s) - bias;
+    R = R * SO3::exp(w * (1e-9 * static_cast<double>(b - a)));
+  }
+  return R.matrix();
+}
+
+}  // namespace
+
+Action register_track(CLI::App& app) {
+  struct Opts {
+    std::string dataset, debug_dir, json, gyro = "auto", ransac = "auto", equalize = "none";
+    std::size_t frames = 0, start = 0;
+    int features = 200, threads = 1;
+    bool per_frame = true;
+    double outlier_px = 2.0;
+  };
+  auto o = std::make_shared<Opts>();
+  app.add_option("dataset", o->dataset, "EuRoC folder (the one holding mav0/, or mav0 itself)")->required();
+  app.add_option("--frames", o->frames, "Process at most N stereo frames (0: all)");
+  app.add_option("--start", o->start, "Skip the first N stereo frames");
+  app.add_option("--debug-images", o->debug_dir, "Write an image of features, tracks and stereo matches per frame into DIR");
+  app.add_option("--json", o->json, "Write the summary as JSON");
+  app.add_option("--features", o->features, "Target number of features")->check(CLI::PositiveNumber);
+  app.add_option("--threads", o->threads, "OpenCV threads (the frontend's figures are single-threaded)")->check(CLI::PositiveNumber);
+  app.add_option("--gyro", o->gyro,
+                 "Gyro prediction and 2-point RANSAC: auto (bias from the ground truth when present, else 0), zero-bias, off")
+      ->check(CLI::IsMember({"auto", "zero-bias", "off"}));
+  app.add_option("--ransac", o->ransac, "auto (2-point with gyro, else 5-point), 2pt, 5pt, none")->check(CLI::IsMember({"auto", "2pt", "5pt", "none"}));
+  app.add_option("--equalize", o->equalize, "Preprocessing: none, hist, clahe")->check(CLI::IsMember({"none", "hist", "clahe"}));
+  app.add_option("--outlier-px", o->outlier_px, "On simulated data: a tracked or stereo point farther than this from the truth is an outlier");
+  app.add_flag("!--no-per-frame", o->per_frame, "Print the summary only");
+  return [o] {
+    EurocOptions eo;
+    eo.allow_missing_images = true;
+    const EurocDataset ds = EurocDataset::open(o->dataset, eo);
+    for (const auto& w : ds.warnings()) spdlog::warn("{}", w.str());
+    if (ds.stereo_frames().empty()) throw IoError(o->dataset, "no stereo frames");
+    set_frontend_threads(o->threads);
+
+    FrontendOptions fo;
+    fo.target_features = o->features;
+    fo.ransac = o->ransac == "2pt" ? RansacModel::kTwoPointGyro : o->ransac == "5pt" ? RansacModel::kEssential5pt
+              : o->ransac == "none" ? RansacModel::kNone : RansacModel::kAuto;
+    fo.equalization = o->equalize == "hist" ? FrontendOptions::Equalization::kHistogram
+                    : o->equalize == "clahe" ? FrontendOptions::Equalization::kClahe : FrontendOptions::Equalization::kNone;
+    StereoFrontend frontend(ds.cam0(), ds.cam1(), fo);
+
+    // Truth, when the folder was written by `sulvio simulate`.
+    std::optional<sim::Simulation> truth;
+    if (std::filesystem::exists(ds.mav0() / "sim" / "scene.yaml")) {
+      truth = sim::Simulation::load(ds.mav0());
+      spdlog::info("simulated folder: scoring against the truth (preset {}, seed {})", truth->preset().name, truth->seed());
+    }
+    const bool use_gyro = o->gyro != "off" && !ds.imu().empty();
+    const bool gt_bias = o->gyro == "auto" && ds.has_groundtruth();
+    if (use_gyro) spdlog::info("gyro prediction on, bias {}", gt_bias ? "from the ground truth" : "zero");
+    if (!o->debug_dir.empty()) std::filesystem::create_directories(o->debug_dir);
+
+    StereoImageStream stream(ds);
+    stream.seek(std::min(o->start, stream.size()));
+    const std::size_t end = o->frames ? std::min(stream.size(), stream.position() + o->frames) : stream.size();
+    const Mat3 R_b_c0 = ds.cam0().T_b_c.so3().matrix();
+
+    std::vector<double> ms, stereo_counts, feature_counts, track_err, disp_err;
+    FrontendTimings sum;
+    std::size_t tracked_obs = 0, outliers = 0, stereo_obs = 0, stereo_outliers = 0, failures = 0;
+    // Errors against the truth by track age: 1, 2-3, 4-7, ... frames.
+    constexpr int kAgeBins = 7;
+    std::vector<std::vector<double>> err_by_age(kAgeBins);
+    std::vector<std::size_t> hidden_by_age(kAgeBins, 0);
+    auto age_bin = [](int age) { int b = 0; while (b + 1 < kAgeBins && age >= (2 << b)) ++b; return b; };
+    std::map<std::uint64_t, int> alive_length;  // id -> observations so far
+    std::map<std::uint64_t, Vec3> first_point;  // id -> true 3D point at detection
+    std::vector<int> lengths;
+    std::optional<int64_t> prev_t;
+    std::size_t processed = 0;
+    if (o->per_frame)
+      std::printf("%6s %20s %5s %5s %5s %5s %4s %4s %7s\n", "frame", "t_ns", "feat", "track", "new", "stereo", "fb", "rsc", "ms");
+    while (stream.position() < end) {
+      StereoImages images;
+      try {
+        if (!stream.next(&images)) break;
+      } catch (const IoError& e) {
+        spdlog::error("{} (skipped; tracking goes on with the next frame)", e.what());
+        ++failures;
+        continue;
+      }
+      std::optional<Mat3> R;
+      if (use_gyro && prev_t) {
+        Vec3 bias = Vec3::Zero();
+        if (gt_bias) {
+          const auto& gt = ds.groundtruth();
+          const auto it = std::lower_bound(gt.begin(), gt.end(), images.t_ns, [](const GroundTruthState& g, int64_t t) { return g.t_ns < t; });
+          bias = (it == gt.end() ? gt.back() : *it).b_g;
+        }
+        R = R_b_c0.transpose() * gyro_rotation(ds, *prev_t, images.t_ns, bias) * R_b_c0;
+      }
+      const FrameRecord rec = frontend.process(images.t_ns, images.cam0, images.cam1, R);
+      prev_t = images.t_ns;
+      ++processed;
+      ms.push_back(rec.timings.total_ms);
+      stereo_counts.push_back(static_cast<double>(rec.stereo_matches));
+      feature_counts.push_back(static_cast<double>(rec.features.size()));
+      sum.pyramid_ms += rec.timings.pyramid_ms, sum.temporal_ms += rec.timings.temporal_ms, sum.ransac_ms += rec.timings.ransac_ms;
+      sum.detect_ms += rec.timings.detect_ms, sum.stereo_ms += rec.timings.stereo_ms, sum.signals_ms += rec.timings.signals_ms;
+      // Track lengths: a track that is not in this frame has ended.
+      std::map<std::uint64_t, int> now;
+      for (const auto& f : rec.features) now[f.id] = (alive_length.count(f.id) ? alive_length[f.id] : 0) + 1;
+      for (const auto& [id, len] : alive_length)
+        if (!now.count(id)) lengths.push_back(len), first_point.erase(id);
+      alive_length.swap(now);
+      if (truth) {
+        for (const auto& f : rec.features) {
+          if (f.age == 0) {
+            if (const auto sp = truth->point_at(0, rec.t_ns, f.px0)) first_point[f.id] = sp->p_w;
+          } else if (first_point.count(f.id)) {
+            ++tracked_obs;
+            const auto uv = truth->project(0, rec.t_ns, first_point[f.id]);
+            if (!uv) {
+              ++outliers;
+              ++hidden_by_age[static_cast<std::size_t>(age_bin(f.age))];
+            } else {
+              const double e = (*uv - f.px0).norm();
+              track_err.push_back(e);
+              err_by_age[static_cast<std::size_t>(age_bin(f.age))].push_back(e);
+              outliers += e > o->outlier_px;
+            }
+          }
+          if (f.stereo) {
+            ++stereo_obs;
+            const auto sp = truth->point_at(0, rec.t_ns, f.px0);
+            const auto uv1 = sp ? truth->project(1, rec.t_ns, sp->p_w) : std::nullopt;
+            if (!uv1) {
+              ++stereo_outliers;
+            } else {
+              const double e = (*uv1 - f.px1).norm();
+              disp_err.push_back(e);
+              stereo_outliers += e > o->outlier_px;
+            }
+          }
+        }
+      }
+      if (o->per_frame)
+        std::printf("%6zu %20lld %5zu %5zu %5zu %5zu %4zu %4zu %7.2f\n", images.index, static_cast<long long>(rec.t_ns), rec.features.size(),
+                    rec.tracked, rec.detected, rec.stereo_matches, rec.rejected_fb, rec.rejected_ransac, rec.timings.total_ms);
+      if (!o->debug_dir.empty()) frontend.write_debug_image(std::filesystem::path(o->debug_dir) / (std::to_string(rec.t_ns) + ".png"));
+    }
+    if (processed == 0) throw IoError(o->dataset, "no frame could be processed");
+    for (const auto& [id, len] : alive_length) lengths.push_back(len);
+
+    // Summary.
+    const double n = static_cast<double>(processed);
+    std::printf("\n%zu stereo frames (%zu unreadable), %.1f features and %.1f stereo matches per frame on average\n", processed, failures,
+                mean(feature_counts), mean(stereo_counts));
+    std::printf("ms per stereo frame: median %.2f, mean %.2f, 95%% %.2f (%d OpenCV thread%s)\n", median(ms), mean(ms), percentile(ms, 0.95),
+                o->threads, o->threads == 1 ? "" : "s");
+    std::printf("  pyramids %.2f | temporal KLT %.2f | RANSAC %.2f | detection %.2f | stereo %.2f | records %.2f (mean ms)\n",
+                sum.pyramid_ms / n, sum.temporal_ms / n, sum.ransac_ms / n, sum.detect_ms / n, sum.stereo_ms / n, sum.signals_ms / n);
+    const int edges[] = {1, 2, 4, 8, 16, 32, 64, 1 << 30};
+    std::printf("track lengths (frames observed, %zu tracks):\n", lengths.size());
+    std::vector<std::size_t> hist(7, 0);
+    for (int len : lengths)
+      for (std::size_t b = 0; b < 7; ++b)
+        if (len >= edges[b] && len < edges[b + 1]) ++hist[b];
+    for (std::size_t b = 0; b < 7; ++b)
+      std::printf("  %3d-%-3s %6zu\n", edges[b], b == 6 ? "" : std::to_string(edges[b + 1] - 1).c_str(), hist[b]);
+    const double outlier_fraction = tracked_obs ? static_cast<double>(outliers) / static_cast<double>(tracked_obs) : std::nan("");
+    if (truth) {
+      std::printf("against the truth: temporal error median %.3f px (95%% %.3f) over %zu tracked observations, outliers (> %.1f px or hidden) %.3f%%\n",
+                  median(track_err), percentile(track_err, 0.95), tracked_obs, o->outlier_px, 100.0 * outlier_fraction);
+      std::printf("  by track age (frames): %8s %8s %10s %9s %9s\n", "age", "count", "median px", "> outlier", "hidden");
+      for (int b = 0; b < kAgeBins; ++b) {
+        const auto& e = err_by_age[static_cast<std::size_t>(b)];
+        const std::size_t far = static_cast<std::size_t>(std::count_if(e.begin(), e.end(), [&](double x) { return x > o->outlier_px; }));
+        const std::size_t cnt = e.size() + hidden_by_age[static_cast<std::size_t>(b)];
+        std::printf("  %22s %4d-%-3s %8zu %10.3f %8.2f%% %8.2f%%\n", "", 1 << b, b + 1 == kAgeBins ? "" : std::to_string((2 << b) - 1).c_str(), cnt,
+                    median(e), cnt ? 100.0 * static_cast<double>(far) / static_cast<double>(cnt) : 0.0,
+                    cnt ? 100.0 * static_cast<double>(hidden_by_age[static_cast<std::size_t>(b)]) / static_cast<double>(cnt) : 0.0);
+      }
+      std::printf("                   stereo (disparity) error median %.3f px (95%% %.3f) over %zu matches, outliers %.3f%%\n", median(disp_err),
+                  percentile(disp_err, 0.95), stereo_obs, stereo_obs ? 100.0 * static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0);
+    }
+    if (!o->json.empty()) {
+      JsonWriter j;
+      j.begin_object();
+      j.value("frames", processed);
+      j.value("unreadable_frames", failures);
+      j.value("mean_features", mean(feature_counts));
+      j.value("mean_stereo_matches", mean(stereo_counts));
+      j.value("ms_per_frame_median", median(ms));
+      j.value("ms_per_frame_mean", mean(ms));
+      j.value("ms_pyramid", sum.pyramid_ms / n);
+      j.value("ms_temporal", sum.temporal_ms / n);
+      j.value("ms_ransac", sum.ransac_ms / n);
+      j.value("ms_detect", sum.detect_ms / n);
+      j.value("ms_stereo", sum.stereo_ms / n);
+      j.value("ms_records", sum.signals_ms / n);
+      j.begin_array("track_length_histogram");
+      for (std::size_t b = 0; b < 7; ++b) j.value(nullptr, hist[b]);
+      j.end_array();
+      if (truth) {
+        j.value("median_track_error_px", median(track_err));
+        j.value("outlier_fraction", outlier_fraction);
+        j.value("median_disparity_error_px", median(disp_err));
+        j.value("stereo_outlier_fraction", stereo_obs ? static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0);
+      }
+      j.end_object();
+      write_json_file(o->json, j);
+    }
+    return 0;
+  };
+}
+
+}  // namespace sulvio::tools
