@@ -183,6 +183,17 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
   const cv::TermCriteria crit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, opt_.klt_iterations, opt_.klt_epsilon);
   std::vector<cv::Mat> pyr0, pyr1;
   cv::buildOpticalFlowPyramid(im0, pyr0, win, opt_.pyramid_levels, true);
+  if (opt_.stereo_gain_compensation) {
+    cv::Scalar m0, s0, m1, s1;
+    cv::meanStdDev(im0, m0, s0);
+    cv::meanStdDev(im1, m1, s1);
+    if (s1[0] > 1e-3) {
+      const double gain = s0[0] / s1[0];
+      cv::Mat adjusted;
+      im1.convertTo(adjusted, CV_8U, gain, m0[0] - gain * m1[0]);
+      im1 = adjusted;
+    }
+  }
   cv::buildOpticalFlowPyramid(im1, pyr1, win, opt_.pyramid_levels, true);
   rec.timings.pyramid_ms = ms_since(t0);
 
@@ -418,17 +429,32 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
     std::vector<cv::Point2f> back = left;
     cv::calcOpticalFlowPyrLK(pyr1, pyr0, right, back, st_back, err_back, win, opt_.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
     for (std::size_t i = 0; i < cur.size(); ++i) {
-      if (!st[i] || !st_back[i] || !inside(right[i], m1)) continue;
-      if (std::hypot(back[i].x - left[i].x, back[i].y - left[i].y) > opt_.stereo_max_lr_error_px) continue;
+      if (!st[i] || !st_back[i] || !inside(right[i], m1)) {
+        ++rec.stereo_lost;
+        continue;
+      }
+      if (std::hypot(back[i].x - left[i].x, back[i].y - left[i].y) > opt_.stereo_max_lr_error_px) {
+        ++rec.stereo_lr;
+        continue;
+      }
       const Vec2 a = s.undistort(m0, left[i]), b = s.undistort(m1, right[i]);
-      if (!a.allFinite() || !b.allFinite()) continue;
+      if (!a.allFinite() || !b.allFinite()) {
+        ++rec.stereo_lost;
+        continue;
+      }
       const Vec3 x0 = a.homogeneous(), x1 = b.homogeneous();
       const double e = epipolar_distance(s.E_c1_c0, x0, x1) * s.f1;
-      if (e > opt_.stereo_max_epipolar_px) continue;
+      if (e > opt_.stereo_max_epipolar_px) {
+        ++rec.stereo_epipolar;
+        continue;
+      }
       // Depth along cam0's ray: minimize |x1 x (R d x0 + t)| over d.
       const Vec3 u = x1.cross(s.R_c1_c0 * x0), v = x1.cross(s.t_c1_c0);
       const double d = -u.dot(v) / std::max(u.squaredNorm(), 1e-18);
-      if (!(d > opt_.stereo_min_depth_m && d < opt_.stereo_max_depth_m)) continue;
+      if (!(d > opt_.stereo_min_depth_m && d < opt_.stereo_max_depth_m)) {
+        ++rec.stereo_depth;
+        continue;
+      }
       matched[i] = 1;
       epi[i] = e;
     }

@@ -61,3 +61,11 @@ add_test(NAME cli.simulate.missing_calibration
          COMMAND sulvio simulate --trajectory ${V101}/groundtruth_official.txt --calib ${CMAKE_CURRENT_BINARY_DIR}/no_calibration
                  --out ${CMAKE_CURRENT_BINARY_DIR}/sim_none --seconds 1.5)
 set_tests_properties(cli.simulate.missing_calibration PROPERTIES PASS_REGULAR_EXPRESSION "no_calibration/cam0/sensor.yaml: calibration not found")
+
+# The frontend alone over the simulated folder, scored against the truth from mav0/sim/.
+add_test(NAME cli.track.simulated
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_track_json.py $<TARGET_FILE:sulvio> ${SIM_OUT})
+set_tests_properties(cli.track.simulated PROPERTIES FIXTURES_REQUIRED sim_cli)
+# On real frames: statistics, no truth section.
+add_test(NAME cli.track.real COMMAND sulvio track ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_micro --debug-images ${CMAKE_CURRENT_BINARY_DIR}/track_debug)
+set_tests_properties(cli.track.real PROPERTIES PASS_REGULAR_EXPRESSION "3 stereo frames \\(0 unreadable\\)")

@@ -51,7 +51,8 @@ Action register_track(CLI::App& app) {
   struct Opts {
     std::string dataset, debug_dir, json, gyro = "auto", ransac = "auto", equalize = "none";
     std::size_t frames = 0, start = 0;
-    int features = 200, threads = 1;
+    int features = 200, threads = 1, klt_window = FrontendOptions{}.klt_window, levels = FrontendOptions{}.pyramid_levels;
+    double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score;
     bool per_frame = true;
     double outlier_px = 2.0;
   };
@@ -62,6 +63,11 @@ Action register_track(CLI::App& app) {
   app.add_option("--debug-images", o->debug_dir, "Write an image of features, tracks and stereo matches per frame into DIR");
   app.add_option("--json", o->json, "Write the summary as JSON");
   app.add_option("--features", o->features, "Target number of features")->check(CLI::PositiveNumber);
+  app.add_option("--klt-window", o->klt_window, "KLT window side (odd, px)");
+  app.add_option("--pyramid-levels", o->levels, "KLT pyramid levels above the base");
+  app.add_option("--max-fb-px", o->fb, "Forward-backward check threshold, px");
+  app.add_option("--ransac-px", o->ransac_px, "RANSAC threshold, px");
+  app.add_option("--min-score", o->min_score, "Weakest corner accepted (Shi-Tomasi min eigenvalue, mean over 7x7, DN^2/px^2)");
   app.add_option("--threads", o->threads, "OpenCV threads (the frontend's figures are single-threaded)")->check(CLI::PositiveNumber);
   app.add_option("--gyro", o->gyro,
                  "Gyro prediction and 2-point RANSAC: auto (bias from the ground truth when present, else 0), zero-bias, off")
@@ -80,11 +86,15 @@ Action register_track(CLI::App& app) {
 
     FrontendOptions fo;
     fo.target_features = o->features;
+    fo.klt_window = o->klt_window;
+    fo.pyramid_levels = o->levels;
+    fo.max_fb_error_px = o->fb;
+    fo.ransac_threshold_px = o->ransac_px;
+    fo.min_detector_score = o->min_score;
     fo.ransac = o->ransac == "2pt" ? RansacModel::kTwoPointGyro : o->ransac == "5pt" ? RansacModel::kEssential5pt
               : o->ransac == "none" ? RansacModel::kNone : RansacModel::kAuto;
     fo.equalization = o->equalize == "hist" ? FrontendOptions::Equalization::kHistogram
                     : o->equalize == "clahe" ? FrontendOptions::Equalization::kClahe : FrontendOptions::Equalization::kNone;
-    StereoFrontend frontend(ds.cam0(), ds.cam1(), fo);
 
     // Truth, when the folder was written by `sulvio simulate`.
     std::optional<sim::Simulation> truth;
@@ -95,6 +105,10 @@ Action register_track(CLI::App& app) {
     const bool use_gyro = o->gyro != "off" && !ds.imu().empty();
     const bool gt_bias = o->gyro == "auto" && ds.has_groundtruth();
     if (use_gyro) spdlog::info("gyro prediction on, bias {}", gt_bias ? "from the ground truth" : "zero");
+    // An uncorrected gyro bias (EuRoC: up to 0.08 rad/s, 2 px per frame) would make 2-point RANSAC
+    // reject good tracks: without a known bias the rotation only predicts, and RANSAC is 5-point.
+    if (use_gyro && !gt_bias && fo.ransac == RansacModel::kAuto) fo.ransac = RansacModel::kEssential5pt;
+    StereoFrontend frontend(ds.cam0(), ds.cam1(), fo);
     if (!o->debug_dir.empty()) std::filesystem::create_directories(o->debug_dir);
 
     StereoImageStream stream(ds);
@@ -104,6 +118,7 @@ Action register_track(CLI::App& app) {
 
     std::vector<double> ms, stereo_counts, feature_counts, track_err, disp_err;
     FrontendTimings sum;
+    std::size_t st_lost = 0, st_lr = 0, st_epi = 0, st_depth = 0;
     std::size_t tracked_obs = 0, outliers = 0, stereo_obs = 0, stereo_outliers = 0, failures = 0;
     // Errors against the truth by track age: 1, 2-3, 4-7, ... frames.
     constexpr int kAgeBins = 7;
@@ -112,6 +127,11 @@ Action register_track(CLI::App& app) {
     auto age_bin = [](int age) { int b = 0; while (b + 1 < kAgeBins && age >= (2 << b)) ++b; return b; };
     std::map<std::uint64_t, int> alive_length;  // id -> observations so far
     std::map<std::uint64_t, Vec3> first_point;  // id -> true 3D point at detection
+    // Frame-to-frame correspondence check (what RANSAC acts on): last tracked pixel and last true
+    // projection per id; a step is wrong if the point is hidden or the two displacements differ
+    // by more than 1 px.
+    std::map<std::uint64_t, std::pair<Vec2, Vec2>> last_step;
+    std::size_t steps = 0, bad_steps = 0;
     std::vector<int> lengths;
     std::optional<int64_t> prev_t;
     std::size_t processed = 0;
@@ -139,6 +159,7 @@ Action register_track(CLI::App& app) {
       const FrameRecord rec = frontend.process(images.t_ns, images.cam0, images.cam1, R);
       prev_t = images.t_ns;
       ++processed;
+      st_lost += rec.stereo_lost, st_lr += rec.stereo_lr, st_epi += rec.stereo_epipolar, st_depth += rec.stereo_depth;
       ms.push_back(rec.timings.total_ms);
       stereo_counts.push_back(static_cast<double>(rec.stereo_matches));
       feature_counts.push_back(static_cast<double>(rec.features.size()));
@@ -148,15 +169,25 @@ Action register_track(CLI::App& app) {
       std::map<std::uint64_t, int> now;
       for (const auto& f : rec.features) now[f.id] = (alive_length.count(f.id) ? alive_length[f.id] : 0) + 1;
       for (const auto& [id, len] : alive_length)
-        if (!now.count(id)) lengths.push_back(len), first_point.erase(id);
+        if (!now.count(id)) lengths.push_back(len), first_point.erase(id), last_step.erase(id);
       alive_length.swap(now);
       if (truth) {
         for (const auto& f : rec.features) {
           if (f.age == 0) {
-            if (const auto sp = truth->point_at(0, rec.t_ns, f.px0)) first_point[f.id] = sp->p_w;
+            if (const auto sp = truth->point_at(0, rec.t_ns, f.px0)) {
+              first_point[f.id] = sp->p_w;
+              last_step[f.id] = {f.px0, f.px0};
+            }
           } else if (first_point.count(f.id)) {
             ++tracked_obs;
             const auto uv = truth->project(0, rec.t_ns, first_point[f.id]);
+            if (last_step.count(f.id)) {
+              ++steps;
+              const auto& [px_prev, true_prev] = last_step[f.id];
+              if (!uv || ((f.px0 - px_prev) - (*uv - true_prev)).norm() > 1.0) ++bad_steps;
+              if (uv) last_step[f.id] = {f.px0, *uv};
+              else last_step.erase(f.id);
+            }
             if (!uv) {
               ++outliers;
               ++hidden_by_age[static_cast<std::size_t>(age_bin(f.age))];
@@ -193,6 +224,8 @@ Action register_track(CLI::App& app) {
     const double n = static_cast<double>(processed);
     std::printf("\n%zu stereo frames (%zu unreadable), %.1f features and %.1f stereo matches per frame on average\n", processed, failures,
                 mean(feature_counts), mean(stereo_counts));
+    std::printf("stereo failures per frame: KLT lost %.1f, right-to-left check %.1f, epipolar %.1f, depth %.1f\n", st_lost / n, st_lr / n,
+                st_epi / n, st_depth / n);
     std::printf("ms per stereo frame: median %.2f, mean %.2f, 95%% %.2f (%d OpenCV thread%s)\n", median(ms), mean(ms), percentile(ms, 0.95),
                 o->threads, o->threads == 1 ? "" : "s");
     std::printf("  pyramids %.2f | temporal KLT %.2f | RANSAC %.2f | detection %.2f | stereo %.2f | records %.2f (mean ms)\n",
@@ -209,6 +242,8 @@ Action register_track(CLI::App& app) {
     if (truth) {
       std::printf("against the truth: temporal error median %.3f px (95%% %.3f) over %zu tracked observations, outliers (> %.1f px or hidden) %.3f%%\n",
                   median(track_err), percentile(track_err, 0.95), tracked_obs, o->outlier_px, 100.0 * outlier_fraction);
+      std::printf("  frame-to-frame correspondences wrong (hidden, or displacement off by > 1 px): %.3f%% of %zu\n",
+                  steps ? 100.0 * static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0, steps);
       std::printf("  by track age (frames): %8s %8s %10s %9s %9s\n", "age", "count", "median px", "> outlier", "hidden");
       for (int b = 0; b < kAgeBins; ++b) {
         const auto& e = err_by_age[static_cast<std::size_t>(b)];
@@ -243,6 +278,7 @@ Action register_track(CLI::App& app) {
         j.value("median_track_error_px", median(track_err));
         j.value("outlier_fraction", outlier_fraction);
         j.value("median_disparity_error_px", median(disp_err));
+        j.value("step_outlier_fraction", steps ? static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0);
         j.value("stereo_outlier_fraction", stereo_obs ? static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0);
       }
       j.end_object();

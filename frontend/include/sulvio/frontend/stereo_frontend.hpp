@@ -73,6 +73,9 @@ struct FrameRecord {
   std::size_t rejected_fb = 0;     ///< lost to the forward-backward check or KLT failure
   std::size_t rejected_ransac = 0;
   std::size_t stereo_matches = 0;
+  /// Stereo failures by check: KLT lost or outside cam1, right-to-left check, epipolar distance,
+  /// depth out of range.
+  std::size_t stereo_lost = 0, stereo_lr = 0, stereo_epipolar = 0, stereo_depth = 0;
   FrontendTimings timings;
 };
 
@@ -90,16 +93,19 @@ struct FrontendOptions {
   double min_detector_score = 2.0; ///< absolute floor on the min eigenvalue (mean over the window, DN^2/px^2)
   int border_px = 8;
   // KLT.
-  int klt_window = 21;
+  int klt_window = 11;
   int pyramid_levels = 3;          ///< levels above the base (OpenCV maxLevel)
   int klt_iterations = 30;
-  double klt_epsilon = 0.01;
+  double klt_epsilon = 0.001;
   double max_fb_error_px = 0.5;
   // Stereo.
   double stereo_max_epipolar_px = 1.5;
   double stereo_min_depth_m = 0.1, stereo_max_depth_m = 100.0;
   double stereo_default_depth_m = 3.0;  ///< seeds the right KLT of a new feature
   double stereo_max_lr_error_px = 0.7;  ///< right-to-left check
+  /// Match cam1's brightness to cam0's (mean and standard deviation) before the stereo KLT: EuRoC's
+  /// two cameras expose independently, and brightness constancy is KLT's assumption.
+  bool stereo_gain_compensation = true;
   // RANSAC.
   RansacModel ransac = RansacModel::kAuto;  ///< auto: 2-point with a gyro rotation, else 5-point
   double ransac_threshold_px = 1.0;
