@@ -5,6 +5,7 @@ find_package(ZLIB REQUIRED)
 add_library(sulvio_frontend
   src/image_stream.cpp
   src/stereo_frontend.cpp
+  src/patch_refiner.cpp
 )
 add_library(sulvio::frontend ALIAS sulvio_frontend)
 target_include_directories(sulvio_frontend PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -1,5 +1,6 @@
 #include "sulvio/frontend/stereo_frontend.hpp"
 
+#include <Eigen/SVD>
 #include <algorithm>
 #include <chrono>
 #include <opencv2/calib3d.hpp>
@@ -10,6 +11,7 @@
 #include <random>
 #include <stdexcept>
 
+#include "patch_refiner.hpp"
 #include "sulvio/core/assert.hpp"
 #include "sulvio/core/io_error.hpp"
 
@@ -81,6 +83,7 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (grid_cols < 1 || grid_rows < 1) return fail("grid must have at least one cell");
   if (!(min_distance_px >= 0.0)) return fail("min_distance_px must be >= 0");
   if (klt_window < 5 || klt_window % 2 == 0) return fail("klt_window must be odd and >= 5");
+  if (stereo_klt_window < 5 || stereo_klt_window % 2 == 0) return fail("stereo_klt_window must be odd and >= 5");
   if (pyramid_levels < 0 || pyramid_levels > 6) return fail("pyramid_levels must be in 0..6");
   if (!(max_fb_error_px > 0.0) || !(ransac_threshold_px > 0.0) || !(stereo_max_epipolar_px > 0.0)) return fail("thresholds must be positive");
   if (!(ransac_confidence > 0.0 && ransac_confidence < 1.0)) return fail("ransac_confidence must be in (0, 1)");
@@ -102,6 +105,11 @@ struct StereoFrontend::State {
   struct Track {
     std::uint64_t id;
     cv::Point2f px0;
+    // Affine reference patch (patch_refiner.hpp): null until anchored.
+    std::shared_ptr<const detail::PatchTemplate> patch;
+    Eigen::Matrix2d A = Eigen::Matrix2d::Identity();
+    double alpha = 0.0, beta = 0.0;
+    int ref_age = 0;
     bool stereo = false;
     cv::Point2f px1;
     int age = 0;
@@ -182,7 +190,10 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
   const cv::Size win(opt_.klt_window, opt_.klt_window);
   const cv::TermCriteria crit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, opt_.klt_iterations, opt_.klt_epsilon);
   std::vector<cv::Mat> pyr0, pyr1;
-  cv::buildOpticalFlowPyramid(im0, pyr0, win, opt_.pyramid_levels, true);
+  // The pyramids' borders must fit the larger of the two KLT windows.
+  const int wmax = std::max(opt_.klt_window, opt_.stereo_klt_window);
+  const cv::Size pyr_win(wmax, wmax);
+  cv::buildOpticalFlowPyramid(im0, pyr0, pyr_win, opt_.pyramid_levels, true);
   if (opt_.stereo_gain_compensation) {
     cv::Scalar m0, s0, m1, s1;
     cv::meanStdDev(im0, m0, s0);
@@ -194,7 +205,7 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
       im1 = adjusted;
     }
   }
-  cv::buildOpticalFlowPyramid(im1, pyr1, win, opt_.pyramid_levels, true);
+  cv::buildOpticalFlowPyramid(im1, pyr1, pyr_win, opt_.pyramid_levels, true);
   rec.timings.pyramid_ms = ms_since(t0);
 
   const CameraModel& m0 = *s.cam0.model;
@@ -209,6 +220,7 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
     cv::Point2f prev_px;
     bool is_new;
     double klt_residual = 0.0, fb_error = 0.0;
+    bool drop = false;
   };
   std::vector<Current> cur;
 
@@ -251,6 +263,36 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
       c.fb_error = fb;
       cur.push_back(c);
     }
+  }
+  // Against drift: align each tracked feature with its reference patch (affine warp, gain, bias),
+  // started from the frame-to-frame result; a failed or implausible alignment re-anchors the track.
+  const detail::ImageView view{im0.ptr<std::uint8_t>(0), im0.cols, im0.rows, im0.step[0]};
+  if (opt_.reference_refinement)
+    for (Current& c : cur) {
+      State::Track& tr = c.track;
+      if (!tr.patch) continue;
+      const auto r = tr.patch->align(view, tr.A, Eigen::Vector2d(tr.px0.x, tr.px0.y), tr.alpha, tr.beta, 6, 0.01);
+      const Eigen::Vector2d shift = r.t - Eigen::Vector2d(tr.px0.x, tr.px0.y);
+      const Eigen::JacobiSVD<Eigen::Matrix2d> svd(r.A);
+      const bool plausible = r.ok && shift.norm() < opt_.refinement_max_shift_px && r.rms < opt_.refinement_max_rms_dn &&
+                             svd.singularValues()(1) > 0.67 && svd.singularValues()(0) < 1.5 && inside(cv::Point2f(static_cast<float>(r.t.x()), static_cast<float>(r.t.y())), m0);
+      if (plausible) {
+        tr.px0 = cv::Point2f(static_cast<float>(r.t.x()), static_cast<float>(r.t.y()));
+        tr.A = r.A;
+        tr.alpha = r.alpha;
+        tr.beta = r.beta;
+      } else if (opt_.drop_on_refinement_failure) {
+        c.drop = true;  // the patch changed beyond an affine warp: typically a corner made by an occlusion
+      } else {
+        tr.patch.reset();  // re-anchored below, at the frame-to-frame position
+      }
+    }
+  {
+    std::vector<Current> kept;
+    for (Current& c : cur)
+      if (!c.drop) kept.push_back(std::move(c));
+    rec.rejected_refinement = cur.size() - kept.size();
+    cur.swap(kept);
   }
   rec.timings.temporal_ms = ms_since(t0);
 
@@ -425,9 +467,11 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
     }
     std::vector<uchar> st, st_back;
     std::vector<float> err, err_back;
-    cv::calcOpticalFlowPyrLK(pyr0, pyr1, left, right, st, err, win, opt_.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
+    const cv::TermCriteria scrit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, opt_.stereo_klt_iterations, opt_.stereo_klt_epsilon);
+    const cv::Size swin(opt_.stereo_klt_window, opt_.stereo_klt_window);
+    cv::calcOpticalFlowPyrLK(pyr0, pyr1, left, right, st, err, swin, opt_.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
     std::vector<cv::Point2f> back = left;
-    cv::calcOpticalFlowPyrLK(pyr1, pyr0, right, back, st_back, err_back, win, opt_.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
+    cv::calcOpticalFlowPyrLK(pyr1, pyr0, right, back, st_back, err_back, swin, opt_.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
     for (std::size_t i = 0; i < cur.size(); ++i) {
       if (!st[i] || !st_back[i] || !inside(right[i], m1)) {
         ++rec.stereo_lost;
@@ -469,6 +513,14 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
   s.last_prev_px.clear();
   for (std::size_t i = 0; i < cur.size(); ++i) {
     State::Track tr = cur[i].track;
+    if (opt_.reference_refinement && (!tr.patch || ++tr.ref_age >= opt_.reference_max_age)) {
+      auto patch = std::make_shared<detail::PatchTemplate>();
+      if (patch->build(view, tr.px0.x, tr.px0.y, opt_.refinement_radius_px)) tr.patch = std::move(patch);
+      else tr.patch.reset();
+      tr.A.setIdentity();
+      tr.alpha = tr.beta = 0.0;
+      tr.ref_age = 0;
+    }
     tr.stereo = matched[i];
     if (matched[i]) tr.px1 = right[i];
     FeatureObservation o;

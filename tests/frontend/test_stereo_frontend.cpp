@@ -26,6 +26,18 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
+/// The scene point a feature detected at uv stands for: at a depth edge, the nearer surface within
+/// half a pixel (a corner belongs to the occluding object), as `sulvio track` scores it.
+std::optional<Vec3> feature_point(const sim::Simulation& s, int64_t t, const Vec2& uv) {
+  std::optional<sim::SurfacePoint> best;
+  for (const Vec2& d : {Vec2(0, 0), Vec2(0.5, 0), Vec2(-0.5, 0), Vec2(0, 0.5), Vec2(0, -0.5)})
+    if (const auto sp = s.point_at(0, t, uv + d))
+      if (!best || sp->range_m < best->range_m - 1e-3) best = sp;
+  if (!best) return std::nullopt;
+  if (const auto c = s.point_at(0, t, uv); c && c->face == best->face) return c->p_w;
+  return best->p_w;
+}
+
 struct Score {
   double track_median = 0, stereo_median = 0, bad_step_fraction = 0, mean_stereo = 0, mean_ms = 0;
   std::size_t steps = 0;
@@ -53,9 +65,9 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
       CHECK(o.quality[QualitySignal::kTrackAge] == o.age);
       CHECK(std::isfinite(o.quality[QualitySignal::kStereoEpipolarError]) == o.stereo);
       if (o.age == 0) {
-        if (const auto sp = s.point_at(0, t, o.px0)) {
-          X[o.id] = sp->p_w;
-          next[o.id] = {o.px0, o.px0};
+        if (const auto p = feature_point(s, t, o.px0)) {
+          X[o.id] = *p;
+          next[o.id] = {o.px0, s.project(0, t, *p, false).value_or(o.px0)};
         }
       } else if (X.count(o.id) && last.count(o.id)) {
         const auto uv = s.project(0, t, X[o.id]);
@@ -67,8 +79,8 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
         }
       }
       if (o.stereo)
-        if (const auto sp = s.point_at(0, t, o.px0))
-          if (const auto uv1 = s.project(1, t, sp->p_w)) stereo_err.push_back((*uv1 - o.px1).norm());
+        if (const auto p = feature_point(s, t, o.px0))
+          if (const auto uv1 = s.project(1, t, *p)) stereo_err.push_back((*uv1 - o.px1).norm());
       // Normalized coordinates are the undistorted pixels.
       Vec3 b;
       REQUIRE(s.camera(0).model->unproject(o.px0, &b));
@@ -110,16 +122,22 @@ TEST_CASE("Frontend on the simulator: tracking and stereo against the truth", "[
                                                     << " px, wrong steps " << 100 * with_gyro.bad_step_fraction << "%, "
                                                     << with_gyro.mean_stereo << " stereo matches");
   CHECK(with_gyro.steps > 3000);
-  // Broken tracking gives errors of pixels; this run measured 0.30 px (KLT drift accumulates over
-  // tracks: 0.21 px even without noise, blur, vignetting or boxes).
-  CHECK(with_gyro.track_median < 0.5);
+  // Broken tracking gives errors of pixels. Without the affine reference-patch alignment this run
+  // measured 0.30 px (frame-to-frame KLT drift: 0.21 px even without noise, blur or boxes).
+  CHECK(with_gyro.track_median < 0.2);
   CHECK(with_gyro.stereo_median < 0.3);
-  CHECK(with_gyro.bad_step_fraction < 0.03);
+  CHECK(with_gyro.bad_step_fraction < 0.015);
   CHECK(with_gyro.mean_stereo > 150.0);
   // Without the gyro (5-point RANSAC) the figures stay close.
   const Score no_gyro = run(s, 40, false);
-  CHECK(no_gyro.track_median < 0.5);
-  CHECK(no_gyro.bad_step_fraction < 0.03);
+  CHECK(no_gyro.track_median < 0.2);
+  CHECK(no_gyro.bad_step_fraction < 0.015);
+  // Without the reference-patch alignment the drift is back (the alignment is what keeps it down).
+  FrontendOptions plain;
+  plain.reference_refinement = false;
+  const Score no_refinement = run(s, 40, true, plain);
+  WARN("without reference alignment: temporal median " << no_refinement.track_median << " px");
+  CHECK(no_refinement.track_median > with_gyro.track_median);
   // Broken stereo geometry (cam1 swapped for cam0's extrinsic) must show: seeds and the epipolar
   // check are then wrong, and matches collapse.
   sim::SimulationOptions o;

@@ -32,6 +32,20 @@ double percentile(std::vector<double> v, double q) {
   return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
 }
 
+/// The scene point a feature detected at uv stands for. At a depth edge a corner belongs to the
+/// nearer (occluding) surface, and the detection pixel's centre may see the farther one: take the
+/// nearest surface seen within half a pixel.
+std::optional<Vec3> feature_point(const sim::Simulation& s, int64_t t, const Vec2& uv) {
+  std::optional<sim::SurfacePoint> best;
+  for (const Vec2& d : {Vec2(0, 0), Vec2(0.5, 0), Vec2(-0.5, 0), Vec2(0, 0.5), Vec2(0, -0.5)})
+    if (const auto sp = s.point_at(0, t, uv + d))
+      if (!best || sp->range_m < best->range_m - 1e-3) best = sp;
+  if (!best) return std::nullopt;
+  // The point of that surface under the pixel centre itself.
+  if (const auto c = s.point_at(0, t, uv); c && c->face == best->face) return c->p_w;
+  return best->p_w;
+}
+
 /// Rotation of the body from t0 to t1 by the gyro (midpoint rule), bias removed.
 Mat3 gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1, const Vec3& bias) {
   const std::vector<ImuSample> imu = ds.imu_between(t0 - 10'000'000, t1 + 10'000'000);
@@ -132,6 +146,7 @@ Action register_track(CLI::App& app) {
     // by more than 1 px.
     std::map<std::uint64_t, std::pair<Vec2, Vec2>> last_step;
     std::size_t steps = 0, bad_steps = 0;
+    std::vector<double> step_err;
     std::vector<int> lengths;
     std::optional<int64_t> prev_t;
     std::size_t processed = 0;
@@ -174,9 +189,9 @@ Action register_track(CLI::App& app) {
       if (truth) {
         for (const auto& f : rec.features) {
           if (f.age == 0) {
-            if (const auto sp = truth->point_at(0, rec.t_ns, f.px0)) {
-              first_point[f.id] = sp->p_w;
-              last_step[f.id] = {f.px0, f.px0};
+            if (const auto X = feature_point(*truth, rec.t_ns, f.px0)) {
+              first_point[f.id] = *X;
+              last_step[f.id] = {f.px0, truth->project(0, rec.t_ns, *X, false).value_or(f.px0)};
             }
           } else if (first_point.count(f.id)) {
             ++tracked_obs;
@@ -184,6 +199,7 @@ Action register_track(CLI::App& app) {
             if (last_step.count(f.id)) {
               ++steps;
               const auto& [px_prev, true_prev] = last_step[f.id];
+              if (uv) step_err.push_back(((f.px0 - px_prev) - (*uv - true_prev)).norm());
               if (!uv || ((f.px0 - px_prev) - (*uv - true_prev)).norm() > 1.0) ++bad_steps;
               if (uv) last_step[f.id] = {f.px0, *uv};
               else last_step.erase(f.id);
@@ -200,8 +216,8 @@ Action register_track(CLI::App& app) {
           }
           if (f.stereo) {
             ++stereo_obs;
-            const auto sp = truth->point_at(0, rec.t_ns, f.px0);
-            const auto uv1 = sp ? truth->project(1, rec.t_ns, sp->p_w) : std::nullopt;
+            const auto X = feature_point(*truth, rec.t_ns, f.px0);
+            const auto uv1 = X ? truth->project(1, rec.t_ns, *X) : std::nullopt;
             if (!uv1) {
               ++stereo_outliers;
             } else {
@@ -242,8 +258,8 @@ Action register_track(CLI::App& app) {
     if (truth) {
       std::printf("against the truth: temporal error median %.3f px (95%% %.3f) over %zu tracked observations, outliers (> %.1f px or hidden) %.3f%%\n",
                   median(track_err), percentile(track_err, 0.95), tracked_obs, o->outlier_px, 100.0 * outlier_fraction);
-      std::printf("  frame-to-frame correspondences wrong (hidden, or displacement off by > 1 px): %.3f%% of %zu\n",
-                  steps ? 100.0 * static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0, steps);
+      std::printf("  frame-to-frame displacement error median %.3f px (95%% %.3f); wrong correspondences (hidden, or off by > 1 px) %.3f%% of %zu\n",
+                  median(step_err), percentile(step_err, 0.95), steps ? 100.0 * static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0, steps);
       std::printf("  by track age (frames): %8s %8s %10s %9s %9s\n", "age", "count", "median px", "> outlier", "hidden");
       for (int b = 0; b < kAgeBins; ++b) {
         const auto& e = err_by_age[static_cast<std::size_t>(b)];
@@ -278,6 +294,7 @@ Action register_track(CLI::App& app) {
         j.value("median_track_error_px", median(track_err));
         j.value("outlier_fraction", outlier_fraction);
         j.value("median_disparity_error_px", median(disp_err));
+        j.value("median_step_error_px", median(step_err));
         j.value("step_outlier_fraction", steps ? static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0);
         j.value("stereo_outlier_fraction", stereo_obs ? static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0);
       }

@@ -72,6 +72,7 @@ struct FrameRecord {
   std::size_t detected = 0;        ///< new features
   std::size_t rejected_fb = 0;     ///< lost to the forward-backward check or KLT failure
   std::size_t rejected_ransac = 0;
+  std::size_t rejected_refinement = 0;  ///< alignment with the reference patch failed
   std::size_t stereo_matches = 0;
   /// Stereo failures by check: KLT lost or outside cam1, right-to-left check, epipolar distance,
   /// depth out of range.
@@ -94,10 +95,21 @@ struct FrontendOptions {
   int border_px = 8;
   // KLT.
   int klt_window = 11;
-  int pyramid_levels = 3;          ///< levels above the base (OpenCV maxLevel)
-  int klt_iterations = 30;
-  double klt_epsilon = 0.001;
+  int pyramid_levels = 2;          ///< levels above the base (OpenCV maxLevel); 2 measured as accurate as 3 and 15% faster
+  int klt_iterations = 10;          ///< temporal KLT (the patch alignment then refines)
+  double klt_epsilon = 0.01;
+  int stereo_klt_window = 11;
+  int stereo_klt_iterations = 30;   ///< stereo KLT, which nothing refines
+  double stereo_klt_epsilon = 0.001;
   double max_fb_error_px = 0.5;
+  /// Align tracked features with their reference patch (affine, gain and bias; patch_refiner.hpp),
+  /// re-anchored every reference_max_age frames or when an alignment fails or is implausible.
+  bool reference_refinement = true;
+  int reference_max_age = 1000;
+  double refinement_max_shift_px = 0.5;
+  double refinement_max_rms_dn = 10.0;  ///< re-anchor when the aligned patch differs more than this
+  int refinement_radius_px = 5;         ///< patch (2r+1)^2
+  bool drop_on_refinement_failure = true;  ///< drop (true) or re-anchor (false) a track whose alignment fails
   // Stereo.
   double stereo_max_epipolar_px = 1.5;
   double stereo_min_depth_m = 0.1, stereo_max_depth_m = 100.0;
