@@ -1,8 +1,11 @@
 // The image layer of the VIO: Shi-Tomasi corners with grid bucketing, pyramidal KLT tracking with a
-// forward-backward check (optionally predicted by the gyro rotation), left-to-right stereo KLT seeded
-// from the rig geometry with epipolar, disparity and backward checks, RANSAC (2-point with a gyro
-// rotation, or 5-point essential), persistent ids, and per-observation quality signals for the
-// uncertainty learners. It sees images and the calibration only; OpenCV stays inside.
+// forward-backward check (optionally predicted by the gyro rotation), then an affine-photometric
+// alignment of each track with its reference patch against drift (src/patch_refiner.hpp; a failed
+// alignment drops the track: typically a corner made by an occlusion), left-to-right stereo KLT
+// seeded from the rig geometry (cam1 gain-compensated) with epipolar, depth and right-to-left
+// checks, RANSAC (2-point with a gyro rotation, or 5-point essential), persistent ids, and
+// per-observation quality signals for the uncertainty learners. It sees images and the calibration
+// only; OpenCV stays inside. Measurements: docs/frontend.md.
 //
 // References: Shi, Tomasi, "Good features to track", CVPR 1994; Bouguet, "Pyramidal implementation
 // of the Lucas Kanade feature tracker", Intel 2000 (OpenCV's calcOpticalFlowPyrLK); Kneip, Chli,
