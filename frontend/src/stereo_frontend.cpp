@@ -89,6 +89,7 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (!(ransac_confidence > 0.0 && ransac_confidence < 1.0)) return fail("ransac_confidence must be in (0, 1)");
   if (!(stereo_min_depth_m > 0.0 && stereo_max_depth_m > stereo_min_depth_m)) return fail("bad stereo depth range");
   if (border_px < 1) return fail("border_px must be >= 1");
+  if (detection_candidates < 1) return fail("detection_candidates must be >= 1");
   return true;
 }
 
@@ -221,7 +222,10 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
     bool is_new;
     double klt_residual = 0.0, fb_error = 0.0;
     bool drop = false;
+    int cell = -1;  ///< for a detection candidate: its grid cell (-1: a tracked feature)
+    int rank = 0;   ///< candidate order within the cell (by corner strength)
   };
+  std::vector<int> cell_want;  // per cell: how many candidates to keep
   std::vector<Current> cur;
 
   // Temporal tracking with the forward-backward check.
@@ -405,23 +409,29 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
     std::vector<int> order(static_cast<std::size_t>(cells));
     for (int k = 0; k < cells; ++k) order[static_cast<std::size_t>(k)] = k;
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return count[static_cast<std::size_t>(a)] < count[static_cast<std::size_t>(b)]; });
+    cell_want.assign(static_cast<std::size_t>(cells), 0);
     for (int k : order) {
       const int want = std::min(cap - count[static_cast<std::size_t>(k)], opt_.target_features - total);
       if (want <= 0) continue;
+      cell_want[static_cast<std::size_t>(k)] = want;
       const int cx = k % opt_.grid_cols, cy = k / opt_.grid_cols;
       const int x0 = std::max(opt_.border_px, cx * W / opt_.grid_cols), x1 = std::min(W - opt_.border_px, (cx + 1) * W / opt_.grid_cols);
       const int y0 = std::max(opt_.border_px, cy * H / opt_.grid_rows), y1 = std::min(H - opt_.border_px, (cy + 1) * H / opt_.grid_rows);
       if (x1 - x0 < 8 || y1 - y0 < 8) continue;
       const cv::Rect roi(x0, y0, x1 - x0, y1 - y0);
       std::vector<cv::Point2f> corners;
-      cv::goodFeaturesToTrack(im0(roi), corners, want, opt_.quality_level, opt_.min_distance_px, mask(roi), 3, false);
+      // More candidates than needed: the stereo stage below keeps those it can match first.
+      cv::goodFeaturesToTrack(im0(roi), corners, want * opt_.detection_candidates, opt_.quality_level, opt_.min_distance_px, mask(roi), 3,
+                              false);
+      int rank = 0, kept_in_cell = 0;
       for (cv::Point2f p : corners) {
         p.x += static_cast<float>(x0);
         p.y += static_cast<float>(y0);
         const double score = min_eigen(im0, static_cast<int>(p.x), static_cast<int>(p.y), 3);
         if (score < opt_.min_detector_score) continue;
         Current c;
-        c.track.id = s.next_id++;
+        c.cell = k;
+        c.rank = rank++;
         c.track.px0 = p;
         c.track.age = 0;
         c.track.detector_score = score;
@@ -437,8 +447,7 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
         c.is_new = true;
         cur.push_back(c);
         cv::circle(mask, p, static_cast<int>(opt_.min_distance_px), cv::Scalar(0), -1);
-        ++total;
-        ++rec.detected;
+        if (kept_in_cell++ < want) ++total;
       }
     }
   }
@@ -502,6 +511,42 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
       matched[i] = 1;
       epi[i] = e;
     }
+  }
+  // Keep, per cell, the wanted number of candidates: stereo-matched ones first, then by strength.
+  {
+    std::vector<std::size_t> order;
+    for (std::size_t i = 0; i < cur.size(); ++i)
+      if (cur[i].cell >= 0) order.push_back(i);
+    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+      if (cur[a].cell != cur[b].cell) return cur[a].cell < cur[b].cell;
+      if (matched[a] != matched[b]) return matched[a] > matched[b];
+      return cur[a].rank < cur[b].rank;
+    });
+    std::vector<char> keep(cur.size(), 1);
+    std::vector<int> taken(cell_want.size(), 0);
+    for (std::size_t i : order) {
+      const auto k = static_cast<std::size_t>(cur[i].cell);
+      if (taken[k] < cell_want[k]) {
+        ++taken[k];
+        cur[i].track.id = s.next_id++;
+        ++rec.detected;
+      } else {
+        keep[i] = 0;
+      }
+    }
+    std::size_t w = 0;
+    for (std::size_t i = 0; i < cur.size(); ++i) {
+      if (!keep[i]) continue;
+      cur[w] = std::move(cur[i]);
+      matched[w] = matched[i];
+      right[w] = right[i];
+      epi[w] = epi[i];
+      ++w;
+    }
+    cur.resize(w);
+    matched.resize(w);
+    right.resize(w);
+    epi.resize(w);
   }
   rec.timings.stereo_ms = ms_since(t0);
 

@@ -96,14 +96,16 @@ struct FrontendOptions {
   double quality_level = 0.001;    ///< GFTT: corners weaker than this fraction of the strongest in a cell are dropped
   double min_detector_score = 2.0; ///< absolute floor on the min eigenvalue (mean over the window, DN^2/px^2)
   int border_px = 8;
+  /// Detect this many times the corners a cell needs; the stereo stage keeps matched ones first.
+  int detection_candidates = 2;
   // KLT.
   int klt_window = 11;
   int pyramid_levels = 2;          ///< levels above the base (OpenCV maxLevel); 2 measured as accurate as 3 and 15% faster
   int klt_iterations = 10;          ///< temporal KLT (the patch alignment then refines)
   double klt_epsilon = 0.01;
   int stereo_klt_window = 11;
-  int stereo_klt_iterations = 30;   ///< stereo KLT, which nothing refines
-  double stereo_klt_epsilon = 0.001;
+  int stereo_klt_iterations = 20;   ///< stereo KLT
+  double stereo_klt_epsilon = 0.003;
   double max_fb_error_px = 0.5;
   /// Align tracked features with their reference patch (affine, gain and bias; patch_refiner.hpp),
   /// re-anchored every reference_max_age frames or when an alignment fails or is implausible.
