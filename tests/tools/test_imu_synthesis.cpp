@@ -2,6 +2,8 @@
 // statistics; the same seed gives the same samples.
 #include "common/numeric.hpp"
 #include "sim/imu_synthesis.hpp"
+#include "sulvio/core/factor.hpp"
+#include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 
 using namespace sulvio;
@@ -56,4 +58,42 @@ TEST_CASE("IMU synthesis: statistics, biases and determinism", "[tools][sim]") {
   o.seed = 2;
   const auto other = sim::synthesize_imu(s, t0, t1, o);
   CHECK(other.samples.back().accel_m_s2 != noisy.samples.back().accel_m_s2);
+}
+
+TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the true states are chi2(9)", "[tools][sim][imu]") {
+  // The consistency check that issue 5's real-data test cannot give (the Vicon truth is itself
+  // noisy): with exact truth, residuals over 0.5 s whitened by the propagated covariance must have
+  // mean chi2 9. Bias random walk is switched off, as the preintegration covariance leaves it to the
+  // bias factor.
+  const SplineTrajectory s = motion();
+  auto o = options();
+  o.noise.gyro_random_walk = 0.0;
+  o.noise.accel_random_walk = 0.0;
+  o.seed = 11;
+  const int64_t t0 = s.start_ns(), t1 = t0 + 90'000'000'000LL;
+  const auto imu = sim::synthesize_imu(s, t0, t1, o);
+  std::vector<double> chi2;
+  for (std::size_t i = 0; i + 100 < imu.truth.size(); i += 100) {
+    const auto& a = imu.truth[i];
+    const auto& b = imu.truth[i + 100];
+    auto pre = std::make_shared<ImuPreintegration>(ImuPreintegration::integrate_window(imu.samples, a.t_ns, b.t_ns, a.b_g, a.b_a, o.noise));
+    const ImuFactor f(pre, o.gravity_w);
+    double Ti[7], Tj[7];
+    store_se3(a.T_w_b, Ti);
+    store_se3(b.T_w_b, Tj);
+    Vec6 bias;
+    bias << a.b_g, a.b_a;
+    const double* p[5] = {Ti, a.v_w.data(), bias.data(), Tj, b.v_w.data()};
+    Eigen::Matrix<double, 9, 1> r;
+    REQUIRE(f.evaluate(p, r.data(), nullptr));
+    chi2.push_back(r.dot(pre->covariance().ldlt().solve(r)));
+  }
+  double mean = 0.0;
+  for (double c : chi2) mean += c;
+  mean /= static_cast<double>(chi2.size());
+  WARN("simulated IMU, " << chi2.size() << " intervals of 0.5 s: mean chi2 " << mean << " (dof 9)");
+  REQUIRE(chi2.size() >= 170);
+  // 3 standard errors of the mean of chi2(9) over 179 intervals: +-0.95.
+  CHECK(mean > 9.0 - 0.95);
+  CHECK(mean < 9.0 + 0.95);
 }
