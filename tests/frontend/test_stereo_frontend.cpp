@@ -26,18 +26,6 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-/// The scene point a feature detected at uv stands for: at a depth edge, the nearer surface within
-/// half a pixel (a corner belongs to the occluding object), as `sulvio track` scores it.
-std::optional<Vec3> feature_point(const sim::Simulation& s, int64_t t, const Vec2& uv) {
-  std::optional<sim::SurfacePoint> best;
-  for (const Vec2& d : {Vec2(0, 0), Vec2(0.5, 0), Vec2(-0.5, 0), Vec2(0, 0.5), Vec2(0, -0.5)})
-    if (const auto sp = s.point_at(0, t, uv + d))
-      if (!best || sp->range_m < best->range_m - 1e-3) best = sp;
-  if (!best) return std::nullopt;
-  if (const auto c = s.point_at(0, t, uv); c && c->face == best->face) return c->p_w;
-  return best->p_w;
-}
-
 struct Score {
   double track_median = 0, stereo_median = 0, bad_step_fraction = 0, mean_stereo = 0, mean_ms = 0;
   std::size_t steps = 0;
@@ -65,7 +53,7 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
       CHECK(o.quality[QualitySignal::kTrackAge] == o.age);
       CHECK(std::isfinite(o.quality[QualitySignal::kStereoEpipolarError]) == o.stereo);
       if (o.age == 0) {
-        if (const auto p = feature_point(s, t, o.px0)) {
+        if (const auto p = s.feature_point(0, t, o.px0)) {
           X[o.id] = *p;
           next[o.id] = {o.px0, s.project(0, t, *p, false).value_or(o.px0)};
         }
@@ -79,7 +67,7 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
         }
       }
       if (o.stereo)
-        if (const auto p = feature_point(s, t, o.px0))
+        if (const auto p = s.feature_point(0, t, o.px0))
           if (const auto uv1 = s.project(1, t, *p)) stereo_err.push_back((*uv1 - o.px1).norm());
       // Normalized coordinates are the undistorted pixels.
       Vec3 b;

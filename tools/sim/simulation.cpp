@@ -295,6 +295,17 @@ std::optional<SurfacePoint> Simulation::point_at(int cam, int64_t t_ns, const Ve
   return sp;
 }
 
+std::optional<Vec3> Simulation::feature_point(int cam, int64_t t_ns, const Vec2& uv) const {
+  std::optional<SurfacePoint> best;
+  for (const Vec2& d : {Vec2(0, 0), Vec2(0.5, 0), Vec2(-0.5, 0), Vec2(0, 0.5), Vec2(0, -0.5)})
+    if (const auto sp = point_at(cam, t_ns, uv + d))
+      if (!best || sp->range_m < best->range_m - 1e-3) best = sp;
+  if (!best) return std::nullopt;
+  // The point of that surface under the pixel centre itself, when the centre sees it.
+  if (const auto c = point_at(cam, t_ns, uv); c && c->face == best->face) return c->p_w;
+  return best->p_w;
+}
+
 std::optional<Vec2> Simulation::project(int cam, int64_t t_ns, const Vec3& p_w, bool check_visible) const {
   const SE3 T = T_w_c(cam, t_ns);
   Vec2 uv;

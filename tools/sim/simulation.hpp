@@ -103,6 +103,9 @@ class Simulation {
 
   /// The surface seen at pixel uv (pixel centres at integers) of camera cam at time t_ns.
   std::optional<SurfacePoint> point_at(int cam, int64_t t_ns, const Vec2& uv) const;
+  /// The scene point an image feature at uv stands for: the surface under the pixel centre, except at
+  /// a depth edge, where a corner belongs to the nearer (occluding) surface seen within half a pixel.
+  std::optional<Vec3> feature_point(int cam, int64_t t_ns, const Vec2& uv) const;
   /// The projection of a world point into camera cam at t_ns; nullopt when it is behind the camera,
   /// outside the image, or (with check_visible) hidden behind another surface.
   std::optional<Vec2> project(int cam, int64_t t_ns, const Vec3& p_w, bool check_visible = true) const;

@@ -32,20 +32,6 @@ double percentile(std::vector<double> v, double q) {
   return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
 }
 
-/// The scene point a feature detected at uv stands for. At a depth edge a corner belongs to the
-/// nearer (occluding) surface, and the detection pixel's centre may see the farther one: take the
-/// nearest surface seen within half a pixel.
-std::optional<Vec3> feature_point(const sim::Simulation& s, int64_t t, const Vec2& uv) {
-  std::optional<sim::SurfacePoint> best;
-  for (const Vec2& d : {Vec2(0, 0), Vec2(0.5, 0), Vec2(-0.5, 0), Vec2(0, 0.5), Vec2(0, -0.5)})
-    if (const auto sp = s.point_at(0, t, uv + d))
-      if (!best || sp->range_m < best->range_m - 1e-3) best = sp;
-  if (!best) return std::nullopt;
-  // The point of that surface under the pixel centre itself.
-  if (const auto c = s.point_at(0, t, uv); c && c->face == best->face) return c->p_w;
-  return best->p_w;
-}
-
 /// Rotation of the body from t0 to t1 by the gyro (midpoint rule), bias removed.
 Mat3 gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1, const Vec3& bias) {
   const std::vector<ImuSample> imu = ds.imu_between(t0 - 10'000'000, t1 + 10'000'000);
@@ -189,7 +175,7 @@ Action register_track(CLI::App& app) {
       if (truth) {
         for (const auto& f : rec.features) {
           if (f.age == 0) {
-            if (const auto X = feature_point(*truth, rec.t_ns, f.px0)) {
+            if (const auto X = truth->feature_point(0, rec.t_ns, f.px0)) {
               first_point[f.id] = *X;
               last_step[f.id] = {f.px0, truth->project(0, rec.t_ns, *X, false).value_or(f.px0)};
             }
@@ -216,7 +202,7 @@ Action register_track(CLI::App& app) {
           }
           if (f.stereo) {
             ++stereo_obs;
-            const auto X = feature_point(*truth, rec.t_ns, f.px0);
+            const auto X = truth->feature_point(0, rec.t_ns, f.px0);
             const auto uv1 = X ? truth->project(1, rec.t_ns, *X) : std::nullopt;
             if (!uv1) {
               ++stereo_outliers;
