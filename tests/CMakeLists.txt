@@ -29,6 +29,8 @@ catch_discover_tests(test_factors)
 add_executable(test_frontend frontend/test_image_stream.cpp frontend/test_stereo_frontend.cpp)
 # The simulator (tools/sim) gives the frontend's tests a sequence with known truth.
 target_link_libraries(test_frontend PRIVATE sulvio::frontend sulvio_sim sulvio_test_main sulvio_warnings)
+# The patch aligner is internal to the frontend; its test checks it directly.
+target_include_directories(test_frontend PRIVATE ${PROJECT_SOURCE_DIR}/frontend/src)
 target_compile_definitions(test_frontend PRIVATE
   SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
   SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")

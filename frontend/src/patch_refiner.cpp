@@ -85,9 +85,12 @@ PatchTemplate::Result PatchTemplate::align(const ImageView& image, const Eigen::
     res.rms = std::sqrt(sse / static_cast<double>(n * n));
     res.iterations = it + 1;
     if (!res.A.allFinite() || !res.t.allFinite()) return res;
-    if (step.norm() < min_step_px) break;
+    if (step.norm() < min_step_px) {
+      res.converged = true;
+      break;
+    }
   }
-  res.ok = true;
+  res.ok = true;  // the caller judges a warp that ran out of iterations by its shift and residual
   return res;
 }
 

@@ -52,9 +52,10 @@ class PatchTemplate {
     Eigen::Matrix2d A = Eigen::Matrix2d::Identity();
     Eigen::Vector2d t = Eigen::Vector2d::Zero();
     double alpha = 0.0, beta = 0.0;
-    double rms = 0.0;  ///< final residual, DN
+    double rms = 0.0;  ///< residual at the warp of the last iteration (before its update), DN
     int iterations = 0;
-    bool ok = false;
+    bool ok = false;         ///< stayed inside the image and finite
+    bool converged = false;  ///< the last step was below min_step_px (else max_iterations ran out)
   };
   /// Align to `image`, starting from the warp (A, t) and the photometric (alpha, beta).
   Result align(const ImageView& image, const Eigen::Matrix2d& A, const Eigen::Vector2d& t, double alpha, double beta, int max_iterations,

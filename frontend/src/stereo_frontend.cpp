@@ -194,7 +194,7 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
   // The pyramids' borders must fit the larger of the two KLT windows.
   const int wmax = std::max(opt_.klt_window, opt_.stereo_klt_window);
   const cv::Size pyr_win(wmax, wmax);
-  cv::buildOpticalFlowPyramid(im0, pyr0, pyr_win, opt_.pyramid_levels, true);
+  const int levels0 = cv::buildOpticalFlowPyramid(im0, pyr0, pyr_win, opt_.pyramid_levels, true);  // may be fewer for small images
   if (opt_.stereo_gain_compensation) {
     cv::Scalar m0, s0, m1, s1;
     cv::meanStdDev(im0, m0, s0);
@@ -302,7 +302,10 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
 
   // RANSAC on the tracked features.
   t0 = Clock::now();
-  const RansacModel model = opt_.ransac == RansacModel::kAuto ? (R_prev_cur ? RansacModel::kTwoPointGyro : RansacModel::kEssential5pt) : opt_.ransac;
+  // Auto, or 2-point without a rotation for this frame: 5-point.
+  RansacModel model = opt_.ransac;
+  if (model == RansacModel::kAuto || model == RansacModel::kTwoPointGyro)
+    model = R_prev_cur ? RansacModel::kTwoPointGyro : RansacModel::kEssential5pt;
   if (model != RansacModel::kNone && cur.size() >= 8) {
     std::vector<Vec3> x1(cur.size()), x2(cur.size());
     std::vector<char> ok(cur.size(), 1);
@@ -367,8 +370,8 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
           p2.emplace_back(x2[i].x(), x2[i].y());
           idx.push_back(i);
         }
-      std::fill(inlier.begin(), inlier.end(), 0);
       if (p1.size() >= 5) {
+        std::fill(inlier.begin(), inlier.end(), 0);
         cv::Mat mask;
         const cv::Mat E = cv::findEssentialMat(p1, p2, cv::Mat::eye(3, 3, CV_64F), cv::RANSAC, opt_.ransac_confidence, thr, mask);
         if (!E.empty() && mask.total() == p1.size()) {
@@ -437,7 +440,7 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
         c.track.detector_score = score;
         // Characteristic scale: the level whose 7x7 window sees the strongest corner.
         double best = -1.0;
-        for (int l = 0; l <= opt_.pyramid_levels; ++l) {
+        for (int l = 0; l <= levels0; ++l) {
           const cv::Mat& level = pyr0[static_cast<std::size_t>(2 * l)];
           const double sc = static_cast<double>(1 << l);
           const double e = min_eigen(level, static_cast<int>(p.x / sc), static_cast<int>(p.y / sc), 3);
@@ -458,6 +461,8 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
   std::vector<char> matched(cur.size(), 0);
   std::vector<cv::Point2f> right(cur.size());
   std::vector<double> epi(cur.size(), std::nan(""));
+  enum Failure : char { kMatched, kLost, kLeftRight, kEpipolar, kDepth };
+  std::vector<char> why(cur.size(), kLost);
   if (!cur.empty()) {
     std::vector<cv::Point2f> left(cur.size());
     for (std::size_t i = 0; i < cur.size(); ++i) {
@@ -483,32 +488,29 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
     cv::calcOpticalFlowPyrLK(pyr1, pyr0, right, back, st_back, err_back, swin, opt_.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
     for (std::size_t i = 0; i < cur.size(); ++i) {
       if (!st[i] || !st_back[i] || !inside(right[i], m1)) {
-        ++rec.stereo_lost;
         continue;
       }
       if (std::hypot(back[i].x - left[i].x, back[i].y - left[i].y) > opt_.stereo_max_lr_error_px) {
-        ++rec.stereo_lr;
+        why[i] = kLeftRight;
         continue;
       }
       const Vec2 a = s.undistort(m0, left[i]), b = s.undistort(m1, right[i]);
-      if (!a.allFinite() || !b.allFinite()) {
-        ++rec.stereo_lost;
-        continue;
-      }
+      if (!a.allFinite() || !b.allFinite()) continue;
       const Vec3 x0 = a.homogeneous(), x1 = b.homogeneous();
       const double e = epipolar_distance(s.E_c1_c0, x0, x1) * s.f1;
       if (e > opt_.stereo_max_epipolar_px) {
-        ++rec.stereo_epipolar;
+        why[i] = kEpipolar;
         continue;
       }
       // Depth along cam0's ray: minimize |x1 x (R d x0 + t)| over d.
       const Vec3 u = x1.cross(s.R_c1_c0 * x0), v = x1.cross(s.t_c1_c0);
       const double d = -u.dot(v) / std::max(u.squaredNorm(), 1e-18);
       if (!(d > opt_.stereo_min_depth_m && d < opt_.stereo_max_depth_m)) {
-        ++rec.stereo_depth;
+        why[i] = kDepth;
         continue;
       }
       matched[i] = 1;
+      why[i] = kMatched;
       epi[i] = e;
     }
   }
@@ -541,12 +543,21 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
       matched[w] = matched[i];
       right[w] = right[i];
       epi[w] = epi[i];
+      why[w] = why[i];
       ++w;
     }
     cur.resize(w);
     matched.resize(w);
     right.resize(w);
     epi.resize(w);
+    why.resize(w);
+  }
+  // Failure counts over the features kept (not over discarded candidates).
+  for (char f : why) {
+    rec.stereo_lost += f == kLost;
+    rec.stereo_lr += f == kLeftRight;
+    rec.stereo_epipolar += f == kEpipolar;
+    rec.stereo_depth += f == kDepth;
   }
   rec.timings.stereo_ms = ms_since(t0);
 

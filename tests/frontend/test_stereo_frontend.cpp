@@ -11,6 +11,7 @@
 #include "sulvio/core/io_error.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 #include "sulvio/frontend/image_stream.hpp"
+#include "patch_refiner.hpp"
 #include "sulvio/frontend/stereo_frontend.hpp"
 
 using namespace sulvio;
@@ -28,23 +29,27 @@ double median(std::vector<double> v) {
 
 struct Score {
   double track_median = 0, stereo_median = 0, bad_step_fraction = 0, mean_stereo = 0, mean_ms = 0;
+  double ransac_rejected_fraction = 0, stereo_wrong_fraction = 0;
   std::size_t steps = 0;
 };
 
 /// Run the frontend over frames of a simulation, the gyro rotation taken from the truth (optionally
 /// perturbed), and score it as `sulvio track` does.
-Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const FrontendOptions& fo = {}) {
+Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const FrontendOptions& fo = {}, bool transpose_rotation = false) {
   StereoFrontend fe(s.camera(0), s.camera(1), fo);
   std::map<std::uint64_t, Vec3> X;
   std::map<std::uint64_t, std::pair<Vec2, Vec2>> last;
   std::vector<double> track_err, stereo_err;
-  std::size_t steps = 0, bad = 0;
+  std::size_t steps = 0, bad = 0, tracked = 0, rejected = 0, stereo_total = 0, stereo_wrong = 0;
   double stereo = 0, ms = 0;
   for (std::size_t f = 0; f < frames; ++f) {
     const int64_t t = s.frame_times()[f];
     std::optional<Mat3> R;
     if (gyro && f > 0) R = (s.T_w_c(0, s.frame_times()[f - 1]).so3().inverse() * s.T_w_c(0, t).so3()).matrix();
+    if (R && transpose_rotation) R = R->transpose().eval();
     const FrameRecord rec = fe.process(t, s.render(0, f), s.render(1, f), R);
+    tracked += rec.tracked + rec.rejected_ransac;
+    rejected += rec.rejected_ransac;
     stereo += static_cast<double>(rec.stereo_matches);
     ms += rec.timings.total_ms;
     std::map<std::uint64_t, std::pair<Vec2, Vec2>> next;
@@ -66,9 +71,14 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
           next[o.id] = {o.px0, *uv};
         }
       }
-      if (o.stereo)
-        if (const auto p = s.feature_point(0, t, o.px0))
-          if (const auto uv1 = s.project(1, t, *p)) stereo_err.push_back((*uv1 - o.px1).norm());
+      if (o.stereo) {
+        // Hidden in cam1, or more than 2 px off, is a wrong match.
+        ++stereo_total;
+        const auto p = s.feature_point(0, t, o.px0);
+        const auto uv1 = p ? s.project(1, t, *p) : std::nullopt;
+        if (uv1) stereo_err.push_back((*uv1 - o.px1).norm());
+        if (!uv1 || (*uv1 - o.px1).norm() > 2.0) ++stereo_wrong;
+      }
       // Normalized coordinates are the undistorted pixels.
       Vec3 b;
       REQUIRE(s.camera(0).model->unproject(o.px0, &b));
@@ -83,6 +93,8 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
   sc.mean_stereo = stereo / static_cast<double>(frames);
   sc.mean_ms = ms / static_cast<double>(frames);
   sc.steps = steps;
+  sc.ransac_rejected_fraction = static_cast<double>(rejected) / static_cast<double>(std::max<std::size_t>(tracked, 1));
+  sc.stereo_wrong_fraction = static_cast<double>(stereo_wrong) / static_cast<double>(std::max<std::size_t>(stereo_total, 1));
   return sc;
 }
 
@@ -109,7 +121,9 @@ TEST_CASE("Frontend on the simulator: tracking and stereo against the truth", "[
   WARN("frontend, simulated easy: temporal median " << with_gyro.track_median << " px, stereo " << with_gyro.stereo_median
                                                     << " px, wrong steps " << 100 * with_gyro.bad_step_fraction << "%, "
                                                     << with_gyro.mean_stereo << " stereo matches");
-  CHECK(with_gyro.steps > 3000);
+  CHECK(with_gyro.steps > 5000);  // ~190 tracked features x 39 steps at most
+  CHECK(with_gyro.ransac_rejected_fraction < 0.05);
+  CHECK(with_gyro.stereo_wrong_fraction < 0.08);
   // Broken tracking gives errors of pixels. Without the affine reference-patch alignment this run
   // measured 0.30 px (frame-to-frame KLT drift: 0.21 px even without noise, blur or boxes).
   CHECK(with_gyro.track_median < 0.2);
@@ -125,7 +139,10 @@ TEST_CASE("Frontend on the simulator: tracking and stereo against the truth", "[
   plain.reference_refinement = false;
   const Score no_refinement = run(s, 40, true, plain);
   WARN("without reference alignment: temporal median " << no_refinement.track_median << " px");
-  CHECK(no_refinement.track_median > with_gyro.track_median);
+  CHECK(no_refinement.track_median > 1.3 * with_gyro.track_median);
+  // A gyro rotation in the wrong direction must show: 2-point RANSAC then rejects good tracks.
+  const Score wrong_rotation = run(s, 40, true, {}, true);
+  CHECK(wrong_rotation.ransac_rejected_fraction > 5.0 * with_gyro.ransac_rejected_fraction + 0.05);
   // Broken stereo geometry (cam1 swapped for cam0's extrinsic) must show: seeds and the epipolar
   // check are then wrong, and matches collapse.
   sim::SimulationOptions o;
@@ -166,9 +183,21 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
     for (const auto& b : recs[0].features)
       if (a.id == b.id) same += (a.px0 - b.px0).norm() < 1.0;
   CHECK(same >= 150);
-  // Every stereo match is in front of both cameras with a small epipolar error.
-  for (const auto& o : recs[1].features)
-    if (o.stereo) CHECK(o.quality[QualitySignal::kStereoEpipolarError] <= fe.options().stereo_max_epipolar_px);
+  // Every stereo match triangulates in front of both cameras (independent midpoint triangulation).
+  const SE3 T_c1_c0 = ds.cam1().T_b_c.inverse() * ds.cam0().T_b_c;
+  for (const auto& o : recs[1].features) {
+    if (!o.stereo) continue;
+    const Vec3 b0 = o.xy0.homogeneous().normalized(), b1 = T_c1_c0.so3() * o.xy1.homogeneous().normalized();
+    const Vec3 c1 = T_c1_c0.inverse().translation();  // cam1's centre in cam0
+    const Vec3 b1_in_0 = T_c1_c0.so3().inverse() * o.xy1.homogeneous().normalized();
+    // Solve d0 b0 - d1 b1 = c1 in least squares.
+    Eigen::Matrix<double, 3, 2> M;
+    M << b0, -b1_in_0;
+    const Vec2 d = M.colPivHouseholderQr().solve(c1);
+    (void)b1;
+    CHECK(d.x() > 0.0);
+    CHECK(d.y() > 0.0);
+  }
   const fs::path dbg = fs::path(SULVIO_TEST_TMP) / "frontend_debug.png";
   fs::create_directories(dbg.parent_path());
   fe.write_debug_image(dbg);
@@ -202,4 +231,36 @@ TEST_CASE("Frontend goes on across a corrupt image; bad options are rejected", "
   CHECK_THAT(why, Catch::Contains("klt_window"));
   CHECK_THROWS_AS(StereoFrontend(ds.cam0(), ds.cam1(), bad), std::invalid_argument);
   CHECK(std::string(quality_signal_name(QualitySignal::kTrackAge)) == "track_age");
+}
+
+TEST_CASE("Patch alignment recovers a known affine warp, gain and bias", "[frontend][patch]") {
+  // A smooth synthetic image and its warped copy: I1(A x + t) = (1 + alpha) I0(x) + beta about (c).
+  const int W = 160, H = 120;
+  auto pattern = [](double x, double y) {
+    return 128.0 + 50.0 * std::sin(0.31 * x + 0.1 * y) * std::cos(0.23 * y - 0.05 * x) + 30.0 * std::sin(0.17 * x * 0.7 + 0.29 * y);
+  };
+  const Eigen::Matrix2d A = (Eigen::Matrix2d() << 1.04, 0.03, -0.02, 0.97).finished();
+  const Vec2 c(80.0, 60.0), t_true(83.37, 58.81);
+  const double alpha = 0.08, beta = -6.0;
+  std::vector<std::uint8_t> im0(static_cast<std::size_t>(W * H)), im1(im0.size());
+  const Eigen::Matrix2d Ai = A.inverse();
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      im0[static_cast<std::size_t>(y * W + x)] = static_cast<std::uint8_t>(std::lround(pattern(x, y)));
+      const Vec2 src = c + Ai * (Vec2(x, y) - t_true);  // the template point that lands on (x, y)
+      im1[static_cast<std::size_t>(y * W + x)] =
+          static_cast<std::uint8_t>(std::clamp(std::lround((1.0 + alpha) * pattern(src.x(), src.y()) + beta), 0L, 255L));
+    }
+  const detail::ImageView v0{im0.data(), W, H, static_cast<std::size_t>(W)}, v1{im1.data(), W, H, static_cast<std::size_t>(W)};
+  detail::PatchTemplate patch;
+  REQUIRE(patch.build(v0, static_cast<float>(c.x()), static_cast<float>(c.y()), 7));
+  const auto r = patch.align(v1, Eigen::Matrix2d::Identity(), t_true + Vec2(0.8, -0.6), 0.0, 0.0, 30, 1e-4);
+  INFO("t " << r.t.transpose() << " (true " << t_true.transpose() << "), A " << r.A << ", gain " << r.alpha << ", bias " << r.beta);
+  REQUIRE(r.ok);
+  CHECK(r.converged);
+  CHECK((r.t - t_true).norm() < 0.02);
+  CHECK((r.A - A).norm() < 0.01);
+  // Gain and bias trade off against each other over one patch; the brightness mapping they give
+  // must match across the patch's range.
+  for (const double T : {80.0, 130.0, 180.0}) CHECK((1.0 + r.alpha) * T + r.beta == Approx((1.0 + alpha) * T + beta).margin(1.0));
 }
