@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <random>
 
+#include "common/imu_chi2.hpp"
 #include "common/numeric.hpp"
 #include "sulvio/core/euroc.hpp"
 #include "sulvio/core/spline.hpp"
@@ -237,19 +238,9 @@ TEST_CASE("Real V1_02 IMU: whitened residuals at ground truth are plausible", "[
   // 0.5 s intervals on ground-truth stamps (40 Hz here: every 20th row).
   std::vector<double> chi2;
   for (std::size_t i = 0; i + 20 < gt.size(); i += 20) {
-    const auto& a = gt[i];
-    const auto& b = gt[i + 20];
-    auto pre = std::make_shared<ImuPreintegration>(ImuPreintegration::integrate_window(imu, a.t_ns, b.t_ns, a.b_g, a.b_a, noise));
-    const ImuFactor f(pre);
-    double Ti[7], Tj[7];
-    store_se3(a.T_w_b, Ti);
-    store_se3(b.T_w_b, Tj);
-    Vec6 bias;
-    bias << a.b_g, a.b_a;
-    const double* p[5] = {Ti, a.v_w.data(), bias.data(), Tj, b.v_w.data()};
-    Vec9 r;
-    REQUIRE(f.evaluate(p, r.data(), nullptr));
-    chi2.push_back(r.dot(pre->covariance().ldlt().solve(r)));
+    const double c = test::imu_chi2(imu, gt[i], gt[i + 20], noise);
+    REQUIRE(c >= 0.0);
+    chi2.push_back(c);
   }
   double mean = 0.0;
   for (double c : chi2) mean += c;

@@ -1,9 +1,8 @@
 // IMU synthesis: noise-free samples are the spline's; noise and bias random walks have the densities'
 // statistics; the same seed gives the same samples.
+#include "common/imu_chi2.hpp"
 #include "common/numeric.hpp"
 #include "sim/imu_synthesis.hpp"
-#include "sulvio/core/factor.hpp"
-#include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 
 using namespace sulvio;
@@ -74,19 +73,9 @@ TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the tr
   const auto imu = sim::synthesize_imu(s, t0, t1, o);
   std::vector<double> chi2;
   for (std::size_t i = 0; i + 100 < imu.truth.size(); i += 100) {
-    const auto& a = imu.truth[i];
-    const auto& b = imu.truth[i + 100];
-    auto pre = std::make_shared<ImuPreintegration>(ImuPreintegration::integrate_window(imu.samples, a.t_ns, b.t_ns, a.b_g, a.b_a, o.noise));
-    const ImuFactor f(pre, o.gravity_w);
-    double Ti[7], Tj[7];
-    store_se3(a.T_w_b, Ti);
-    store_se3(b.T_w_b, Tj);
-    Vec6 bias;
-    bias << a.b_g, a.b_a;
-    const double* p[5] = {Ti, a.v_w.data(), bias.data(), Tj, b.v_w.data()};
-    Eigen::Matrix<double, 9, 1> r;
-    REQUIRE(f.evaluate(p, r.data(), nullptr));
-    chi2.push_back(r.dot(pre->covariance().ldlt().solve(r)));
+    const double c = test::imu_chi2(imu.samples, imu.truth[i], imu.truth[i + 100], o.noise, o.gravity_w);
+    REQUIRE(c >= 0.0);
+    chi2.push_back(c);
   }
   double mean = 0.0;
   for (double c : chi2) mean += c;
