@@ -138,14 +138,17 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
   const SE3 T_s_m = poses.start.inverse() * poses.mid, T_e_m = poses.end.inverse() * poses.mid;
   const bool moving = !(T_s_m.log().isZero(0.0) && T_e_m.log().isZero(0.0));
   if (moving) {
-    auto sample = [&](double x, double y) {
-      x = std::clamp(x, 0.0, static_cast<double>(w_ - 1));
-      y = std::clamp(y, 0.0, static_cast<double>(h_ - 1));
-      const int xi = std::min(static_cast<int>(x), w_ - 2), yi = std::min(static_cast<int>(y), h_ - 2);
+    // Bilinear at (x, y) with the top-left texel (xi, yi) given; `sample` clamps to the image first.
+    auto bilinear = [&](double x, double y, int xi, int yi) {
       const float ax = static_cast<float>(x - xi), ay = static_cast<float>(y - yi);
       const float* p = &sharp[static_cast<std::size_t>(yi * w_ + xi)];
       const float top = p[0] + ax * (p[1] - p[0]), bot = p[w_] + ax * (p[w_ + 1] - p[w_]);
       return top + ay * (bot - top);
+    };
+    auto sample = [&](double x, double y) {
+      x = std::clamp(x, 0.0, static_cast<double>(w_ - 1));
+      y = std::clamp(y, 0.0, static_cast<double>(h_ - 1));
+      return bilinear(x, y, std::min(static_cast<int>(x), w_ - 2), std::min(static_cast<int>(y), h_ - 2));
     };
     for (int ty = 0; ty < tiles_y_; ++ty)
       for (int tx = 0; tx < tiles_x_; ++tx) {
@@ -172,15 +175,8 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
             for (int k = 0; k < ns; ++k) {
               const double s = k * step - 0.5;
               const double sx = x + s * f.x(), sy = y + s * f.y();
-              if (inside) {  // no clamping needed: plain bilinear
-                const int xi = static_cast<int>(sx), yi = static_cast<int>(sy);
-                const float ax = static_cast<float>(sx - xi), ay = static_cast<float>(sy - yi);
-                const float* p = &sharp[static_cast<std::size_t>(yi * w_ + xi)];
-                const float top = p[0] + ax * (p[1] - p[0]), bot = p[w_] + ax * (p[w_ + 1] - p[w_]);
-                acc += top + ay * (bot - top);
-              } else {
-                acc += sample(sx, sy);
-              }
+              // Inside the image no clamping is needed.
+              acc += inside ? bilinear(sx, sy, static_cast<int>(sx), static_cast<int>(sy)) : sample(sx, sy);
             }
             blurred[i] = acc / static_cast<float>(ns);
           }
