@@ -3,6 +3,7 @@ add_library(sulvio_factors
   src/snavely.cpp
   src/imu_preintegration.cpp
   src/imu_factor.cpp
+  src/imu_consistency.cpp
   src/reprojection.cpp
   src/marginalization.cpp
 )

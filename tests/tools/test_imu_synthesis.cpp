@@ -1,8 +1,10 @@
 // IMU synthesis: noise-free samples are the spline's; noise and bias random walks have the densities'
 // statistics; the same seed gives the same samples.
-#include "common/imu_chi2.hpp"
+#include <random>
+
 #include "common/numeric.hpp"
 #include "sim/imu_synthesis.hpp"
+#include "sulvio/factors/imu_consistency.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 
 using namespace sulvio;
@@ -60,29 +62,77 @@ TEST_CASE("IMU synthesis: statistics, biases and determinism", "[tools][sim]") {
 }
 
 TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the true states are chi2(9)", "[tools][sim][imu]") {
-  // The consistency check that issue 5's real-data test cannot give (the Vicon truth is itself
-  // noisy): with exact truth, residuals over 0.5 s whitened by the propagated covariance must have
-  // mean chi2 9. Bias random walk is switched off, as the preintegration covariance leaves it to the
-  // bias factor.
+  // The consistency check with exact truth: residuals over 0.5 s, whitened by the propagated
+  // covariance, must have mean chi2 9. First with the bias random walk off (the preintegrated
+  // covariance leaves it to the bias factor); then with a walk 10x the EuRoC densities, which the
+  // in-interval walk term of the consistency check (factors/imu_consistency.hpp) must account for.
+  const SplineTrajectory s = motion();
+  const int64_t t0 = s.start_ns(), t1 = t0 + 90'000'000'000LL;
+  auto o = options();
+  o.seed = 11;
+  // 3 standard errors of the mean of chi2(9) over 179 intervals: +-0.95.
+  const double tolerance = 0.95;
+
+  o.noise.gyro_random_walk = 0.0;
+  o.noise.accel_random_walk = 0.0;
+  const auto still = sim::synthesize_imu(s, t0, t1, o);
+  const auto a = summarize_imu_chi2(make_imu_check_intervals(still.samples, still.truth, 0.5, o.noise, o.gravity_w), ImuErrorModel{});
+  WARN("simulated IMU, no bias walk, " << a.count << " intervals of 0.5 s: mean chi2 " << a.mean << " (dof 9)");
+  REQUIRE(a.count >= 170);
+  CHECK(std::abs(a.mean - 9.0) < tolerance);
+
+  o.noise.gyro_random_walk = 10 * 1.9393e-05;
+  o.noise.accel_random_walk = 10 * 3.0e-3;
+  const auto walking = sim::synthesize_imu(s, t0, t1, o);
+  const auto intervals = make_imu_check_intervals(walking.samples, walking.truth, 0.5, o.noise, o.gravity_w);
+  ImuErrorModel walk;
+  walk.gyro_walk = o.noise.gyro_random_walk;
+  walk.accel_walk = o.noise.accel_random_walk;
+  const auto with = summarize_imu_chi2(intervals, walk), without = summarize_imu_chi2(intervals, ImuErrorModel{});
+  WARN("simulated IMU, bias walk 10x EuRoC: mean chi2 " << with.mean << " with the in-interval walk term, " << without.mean << " without");
+  CHECK(std::abs(with.mean - 9.0) < tolerance);
+  CHECK(without.mean > 9.0 + 5 * tolerance);
+  // The maximum-likelihood fit recovers the walk densities it was not given.
+  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 4) | (1u << 5));
+  WARN("fitted walk: gyro " << fit.gyro_walk << ", accel " << fit.accel_walk);
+  CHECK(fit.gyro_walk == Approx(walk.gyro_walk).epsilon(0.3));
+  CHECK(fit.accel_walk == Approx(walk.accel_walk).epsilon(0.3));
+}
+
+TEST_CASE("IMU consistency check: errors of the reference states enter through the factor's Jacobians", "[tools][sim][imu]") {
+  // Perturb the simulator's true states by known attitude and velocity errors (independent per
+  // state): the chi2 with those terms in the model must be 9 again, and the fit must find them.
   const SplineTrajectory s = motion();
   auto o = options();
   o.noise.gyro_random_walk = 0.0;
   o.noise.accel_random_walk = 0.0;
-  o.seed = 11;
+  o.seed = 12;
   const int64_t t0 = s.start_ns(), t1 = t0 + 90'000'000'000LL;
-  const auto imu = sim::synthesize_imu(s, t0, t1, o);
-  std::vector<double> chi2;
-  for (std::size_t i = 0; i + 100 < imu.truth.size(); i += 100) {
-    const double c = test::imu_chi2(imu.samples, imu.truth[i], imu.truth[i + 100], o.noise, o.gravity_w);
-    REQUIRE(c >= 0.0);
-    chi2.push_back(c);
+  auto imu = sim::synthesize_imu(s, t0, t1, o);
+  const double s_att = 2e-4, s_vel = 3e-3;
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n01;
+  for (auto& x : imu.truth) {
+    Vec6 d = Vec6::Zero();
+    for (int k = 3; k < 6; ++k) d[k] = s_att * n01(rng);
+    x.T_w_b = x.T_w_b.plus(d);
+    for (int k = 0; k < 3; ++k) x.v_w[k] += s_vel * n01(rng);
   }
-  double mean = 0.0;
-  for (double c : chi2) mean += c;
-  mean /= static_cast<double>(chi2.size());
-  WARN("simulated IMU, " << chi2.size() << " intervals of 0.5 s: mean chi2 " << mean << " (dof 9)");
-  REQUIRE(chi2.size() >= 170);
-  // 3 standard errors of the mean of chi2(9) over 179 intervals: +-0.95.
-  CHECK(mean > 9.0 - 0.95);
-  CHECK(mean < 9.0 + 0.95);
+  std::vector<ImuCheckInterval> intervals;
+  for (const double len : {0.1, 0.5}) {
+    const auto v = make_imu_check_intervals(imu.samples, imu.truth, len, o.noise, o.gravity_w);
+    intervals.insert(intervals.end(), v.begin(), v.end());
+  }
+  ImuErrorModel truth;
+  truth.ref_attitude_rad = s_att;
+  truth.ref_velocity_m_s = s_vel;
+  const auto with = summarize_imu_chi2(intervals, truth), without = summarize_imu_chi2(intervals, ImuErrorModel{});
+  WARN("perturbed states, " << with.count << " intervals: mean chi2 " << with.mean << " with the state terms, " << without.mean << " without");
+  // 3 standard errors over 1080 intervals: +-0.39 (neighbouring intervals share a state, so a little wider)
+  CHECK(std::abs(with.mean - 9.0) < 0.6);
+  CHECK(without.mean > 20.0);
+  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 0) | (1u << 1));
+  WARN("fitted: attitude " << fit.ref_attitude_rad << " rad, velocity " << fit.ref_velocity_m_s << " m/s");
+  CHECK(fit.ref_attitude_rad == Approx(s_att).epsilon(0.1));
+  CHECK(fit.ref_velocity_m_s == Approx(s_vel).epsilon(0.1));
 }

@@ -1,0 +1,98 @@
+// Consistency of the IMU factor with reference states (ground truth) on real data: the whitened
+// residual r' S^-1 r over intervals between known states, chi2 with 9 dof when S is right.
+//
+// At ground-truth states, S is more than the preintegrated covariance C from the white-noise densities
+// of imu0/sensor.yaml. The reference states carry errors of their own, and a real IMU errs beyond its
+// white noise. Both enter, to first order, through the IMU factor's own Jacobians (an errors-in-variables
+// chi2, as in a NEES test with uncertain truth):
+//
+//   S = C                                                white noise, the factor's covariance
+//     + s_att^2 (Ja_i Ja_i' + Ja_j Ja_j') + s_vel^2 (Jv_i Jv_i' + Jv_j Jv_j')
+//                                                        reference attitude and velocity errors,
+//                                                        independent per state (Ja: the theta columns
+//                                                        of d_r_d_T_w_b, Jv = d_r_d_v_w)
+//     + Jb diag(s_gr^2 I, s_ar^2 I) Jb'                  a rate error, constant over one interval and
+//                                                        independent between intervals (Jb = d_r_d_bias)
+//     + q_g^2 W_g + q_a^2 W_a                            a bias random walk inside the interval
+//
+// W is exact to first order: a bias step w at time t_k inside [t_i, t_j] moves the deltas by
+//   d theta = J^R_kj w_g,   d v = dR_ik (dv/dbg_kj w_g + dv/dba_kj w_a),   d p = dR_ik (dp/db_kj w),
+// the bias Jacobians of the sub-interval [t_k, t_j] (Forster et al. 2017, appendix B), so W sums
+// G_k G_k' tau_k over steps k of about 10 ms. The factor itself leaves the walk to the bias factor;
+// here the biases are the reference's and fixed, so the walk inside the interval belongs in S.
+//
+// fit_imu_error_model() estimates the free terms by maximum likelihood; evaluating the fitted model
+// on held-out intervals (other times, other interval lengths) is what tests the model's shape. Which
+// part is the reference's and which the IMU's cannot be told apart from the data alone where their
+// Jacobians coincide; the fitted figures say how large the unmodelled errors are, not where they come
+// from.
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "sulvio/core/sensors.hpp"
+#include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/imu_preintegration.hpp"
+
+namespace sulvio {
+
+/// One interval [t0_ns, t1_ns] between two reference states, with everything the chi2 needs.
+struct ImuCheckInterval {
+  int64_t t0_ns = 0, t1_ns = 0;
+  Vec9 residual = Vec9::Zero();  ///< [r_R; r_v; r_p] of ImuFactor at the reference states and biases
+  Mat9 covariance = Mat9::Zero();  ///< preintegrated, from the white-noise densities
+  Eigen::Matrix<double, 9, 6> d_r_d_T_i, d_r_d_T_j;  ///< tangents [rho; theta]
+  Eigen::Matrix<double, 9, 3> d_r_d_v_i, d_r_d_v_j;
+  Eigen::Matrix<double, 9, 6> d_r_d_bias;  ///< [b_g; b_a]
+  Mat9 walk_gyro = Mat9::Zero();   ///< in-interval covariance per unit (rad/s^2/sqrt(Hz))^2 of gyro bias walk
+  Mat9 walk_accel = Mat9::Zero();  ///< the same per unit (m/s^3/sqrt(Hz))^2 of accel bias walk
+  double dt_s() const { return static_cast<double>(t1_ns - t0_ns) * 1e-9; }
+};
+
+/// The terms added to the white-noise covariance (see the header comment); 0 switches a term off.
+struct ImuErrorModel {
+  double ref_attitude_rad = 0.0;   ///< reference attitude error per state, rad (each axis)
+  double ref_velocity_m_s = 0.0;   ///< reference velocity error per state, m/s (each axis)
+  double gyro_rate_rad_s = 0.0;    ///< rate error constant over an interval, rad/s
+  double accel_rate_m_s2 = 0.0;    ///< the same for the accelerometer, m/s^2
+  double gyro_walk = 0.0;          ///< gyro bias walk inside an interval, rad/s^2/sqrt(Hz)
+  double accel_walk = 0.0;         ///< accel bias walk inside an interval, m/s^3/sqrt(Hz)
+
+  static constexpr int kNumTerms = 6;
+  double& term(int k);
+  double term(int k) const;
+  static const char* term_name(int k);
+};
+
+/// Consecutive, non-overlapping intervals of about interval_s between the reference states (each next
+/// state is the first one at least interval_s minus a quarter of the reference period later), kept
+/// where the IMU covers them without a gap of more than 4 sample periods (skipped_gaps, if given,
+/// counts those dropped for a gap). Contract: imu and states sorted by time, interval_s > 0.
+std::vector<ImuCheckInterval> make_imu_check_intervals(const std::vector<ImuSample>& imu, const std::vector<GroundTruthState>& states,
+                                                       double interval_s, const ImuNoise& noise, const Vec3& gravity_w = default_gravity(),
+                                                       std::size_t* skipped_gaps = nullptr);
+
+/// For two-fold checks: the intervals starting in even (parity 0) or odd (1) blocks of block_s
+/// seconds counted from t0_ns.
+std::vector<ImuCheckInterval> imu_check_fold(const std::vector<ImuCheckInterval>& intervals, int64_t t0_ns, int parity, double block_s = 2.0);
+
+/// S of the header comment.
+Mat9 total_covariance(const ImuCheckInterval& iv, const ImuErrorModel& m);
+
+/// r' S^-1 r, and optionally the three 3-dof blocks r_b' S_bb^-1 r_b (R, v, p).
+double imu_check_chi2(const ImuCheckInterval& iv, const ImuErrorModel& m, Vec3* block_chi2 = nullptr);
+
+struct ImuChi2Summary {
+  int count = 0;
+  double mean = 0.0, median = 0.0, p95 = 0.0;
+  Vec3 block_mean = Vec3::Zero();  ///< mean over intervals of the R, v and p block chi2 (3 dof each)
+};
+ImuChi2Summary summarize_imu_chi2(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& m);
+
+/// Maximum likelihood (Gaussian, intervals taken as independent) over the terms whose bit k is set
+/// in free_terms (k as in ImuErrorModel::term); the others keep their value in start. Coordinate
+/// descent in log scale, from start (a free term at 0 starts from a small default).
+ImuErrorModel fit_imu_error_model(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& start, unsigned free_terms);
+
+}  // namespace sulvio

@@ -1,0 +1,218 @@
+#include "sulvio/factors/imu_consistency.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+
+#include "sulvio/core/assert.hpp"
+#include "sulvio/core/factor.hpp"
+
+namespace sulvio {
+
+double& ImuErrorModel::term(int k) {
+  SULVIO_ASSERT(k >= 0 && k < kNumTerms, "no such IMU error term");
+  double* t[kNumTerms] = {&ref_attitude_rad, &ref_velocity_m_s, &gyro_rate_rad_s, &accel_rate_m_s2, &gyro_walk, &accel_walk};
+  return *t[k];
+}
+double ImuErrorModel::term(int k) const { return const_cast<ImuErrorModel*>(this)->term(k); }
+const char* ImuErrorModel::term_name(int k) {
+  static const char* names[kNumTerms] = {"ref_attitude_rad", "ref_velocity_m_s", "gyro_rate_rad_s", "accel_rate_m_s2", "gyro_walk", "accel_walk"};
+  SULVIO_ASSERT(k >= 0 && k < kNumTerms, "no such IMU error term");
+  return names[k];
+}
+
+namespace {
+
+int64_t median_period_ns(const std::vector<int64_t>& t) {
+  std::vector<int64_t> d;
+  d.reserve(t.size());
+  for (std::size_t i = 1; i < t.size(); ++i) d.push_back(t[i] - t[i - 1]);
+  if (d.empty()) return 0;
+  std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
+  return d[d.size() / 2];
+}
+
+// Covariance of the in-interval bias walk per unit density^2: sum over steps k of G_k G_k' tau_k
+// (header comment), one step per two IMU samples.
+void in_interval_walk(const std::vector<ImuSample>& imu, int64_t t0, int64_t t1, const Vec3& b_g, const Vec3& b_a,
+                      const ImuNoise& noise, Mat9* walk_g, Mat9* walk_a) {
+  std::vector<int64_t> splits{t0};
+  auto it = std::upper_bound(imu.begin(), imu.end(), t0, [](int64_t x, const ImuSample& s) { return x < s.t_ns; });
+  for (int n = 0; it != imu.end() && it->t_ns < t1; ++it, ++n)
+    if (n % 2 == 1) splits.push_back(it->t_ns);
+  walk_g->setZero();
+  walk_a->setZero();
+  for (std::size_t k = 0; k < splits.size(); ++k) {
+    const int64_t s = splits[k];
+    const double tau = static_cast<double>((k + 1 < splits.size() ? splits[k + 1] : t1) - s) * 1e-9;
+    const ImuPreintegration kj = ImuPreintegration::integrate_window(imu, s, t1, b_g, b_a, noise);
+    const Mat3 R_ik = s > t0 ? ImuPreintegration::integrate_window(imu, t0, s, b_g, b_a, noise).delta_R().matrix() : Mat3::Identity();
+    Eigen::Matrix<double, 9, 3> Gg, Ga;
+    Gg << kj.d_R_d_bg(), R_ik * kj.d_v_d_bg(), R_ik * kj.d_p_d_bg();
+    Ga << Mat3::Zero(), R_ik * kj.d_v_d_ba(), R_ik * kj.d_p_d_ba();
+    *walk_g += Gg * Gg.transpose() * tau;
+    *walk_a += Ga * Ga.transpose() * tau;
+  }
+}
+
+}  // namespace
+
+std::vector<ImuCheckInterval> make_imu_check_intervals(const std::vector<ImuSample>& imu, const std::vector<GroundTruthState>& states,
+                                                       double interval_s, const ImuNoise& noise, const Vec3& gravity_w,
+                                                       std::size_t* skipped_gaps) {
+  SULVIO_ASSERT(interval_s > 0.0, "interval must be positive");
+  if (skipped_gaps) *skipped_gaps = 0;
+  std::vector<ImuCheckInterval> out;
+  if (imu.size() < 2 || states.size() < 2) return out;
+  std::vector<int64_t> ts, ti;
+  for (const auto& s : states) ts.push_back(s.t_ns);
+  for (const auto& s : imu) ti.push_back(s.t_ns);
+  const int64_t ref_period = median_period_ns(ts), imu_period = median_period_ns(ti);
+  const auto want = static_cast<int64_t>(std::llround(interval_s * 1e9)) - ref_period / 4;
+  std::size_t i = 0;
+  while (i + 1 < states.size()) {
+    std::size_t j = i + 1;
+    while (j < states.size() && states[j].t_ns - states[i].t_ns < want) ++j;
+    if (j == states.size()) break;
+    const GroundTruthState& a = states[i];
+    const GroundTruthState& b = states[j];
+    i = j;
+    if (imu.front().t_ns > a.t_ns || imu.back().t_ns < b.t_ns) continue;
+    // Skip an interval across a gap in the IMU (more than 4 periods): interpolating across it is no test.
+    auto lo = std::lower_bound(ti.begin(), ti.end(), a.t_ns), hi = std::upper_bound(ti.begin(), ti.end(), b.t_ns);
+    if (lo != ti.begin()) --lo;
+    if (hi == ti.end()) --hi;
+    bool gap = false;
+    for (auto p = lo; p != hi; ++p) gap = gap || (*(p + 1) - *p > 4 * imu_period);
+    if (gap) {
+      if (skipped_gaps) ++*skipped_gaps;
+      continue;
+    }
+
+    auto pre = std::make_shared<ImuPreintegration>(ImuPreintegration::integrate_window(imu, a.t_ns, b.t_ns, a.b_g, a.b_a, noise));
+    const ImuFactor f(pre, gravity_w);
+    double Ti[kSE3AmbientDim], Tj[kSE3AmbientDim];
+    store_se3(a.T_w_b, Ti);
+    store_se3(b.T_w_b, Tj);
+    Eigen::Matrix<double, 6, 1> bias;
+    bias << a.b_g, a.b_a;
+    const double* p[5] = {Ti, a.v_w.data(), bias.data(), Tj, b.v_w.data()};
+    Eigen::Matrix<double, 9, 6, Eigen::RowMajor> JTi, JTj, Jb;
+    Eigen::Matrix<double, 9, 3, Eigen::RowMajor> Jvi, Jvj;
+    double* J[5] = {JTi.data(), Jvi.data(), Jb.data(), JTj.data(), Jvj.data()};
+    ImuCheckInterval iv;
+    if (!f.evaluate(p, iv.residual.data(), J)) continue;
+    iv.t0_ns = a.t_ns;
+    iv.t1_ns = b.t_ns;
+    iv.covariance = pre->covariance();
+    iv.d_r_d_T_i = JTi;
+    iv.d_r_d_T_j = JTj;
+    iv.d_r_d_v_i = Jvi;
+    iv.d_r_d_v_j = Jvj;
+    iv.d_r_d_bias = Jb;
+    in_interval_walk(imu, a.t_ns, b.t_ns, a.b_g, a.b_a, noise, &iv.walk_gyro, &iv.walk_accel);
+    out.push_back(iv);
+  }
+  return out;
+}
+
+std::vector<ImuCheckInterval> imu_check_fold(const std::vector<ImuCheckInterval>& intervals, int64_t t0_ns, int parity, double block_s) {
+  SULVIO_ASSERT(block_s > 0.0 && (parity == 0 || parity == 1), "fold: positive block, parity 0 or 1");
+  const auto block_ns = static_cast<int64_t>(std::llround(block_s * 1e9));
+  std::vector<ImuCheckInterval> out;
+  for (const auto& iv : intervals)
+    if (static_cast<int>(((iv.t0_ns - t0_ns) / block_ns) % 2) == parity) out.push_back(iv);
+  return out;
+}
+
+Mat9 total_covariance(const ImuCheckInterval& iv, const ImuErrorModel& m) {
+  Mat9 S = iv.covariance;
+  const double att2 = m.ref_attitude_rad * m.ref_attitude_rad, vel2 = m.ref_velocity_m_s * m.ref_velocity_m_s;
+  const auto Ai = iv.d_r_d_T_i.rightCols<3>(), Aj = iv.d_r_d_T_j.rightCols<3>();
+  S += att2 * (Ai * Ai.transpose() + Aj * Aj.transpose());
+  S += vel2 * (iv.d_r_d_v_i * iv.d_r_d_v_i.transpose() + iv.d_r_d_v_j * iv.d_r_d_v_j.transpose());
+  const auto Bg = iv.d_r_d_bias.leftCols<3>(), Ba = iv.d_r_d_bias.rightCols<3>();
+  S += m.gyro_rate_rad_s * m.gyro_rate_rad_s * Bg * Bg.transpose() + m.accel_rate_m_s2 * m.accel_rate_m_s2 * Ba * Ba.transpose();
+  S += m.gyro_walk * m.gyro_walk * iv.walk_gyro + m.accel_walk * m.accel_walk * iv.walk_accel;
+  return S;
+}
+
+double imu_check_chi2(const ImuCheckInterval& iv, const ImuErrorModel& m, Vec3* block_chi2) {
+  const Mat9 S = total_covariance(iv, m);
+  if (block_chi2)
+    for (int b = 0; b < 3; ++b) {
+      const Vec3 rb = iv.residual.segment<3>(3 * b);
+      (*block_chi2)[b] = rb.dot(S.block<3, 3>(3 * b, 3 * b).ldlt().solve(rb));
+    }
+  return iv.residual.dot(S.ldlt().solve(iv.residual));
+}
+
+ImuChi2Summary summarize_imu_chi2(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& m) {
+  ImuChi2Summary s;
+  if (intervals.empty()) return s;
+  std::vector<double> c;
+  for (const auto& iv : intervals) {
+    Vec3 blocks;
+    c.push_back(imu_check_chi2(iv, m, &blocks));
+    s.mean += c.back();
+    s.block_mean += blocks;
+  }
+  s.count = static_cast<int>(c.size());
+  s.mean /= s.count;
+  s.block_mean /= s.count;
+  std::sort(c.begin(), c.end());
+  s.median = c[c.size() / 2];
+  s.p95 = c[std::min(c.size() - 1, static_cast<std::size_t>(0.95 * static_cast<double>(c.size())))];
+  return s;
+}
+
+namespace {
+
+double negative_log_likelihood(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& m) {
+  double f = 0.0;
+  for (const auto& iv : intervals) {
+    const Eigen::LDLT<Mat9> L(total_covariance(iv, m));
+    if (L.info() != Eigen::Success || (L.vectorD().array() <= 0.0).any()) return std::numeric_limits<double>::infinity();
+    f += 0.5 * iv.residual.dot(L.solve(iv.residual)) + 0.5 * L.vectorD().array().log().sum();
+  }
+  return f;
+}
+
+}  // namespace
+
+ImuErrorModel fit_imu_error_model(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& start, unsigned free_terms) {
+  // Starting values for free terms given as 0: small against EuRoC-class IMUs and Vicon-class references.
+  constexpr double kDefault[ImuErrorModel::kNumTerms] = {1e-4, 1e-3, 1e-4, 1e-3, 1e-4, 1e-3};
+  constexpr double kMinLog = -30.0, kMaxLog = 5.0;  // e^-30: off in effect
+  ImuErrorModel m = start;
+  double logs[ImuErrorModel::kNumTerms];
+  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) {
+    const bool free = (free_terms >> k) & 1u;
+    if (free && !(m.term(k) > 0.0)) m.term(k) = kDefault[k];
+    logs[k] = free ? std::log(m.term(k)) : 0.0;
+  }
+  double best = negative_log_likelihood(intervals, m);
+  double h = 1.0;
+  for (int iter = 0; iter < 500 && h > 1e-3; ++iter) {
+    bool improved = false;
+    for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) {
+      if (!((free_terms >> k) & 1u)) continue;
+      for (const double d : {h, -h}) {
+        const double y = std::clamp(logs[k] + d, kMinLog, kMaxLog);
+        ImuErrorModel trial = m;
+        trial.term(k) = std::exp(y);
+        const double f = negative_log_likelihood(intervals, trial);
+        if (f < best) {
+          best = f, m = trial, logs[k] = y, improved = true;
+          break;
+        }
+      }
+    }
+    if (!improved) h *= 0.5;
+  }
+  return m;
+}
+
+}  // namespace sulvio
