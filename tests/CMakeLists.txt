@@ -21,7 +21,7 @@ target_compile_definitions(test_core PRIVATE
   SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
 catch_discover_tests(test_core)
 
-add_executable(test_factors factors/test_snavely.cpp factors/test_imu.cpp factors/test_reprojection.cpp factors/test_marginalization.cpp)
+add_executable(test_factors factors/test_snavely.cpp factors/test_imu.cpp factors/test_imu_consistency.cpp factors/test_reprojection.cpp factors/test_marginalization.cpp)
 target_link_libraries(test_factors PRIVATE sulvio::factors sulvio::solver sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_factors PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 catch_discover_tests(test_factors)

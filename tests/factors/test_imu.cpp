@@ -1,9 +1,8 @@
 // IMU preintegration and factors: noise-free reproduction of an analytic trajectory, Monte-Carlo
-// covariance, bias Jacobians, factor Jacobians, and the whitened residuals on real EuRoC V1_02 data.
+// covariance, bias Jacobians and factor Jacobians (real-data consistency: test_imu_consistency.cpp).
 #include <filesystem>
 #include <random>
 
-#include "common/imu_chi2.hpp"
 #include "common/numeric.hpp"
 #include "sulvio/core/euroc.hpp"
 #include "sulvio/core/spline.hpp"
@@ -228,35 +227,6 @@ TEST_CASE("IMU factor is zero at the true states and the bias random walk factor
   CHECK(C(5, 5) == Approx(3e-3 * 3e-3 * 0.5));
   const Eigen::MatrixXd L = sqrt_information(pre->covariance());
   CHECK_MATRIX_CLOSE(Eigen::MatrixXd(L.transpose() * L * pre->covariance()), Eigen::MatrixXd::Identity(9, 9), 1e-6);
-}
-
-TEST_CASE("Real V1_02 IMU: whitened residuals at ground truth are plausible", "[factors][imu][real]") {
-  const fs::path dir = fs::path(SULVIO_DATA_DIR) / "euroc" / "V1_02_imu_gt";
-  const auto imu = read_euroc_imu(dir / "imu0.csv");
-  const auto gt = read_euroc_groundtruth(dir / "groundtruth.csv");
-  const ImuNoise noise = euroc_noise();
-  // 0.5 s intervals on ground-truth stamps (40 Hz here: every 20th row).
-  std::vector<double> chi2;
-  for (std::size_t i = 0; i + 20 < gt.size(); i += 20) {
-    const double c = test::imu_chi2(imu, gt[i], gt[i + 20], noise);
-    REQUIRE(c >= 0.0);
-    chi2.push_back(c);
-  }
-  double mean = 0.0;
-  for (double c : chi2) mean += c;
-  mean /= static_cast<double>(chi2.size());
-  std::vector<double> sorted = chi2;
-  std::sort(sorted.begin(), sorted.end());
-  const double median = sorted[sorted.size() / 2];
-  // 9 for a model consistent with the white-noise densities alone. Measured: mean 531, median 462:
-  // the ground-truth biases and Vicon attitude are not that accurate (a constant accelerometer-bias
-  // correction of ~3 cm/s^2 fitted over the snippet removes 27% of it; the rotation block alone is
-  // ~100 per interval, a ~5e-4 rad/s gyro-bias error). A broken model is orders of magnitude
-  // beyond this (gravity sign: ~1e7, degrees for radians: ~1e6), which the bound catches.
-  WARN("V1_02, " << chi2.size() << " intervals of 0.5 s: mean chi2 " << mean << ", median " << median << " (dof 9)");
-  CHECK(chi2.size() >= 25);
-  CHECK(median > 9.0);
-  CHECK(median < 2000.0);
 }
 
 TEST_CASE("Noise-free IMU of a spline fitted to real motion reproduces it over 5 s", "[factors][imu][spline]") {
