@@ -33,6 +33,7 @@ add_executable(sulvio
   sulvio/cmd_bench_window.cpp
   sulvio/cmd_simulate.cpp
   sulvio/cmd_track.cpp
+  sulvio/cmd_imu_check.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core sulvio::frontend sulvio_sim sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)
+target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio_sim sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)

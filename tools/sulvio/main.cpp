@@ -28,6 +28,8 @@ int main(int argc, char** argv) {
       sulvio::tools::register_simulate);
   add("track", "Run the stereo frontend alone over an EuRoC folder (statistics; errors against truth on simulated folders)",
       sulvio::tools::register_track);
+  add("imu-check", "Check the IMU factor against an IMU stream and ground truth: whitened residuals, fitted error model",
+      sulvio::tools::register_imu_check);
   add("bench-solver", "Benchmark the solver against Ceres on a BAL problem (same start, constants, iterations)",
       sulvio::tools::register_bench_solver);
   add("bench-linear", "Measure dense Cholesky against CHOLMOD on BA reduced systems (sets the automatic choice)",
