@@ -69,3 +69,7 @@ set_tests_properties(cli.track.simulated PROPERTIES FIXTURES_REQUIRED sim_cli)
 # On real frames: statistics, no truth section.
 add_test(NAME cli.track.real COMMAND sulvio track ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_micro --debug-images ${CMAKE_CURRENT_BINARY_DIR}/track_debug)
 set_tests_properties(cli.track.real PROPERTIES PASS_REGULAR_EXPRESSION "3 stereo frames \\(0 unreadable\\)")
+
+# The IMU factor's consistency check on the bundled real V1_02 IMU and ground truth, and its errors.
+add_test(NAME cli.imu_check.real_v1_02
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_imu_check.py $<TARGET_FILE:sulvio> ${PROJECT_SOURCE_DIR}/data)
