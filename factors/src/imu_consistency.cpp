@@ -34,26 +34,30 @@ int64_t median_period_ns(const std::vector<int64_t>& t) {
   return d[d.size() / 2];
 }
 
-// Covariance of the in-interval bias walk per unit density^2: sum over steps k of G_k G_k' tau_k
-// (header comment), one step per two IMU samples.
+// Covariance of the in-interval bias walk per unit density^2: the integral over [t0, t1] of G(t) G(t)',
+// by the trapezoid rule on splits at every second IMU sample (G(t1) = 0: a step at the end moves
+// nothing). The left-point sum would overstate it by ~30% on 0.05 s intervals.
 void in_interval_walk(const std::vector<ImuSample>& imu, int64_t t0, int64_t t1, const Vec3& b_g, const Vec3& b_a,
                       const ImuNoise& noise, Mat9* walk_g, Mat9* walk_a) {
   std::vector<int64_t> splits{t0};
   auto it = std::upper_bound(imu.begin(), imu.end(), t0, [](int64_t x, const ImuSample& s) { return x < s.t_ns; });
   for (int n = 0; it != imu.end() && it->t_ns < t1; ++it, ++n)
     if (n % 2 == 1) splits.push_back(it->t_ns);
-  walk_g->setZero();
-  walk_a->setZero();
-  for (std::size_t k = 0; k < splits.size(); ++k) {
+  splits.push_back(t1);
+  std::vector<Eigen::Matrix<double, 9, 3>> Gg(splits.size(), Eigen::Matrix<double, 9, 3>::Zero()), Ga = Gg;
+  for (std::size_t k = 0; k + 1 < splits.size(); ++k) {
     const int64_t s = splits[k];
-    const double tau = static_cast<double>((k + 1 < splits.size() ? splits[k + 1] : t1) - s) * 1e-9;
     const ImuPreintegration kj = ImuPreintegration::integrate_window(imu, s, t1, b_g, b_a, noise);
     const Mat3 R_ik = s > t0 ? ImuPreintegration::integrate_window(imu, t0, s, b_g, b_a, noise).delta_R().matrix() : Mat3::Identity();
-    Eigen::Matrix<double, 9, 3> Gg, Ga;
-    Gg << kj.d_R_d_bg(), R_ik * kj.d_v_d_bg(), R_ik * kj.d_p_d_bg();
-    Ga << Mat3::Zero(), R_ik * kj.d_v_d_ba(), R_ik * kj.d_p_d_ba();
-    *walk_g += Gg * Gg.transpose() * tau;
-    *walk_a += Ga * Ga.transpose() * tau;
+    Gg[k] << kj.d_R_d_bg(), R_ik * kj.d_v_d_bg(), R_ik * kj.d_p_d_bg();
+    Ga[k] << Mat3::Zero(), R_ik * kj.d_v_d_ba(), R_ik * kj.d_p_d_ba();
+  }
+  walk_g->setZero();
+  walk_a->setZero();
+  for (std::size_t k = 0; k + 1 < splits.size(); ++k) {
+    const double half_tau = 0.5 * static_cast<double>(splits[k + 1] - splits[k]) * 1e-9;
+    *walk_g += half_tau * (Gg[k] * Gg[k].transpose() + Gg[k + 1] * Gg[k + 1].transpose());
+    *walk_a += half_tau * (Ga[k] * Ga[k].transpose() + Ga[k + 1] * Ga[k + 1].transpose());
   }
 }
 
