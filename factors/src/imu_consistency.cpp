@@ -13,12 +13,13 @@ namespace sulvio {
 
 double& ImuErrorModel::term(int k) {
   SULVIO_ASSERT(k >= 0 && k < kNumTerms, "no such IMU error term");
-  double* t[kNumTerms] = {&ref_attitude_rad, &ref_velocity_m_s, &gyro_rate_rad_s, &accel_rate_m_s2, &gyro_walk, &accel_walk};
+  double* t[kNumTerms] = {&ref_attitude_rad, &ref_velocity_m_s, &gyro_rate_rad_s, &accel_rate_m_s2, &gyro_walk, &accel_walk, &ref_position_m};
   return *t[k];
 }
 double ImuErrorModel::term(int k) const { return const_cast<ImuErrorModel*>(this)->term(k); }
 const char* ImuErrorModel::term_name(int k) {
-  static const char* names[kNumTerms] = {"ref_attitude_rad", "ref_velocity_m_s", "gyro_rate_rad_s", "accel_rate_m_s2", "gyro_walk", "accel_walk"};
+  static const char* names[kNumTerms] = {"ref_attitude_rad", "ref_velocity_m_s", "gyro_rate_rad_s", "accel_rate_m_s2",
+                                         "gyro_walk",        "accel_walk",       "ref_position_m"};
   SULVIO_ASSERT(k >= 0 && k < kNumTerms, "no such IMU error term");
   return names[k];
 }
@@ -74,22 +75,25 @@ std::vector<ImuCheckInterval> make_imu_check_intervals(const std::vector<ImuSamp
   for (const auto& s : states) ts.push_back(s.t_ns);
   for (const auto& s : imu) ti.push_back(s.t_ns);
   const int64_t ref_period = median_period_ns(ts), imu_period = median_period_ns(ti);
-  const auto want = static_cast<int64_t>(std::llround(interval_s * 1e9)) - ref_period / 4;
+  const auto want = static_cast<int64_t>(std::llround(interval_s * 1e9));
+  const int64_t longest = want + ref_period + ref_period / 2;
   std::size_t i = 0;
   while (i + 1 < states.size()) {
+    // The state nearest to t_i + interval_s (not i itself).
     std::size_t j = i + 1;
     while (j < states.size() && states[j].t_ns - states[i].t_ns < want) ++j;
     if (j == states.size()) break;
+    if (j > i + 1 && (states[i].t_ns + want) - states[j - 1].t_ns < states[j].t_ns - (states[i].t_ns + want)) --j;
     const GroundTruthState& a = states[i];
     const GroundTruthState& b = states[j];
     i = j;
     if (imu.front().t_ns > a.t_ns || imu.back().t_ns < b.t_ns) continue;
-    // Skip an interval across a gap in the IMU (more than 4 periods): interpolating across it is no test.
-    auto lo = std::lower_bound(ti.begin(), ti.end(), a.t_ns), hi = std::upper_bound(ti.begin(), ti.end(), b.t_ns);
-    if (lo != ti.begin()) --lo;
-    if (hi == ti.end()) --hi;
-    bool gap = false;
-    for (auto p = lo; p != hi; ++p) gap = gap || (*(p + 1) - *p > 4 * imu_period);
+    // Skip an interval across a gap in the IMU (more than 4 periods, counted from the last sample at or
+    // before t0 to the first at or after t1) or in the reference: interpolating across it is no test.
+    const auto lo = std::upper_bound(ti.begin(), ti.end(), a.t_ns) - 1;
+    const auto hi = std::lower_bound(ti.begin(), ti.end(), b.t_ns);
+    bool gap = b.t_ns - a.t_ns > longest;
+    for (auto p = lo; p != hi && !gap; ++p) gap = *(p + 1) - *p > 4 * imu_period;
     if (gap) {
       if (skipped_gaps) ++*skipped_gaps;
       continue;
@@ -126,8 +130,11 @@ std::vector<ImuCheckInterval> imu_check_fold(const std::vector<ImuCheckInterval>
   SULVIO_ASSERT(block_s > 0.0 && (parity == 0 || parity == 1), "fold: positive block, parity 0 or 1");
   const auto block_ns = static_cast<int64_t>(std::llround(block_s * 1e9));
   std::vector<ImuCheckInterval> out;
-  for (const auto& iv : intervals)
-    if (static_cast<int>(((iv.t0_ns - t0_ns) / block_ns) % 2) == parity) out.push_back(iv);
+  for (const auto& iv : intervals) {
+    const int64_t x = iv.t0_ns - t0_ns;
+    const int64_t block = x / block_ns - (x % block_ns != 0 && x < 0 ? 1 : 0);  // floor
+    if (static_cast<int>(block & 1) == parity) out.push_back(iv);
+  }
   return out;
 }
 
@@ -136,6 +143,8 @@ Mat9 total_covariance(const ImuCheckInterval& iv, const ImuErrorModel& m) {
   const double att2 = m.ref_attitude_rad * m.ref_attitude_rad, vel2 = m.ref_velocity_m_s * m.ref_velocity_m_s;
   const auto Ai = iv.d_r_d_T_i.rightCols<3>(), Aj = iv.d_r_d_T_j.rightCols<3>();
   S += att2 * (Ai * Ai.transpose() + Aj * Aj.transpose());
+  const auto Pi = iv.d_r_d_T_i.leftCols<3>(), Pj = iv.d_r_d_T_j.leftCols<3>();
+  S += m.ref_position_m * m.ref_position_m * (Pi * Pi.transpose() + Pj * Pj.transpose());
   S += vel2 * (iv.d_r_d_v_i * iv.d_r_d_v_i.transpose() + iv.d_r_d_v_j * iv.d_r_d_v_j.transpose());
   const auto Bg = iv.d_r_d_bias.leftCols<3>(), Ba = iv.d_r_d_bias.rightCols<3>();
   S += m.gyro_rate_rad_s * m.gyro_rate_rad_s * Bg * Bg.transpose() + m.accel_rate_m_s2 * m.accel_rate_m_s2 * Ba * Ba.transpose();
@@ -144,31 +153,47 @@ Mat9 total_covariance(const ImuCheckInterval& iv, const ImuErrorModel& m) {
 }
 
 double imu_check_chi2(const ImuCheckInterval& iv, const ImuErrorModel& m, Vec3* block_chi2) {
+  // S >= C > 0: Cholesky without pivoting; a failure (C not positive definite) gives NaN.
   const Mat9 S = total_covariance(iv, m);
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   if (block_chi2)
     for (int b = 0; b < 3; ++b) {
       const Vec3 rb = iv.residual.segment<3>(3 * b);
-      (*block_chi2)[b] = rb.dot(S.block<3, 3>(3 * b, 3 * b).ldlt().solve(rb));
+      const Eigen::LLT<Mat3> L(S.block<3, 3>(3 * b, 3 * b));
+      (*block_chi2)[b] = L.info() == Eigen::Success ? rb.dot(L.solve(rb)) : kNaN;
     }
-  return iv.residual.dot(S.ldlt().solve(iv.residual));
+  const Eigen::LLT<Mat9> L(S);
+  return L.info() == Eigen::Success ? iv.residual.dot(L.solve(iv.residual)) : kNaN;
 }
 
 ImuChi2Summary summarize_imu_chi2(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& m) {
   ImuChi2Summary s;
-  if (intervals.empty()) return s;
+  if (intervals.empty()) {
+    s.mean = s.median = s.p95 = s.sem = s.above_p95 = std::numeric_limits<double>::quiet_NaN();
+    s.block_mean.setConstant(s.mean);
+    return s;
+  }
+  constexpr double kChi2_9_p95 = 16.918977604620448;
   std::vector<double> c;
   for (const auto& iv : intervals) {
     Vec3 blocks;
     c.push_back(imu_check_chi2(iv, m, &blocks));
     s.mean += c.back();
     s.block_mean += blocks;
+    s.above_p95 += c.back() > kChi2_9_p95 ? 1.0 : 0.0;
   }
+  const auto n = static_cast<double>(c.size());
   s.count = static_cast<int>(c.size());
-  s.mean /= s.count;
-  s.block_mean /= s.count;
+  s.mean /= n;
+  s.block_mean /= n;
+  s.above_p95 /= n;
+  double ss = 0.0;
+  for (const double x : c) ss += (x - s.mean) * (x - s.mean);
+  s.sem = c.size() > 1 ? std::sqrt(ss / (n - 1.0) / n) : std::numeric_limits<double>::quiet_NaN();
   std::sort(c.begin(), c.end());
-  s.median = c[c.size() / 2];
-  s.p95 = c[std::min(c.size() - 1, static_cast<std::size_t>(0.95 * static_cast<double>(c.size())))];
+  s.median = c.size() % 2 ? c[c.size() / 2] : 0.5 * (c[c.size() / 2 - 1] + c[c.size() / 2]);
+  // The smallest value with at least 95% of the sample at or below it.
+  s.p95 = c[static_cast<std::size_t>(std::ceil(0.95 * n)) - 1];
   return s;
 }
 
@@ -177,29 +202,35 @@ namespace {
 double negative_log_likelihood(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& m) {
   double f = 0.0;
   for (const auto& iv : intervals) {
-    const Eigen::LDLT<Mat9> L(total_covariance(iv, m));
-    if (L.info() != Eigen::Success || (L.vectorD().array() <= 0.0).any()) return std::numeric_limits<double>::infinity();
-    f += 0.5 * iv.residual.dot(L.solve(iv.residual)) + 0.5 * L.vectorD().array().log().sum();
+    const Eigen::LLT<Mat9> L(total_covariance(iv, m));
+    if (L.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
+    const Vec9 w = L.matrixL().solve(iv.residual);
+    f += 0.5 * w.squaredNorm() + L.matrixLLT().diagonal().array().log().sum();
   }
   return f;
 }
 
 }  // namespace
 
-ImuErrorModel fit_imu_error_model(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& start, unsigned free_terms) {
+ImuErrorFit fit_imu_error_model(const std::vector<ImuCheckInterval>& intervals, const ImuErrorModel& start, unsigned free_terms) {
+  SULVIO_ASSERT(!intervals.empty(), "fit_imu_error_model: no intervals");
   // Starting values for free terms given as 0: small against EuRoC-class IMUs and Vicon-class references.
-  constexpr double kDefault[ImuErrorModel::kNumTerms] = {1e-4, 1e-3, 1e-4, 1e-3, 1e-4, 1e-3};
-  constexpr double kMinLog = -30.0, kMaxLog = 5.0;  // e^-30: off in effect
-  ImuErrorModel m = start;
-  double logs[ImuErrorModel::kNumTerms];
+  constexpr double kDefault[ImuErrorModel::kNumTerms] = {1e-4, 1e-3, 1e-4, 1e-3, 1e-4, 1e-3, 1e-4};
+  constexpr double kMinLog = -40.0, kMaxLog = 5.0;
+  constexpr double kZero = 1e-6;  // relative to the default: no contribution left
+  ImuErrorFit fit;
+  ImuErrorModel& m = fit.model;
+  m = start;
+  double logs[ImuErrorModel::kNumTerms] = {};
   for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) {
     const bool free = (free_terms >> k) & 1u;
     if (free && !(m.term(k) > 0.0)) m.term(k) = kDefault[k];
-    logs[k] = free ? std::log(m.term(k)) : 0.0;
+    if (free) logs[k] = std::log(m.term(k));
   }
-  double best = negative_log_likelihood(intervals, m);
+  fit.nll = negative_log_likelihood(intervals, m);
+  SULVIO_ASSERT(std::isfinite(fit.nll), "fit_imu_error_model: the likelihood at the start is not finite (NaN residual?)");
   double h = 1.0;
-  for (int iter = 0; iter < 500 && h > 1e-3; ++iter) {
+  for (; fit.iterations < 500 && h > 1e-3; ++fit.iterations) {
     bool improved = false;
     for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) {
       if (!((free_terms >> k) & 1u)) continue;
@@ -208,15 +239,22 @@ ImuErrorModel fit_imu_error_model(const std::vector<ImuCheckInterval>& intervals
         ImuErrorModel trial = m;
         trial.term(k) = std::exp(y);
         const double f = negative_log_likelihood(intervals, trial);
-        if (f < best) {
-          best = f, m = trial, logs[k] = y, improved = true;
+        if (f < fit.nll) {
+          fit.nll = f, m = trial, logs[k] = y, improved = true;
           break;
         }
       }
     }
     if (!improved) h *= 0.5;
   }
-  return m;
+  fit.converged = h <= 1e-3;
+  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k)
+    if (((free_terms >> k) & 1u) && m.term(k) < kZero * kDefault[k]) {
+      m.term(k) = 0.0;
+      fit.at_zero |= 1u << k;
+    }
+  if (fit.at_zero) fit.nll = negative_log_likelihood(intervals, m);
+  return fit;
 }
 
 }  // namespace sulvio

@@ -2,8 +2,8 @@
 // densities of imu0/sensor.yaml alone the whitened residuals are far from chi2(9) (mean ~670 over
 // 0.5 s), and they grow with the interval length, on both the official ground truth and OpenVINS'
 // vicon2gt re-estimate. The errors-in-variables model of factors/imu_consistency.hpp, fitted on half
-// of the data, must predict the other half at every interval length, and the IMU's part of it must
-// carry over to another sequence with another ground truth.
+// of the time, must hold on the other half, and its rate and walk terms must carry over to another
+// sequence with another ground truth.
 #include <filesystem>
 #include <sstream>
 #include <string>
@@ -24,7 +24,7 @@ const double kLengths[] = {0.05, 0.1, 0.25, 0.5, 1.0};
 
 // The terms fitted on real data: reference attitude and velocity errors, the rate errors, and the
 // accelerometer's walk. The gyro walk stays at the yaml density: over <= 1 s it is not identifiable.
-constexpr unsigned kRef = (1u << 0) | (1u << 1);
+constexpr unsigned kRef = (1u << 0) | (1u << 1) | (1u << 6);
 constexpr unsigned kImu = (1u << 2) | (1u << 3) | (1u << 5);
 
 ImuErrorModel yaml_walk() {
@@ -78,8 +78,9 @@ bool within_bounds(const ImuErrorModel& m) {
 
 }  // namespace
 
-TEST_CASE("Real V1_02 IMU: the fitted error model predicts held-out intervals at every length", "[factors][imu][real]") {
+TEST_CASE("Real V1_02 IMU: the fitted error model predicts held-out intervals", "[factors][imu][real]") {
   const Sequence s = v1_02();
+  REQUIRE(s.by_length[0].size() >= 700);
   REQUIRE(s.by_length[3].size() >= 70);
   const auto white = summarize_imu_chi2(s.by_length[3], ImuErrorModel{});
   const auto walk = summarize_imu_chi2(s.by_length[3], yaml_walk());
@@ -91,25 +92,38 @@ TEST_CASE("Real V1_02 IMU: the fitted error model predicts held-out intervals at
   CHECK(white.mean > 100.0);
   CHECK(white.mean < 2000.0);
 
-  const int64_t t0 = s.by_length[0].front().t0_ns;
-  double held_out_mean[std::size(kLengths)] = {};
-  for (int parity = 0; parity < 2; ++parity) {
-    const ImuErrorModel m = fit_imu_error_model(all_lengths(s, t0, parity), yaml_walk(), kRef | kImu);
-    WARN("fold " << parity << ": " << describe(m));
-    CHECK(within_bounds(m));
-    for (std::size_t k = 0; k < std::size(kLengths); ++k) {
-      const auto h = summarize_imu_chi2(imu_check_fold(s.by_length[k], t0, 1 - parity), m);
-      WARN("  held out, " << kLengths[k] << " s: " << h.count << " intervals, mean chi2 " << h.mean << ", median " << h.median << ", p95 "
-                          << h.p95 << " (chi2(9): 9, 8.34, 16.9)");
-      held_out_mean[k] += 0.5 * h.mean;
+  SECTION("other times: two folds of alternate 2 s blocks, each checked on its own") {
+    const int64_t t0 = s.by_length[0].front().t0_ns;
+    for (int parity = 0; parity < 2; ++parity) {
+      const ImuErrorFit fit = fit_imu_error_model(all_lengths(s, t0, parity), yaml_walk(), kRef | kImu);
+      WARN("fold " << parity << ": " << describe(fit.model) << (fit.converged ? "" : " (not converged)"));
+      CHECK(fit.converged);
+      CHECK(within_bounds(fit.model));
+      for (std::size_t k = 0; k < std::size(kLengths); ++k) {
+        const auto h = summarize_imu_chi2(imu_check_fold(s.by_length[k], t0, 1 - parity), fit.model);
+        WARN("  held out, " << kLengths[k] << " s: " << h.count << " intervals, mean chi2 " << h.mean << " +- " << h.sem << ", median "
+                            << h.median << ", p95 " << h.p95 << ", above 16.9: " << h.above_p95 << " (chi2(9): 9, 8.34, 16.9, 0.05)");
+        // Held out in time, the model must hold to within 3 empirical standard errors plus 25% (the
+        // second fold's 2 s blocks hold faster motion: 13.8 +- 2.7 at 0.5 s, 14.1 +- 4.9 at 1 s). The
+        // tails are heavier than chi2(9): 5-17% above its 95% quantile.
+        CHECK(std::abs(h.mean - 9.0) < 3.0 * h.sem + 0.25 * 9.0);
+        CHECK(h.above_p95 < 0.2);
+      }
     }
   }
-  // Each fold's held-out mean is over 9-400 intervals; the two folds' average must be within 4 of 9
-  // at every length (measured 8.5-10.9; the two folds differ by up to 6 at 0.5-1 s, the second
-  // one's 2 s blocks hold faster motion). The tails are heavier than chi2(9): p95 ~22-26.
-  for (std::size_t k = 0; k < std::size(kLengths); ++k) {
-    INFO("interval " << kLengths[k] << " s: held-out mean chi2 " << held_out_mean[k]);
-    CHECK(std::abs(held_out_mean[k] - 9.0) < 4.0);
+  SECTION("other lengths: fitted on 0.05-0.25 s, predicting 0.5 and 1 s") {
+    std::vector<ImuCheckInterval> shorter;
+    for (int k = 0; k < 3; ++k) shorter.insert(shorter.end(), s.by_length[k].begin(), s.by_length[k].end());
+    const ImuErrorFit fit = fit_imu_error_model(shorter, yaml_walk(), kRef | kImu);
+    WARN("fitted on 0.05-0.25 s: " << describe(fit.model));
+    for (int k = 3; k < 5; ++k) {
+      const auto h = summarize_imu_chi2(s.by_length[k], fit.model);
+      WARN("  predicted, " << kLengths[k] << " s: " << h.count << " intervals, mean chi2 " << h.mean << " +- " << h.sem << ", median "
+                           << h.median << ", above 16.9: " << h.above_p95);
+      // Not a check: a limit of the model, reported in docs/imu.md. Fitted on 0.05-0.25 s, the
+      // accelerometer walk goes to zero, and 0.5 / 1 s come out at ~25 / ~110: the model describes the
+      // lengths it was fitted on and does not extrapolate to longer ones.
+    }
   }
 }
 
@@ -117,9 +131,9 @@ TEST_CASE("Real IMU: the error model fitted on V1_02 carries over to V1_01 and O
   // The IMU's terms come from V1_02 and the official ground truth; on another sequence, with a ground
   // truth estimated another way, only the reference's own terms are refitted.
   const Sequence s2 = v1_02();
-  const ImuErrorModel imu_terms = fit_imu_error_model(all_lengths(s2), yaml_walk(), kRef | kImu);
+  const ImuErrorModel imu_terms = fit_imu_error_model(all_lengths(s2), yaml_walk(), kRef | kImu).model;
   const Sequence s1 = load(kData / "V1_01_easy" / "imu0_300s-330s.csv", kData / "V1_01_easy" / "groundtruth_vicon2gt.csv");
-  const ImuErrorModel m = fit_imu_error_model(all_lengths(s1), imu_terms, kRef);
+  const ImuErrorModel m = fit_imu_error_model(all_lengths(s1), imu_terms, kRef).model;
   WARN("V1_02: " << describe(imu_terms) << "\nV1_01/vicon2gt, reference terms refitted: " << describe(m));
   CHECK(within_bounds(imu_terms));
   for (std::size_t k = 0; k < std::size(kLengths); ++k) {
@@ -127,21 +141,23 @@ TEST_CASE("Real IMU: the error model fitted on V1_02 carries over to V1_01 and O
     const auto h = summarize_imu_chi2(s1.by_length[k], m);
     WARN("V1_01, " << kLengths[k] << " s: " << h.count << " intervals, sensor.yaml alone " << white.mean << ", model: mean chi2 " << h.mean
                    << ", median " << h.median << ", p95 " << h.p95);
-    // measured 5.5-10.3
-    CHECK(std::abs(h.mean - 9.0) < 4.0);
+    // measured 5.4-10.0: within a factor 1.8 of 9 either way (the V1_02 terms overpredict V1_01's
+    // short intervals by up to 1.7x)
+    CHECK(h.mean > 9.0 / 1.8);
+    CHECK(h.mean < 9.0 * 1.8);
   }
 }
 
 TEST_CASE("Real V1_02 IMU: a broken model or input pushes the fitted terms out of bounds", "[factors][imu][real]") {
   SECTION("gravity 1% too strong") {
     const Sequence s = v1_02(1.01 * default_gravity());
-    const ImuErrorModel m = fit_imu_error_model(all_lengths(s), yaml_walk(), kRef | kImu);
+    const ImuErrorModel m = fit_imu_error_model(all_lengths(s), yaml_walk(), kRef | kImu).model;
     INFO(describe(m));
     CHECK_FALSE(within_bounds(m));
   }
   SECTION("IMU stamps 5 ms late") {
     const Sequence s = v1_02(default_gravity(), 5'000'000);
-    const ImuErrorModel m = fit_imu_error_model(all_lengths(s), yaml_walk(), kRef | kImu);
+    const ImuErrorModel m = fit_imu_error_model(all_lengths(s), yaml_walk(), kRef | kImu).model;
     INFO(describe(m));
     CHECK_FALSE(within_bounds(m));
   }

@@ -80,6 +80,13 @@ TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the tr
   WARN("simulated IMU, no bias walk, " << a.count << " intervals of 0.5 s: mean chi2 " << a.mean << " (dof 9)");
   REQUIRE(a.count >= 170);
   CHECK(std::abs(a.mean - 9.0) < tolerance);
+  // Over 0.05 s (10 samples) the preintegrated covariance is ~8% pessimistic: midpoint steps share
+  // their end samples' noise, which the per-step discretization counts twice at the window's ends
+  // (variance (N - 1/2)/N of the model's for the rotation and velocity). Measured 8.31 +- 0.09.
+  const auto a_short = summarize_imu_chi2(make_imu_check_intervals(still.samples, still.truth, 0.05, o.noise, o.gravity_w), ImuErrorModel{});
+  WARN("no bias walk, 0.05 s: " << a_short.count << " intervals, mean chi2 " << a_short.mean << " +- " << a_short.sem);
+  CHECK(a_short.mean > 9.0 * 0.88);
+  CHECK(a_short.mean < 9.0);
 
   o.noise.gyro_random_walk = 10 * 1.9393e-05;
   o.noise.accel_random_walk = 10 * 3.0e-3;
@@ -92,8 +99,17 @@ TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the tr
   WARN("simulated IMU, bias walk 10x EuRoC: mean chi2 " << with.mean << " with the in-interval walk term, " << without.mean << " without");
   CHECK(std::abs(with.mean - 9.0) < tolerance);
   CHECK(without.mean > 9.0 + 5 * tolerance);
+  // Over 0.05 s (10 samples, 5 trapezoid steps) the walk adds ~16% to the velocity variance; a
+  // left-point sum overstates it by ~30% there. The white-noise draws are the same as without the
+  // walk (same seed), so the walk term must bring the chi2 back to that run's (a paired comparison).
+  const auto short_intervals = make_imu_check_intervals(walking.samples, walking.truth, 0.05, o.noise, o.gravity_w);
+  const auto with_short = summarize_imu_chi2(short_intervals, walk), without_short = summarize_imu_chi2(short_intervals, ImuErrorModel{});
+  WARN("0.05 s: " << with_short.count << " intervals, mean chi2 " << with_short.mean << " with the walk term, " << without_short.mean
+                  << " without; " << a_short.mean << " without any walk");
+  CHECK(std::abs(with_short.mean - a_short.mean) < 0.15);
+  CHECK(without_short.mean - a_short.mean > 0.5);
   // The maximum-likelihood fit recovers the walk densities it was not given.
-  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 4) | (1u << 5));
+  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 4) | (1u << 5)).model;
   WARN("fitted walk: gyro " << fit.gyro_walk << ", accel " << fit.accel_walk);
   CHECK(fit.gyro_walk == Approx(walk.gyro_walk).epsilon(0.3));
   CHECK(fit.accel_walk == Approx(walk.accel_walk).epsilon(0.3));
@@ -131,7 +147,7 @@ TEST_CASE("IMU consistency check: errors of the reference states enter through t
   // 3 standard errors over 1080 intervals: +-0.39 (neighbouring intervals share a state, so a little wider)
   CHECK(std::abs(with.mean - 9.0) < 0.6);
   CHECK(without.mean > 20.0);
-  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 0) | (1u << 1));
+  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 0) | (1u << 1)).model;
   WARN("fitted: attitude " << fit.ref_attitude_rad << " rad, velocity " << fit.ref_velocity_m_s << " m/s");
   CHECK(fit.ref_attitude_rad == Approx(s_att).epsilon(0.1));
   CHECK(fit.ref_velocity_m_s == Approx(s_vel).epsilon(0.1));

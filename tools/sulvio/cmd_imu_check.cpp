@@ -4,7 +4,10 @@
 // factors/imu_consistency.hpp fitted by maximum likelihood, checked on held-out intervals.
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cstdio>
+#include <stdexcept>
+#include <string>
 #include <filesystem>
 #include <memory>
 
@@ -24,15 +27,22 @@ namespace fs = std::filesystem;
 struct ImuCheckArgs {
   std::string imu, gt, imu_yaml, fit = "all", json;
   std::vector<double> intervals = {0.05, 0.1, 0.25, 0.5, 1.0};
-  double gravity = 9.81;
+  double gravity = 9.81, imu_shift_ms = 0.0;
   ImuErrorModel start;
+  bool gave_imu_terms = false;  // --gyro-rate, --accel-rate and --accel-walk all given
 };
 
-constexpr unsigned kRefTerms = (1u << 0) | (1u << 1);
+constexpr unsigned kRefTerms = (1u << 0) | (1u << 1) | (1u << 6);
 constexpr unsigned kImuTerms = (1u << 2) | (1u << 3) | (1u << 5);  // the gyro walk is not identifiable over ~1 s
 
 void summary_json(JsonWriter& j, const char* key, const ImuChi2Summary& s) {
-  j.begin_object(key).value("count", s.count).value("mean", s.mean).value("median", s.median).value("p95", s.p95);
+  j.begin_object(key)
+      .value("count", s.count)
+      .value("mean", s.mean)
+      .value("sem", s.sem)
+      .value("median", s.median)
+      .value("p95", s.p95)
+      .value("above_chi2_p95", s.above_p95);
   j.begin_array("block_mean_R_v_p");
   for (int k = 0; k < 3; ++k) j.value(nullptr, s.block_mean[k]);
   j.end_array().end_object();
@@ -44,14 +54,27 @@ void model_json(JsonWriter& j, const char* key, const ImuErrorModel& m) {
   j.end_object();
 }
 
+void print_fit(const char* what, const ImuErrorFit& f) {
+  std::printf("  %s:", what);
+  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) std::printf(" %s %.6g", ImuErrorModel::term_name(k), f.model.term(k));
+  std::printf("\n    %d iterations%s", f.iterations, f.converged ? "" : ", NOT converged");
+  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k)
+    if ((f.at_zero >> k) & 1u) std::printf(", %s at zero", ImuErrorModel::term_name(k));
+  std::printf("\n");
+}
+
 int run_imu_check(ImuCheckArgs a) {
+  if (a.fit == "reference" && !a.gave_imu_terms)
+    throw std::invalid_argument("--fit reference keeps the IMU terms fixed: give --gyro-rate, --accel-rate and --accel-walk (e.g. from a --fit all run's JSON \"model\")");
   if (a.imu_yaml.empty()) {
     a.imu_yaml = (fs::path(a.imu).parent_path() / "sensor.yaml").string();
     if (!fs::exists(a.imu_yaml)) throw IoError(a.imu_yaml, "no sensor.yaml beside the IMU csv; give its noise densities with --imu-yaml");
   }
   const ImuCalibration calib = load_euroc_imu(a.imu_yaml);
   const ImuNoise noise = ImuNoise::from(calib);
-  const std::vector<ImuSample> imu = read_euroc_imu(a.imu);
+  std::vector<ImuSample> imu = read_euroc_imu(a.imu);
+  const auto shift_ns = static_cast<int64_t>(std::llround(a.imu_shift_ms * 1e6));
+  for (auto& m : imu) m.t_ns += shift_ns;
   const std::vector<GroundTruthState> gt = read_euroc_groundtruth(a.gt);
   const Vec3 g(0.0, 0.0, -a.gravity);
   spdlog::info("{} IMU samples from {}, {} reference states from {}", imu.size(), a.imu, gt.size(), a.gt);
@@ -61,12 +84,15 @@ int run_imu_check(ImuCheckArgs a) {
   for (const double len : a.intervals) {
     std::size_t gaps = 0;
     by_length.push_back(make_imu_check_intervals(imu, gt, len, noise, g, &gaps));
-    if (gaps) spdlog::warn("{} intervals of {} s skipped: a gap of more than 4 periods in {}", gaps, len, a.imu);
+    if (gaps) spdlog::warn("{} intervals of {} s skipped: a gap of more than 4 IMU periods, or a missing reference state", gaps, len);
     all.insert(all.end(), by_length.back().begin(), by_length.back().end());
     if (by_length.back().empty()) spdlog::warn("no interval of {} s where the IMU covers the reference states", len);
   }
   if (all.empty()) throw IoError(a.gt, "the reference states and the IMU stream share no interval");
-  const int64_t t0 = all.front().t0_ns;
+  int64_t t0 = all.front().t0_ns;
+  for (const auto& iv : all) t0 = std::min(t0, iv.t0_ns);
+  // Folds of alternate blocks, each at least twice the longest interval.
+  const double block_s = std::max(2.0, 2.0 * *std::max_element(a.intervals.begin(), a.intervals.end()));
 
   ImuErrorModel walk;  // sensor.yaml's white noise and bias walk only
   walk.gyro_walk = noise.gyro_random_walk;
@@ -75,48 +101,81 @@ int run_imu_check(ImuCheckArgs a) {
   if (!(start.gyro_walk > 0.0)) start.gyro_walk = noise.gyro_random_walk;
   if (!(start.accel_walk > 0.0)) start.accel_walk = noise.accel_random_walk;
   const unsigned free_terms = a.fit == "all" ? (kRefTerms | kImuTerms) : a.fit == "reference" ? kRefTerms : 0u;
-  const ImuErrorModel model = free_terms ? fit_imu_error_model(all, start, free_terms) : start;
-  // Two-fold check of the fit: intervals starting in even / odd 2 s blocks.
-  ImuErrorModel folds[2] = {model, model};
-  if (free_terms)
+  ImuErrorFit fit;
+  fit.model = start;
+  ImuErrorFit folds[2];
+  bool fold_fitted[2] = {false, false};
+  if (free_terms) {
+    fit = fit_imu_error_model(all, start, free_terms);
     for (int p = 0; p < 2; ++p) {
       std::vector<ImuCheckInterval> train;
       for (const auto& v : by_length) {
-        const auto part = imu_check_fold(v, t0, p);
+        const auto part = imu_check_fold(v, t0, p, block_s);
         train.insert(train.end(), part.begin(), part.end());
       }
-      folds[p] = fit_imu_error_model(train, start, free_terms);
+      fold_fitted[p] = !train.empty();
+      if (fold_fitted[p]) folds[p] = fit_imu_error_model(train, start, free_terms);
     }
+  }
+  const ImuErrorModel& model = fit.model;
 
-  std::printf("sulvio imu-check\n  imu  %s (%zu samples)\n  gt   %s (%zu states)\n  yaml %s\n", a.imu.c_str(), imu.size(), a.gt.c_str(), gt.size(),
-              a.imu_yaml.c_str());
-  std::printf("  white noise: gyro %.4g rad/s/sqrt(Hz), accel %.4g m/s^2/sqrt(Hz); walk: gyro %.4g, accel %.4g\n", noise.gyro_noise_density,
-              noise.accel_noise_density, noise.gyro_random_walk, noise.accel_random_walk);
-  std::printf("  error model (%s):", a.fit == "all" ? "fitted on all intervals" : a.fit == "reference" ? "reference terms fitted, IMU terms given" : "given");
-  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) std::printf(" %s %.3g", ImuErrorModel::term_name(k), model.term(k));
-  std::printf("\n  accel walk %.1fx sensor.yaml\n\n", noise.accel_random_walk > 0 ? model.accel_walk / noise.accel_random_walk : 0.0);
-  std::printf("  chi2 of the whitened residual, 9 dof (chi2(9): mean 9, median 8.34, p95 16.9)\n");
-  std::printf("  %8s %6s | %10s %8s | %8s | %8s %8s %8s | %9s\n", "interval", "n", "yaml mean", "median", "+walk", "model", "median", "p95",
-              free_terms ? "held out" : "");
-  std::vector<ImuChi2Summary> white(by_length.size()), walked(by_length.size()), fitted(by_length.size());
-  std::vector<double> held(by_length.size(), 0.0);
-  for (std::size_t k = 0; k < by_length.size(); ++k) {
+  std::printf("sulvio imu-check\n  imu  %s (%zu samples%s)\n  gt   %s (%zu states)\n  yaml %s\n", a.imu.c_str(), imu.size(),
+              shift_ns ? ", stamps shifted" : "", a.gt.c_str(), gt.size(), a.imu_yaml.c_str());
+  std::printf("  white noise: gyro %.6g rad/s/sqrt(Hz), accel %.6g m/s^2/sqrt(Hz); walk: gyro %.6g, accel %.6g; gravity %.6g\n",
+              noise.gyro_noise_density, noise.accel_noise_density, noise.gyro_random_walk, noise.accel_random_walk, a.gravity);
+  if (free_terms) {
+    print_fit(a.fit == "all" ? "error model fitted on all intervals" : "reference terms fitted on all intervals, IMU terms given", fit);
+    for (int p = 0; p < 2; ++p)
+      if (fold_fitted[p]) print_fit(p == 0 ? "fitted on fold A (even blocks)" : "fitted on fold B (odd blocks)", folds[p]);
+  } else {
+    std::printf("  error model (given):");
+    for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) std::printf(" %s %.6g", ImuErrorModel::term_name(k), model.term(k));
+    std::printf("\n");
+  }
+  std::printf("\n  chi2 of the whitened residual, 9 dof (chi2(9): mean 9, median 8.34, p95 16.9)\n");
+  std::printf("  %8s %8s %6s | %9s %8s | %8s | %8s %8s %8s %7s |", "interval", "mean dt", "n", "yaml mean", "median", "+walk", "model", "median",
+              "p95", ">16.9");
+  if (free_terms) std::printf(" %14s %14s", "held out: B", "A");
+  std::printf("\n");
+  const std::size_t n = by_length.size();
+  std::vector<ImuChi2Summary> white(n), walked(n), fitted(n), held_a(n), held_b(n);
+  std::vector<double> mean_dt(n, 0.0);
+  auto cell = [](const ImuChi2Summary& h) {
+    char buf[32];
+    if (h.count == 0) return std::string("-");
+    std::snprintf(buf, sizeof buf, "%.2f (%d)", h.mean, h.count);
+    return std::string(buf);
+  };
+  for (std::size_t k = 0; k < n; ++k) {
+    for (const auto& iv : by_length[k]) mean_dt[k] += iv.dt_s() / static_cast<double>(by_length[k].size());
     white[k] = summarize_imu_chi2(by_length[k], ImuErrorModel{});
     walked[k] = summarize_imu_chi2(by_length[k], walk);
     fitted[k] = summarize_imu_chi2(by_length[k], model);
-    if (free_terms)
-      for (int p = 0; p < 2; ++p) held[k] += 0.5 * summarize_imu_chi2(imu_check_fold(by_length[k], t0, 1 - p), folds[p]).mean;
-    std::printf("  %7.3fs %6d | %10.2f %8.2f | %8.2f | %8.2f %8.2f %8.2f | ", a.intervals[k], white[k].count, white[k].mean, white[k].median,
-                walked[k].mean, fitted[k].mean, fitted[k].median, fitted[k].p95);
-    if (free_terms) std::printf("%9.2f", held[k]);
+    std::printf("  %7.3fs %7.4fs %6d | %9.2f %8.2f | %8.2f | %8.2f %8.2f %8.2f %6.1f%% |", a.intervals[k], mean_dt[k], white[k].count, white[k].mean,
+                white[k].median, walked[k].mean, fitted[k].mean, fitted[k].median, fitted[k].p95, 100.0 * fitted[k].above_p95);
+    if (free_terms) {
+      // Fold A's model on fold B's intervals, and the reverse.
+      held_b[k] = fold_fitted[0] ? summarize_imu_chi2(imu_check_fold(by_length[k], t0, 1, block_s), folds[0].model) : ImuChi2Summary{};
+      held_a[k] = fold_fitted[1] ? summarize_imu_chi2(imu_check_fold(by_length[k], t0, 0, block_s), folds[1].model) : ImuChi2Summary{};
+      std::printf(" %14s %14s", cell(held_b[k]).c_str(), cell(held_a[k]).c_str());
+    }
     std::printf("\n");
   }
   if (free_terms)
-    std::printf("\n  held out: fitted on the intervals starting in even 2 s blocks, evaluated on the odd ones, and the reverse; mean of the two\n");
+    std::printf("\n  held out: folds A and B are the intervals starting in even and odd %.0f s blocks; B is scored with the model fitted on A,\n"
+                "  A with the one fitted on B (mean chi2, intervals)\n",
+                block_s);
 
   if (!a.json.empty()) {
     JsonWriter j;
-    j.begin_object().value("imu", a.imu).value("gt", a.gt).value("imu_yaml", a.imu_yaml).value("gravity", a.gravity).value("fit", a.fit);
+    j.begin_object()
+        .value("imu", a.imu)
+        .value("gt", a.gt)
+        .value("imu_yaml", a.imu_yaml)
+        .value("gravity", a.gravity)
+        .value("imu_shift_ms", a.imu_shift_ms)
+        .value("fit", a.fit)
+        .value("fold_block_s", block_s);
     j.begin_object("noise")
         .value("gyro_noise_density", noise.gyro_noise_density)
         .value("accel_noise_density", noise.accel_noise_density)
@@ -125,21 +184,20 @@ int run_imu_check(ImuCheckArgs a) {
         .end_object();
     model_json(j, "model", model);
     if (free_terms) {
-      j.begin_array("fold_models");
-      for (const auto& f : folds) {
-        j.begin_object();
-        for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) j.value(ImuErrorModel::term_name(k), f.term(k));
-        j.end_object();
-      }
-      j.end_array();
+      j.value("converged", fit.converged ? 1 : 0);
+      if (fold_fitted[0]) model_json(j, "fold_a_model", folds[0].model);
+      if (fold_fitted[1]) model_json(j, "fold_b_model", folds[1].model);
     }
     j.begin_array("intervals");
-    for (std::size_t k = 0; k < by_length.size(); ++k) {
-      j.begin_object().value("length_s", a.intervals[k]);
+    for (std::size_t k = 0; k < n; ++k) {
+      j.begin_object().value("length_s", a.intervals[k]).value("mean_dt_s", mean_dt[k]);
       summary_json(j, "yaml", white[k]);
       summary_json(j, "yaml_walk", walked[k]);
       summary_json(j, "model", fitted[k]);
-      if (free_terms) j.value("held_out_mean", held[k]);
+      if (free_terms) {
+        summary_json(j, "held_out_b", held_b[k]);
+        summary_json(j, "held_out_a", held_a[k]);
+      }
       j.end_object();
     }
     j.end_array().end_object();
@@ -163,16 +221,24 @@ Action register_imu_check(CLI::App& app) {
       ->check(CLI::IsMember({"all", "reference", "none"}))
       ->capture_default_str();
   app.add_option("--gravity", a->gravity, "Gravity magnitude [m/s^2], along -z of the world")->check(CLI::PositiveNumber)->capture_default_str();
-  app.add_option("--ref-attitude", a->start.ref_attitude_rad, "Reference attitude error per state [rad] (start or fixed value)")
+  app.add_option("--imu-shift-ms", a->imu_shift_ms, "Add this to the IMU stamps [ms] (to probe a time offset)");
+  auto* gr = app.add_option("--gyro-rate", a->start.gyro_rate_rad_s, "Gyro rate error, constant over an interval [rad/s] (start, or fixed with --fit reference)")
+                 ->check(CLI::NonNegativeNumber);
+  auto* ar = app.add_option("--accel-rate", a->start.accel_rate_m_s2, "Accelerometer rate error, constant over an interval [m/s^2] (start, or fixed)")
+                 ->check(CLI::NonNegativeNumber);
+  auto* aw = app.add_option("--accel-walk", a->start.accel_walk, "Accelerometer bias walk inside an interval [m/s^3/sqrt(Hz)] (start, or fixed)")
+                 ->check(CLI::NonNegativeNumber);
+  app.add_option("--gyro-walk", a->start.gyro_walk, "Gyro bias walk inside an interval [rad/s^2/sqrt(Hz)], never fitted (default: sensor.yaml)")
       ->check(CLI::NonNegativeNumber);
-  app.add_option("--ref-velocity", a->start.ref_velocity_m_s, "Reference velocity error per state [m/s]")->check(CLI::NonNegativeNumber);
-  app.add_option("--gyro-rate", a->start.gyro_rate_rad_s, "Gyro rate error, constant over an interval [rad/s]")->check(CLI::NonNegativeNumber);
-  app.add_option("--accel-rate", a->start.accel_rate_m_s2, "Accelerometer rate error, constant over an interval [m/s^2]")
+  app.add_option("--ref-attitude", a->start.ref_attitude_rad, "Reference attitude error per state [rad] (start, or fixed with --fit none)")
       ->check(CLI::NonNegativeNumber);
-  app.add_option("--accel-walk", a->start.accel_walk, "Accelerometer bias walk inside an interval [m/s^3/sqrt(Hz)] (default: sensor.yaml)")
-      ->check(CLI::NonNegativeNumber);
+  app.add_option("--ref-velocity", a->start.ref_velocity_m_s, "Reference velocity error per state [m/s] (start, or fixed)")->check(CLI::NonNegativeNumber);
+  app.add_option("--ref-position", a->start.ref_position_m, "Reference position error per state [m] (start, or fixed)")->check(CLI::NonNegativeNumber);
   app.add_option("--json", a->json, "Write the results as JSON to this file");
-  return [a] { return run_imu_check(*a); };
+  return [a, gr, ar, aw] {
+    a->gave_imu_terms = gr->count() > 0 && ar->count() > 0 && aw->count() > 0;
+    return run_imu_check(*a);
+  };
 }
 
 }  // namespace sulvio::tools
