@@ -92,7 +92,9 @@ std::vector<ImuCheckInterval> make_imu_check_intervals(const std::vector<ImuSamp
     // before t0 to the first at or after t1) or in the reference: interpolating across it is no test.
     const auto lo = std::upper_bound(ti.begin(), ti.end(), a.t_ns) - 1;
     const auto hi = std::lower_bound(ti.begin(), ti.end(), b.t_ns);
-    bool gap = b.t_ns - a.t_ns > longest;
+    // A reference gap shows as an interval much longer than asked, or, when the state before the
+    // gap is nearer to t_i + interval_s, much shorter.
+    bool gap = b.t_ns - a.t_ns > longest || b.t_ns - a.t_ns < want - 3 * ref_period / 4;
     for (auto p = lo; p != hi && !gap; ++p) gap = *(p + 1) - *p > 4 * imu_period;
     if (gap) {
       if (skipped_gaps) ++*skipped_gaps;

@@ -179,4 +179,13 @@ TEST_CASE("IMU consistency intervals: none across a gap in the IMU, none beyond 
     CHECK(iv.t1_ns <= imu.back().t_ns);
     CHECK(iv.dt_s() == Approx(0.5).margin(0.0125));
   }
+
+  // A missing stretch of reference states (0.5 s of the 40 Hz rows) must not give a long interval
+  // filed under the short length.
+  auto holed = gt;
+  holed.erase(holed.begin() + 400, holed.begin() + 420);
+  const auto w = make_imu_check_intervals(read_euroc_imu(kData / "V1_02_imu_gt" / "imu0.csv"), holed, 0.05, kEurocNoise, default_gravity(), &skipped);
+  CHECK(skipped >= 1);  // 2 when the state before the hole is the nearest to t_i + 0.05 s
+  CHECK(skipped <= 2);
+  for (const auto& iv : w) CHECK(iv.dt_s() == Approx(0.05).margin(1e-4));
 }

@@ -74,8 +74,9 @@ struct ImuErrorModel {
 
 /// Consecutive, non-overlapping intervals of about interval_s between the reference states (each next
 /// state is the one nearest to interval_s later), kept where the IMU covers them without a gap of
-/// more than 4 sample periods and where no reference state is missing (dt <= interval_s + 1.5
-/// reference periods); skipped_gaps, if given, counts those dropped for a gap in either. Contract:
+/// more than 4 sample periods and where no reference state is missing (interval_s - 0.75 reference
+/// periods <= dt <= interval_s + 1.5 periods); skipped_gaps, if given, counts those dropped for a
+/// gap in either. Contract:
 /// imu and states sorted by time, interval_s > 0.
 std::vector<ImuCheckInterval> make_imu_check_intervals(const std::vector<ImuSample>& imu, const std::vector<GroundTruthState>& states,
                                                        double interval_s, const ImuNoise& noise, const Vec3& gravity_w = default_gravity(),
