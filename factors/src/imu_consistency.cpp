@@ -46,10 +46,11 @@ void in_interval_walk(const std::vector<ImuSample>& imu, int64_t t0, int64_t t1,
     if (n % 2 == 1) splits.push_back(it->t_ns);
   splits.push_back(t1);
   std::vector<Eigen::Matrix<double, 9, 3>> Gg(splits.size(), Eigen::Matrix<double, 9, 3>::Zero()), Ga = Gg;
+  Mat3 R_ij = Mat3::Identity();  // from the first split, which is t0
   for (std::size_t k = 0; k + 1 < splits.size(); ++k) {
-    const int64_t s = splits[k];
-    const ImuPreintegration kj = ImuPreintegration::integrate_window(imu, s, t1, b_g, b_a, noise);
-    const Mat3 R_ik = s > t0 ? ImuPreintegration::integrate_window(imu, t0, s, b_g, b_a, noise).delta_R().matrix() : Mat3::Identity();
+    const ImuPreintegration kj = ImuPreintegration::integrate_window(imu, splits[k], t1, b_g, b_a, noise);
+    if (k == 0) R_ij = kj.delta_R().matrix();
+    const Mat3 R_ik = R_ij * kj.delta_R().matrix().transpose();  // dR_ij = dR_ik dR_kj
     Gg[k] << kj.d_R_d_bg(), R_ik * kj.d_v_d_bg(), R_ik * kj.d_p_d_bg();
     Ga[k] << Mat3::Zero(), R_ik * kj.d_v_d_ba(), R_ik * kj.d_p_d_ba();
   }
