@@ -4,6 +4,7 @@
 
 #include <ceres/ceres.h>
 
+#include <chrono>
 #include <random>
 
 #include "sulvio/factors/imu_factor.hpp"
@@ -200,7 +201,45 @@ VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions
       if (w.is_landmark[i]) problem.set_eliminate(id);
     }
     for (const auto& f : w.factors) problem.add_factor(f.factor, f.vars, f.L);
-    out.sulvio = sulvio_run(solver::Solver(problem, values, sulvio_options(o)).solve(), o.threads);
+    solver::Solver s(problem, values, sulvio_options(o));
+    out.sulvio = sulvio_run(s.solve(), o.threads);
+    const solver::SolverSummary again = s.solve();
+    out.resolve_setup_s = again.times.setup_s;
+    out.resolve_total_s = again.times.total_s;
+    out.resolve_iterations = again.iterations;
+  }
+  {  // Tracking: a pose-only problem per frame against the window's landmarks, seen from keyframe 0.
+    const CameraCalibration c0 = load_euroc_camera(window.calibration / "cam0" / "sensor.yaml", "cam0");
+    const CameraCalibration c1 = load_euroc_camera(window.calibration / "cam1" / "sensor.yaml", "cam1");
+    const SE3 T = load_se3(w.vars[0].data());
+    std::vector<std::pair<std::shared_ptr<const Factor>, Eigen::MatrixXd>> obs;
+    for (std::size_t i = 0; i < w.vars.size(); ++i) {
+      if (!w.is_landmark[i]) continue;
+      const Vec3 X(w.vars[i][0], w.vars[i][1], w.vars[i][2]);
+      for (const CameraCalibration* c : {&c0, &c1}) {
+        Vec2 uv;
+        if (!c->model->project((T * c->T_b_c).inverse() * X, &uv) || !c->model->in_image(uv, 2.0)) continue;
+        obs.emplace_back(std::make_shared<PoseOnlyReprojectionFactor>(c->model, c->T_b_c, X, uv + Vec2(0.3, -0.2)),
+                         Eigen::MatrixXd(Eigen::Matrix2d::Identity() / 0.7));
+      }
+    }
+    out.pose_only_factors = static_cast<int>(obs.size());
+    const auto loss = std::make_shared<solver::HuberLoss>(2.0);
+    solver::SolverOptions so = sulvio_options(o);
+    so.num_threads = 1;
+    so.max_iterations = 10;
+    const int reps = 200;
+    const auto t0 = std::chrono::steady_clock::now();
+    double setup = 0.0;
+    for (int r = 0; r < reps; ++r) {
+      solver::Values values;
+      solver::Problem problem;
+      const int id = values.add_se3(T.plus(0.01 * Vec6::Ones()));
+      for (const auto& [f, L] : obs) problem.add_factor(f, {id}, L, loss);
+      setup += solver::Solver(problem, values, so).solve().times.setup_s;
+    }
+    out.pose_only_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps;
+    out.pose_only_setup_s = setup / reps;
   }
   {  // Ceres, same factors through the adapter
     std::vector<std::vector<double>> vars = w.vars;

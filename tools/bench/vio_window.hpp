@@ -21,6 +21,14 @@ struct VioWindowOptions {
 struct VioWindowRuns {
   int keyframes = 0, landmarks = 0, observations = 0;
   BalRun sulvio, ceres;
+  /// The same Solver solving again from its own result (a sliding window's next solve of the same
+  /// structure): set-up and total of that second solve.
+  double resolve_setup_s = 0.0, resolve_total_s = 0.0;
+  int resolve_iterations = 0;
+  /// Per-frame tracking: build and solve a pose-only problem (one SE3, stereo reprojections of
+  /// known landmarks, Huber), mean over repetitions; and its set-up share.
+  double pose_only_s = 0.0, pose_only_setup_s = 0.0;
+  int pose_only_factors = 0;
 };
 
 VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions& run);

@@ -57,6 +57,21 @@ int run_bench_window(const WindowArgs& a) {
     }
     std::printf("  final cost relative difference (%d thr): %.3e\n", t,
                 std::abs(r.sulvio.final_cost - r.ceres.final_cost) / r.ceres.final_cost);
+    std::printf("  sulvio set-up %.3f ms; the same Solver again: set-up %.3f ms, %d iterations in %.3f ms\n", 1e3 * r.sulvio.phases.at("setup"),
+                1e3 * r.resolve_setup_s, r.resolve_iterations, 1e3 * r.resolve_total_s);
+    std::printf("  pose-only tracking problem (%d reprojections, Huber, build + solve): %.3f ms, of which set-up %.3f ms\n",
+                r.pose_only_factors, 1e3 * r.pose_only_s, 1e3 * r.pose_only_setup_s);
+    j.begin_object()
+        .value("solver", "sulvio_resolve")
+        .value("threads", t)
+        .value("setup_first_s", r.sulvio.phases.at("setup"))
+        .value("setup_s", r.resolve_setup_s)
+        .value("total_s", r.resolve_total_s)
+        .value("iterations", r.resolve_iterations)
+        .value("pose_only_solve_s", r.pose_only_s)
+        .value("pose_only_setup_s", r.pose_only_setup_s)
+        .value("pose_only_factors", r.pose_only_factors)
+        .end_object();
   }
   j.end_array().end_object();
   if (!a.json.empty()) {
