@@ -35,7 +35,18 @@ int kernel_for(int r, int dp, int da) {
   return kGeneric;
 }
 
-constexpr int kMaxSlots = 16;
+// Variables per factor. A marginal prior over a window of N keyframes with pose, velocity and bias
+// as separate variables touches up to 3 (N - 1); 128 covers windows of 40 keyframes.
+constexpr int kMaxSlots = 128;
+
+/// A landmark block is singular in all but round-off when a squared Cholesky pivot falls below
+/// 1e-12 of the largest diagonal entry (a point seen once has an exactly rank-2 block; rounding
+/// leaves a pivot of ~1e-16 relative). A far point seen over a small baseline stays far above this.
+template <typename L, typename M>
+bool pivots_ok(const L& llt_matrix, const M& V) {
+  const double max_diag = V.diagonal().cwiseAbs().maxCoeff();
+  return llt_matrix.diagonal().cwiseAbs2().minCoeff() > 1e-12 * max_diag;
+}
 
 /// V^-1 of a landmark's (damped) block by Cholesky, stored with E'r for the back-substitution.
 /// False if V is not positive definite.
@@ -43,7 +54,7 @@ template <int DP>
 bool invert_landmark_block(const Eigen::Matrix<double, DP, DP>& V, const Eigen::Matrix<double, DP, 1>& bv, double* vinv,
                            double* b, Eigen::Matrix<double, DP, DP>* Vi) {
   const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
-  if (llt.info() != Eigen::Success) return false;
+  if (llt.info() != Eigen::Success || !pivots_ok(llt.matrixLLT(), V)) return false;
   *Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
   if (!Vi->allFinite()) return false;
   Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(vinv);
@@ -62,21 +73,40 @@ constexpr int kMaxLandmarkDim = 16;
 
 }  // namespace
 
-LinearSystem::LinearSystem(const Problem& problem, const Values& values, const SolverOptions& options)
-    : problem_(problem), options_(options), pool_(options.num_threads) {
+LinearSystem::LinearSystem(const Problem& problem, const Values& values, const SolverOptions& options, ThreadPool* pool)
+    : problem_(problem), options_(options) {
+  if (!pool) own_pool_ = std::make_unique<ThreadPool>(options.num_threads);
+  pool_ = pool ? pool : own_pool_.get();
+  rebuild(values);
+}
+
+void LinearSystem::rebuild(const Values& values) {
+  const Problem& problem = problem_;
+  const SolverOptions& options = options_;
   const auto& factors = problem.factors();
   const int nv = values.size();
+  // Start from empty structure; the large numeric buffers below keep their capacity (assign), so a
+  // window re-solved with a new structure does not fault in fresh pages every time.
+  nr_ = ne_ = 0;
+  red_var_.clear(), red_off_.clear(), red_dim_.clear();
+  slots_.clear(), finfo_.clear(), plain_factors_.clear(), elim_.clear(), pair_pos_.clear(), vinv_off_.clear();
+  col_blocks_.clear(), col_rowoff_.clear(), forder_.clear();
+  factorized_ = undamped_ = false;
+  sparse_flop_ratio_ = 0.0;
 
   // 1. Which variables to eliminate: marked, not constant, and never two in one factor.
   std::vector<char> elim(static_cast<std::size_t>(nv), 0);
-  for (VarId v = 0; v < nv; ++v) elim[static_cast<std::size_t>(v)] = problem.eliminate(v) && !values.is_constant(v);
+  for (VarId v = 0; v < nv; ++v)
+    elim[static_cast<std::size_t>(v)] = problem.eliminate(v) && !values.is_constant(v) && !values.is_removed(v);
   for (const auto& f : factors) {
+    if (!f.active()) continue;
     SULVIO_ASSERT(static_cast<int>(f.vars.size()) == f.factor->num_variables(), "factor variable count mismatch");
     SULVIO_ASSERT(f.factor->num_variables() <= kMaxSlots, "factor has too many variables");
     int count = 0;
     for (std::size_t i = 0; i < f.vars.size(); ++i) {
       const VarId v = f.vars[i];
       SULVIO_ASSERT(v >= 0 && v < nv, "factor refers to an unknown variable");
+      SULVIO_ASSERT(!values.is_removed(v), "an active factor refers to a removed variable");
       SULVIO_ASSERT(values.tangent_dim(v) == f.factor->tangent_dim(static_cast<int>(i)), "factor tangent dimension mismatch");
       for (std::size_t k = 0; k < i; ++k) SULVIO_ASSERT(f.vars[k] != v, "factor lists a variable twice");
       count += elim[static_cast<std::size_t>(v)];
@@ -94,7 +124,7 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
   var_col_.assign(static_cast<std::size_t>(nv), -1);
   var_elim_.assign(static_cast<std::size_t>(nv), -1);
   for (VarId v = 0; v < nv; ++v) {
-    if (values.is_constant(v) || elim[static_cast<std::size_t>(v)]) continue;
+    if (values.is_constant(v) || values.is_removed(v) || elim[static_cast<std::size_t>(v)]) continue;
     red_var_.push_back(v);
     red_off_.push_back(nr_);
     red_dim_.push_back(values.tangent_dim(v));
@@ -123,12 +153,16 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
   for (std::size_t fi = 0; fi < factors.size(); ++fi) {
     const auto& f = factors[fi];
     FactorInfo info;
-    info.rdim = f.factor->residual_dim();
+    info.rdim = f.active() ? f.factor->residual_dim() : 0;
     info.res = static_cast<int>(res_size);
     info.slot_begin = static_cast<int>(slots_.size());
-    info.nslots = static_cast<int>(f.vars.size());
+    info.nslots = f.active() ? static_cast<int>(f.vars.size()) : 0;
     info.elim_slot = -1;
     info.pair_begin = 0;
+    if (!f.active()) {  // a removed factor keeps its index with an empty entry
+      finfo_.push_back(info);
+      continue;
+    }
     for (std::size_t i = 0; i < f.vars.size(); ++i) {
       const VarId v = f.vars[i];
       Slot s;
@@ -273,6 +307,7 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     }
   }
   if (backend_ == LinearSolverType::kCholmod) {
+    rowind_.clear();
     colptr_.assign(static_cast<std::size_t>(nr_) + 1, 0);
     std::int64_t nnz = 0;
     for (int b = 0; b < nb; ++b) {
@@ -288,12 +323,16 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
     SULVIO_ASSERT(nnz < (std::int64_t(1) << 31), "reduced system too large for 32-bit CHOLMOD indices");
     colptr_[static_cast<std::size_t>(nr_)] = static_cast<int>(nnz);
     csc_values_.assign(static_cast<std::size_t>(nnz), 0.0);
-    cholmod_ = std::make_unique<CholmodBackend>(nr_, colptr_, rowind_);
+    // The symbolic analysis depends on the pattern only: keep it when the pattern is unchanged.
+    if (!cholmod_ || colptr_ != cholmod_colptr_ || rowind_ != cholmod_rowind_) {
+      cholmod_ = std::make_unique<CholmodBackend>(nr_, colptr_, rowind_);
+      cholmod_colptr_ = colptr_;
+      cholmod_rowind_ = rowind_;
+    }
     const double n = static_cast<double>(nr_);
     sparse_flop_ratio_ = cholmod_->flops() / (n * n * n / 3.0);
     if (auto_choice && sparse_flop_ratio_ >= options.dense_flop_ratio) {
       backend_ = LinearSolverType::kDense;
-      cholmod_.reset();
       csc_values_.clear();
     }
   }
@@ -330,8 +369,8 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
 
   scale_.assign(static_cast<std::size_t>(nr_ + ne_), 1.0);
   diag_.assign(static_cast<std::size_t>(nr_ + ne_), 0.0);
-  S_thread_.resize(static_cast<std::size_t>(pool_.size()));
-  g_thread_.resize(static_cast<std::size_t>(pool_.size()));
+  S_thread_.resize(static_cast<std::size_t>(pool_->size()));
+  g_thread_.resize(static_cast<std::size_t>(pool_->size()));
 }
 
 LinearSystem::~LinearSystem() = default;
@@ -394,16 +433,39 @@ void LinearSystem::assemble(const double* S) {
 namespace {
 /// Whitening and Triggs' robust correction of one residual (and optionally its Jacobian blocks),
 /// in place. Returns the factor's cost contribution 1/2 rho(|L r|^2).
+/// y = L x for a 2x2 L without Eigen's dynamic-size machinery (the reprojection factors, the most
+/// numerous by far); cols columns of a row-major 2 x cols block, in place.
+inline void whiten2(const Eigen::MatrixXd& L, double* x, int cols) {
+  const double a = L(0, 0), b = L(0, 1), c = L(1, 0), d = L(1, 1);
+  for (int j = 0; j < cols; ++j) {
+    const double x0 = x[j], x1 = x[cols + j];
+    x[j] = a * x0 + b * x1;
+    x[cols + j] = c * x0 + d * x1;
+  }
+}
+
 double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* const* J, const int* tdims, int nslots) {
-  if (f.sqrt_info.size() > 0) {
+  if (f.sqrt_info.size() > 0 && rdim == 2) {
+    whiten2(f.sqrt_info, r, 1);
+    if (J)
+      for (int k = 0; k < nslots; ++k)
+        if (J[k]) whiten2(f.sqrt_info, J[k], tdims[k]);
+  } else if (f.sqrt_info.size() > 0) {
+    // Products into thread-local scratch, so that no allocation happens per factor evaluation.
+    thread_local std::vector<double> scratch;
     Eigen::Map<Eigen::VectorXd> rv(r, rdim);
-    const Eigen::VectorXd w = f.sqrt_info * rv;
+    scratch.resize(static_cast<std::size_t>(rdim));
+    Eigen::Map<Eigen::VectorXd> w(scratch.data(), rdim);
+    w.noalias() = f.sqrt_info * rv;
     rv = w;
     if (J) {
       for (int k = 0; k < nslots; ++k) {
         if (!J[k]) continue;
-        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Jm(J[k], rdim, tdims[k]);
-        const Eigen::MatrixXd Jw = f.sqrt_info * Jm;
+        using RowMap = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
+        RowMap Jm(J[k], rdim, tdims[k]);
+        scratch.resize(static_cast<std::size_t>(rdim * tdims[k]));
+        RowMap Jw(scratch.data(), rdim, tdims[k]);
+        Jw.noalias() = f.sqrt_info * Jm;
         Jm = Jw;
       }
     }
@@ -439,9 +501,9 @@ double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* c
 
 bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
   const auto& factors = problem_.factors();
-  std::vector<PaddedSum> partial(static_cast<std::size_t>(pool_.size()));
+  std::vector<PaddedSum> partial(static_cast<std::size_t>(pool_->size()));
   std::atomic<bool> ok{true};
-  pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
+  pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
     const FactorInfo& info = finfo_[fi];
     const double* params[kMaxSlots];
@@ -468,7 +530,7 @@ bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
 bool LinearSystem::linearize(const Values& values, double* cost, bool compute_scaling) {
   const auto& factors = problem_.factors();
   const int ncols = nr_ + ne_;
-  const int nt = pool_.size();
+  const int nt = pool_->size();
   // Per-thread column statistics: squared column norms and J^T r of the stored Jacobian.
   auto& colsq = colsq_thread_;
   auto& grad = grad_thread_;
@@ -478,7 +540,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
   std::atomic<bool> ok{true};
   const bool scale_now = !compute_scaling;
-  pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
+  pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
     auto& cs = colsq[static_cast<std::size_t>(t)];
     auto& gr = grad[static_cast<std::size_t>(t)];
@@ -537,7 +599,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
     } else {
       std::fill(scale_.begin(), scale_.end(), 1.0);
     }
-    pool_.parallel_for(forder_.size(), [&](int, std::size_t k0) {
+    pool_->parallel_for(forder_.size(), [&](int, std::size_t k0) {
       const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
       for (int k = 0; k < info.nslots; ++k) {
         const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
@@ -603,12 +665,20 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
     Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
     Eigen::Matrix<double, DP, 1> bv = Eigen::Matrix<double, DP, 1>::Zero();
     for (int k = 0; k < DP; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
+    // V first: a landmark whose block is not positive definite must leave S and g untouched.
     for (int fi : lm.factors) {
       const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
       const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
       const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
       V.noalias() += E.transpose().lazyProduct(E);
       bv.noalias() += E.transpose().lazyProduct(r);
+    }
+    Eigen::Matrix<double, DP, DP> Vi;
+    if (!invert_landmark_block<DP>(V, bv, Vinv, b, &Vi)) return false;
+    for (int fi : lm.factors) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+      const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
+      const ConstRowMap<R, DP> E(jac_.data() + slots_[static_cast<std::size_t>(info.elim_slot)].jac);
       int pair = info.pair_begin;
       for (int i = 0; i < info.nslots; ++i) {
         const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
@@ -630,8 +700,6 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
         }
       }
     }
-    Eigen::Matrix<double, DP, DP> Vi;
-    if (!invert_landmark_block<DP>(V, bv, Vinv, b, &Vi)) return false;
     // With Wt_a = W_a' (stored DA x DP, column-major so the products vectorize along columns of S):
     // S(a_i, a_j) -= Wt_i (Wt_j Vinv)' ;  g_a -= Wt_a Vinv b.
     const int n = static_cast<int>(lm.red.size());
@@ -675,12 +743,12 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
         const Eigen::Map<const RowMat> Fi(jac_.data() + si.jac, info.rdim, si.tdim);
         Eigen::Map<Eigen::MatrixXd>(W + woff[static_cast<std::size_t>(si.local)], si.tdim, dp).noalias() += Fi.transpose() * E;
       }
-      accumulate_factor(info, S, g);
     }
     const Eigen::LLT<Eigen::MatrixXd> llt(V);
-    if (llt.info() != Eigen::Success) return false;
+    if (llt.info() != Eigen::Success || !pivots_ok(llt.matrixLLT(), V)) return false;
     const Eigen::MatrixXd Vi = llt.solve(Eigen::MatrixXd::Identity(dp, dp));
     if (!Vi.allFinite()) return false;
+    for (int fi : lm.factors) accumulate_factor(finfo_[static_cast<std::size_t>(fi)], S, g);
     Eigen::Map<Eigen::MatrixXd>(Vinv, dp, dp) = Vi;
     Eigen::Map<Eigen::VectorXd>(b, dp) = bv;
     const Eigen::VectorXd vb = Vi * bv;
@@ -788,9 +856,9 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
 }
 
 LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change,
-                                              PhaseTimes* times) {
+                                              PhaseTimes* times, bool skip_degenerate_landmarks) {
   auto t0 = Clock::now();
-  const int nt = pool_.size();
+  const int nt = pool_->size();
   for (int t = 0; t < nt; ++t) {
     S_thread_[static_cast<std::size_t>(t)].assign(static_cast<std::size_t>(s_size_), 0.0);
     g_thread_[static_cast<std::size_t>(t)].assign(static_cast<std::size_t>(nr_), 0.0);
@@ -801,7 +869,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   d_elim.resize(static_cast<std::size_t>(ne_));
   for (int i = 0; i < ne_; ++i) d_elim[static_cast<std::size_t>(i)] = diag_[static_cast<std::size_t>(nr_ + i)] * inverse_radius;
 
-  pool_.parallel_for(elim_.size(), [&](int t, std::size_t p) {
+  pool_->parallel_for(elim_.size(), [&](int t, std::size_t p) {
     double* S = S_thread_[static_cast<std::size_t>(t)].data();
     double* g = g_thread_[static_cast<std::size_t>(t)].data();
     const double* de = d_elim.data() + (elim_[p].col - nr_);
@@ -825,7 +893,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
     }
     landmark_ok_[p] = ok;
   });
-  pool_.parallel_for(plain_factors_.size(), [&](int t, std::size_t k) {
+  pool_->parallel_for(plain_factors_.size(), [&](int t, std::size_t k) {
     accumulate_factor(finfo_[static_cast<std::size_t>(plain_factors_[k])], S_thread_[static_cast<std::size_t>(t)].data(),
                       g_thread_[static_cast<std::size_t>(t)].data());
   });
@@ -833,7 +901,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   double* g = g_thread_[0].data();
   if (nt > 1) {
     // Reduce the per-thread copies in parallel over disjoint ranges of the value array.
-    pool_.parallel_for(static_cast<std::size_t>(nt) * 64, [&](int, std::size_t chunk) {
+    pool_->parallel_for(static_cast<std::size_t>(nt) * 64, [&](int, std::size_t chunk) {
       const std::int64_t n = s_size_;
       const std::int64_t b = n * static_cast<std::int64_t>(chunk) / (static_cast<std::int64_t>(nt) * 64);
       const std::int64_t e = n * static_cast<std::int64_t>(chunk + 1) / (static_cast<std::int64_t>(nt) * 64);
@@ -846,8 +914,25 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
       for (int i = 0; i < nr_; ++i) g[i] += g_thread_[static_cast<std::size_t>(t)][static_cast<std::size_t>(i)];
   }
   if (times) times->schur_s += since(t0);
-  for (char ok : landmark_ok_) {
-    if (!ok) return undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
+  // A landmark whose block is singular contributed nothing to S and g. In a step that is a failure;
+  // for covariances and reduced systems it is left out (skip_degenerate_landmarks) and reported.
+  if (!skip_degenerate_landmarks) {
+    for (char ok : landmark_ok_) {
+      if (!ok) return undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
+    }
+  }
+  if (capture_reduced_) {  // the undamped S and g, symmetric and dense, for reduced_normal_equations()
+    schur_S_.setZero(nr_, nr_);
+    for (int bcol = 0; bcol < static_cast<int>(red_var_.size()); ++bcol) {
+      const int db = red_dim_[static_cast<std::size_t>(bcol)];
+      for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(bcol)]) {
+        const int da = red_dim_[static_cast<std::size_t>(a)];
+        const Eigen::Map<const Eigen::MatrixXd> blk(S + off, da, db);
+        schur_S_.block(red_off_[static_cast<std::size_t>(a)], red_off_[static_cast<std::size_t>(bcol)], da, db) = blk;
+        if (a != bcol) schur_S_.block(red_off_[static_cast<std::size_t>(bcol)], red_off_[static_cast<std::size_t>(a)], db, da) = blk.transpose();
+      }
+    }
+    schur_g_ = Eigen::Map<const Eigen::VectorXd>(g, nr_);
   }
   for (int a = 0; a < static_cast<int>(red_var_.size()); ++a) {
     const BlockPos bp = block(a, a);
@@ -865,9 +950,13 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
 
   // Back-substitute: dz_p = -Vinv (b_p + W_p dy).
   t0 = Clock::now();
-  pool_.parallel_for(elim_.size(), [&](int, std::size_t p) {
+  pool_->parallel_for(elim_.size(), [&](int, std::size_t p) {
     const Landmark& lm = elim_[p];
     const int dp = lm.dim;
+    if (!landmark_ok_[p]) {  // skipped degenerate landmark: no step
+      for (int i = 0; i < dp; ++i) y[lm.col + i] = 0.0;
+      return;
+    }
     double acc[kMaxLandmarkDim];
     const double* b = bp_.data() + (lm.col - nr_);
     for (int k = 0; k < dp; ++k) acc[k] = b[k];
@@ -894,7 +983,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
 
   // Model decrease -(J y)'(r + J y / 2) with the stored (scaled) Jacobian.
   std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
-  pool_.parallel_for(forder_.size(), [&](int t, std::size_t k0) {
+  pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
     double jy_small[16];
     thread_local std::vector<double> jy_large;
@@ -1012,7 +1101,71 @@ void LinearSystem::retract(Values& values, const Eigen::VectorXd& delta) const {
 bool LinearSystem::factorize_undamped() {
   Eigen::VectorXd delta;
   double mc;
-  return solve(0.0, &delta, &mc, nullptr) == SolveStatus::kOk;
+  return solve(0.0, &delta, &mc, nullptr, /*skip_degenerate_landmarks=*/true) == SolveStatus::kOk;
+}
+
+int LinearSystem::degenerate_landmarks() const {
+  int n = 0;
+  for (char ok : landmark_ok_) n += !ok;
+  return n;
+}
+
+int LinearSystem::reduced_block_of_var(VarId v) const {
+  if (v < 0 || v >= static_cast<VarId>(var_col_.size()) || var_col_[static_cast<std::size_t>(v)] < 0 ||
+      var_elim_[static_cast<std::size_t>(v)] >= 0)
+    return -1;
+  const auto it = std::lower_bound(red_var_.begin(), red_var_.end(), v);
+  return it != red_var_.end() && *it == v ? static_cast<int>(it - red_var_.begin()) : -1;
+}
+
+bool LinearSystem::joint_covariance_from_factorization(const std::vector<VarId>& vars, Eigen::MatrixXd* cov) {
+  if (!factorized_ || !undamped_) return false;
+  std::vector<int> blocks;
+  int n = 0;
+  for (VarId v : vars) {
+    const int a = reduced_block_of_var(v);
+    if (a < 0) return false;
+    blocks.push_back(a);
+    n += red_dim_[static_cast<std::size_t>(a)];
+  }
+  Eigen::MatrixXd B = Eigen::MatrixXd::Zero(nr_, n);
+  int c = 0;
+  for (int a : blocks) {
+    for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) B(red_off_[static_cast<std::size_t>(a)] + i, c + i) = 1.0;
+    c += red_dim_[static_cast<std::size_t>(a)];
+  }
+  if (!solve_reduced(&B)) return false;
+  // Rows of the selected blocks, then undo the Jacobi scale on both sides.
+  Eigen::VectorXd s(n);
+  Eigen::MatrixXd C(n, n);
+  int r = 0;
+  for (int a : blocks) {
+    const int da = red_dim_[static_cast<std::size_t>(a)], off = red_off_[static_cast<std::size_t>(a)];
+    C.middleRows(r, da) = B.middleRows(off, da);
+    s.segment(r, da) = Eigen::Map<const Eigen::VectorXd>(scale_.data() + off, da);
+    r += da;
+  }
+  *cov = s.asDiagonal() * C * s.asDiagonal();
+  *cov = 0.5 * (*cov + cov->transpose());
+  return cov->allFinite();
+}
+
+bool LinearSystem::reduced_normal_equations(std::vector<VarId>* order, Eigen::MatrixXd* H, Eigen::VectorXd* b) {
+  // The undamped Schur complement, assembled densely; factorizing it is not required (it may well
+  // be singular, e.g. before a marginalization fixes the gauge), so S and g are taken before that.
+  Eigen::VectorXd delta;
+  double mc;
+  capture_reduced_ = true;
+  (void)solve(0.0, &delta, &mc, nullptr, /*skip_degenerate_landmarks=*/true);
+  capture_reduced_ = false;
+  order->assign(red_var_.begin(), red_var_.end());
+  *H = schur_S_;
+  *b = schur_g_;
+  const Eigen::Map<const Eigen::VectorXd> s(scale_.data(), nr_);
+  const Eigen::VectorXd si = s.cwiseInverse();
+  *H = si.asDiagonal() * (*H) * si.asDiagonal();
+  *b = si.asDiagonal() * (*b);
+  return H->allFinite() && b->allFinite();
 }
 
 bool LinearSystem::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {
@@ -1036,6 +1189,7 @@ bool LinearSystem::covariance_from_factorization(VarId v, Eigen::MatrixXd* cov) 
     return cov->allFinite();
   }
   // Landmark: Sigma = Vinv + Z S^-1 Z',  Z = Vinv W_p  (dp x Nr, nonzero on the blocks it sees).
+  if (!landmark_ok_[static_cast<std::size_t>(p)]) return false;
   const Landmark& lm = elim_[static_cast<std::size_t>(p)];
   const int dp = lm.dim;
   const Eigen::Map<const Eigen::MatrixXd> Vi(vinv_.data() + vinv_off_[static_cast<std::size_t>(p)], dp, dp);

@@ -24,8 +24,15 @@ class LinearSystem {
  public:
   enum class SolveStatus { kOk, kNotPositiveDefinite, kRankDeficient };
 
-  LinearSystem(const Problem& problem, const Values& values, const SolverOptions& options);
+  /// pool: the threads to use (shared by a Solver across rebuilds), or null to own one.
+  LinearSystem(const Problem& problem, const Values& values, const SolverOptions& options, ThreadPool* pool = nullptr);
   ~LinearSystem();
+  /// Analyse the structure again after the problem or the values changed (added, removed or
+  /// constant variables, added or removed factors). Buffers and, where the reduced pattern is the
+  /// same, CHOLMOD's symbolic analysis are reused.
+  void rebuild(const Values& values);
+  /// Options read at solve time (damping bounds); the backend choice stays as built.
+  void set_options(const SolverOptions& options) { options_ = options; }
 
   int reduced_dim() const { return nr_; }
   int eliminated_dim() const { return ne_; }
@@ -33,7 +40,7 @@ class LinearSystem {
   LinearSolverType backend() const { return backend_; }
   /// CHOLMOD's factorization flops over dense Cholesky's n^3/3, when the pattern was analysed (else 0).
   double sparse_flop_ratio() const { return sparse_flop_ratio_; }
-  int num_threads() const { return pool_.size(); }
+  int num_threads() const { return pool_->size(); }
 
   /// Cost at values, without Jacobians and without touching the stored linearization.
   bool evaluate_cost(const Values& values, double* cost);
@@ -46,7 +53,10 @@ class LinearSystem {
   /// Solve (J'J + D/radius) y = -J'r in scaled coordinates (D = clamped diag(J'J); damping = 0 gives
   /// Gauss-Newton) and return the unscaled tangent step delta = s .* y and the model decrease
   /// -(J y)'(r + J y / 2).
-  SolveStatus solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change, PhaseTimes* times);
+  /// skip_degenerate_landmarks: a landmark whose block is singular is left out of S (and gets no
+  /// step) instead of failing the solve; covariances and reduced systems use this.
+  SolveStatus solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change, PhaseTimes* times,
+                    bool skip_degenerate_landmarks = false);
 
   /// x <- x (+) delta for every non-constant variable.
   void retract(Values& values, const Eigen::VectorXd& delta) const;
@@ -55,8 +65,18 @@ class LinearSystem {
   /// linearization: the scaled system is solved and the Jacobi scale undone, cov = s Sigma_s s'.
   bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
   /// Build and factorize the undamped system once; then covariance_from_factorization() per variable.
+  /// Degenerate landmarks (singular blocks) are left out and reported by degenerate_landmarks().
   bool factorize_undamped();
   bool covariance_from_factorization(VarId v, Eigen::MatrixXd* cov);
+  /// Joint covariance of reduced variables (cross blocks included), in the order given.
+  bool joint_covariance_from_factorization(const std::vector<VarId>& vars, Eigen::MatrixXd* cov);
+  /// Landmarks left out by the last undamped solve.
+  int degenerate_landmarks() const;
+  /// The undamped Schur complement H (landmarks eliminated) and b = J'r over the reduced variables at
+  /// the last linearization, unscaled; order receives the reduced variables in column order.
+  bool reduced_normal_equations(std::vector<VarId>* order, Eigen::MatrixXd* H, Eigen::VectorXd* b);
+  /// Reduced block index of a variable, -1 if it is constant, eliminated or unknown.
+  int reduced_block_of_var(VarId v) const;
 
  private:
   struct Slot {
@@ -107,7 +127,8 @@ class LinearSystem {
 
   const Problem& problem_;
   SolverOptions options_;
-  ThreadPool pool_;
+  std::unique_ptr<ThreadPool> own_pool_;
+  ThreadPool* pool_ = nullptr;
   int nr_ = 0, ne_ = 0;
   std::vector<int> red_var_;   ///< reduced block -> var
   std::vector<int> red_off_;   ///< reduced block -> column offset
@@ -130,6 +151,7 @@ class LinearSystem {
   std::vector<double> csc_values_;
   std::vector<int> forder_;                   ///< factor order of the residual/Jacobian storage
   std::unique_ptr<CholmodBackend> cholmod_;
+  std::vector<int> cholmod_colptr_, cholmod_rowind_;  ///< the pattern cholmod_ analysed
 
   // Linearization.
   std::vector<double> res_, jac_;
@@ -147,6 +169,9 @@ class LinearSystem {
   std::vector<char> landmark_ok_;
   bool factorized_ = false;
   bool undamped_ = false;
+  bool capture_reduced_ = false;
+  Eigen::MatrixXd schur_S_;
+  Eigen::VectorXd schur_g_;
 };
 
 }  // namespace sulvio::solver

@@ -7,18 +7,13 @@
 #include <limits>
 
 #include "linear_system.hpp"
+#include "thread_pool.hpp"
 #include "sulvio/core/assert.hpp"
 
 namespace sulvio::solver {
 namespace {
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-/// Which variables are constant: the column layout of a LinearSystem depends on exactly this.
-std::vector<char> constant_flags(const Values& v) {
-  std::vector<char> c(static_cast<std::size_t>(v.size()));
-  for (VarId i = 0; i < v.size(); ++i) c[static_cast<std::size_t>(i)] = v.is_constant(i);
-  return c;
-}
 }  // namespace
 
 std::string to_string(LinearSolverType t) {
@@ -72,16 +67,39 @@ Solver::Solver(const Problem& problem, Values& values, SolverOptions options)
     : problem_(problem), values_(values), options_(std::move(options)) {
   std::string why;
   SULVIO_ASSERT(options_.is_valid(&why), why.c_str());
+  pool_ = std::make_unique<ThreadPool>(options_.num_threads);
 }
 
 Solver::~Solver() = default;
+
+void Solver::set_options(const SolverOptions& options) {
+  std::string why;
+  SULVIO_ASSERT(options.is_valid(&why), why.c_str());
+  SULVIO_ASSERT(options.num_threads == options_.num_threads, "the thread count is fixed at construction");
+  const bool structural = options.linear_solver != options_.linear_solver || options.dense_max_dim != options_.dense_max_dim ||
+                          options.dense_flop_ratio != options_.dense_flop_ratio || options.jacobi_scaling != options_.jacobi_scaling;
+  options_ = options;
+  if (structural) system_.reset();  // the backend choice and scaling are made at build time
+}
+
+bool Solver::ensure_system() {
+  if (system_ && problem_version_ == problem_.structure_version() && values_version_ == values_.structure_version()) return false;
+  if (system_) {
+    system_->rebuild(values_);
+  } else {
+    system_ = std::make_unique<LinearSystem>(problem_, values_, options_, pool_.get());
+  }
+  problem_version_ = problem_.structure_version();
+  values_version_ = values_.structure_version();
+  return true;
+}
 
 SolverSummary Solver::solve() {
   const auto t_start = Clock::now();
   SolverSummary sum;
   auto t0 = Clock::now();
-  system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
-  structure_constant_ = constant_flags(values_);
+  ensure_system();
+  system_->set_options(options_);
   sum.linear_solver_used = system_->backend();
   sum.reduced_dim = system_->reduced_dim();
   sum.sparse_flop_ratio = system_->sparse_flop_ratio();
@@ -235,17 +253,30 @@ SolverSummary Solver::solve() {
 
 bool Solver::marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs) {
   covs->assign(vars.size(), Eigen::MatrixXd());
-  const std::vector<char> constant = constant_flags(values_);
-  const bool rebuild = !system_ || constant != structure_constant_;
-  if (rebuild) {
-    system_ = std::make_unique<LinearSystem>(problem_, values_, options_);
-    structure_constant_ = constant;
-  }
+  ensure_system();
   double cost;
-  if (!system_->linearize(values_, &cost, /*compute_scaling=*/rebuild) || !system_->factorize_undamped()) return false;
+  // Jacobi scale from this linearization: the scale only conditions the solve, the covariance is
+  // unscaled at the end.
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true) || !system_->factorize_undamped()) return false;
   bool all = true;
   for (std::size_t k = 0; k < vars.size(); ++k) all &= system_->covariance_from_factorization(vars[k], &(*covs)[k]);
   return all;
+}
+
+bool Solver::joint_marginal_covariance(const std::vector<VarId>& vars, Eigen::MatrixXd* cov) {
+  ensure_system();
+  double cost;
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true) || !system_->factorize_undamped()) return false;
+  return system_->joint_covariance_from_factorization(vars, cov);
+}
+
+int Solver::degenerate_landmarks() const { return system_ ? system_->degenerate_landmarks() : 0; }
+
+bool Solver::reduced_normal_equations(std::vector<VarId>* order, Eigen::MatrixXd* H, Eigen::VectorXd* b) {
+  ensure_system();
+  double cost;
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true)) return false;
+  return system_->reduced_normal_equations(order, H, b);
 }
 
 bool Solver::marginal_covariance(VarId v, Eigen::MatrixXd* cov) {

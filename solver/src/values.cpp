@@ -11,9 +11,25 @@ std::size_t Values::check(VarId v) const {
   return static_cast<std::size_t>(v);
 }
 
+VarId Values::take_free(int ambient) {
+  for (std::size_t k = 0; k < free_.size(); ++k) {
+    const VarId v = free_[k];
+    if (vars_[static_cast<std::size_t>(v)].ambient != ambient) continue;
+    free_.erase(free_.begin() + static_cast<std::ptrdiff_t>(k));
+    return v;
+  }
+  return -1;
+}
+
 VarId Values::add_vector(const double* x, int n) {
   SULVIO_ASSERT(n > 0, "a vector variable needs at least one entry");
-  vars_.push_back({static_cast<std::int64_t>(data_.size()), n, n, VarKind::kVector, false});
+  ++version_;
+  if (const VarId v = take_free(n); v >= 0) {
+    vars_[static_cast<std::size_t>(v)] = {vars_[static_cast<std::size_t>(v)].offset, n, n, VarKind::kVector, false, false};
+    std::copy(x, x + n, data_.data() + vars_[static_cast<std::size_t>(v)].offset);
+    return v;
+  }
+  vars_.push_back({static_cast<std::int64_t>(data_.size()), n, n, VarKind::kVector, false, false});
   data_.insert(data_.end(), x, x + n);
   return static_cast<VarId>(vars_.size() - 1);
 }
@@ -21,10 +37,25 @@ VarId Values::add_vector(const double* x, int n) {
 VarId Values::add_vector(const Eigen::VectorXd& x) { return add_vector(x.data(), static_cast<int>(x.size())); }
 
 VarId Values::add_se3(const SE3& T) {
-  vars_.push_back({static_cast<std::int64_t>(data_.size()), kSE3AmbientDim, 6, VarKind::kSE3, false});
+  ++version_;
+  if (const VarId v = take_free(kSE3AmbientDim); v >= 0) {
+    vars_[static_cast<std::size_t>(v)] = {vars_[static_cast<std::size_t>(v)].offset, kSE3AmbientDim, 6, VarKind::kSE3, false, false};
+    store_se3(T, data_.data() + vars_[static_cast<std::size_t>(v)].offset);
+    return v;
+  }
+  vars_.push_back({static_cast<std::int64_t>(data_.size()), kSE3AmbientDim, 6, VarKind::kSE3, false, false});
   data_.resize(data_.size() + kSE3AmbientDim);
   store_se3(T, data_.data() + vars_.back().offset);
   return static_cast<VarId>(vars_.size() - 1);
+}
+
+void Values::remove(VarId v) {
+  Var& x = vars_[check(v)];
+  SULVIO_ASSERT(!x.removed, "variable removed twice");
+  x.removed = true;
+  x.constant = false;
+  free_.push_back(v);
+  ++version_;
 }
 
 SE3 Values::se3(VarId v) const {

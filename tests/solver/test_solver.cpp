@@ -20,9 +20,9 @@ namespace {
 std::vector<int> column_order(const Problem& pb, const Values& v) {
   std::vector<int> order;
   for (VarId i = 0; i < v.size(); ++i)
-    if (!v.is_constant(i) && !pb.eliminate(i)) order.push_back(i);
+    if (!v.is_removed(i) && !v.is_constant(i) && !pb.eliminate(i)) order.push_back(i);
   for (VarId i = 0; i < v.size(); ++i)
-    if (!v.is_constant(i) && pb.eliminate(i)) order.push_back(i);
+    if (!v.is_removed(i) && !v.is_constant(i) && pb.eliminate(i)) order.push_back(i);
   return order;
 }
 
@@ -33,11 +33,12 @@ void dense_jacobian(const Problem& pb, const Values& v, Eigen::MatrixXd* J, Eige
   int n = 0;
   for (int id : order) col[static_cast<std::size_t>(id)] = n, n += v.tangent_dim(id);
   int m = 0;
-  for (const auto& f : pb.factors()) m += f.factor->residual_dim();
+  for (const auto& f : pb.factors()) m += f.active() ? f.factor->residual_dim() : 0;
   J->setZero(m, n);
   r->setZero(m);
   int row = 0;
   for (const auto& f : pb.factors()) {
+    if (!f.active()) continue;
     const int rd = f.factor->residual_dim();
     std::vector<const double*> params;
     std::vector<std::vector<double>> jac;
@@ -477,4 +478,188 @@ TEST_CASE("Batch marginal covariances equal the single ones", "[solver][covarian
   CHECK_FALSE(solver.marginal_covariances(vars, &covs));
   CHECK(covs[1].rows() == 3);
   CHECK(covs.back().size() == 0);
+}
+
+namespace {
+
+/// r = sum_i A_i x_i - c over any number of R^3 variables (a stand-in for a marginal prior over a
+/// whole window: pose, velocity and bias of every keyframe).
+class LinearSumFactor final : public Factor {
+ public:
+  LinearSumFactor(std::vector<Eigen::Matrix<double, 6, 3>> A, const Vec6& c) : A_(std::move(A)), c_(c) {}
+  int residual_dim() const override { return 6; }
+  int num_variables() const override { return static_cast<int>(A_.size()); }
+  int tangent_dim(int) const override { return 3; }
+  bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override {
+    Eigen::Map<Vec6> r(residual);
+    r = -c_;
+    for (std::size_t i = 0; i < A_.size(); ++i) {
+      r += A_[i] * Eigen::Map<const Vec3>(params[i]);
+      if (jacobians && jacobians[i]) {
+        Eigen::Map<Eigen::Matrix<double, 6, 3, Eigen::RowMajor>> J(jacobians[i]);
+        J = A_[i];
+      }
+    }
+    return true;
+  }
+
+ private:
+  std::vector<Eigen::Matrix<double, 6, 3>> A_;
+  Vec6 c_;
+};
+
+/// The Schur step of a LinearSystem against the dense solve.
+void check_step_against_dense(const Problem& problem, const Values& values, double inv_radius) {
+  LinearSystem sys(problem, values, {});
+  double cost;
+  REQUIRE(sys.linearize(values, &cost, true));
+  Eigen::VectorXd delta;
+  double model_change;
+  REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+  Eigen::MatrixXd J;
+  Eigen::VectorXd r;
+  dense_jacobian(problem, values, &J, &r);
+  const Eigen::VectorXd ref = dense_step(J, r, inv_radius);
+  CHECK((delta - ref).norm() <= 1e-9 * ref.norm());
+}
+
+/// Final values of a fresh problem built from the active factors of pb (same ids for variables).
+std::vector<double> fresh_solution(const Problem& pb, Values v) {
+  Problem fresh;
+  for (VarId i = 0; i < v.size(); ++i)
+    if (pb.eliminate(i)) fresh.set_eliminate(i);
+  for (const auto& f : pb.factors())
+    if (f.active()) fresh.add_factor(f.factor, f.vars, f.sqrt_info, f.loss);
+  Solver(fresh, v, {}).solve();
+  return v.raw();
+}
+
+}  // namespace
+
+TEST_CASE("A factor over 40 variables: the Schur step equals the dense solve", "[solver][schur]") {
+  auto ba = gauge_fixed_problem(8);
+  std::mt19937 g(3);
+  std::normal_distribution<double> n(0.0, 1.0);
+  std::vector<VarId> vars;
+  std::vector<Eigen::Matrix<double, 6, 3>> A;
+  for (int i = 0; i < 40; ++i) {
+    vars.push_back(ba.values.add_vector(Vec3(n(g), n(g), n(g))));
+    A.push_back(Eigen::Matrix<double, 6, 3>::NullaryExpr([&] { return n(g); }));
+  }
+  // Each new variable also gets a weak prior of its own, so that the system is positive definite.
+  for (VarId v : vars) ba.problem.add_factor(std::make_shared<test::PointPriorFactor>(Vec3::Zero()), {v});
+  ba.problem.add_factor(std::make_shared<LinearSumFactor>(A, Vec6::Ones()), vars, 10.0 * Eigen::MatrixXd::Identity(6, 6));
+  for (double inv_radius : {0.0, 1e-2}) check_step_against_dense(ba.problem, ba.values, inv_radius);
+  const SolverSummary s = Solver(ba.problem, ba.values, {}).solve();
+  INFO(s.brief());
+  CHECK(s.termination == Termination::kConvergence);
+}
+
+TEST_CASE("Editing a problem between solves equals solving the edited problem afresh", "[solver][edit]") {
+  auto ba = gauge_fixed_problem(6);
+  Solver solver(ba.problem, ba.values, {});
+  REQUIRE(solver.solve().usable());
+  const std::uint64_t version = ba.problem.structure_version();
+  // Re-weight: the structure version stays, the solution moves.
+  ba.problem.set_sqrt_info(3, 4.0 * Eigen::MatrixXd::Identity(2, 2));
+  CHECK(ba.problem.structure_version() == version);
+  // Remove observations and a whole point (its factors first), perturb, and solve with the same
+  // Solver: the same values as a new problem without them.
+  std::vector<FactorId> of_point;
+  for (FactorId f = 0; f < static_cast<FactorId>(ba.problem.num_factors()); ++f) {
+    const auto& e = ba.problem.factors()[static_cast<std::size_t>(f)];
+    if (e.active() && e.vars.size() == 2 && e.vars[1] == ba.points[11]) of_point.push_back(f);
+  }
+  REQUIRE(of_point.size() >= 2);
+  for (FactorId f : of_point) ba.problem.remove_factor(f);
+  ba.values.remove(ba.points[11]);
+  ba.problem.remove_factor(0);
+  ba.problem.remove_factor(7);
+  CHECK(ba.problem.structure_version() != version);
+  CHECK(ba.problem.num_active() == ba.problem.num_factors() - of_point.size() - 2);
+  for (VarId p : {ba.points[2], ba.points[20]}) ba.values.vector(p) += Vec3(0.05, -0.03, 0.02);
+  const std::vector<double> expected = fresh_solution(ba.problem, ba.values);
+  const SolverSummary s = solver.solve();
+  INFO(s.brief());
+  REQUIRE(s.usable());
+  const std::vector<double>& got = ba.values.raw();
+  double worst = 0.0;
+  for (std::size_t i = 0; i < got.size(); ++i) worst = std::max(worst, std::abs(got[i] - expected[i]));
+  CHECK(worst < 1e-9);
+  // A new point recycles the removed id and the removed factor ids; the Schur step is still exact.
+  const VarId p = ba.values.add_vector(ba.true_points[11]);
+  CHECK(p == ba.points[11]);
+  CHECK(ba.values.num_live() == ba.values.size());
+  ba.problem.set_eliminate(p);
+  const auto obs = ba.problem.factors()[static_cast<std::size_t>(of_point[0])];
+  CHECK_FALSE(obs.active());
+  const FactorId reused = ba.problem.add_factor(std::make_shared<test::PointPriorFactor>(ba.true_points[11]), {p});
+  CHECK(reused == 7);  // the last id freed is the first reused
+  check_step_against_dense(ba.problem, ba.values, 1e-3);
+}
+
+TEST_CASE("A degenerate landmark is left out of the covariances; the rest still match the dense inverse", "[solver][covariance]") {
+  auto ba = gauge_fixed_problem(5);
+  // A point seen once (its 3x3 block has rank 2).
+  const VarId lone = ba.values.add_vector(Vec3(0.3, -0.2, 0.1));
+  ba.problem.set_eliminate(lone);
+  const Vec3 p = ba.true_poses[3].inverse() * Vec3(0.3, -0.2, 0.1);
+  ba.problem.add_factor(std::make_shared<test::PinholeSe3Factor>(Vec2(400 * p.x() / p.z() + 320, 400 * p.y() / p.z() + 240), 400.0,
+                                                                 Vec2(320, 240)),
+                        {ba.poses[3], lone});
+  Solver solver(ba.problem, ba.values, {});
+  std::vector<Eigen::MatrixXd> covs;
+  CHECK_FALSE(solver.marginal_covariances({ba.poses[4], ba.points[6], lone}, &covs));
+  CHECK(solver.degenerate_landmarks() == 1);
+  CHECK(covs[2].size() == 0);
+  REQUIRE(covs[0].rows() == 6);
+  REQUIRE(covs[1].rows() == 3);
+  // Reference: the dense inverse without the lone point's observation.
+  Problem without;
+  for (VarId i = 0; i < ba.values.size(); ++i)
+    if (ba.problem.eliminate(i)) without.set_eliminate(i);
+  for (const auto& f : ba.problem.factors())
+    if (f.vars.back() != lone) without.add_factor(f.factor, f.vars, f.sqrt_info, f.loss);
+  ba.values.set_constant(lone);
+  Eigen::MatrixXd J;
+  Eigen::VectorXd r;
+  dense_jacobian(without, ba.values, &J, &r);
+  const Eigen::MatrixXd Sigma = (J.transpose() * J).inverse();
+  CHECK_MATRIX_CLOSE(covs[0], Sigma.block(12, 12, 6, 6), 1e-8);
+  CHECK_MATRIX_CLOSE(covs[1], Sigma.block(24 + 18, 24 + 18, 3, 3), 1e-8);
+}
+
+TEST_CASE("Joint covariance of two poses and the reduced normal equations equal the dense ones", "[solver][covariance]") {
+  for (LinearSolverType backend : {LinearSolverType::kDense, LinearSolverType::kCholmod}) {
+    CAPTURE(to_string(backend));
+    auto ba = gauge_fixed_problem(9);
+    SolverOptions opt;
+    opt.linear_solver = backend;
+    Solver solver(ba.problem, ba.values, opt);
+    solver.solve();
+    Eigen::MatrixXd J;
+    Eigen::VectorXd r;
+    dense_jacobian(ba.problem, ba.values, &J, &r);
+    const Eigen::MatrixXd H = J.transpose() * J;
+    const Eigen::MatrixXd Sigma = H.inverse();
+    Eigen::MatrixXd cov;
+    REQUIRE(solver.joint_marginal_covariance({ba.poses[5], ba.poses[2]}, &cov));
+    Eigen::MatrixXd ref(12, 12);
+    ref << Sigma.block(18, 18, 6, 6), Sigma.block(18, 0, 6, 6), Sigma.block(0, 18, 6, 6), Sigma.block(0, 0, 6, 6);
+    CHECK_MATRIX_CLOSE(cov, ref, 1e-8);
+    CHECK_FALSE(solver.joint_marginal_covariance({ba.poses[2], ba.points[0]}, &cov));  // a landmark is not reduced
+    // Schur complement of the points out of the dense H: poses 2..5 are the 24 reduced columns.
+    std::vector<VarId> order;
+    Eigen::MatrixXd S;
+    Eigen::VectorXd b;
+    REQUIRE(solver.reduced_normal_equations(&order, &S, &b));
+    CHECK(order == std::vector<VarId>({ba.poses[2], ba.poses[3], ba.poses[4], ba.poses[5]}));
+    const int nr = 24, ne = static_cast<int>(H.rows()) - nr;
+    const Eigen::MatrixXd Hll_inv = H.bottomRightCorner(ne, ne).inverse();
+    const Eigen::MatrixXd S_ref = H.topLeftCorner(nr, nr) - H.topRightCorner(nr, ne) * Hll_inv * H.bottomLeftCorner(ne, nr);
+    const Eigen::VectorXd g = J.transpose() * r;
+    const Eigen::VectorXd b_ref = g.head(nr) - H.topRightCorner(nr, ne) * Hll_inv * g.tail(ne);
+    CHECK_MATRIX_CLOSE(S, S_ref, 1e-9);
+    CHECK_MATRIX_CLOSE(b, b_ref, 1e-9);
+  }
 }

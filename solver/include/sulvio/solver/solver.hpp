@@ -120,8 +120,12 @@ struct SolverSummary {
 };
 
 class LinearSystem;
+class ThreadPool;
 
-/// Solves a Problem in place on a Values store. Keep the Solver to ask for covariances afterwards.
+/// Solves a Problem in place on a Values store. A Solver is meant to live as long as its problem: it
+/// keeps its threads, and its structure analysis while the problem's and the values' structure
+/// versions stay the same (re-weighted factors and new values re-use it; an added or removed factor
+/// or variable rebuilds it, reusing the buffers). Keep it to ask for covariances after a solve.
 class Solver {
  public:
   Solver(const Problem& problem, Values& values, SolverOptions options = {});
@@ -130,6 +134,9 @@ class Solver {
   Solver& operator=(const Solver&) = delete;
 
   SolverSummary solve();
+  /// Change options between solves (thread count excluded: it is fixed at construction).
+  void set_options(const SolverOptions& options);
+  const SolverOptions& options() const { return options_; }
 
   /// Marginal covariance (in the tangent space) of one variable at the current values, from the
   /// undamped normal equations. Returns false when the system is singular (e.g. free gauge) or the
@@ -137,15 +144,29 @@ class Solver {
   /// refactorizes; use marginal_covariances() for many variables.
   bool marginal_covariance(VarId v, Eigen::MatrixXd* cov);
   /// Marginal covariances of many variables from one linearization and factorization (what the
-  /// learners need for every landmark). False if any fails; failed entries are left empty.
+  /// learners need for every landmark). A landmark whose own block is singular (seen once, or along
+  /// one ray) is left out of the system and gets an empty entry; the others are still computed.
+  /// False if any entry failed.
   bool marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs);
+  /// Joint covariance of several reduced (not eliminated, not constant) variables, cross blocks
+  /// included, in the order given (e.g. two poses, for a relative pose). False if singular.
+  bool joint_marginal_covariance(const std::vector<VarId>& vars, Eigen::MatrixXd* cov);
+  /// Landmarks left out of the last covariance computation as degenerate.
+  int degenerate_landmarks() const;
+  /// The undamped Gauss-Newton system at the current values with the eliminated variables Schur-
+  /// complemented out: H dx = -b over the reduced variables (listed in column order in `order`),
+  /// unscaled tangent coordinates, robust weights applied. Degenerate landmarks are left out.
+  bool reduced_normal_equations(std::vector<VarId>* order, Eigen::MatrixXd* H, Eigen::VectorXd* b);
 
  private:
+  /// Build or rebuild the linear system if the structure changed; true if it did.
+  bool ensure_system();
   const Problem& problem_;
   Values& values_;
   SolverOptions options_;
+  std::unique_ptr<ThreadPool> pool_;
   std::unique_ptr<LinearSystem> system_;
-  std::vector<char> structure_constant_;  ///< constant flags system_ was built with
+  std::uint64_t problem_version_ = 0, values_version_ = 0;  ///< structure system_ was built for
 };
 
 }  // namespace sulvio::solver
