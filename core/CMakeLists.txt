@@ -10,6 +10,7 @@ add_library(sulvio_core
   src/metrics.cpp
   src/bal.cpp
   src/spline.cpp
+  src/quality.cpp
 )
 add_library(sulvio::core ALIAS sulvio_core)
 target_include_directories(sulvio_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

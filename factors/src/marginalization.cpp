@@ -44,25 +44,16 @@ bool MarginalPrior::evaluate(const double* const* params, double* residual, doub
   return r.allFinite();
 }
 
-std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVariable>& vars,
-                                           const std::vector<MarginalizationFactor>& factors, std::vector<int>* kept_index,
-                                           double eigen_threshold) {
-  // Columns: marginalized variables first, then kept ones, each in list order.
-  std::vector<int> col(vars.size(), -1);
-  int nm = 0, n = 0;
-  for (int pass = 0; pass < 2; ++pass) {
-    for (std::size_t i = 0; i < vars.size(); ++i) {
-      if (vars[i].marginalize == (pass == 0)) {
-        col[i] = n;
-        n += vars[i].tangent_dim();
-      }
-    }
-    if (pass == 0) nm = n;
-  }
-  const int nk = n - nm;
-  if (nk == 0) return nullptr;
-  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(n, n);
-  Eigen::VectorXd b = Eigen::VectorXd::Zero(n);
+void linearize_dense(const std::vector<MarginalizationVariable>& vars, const std::vector<MarginalizationFactor>& factors,
+                     Eigen::MatrixXd* H_out, Eigen::VectorXd* b_out, bool* ok) {
+  std::vector<int> off(vars.size() + 1, 0);
+  for (std::size_t i = 0; i < vars.size(); ++i) off[i + 1] = off[i] + vars[i].tangent_dim();
+  const int n = off.back();
+  Eigen::MatrixXd& H = *H_out;
+  Eigen::VectorXd& b = *b_out;
+  H.setZero(n, n);
+  b.setZero(n);
+  *ok = true;
   for (const auto& f : factors) {
     const int rd = f.factor->residual_dim();
     std::vector<const double*> params;
@@ -76,18 +67,64 @@ std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVari
     }
     for (auto& j : jac) jp.push_back(j.data());
     Eigen::VectorXd r(rd);
-    if (!f.factor->evaluate(params.data(), r.data(), jp.data())) return nullptr;
-    Eigen::MatrixXd J = Eigen::MatrixXd::Zero(rd, n);
+    if (!f.factor->evaluate(params.data(), r.data(), jp.data())) {
+      *ok = false;
+      return;
+    }
+    // Whitened blocks, accumulated block by block (a factor touches few of the variables).
+    std::vector<Eigen::MatrixXd> Jw(f.vars.size());
+    for (std::size_t k = 0; k < f.vars.size(); ++k) Jw[k] = f.sqrt_info.size() > 0 ? Eigen::MatrixXd(f.sqrt_info * jac[k]) : Eigen::MatrixXd(jac[k]);
+    if (f.sqrt_info.size() > 0) r = f.sqrt_info * r;
     for (std::size_t k = 0; k < f.vars.size(); ++k) {
-      const int c = col[static_cast<std::size_t>(f.vars[k])];
-      J.middleCols(c, jac[k].cols()) = jac[k];
+      const int ck = off[static_cast<std::size_t>(f.vars[k])];
+      b.segment(ck, Jw[k].cols()).noalias() += Jw[k].transpose() * r;
+      for (std::size_t l = 0; l < f.vars.size(); ++l) {
+        const int cl = off[static_cast<std::size_t>(f.vars[l])];
+        H.block(ck, cl, Jw[k].cols(), Jw[l].cols()).noalias() += Jw[k].transpose() * Jw[l];
+      }
     }
-    if (f.sqrt_info.size() > 0) {
-      J = f.sqrt_info * J;
-      r = f.sqrt_info * r;
+  }
+}
+
+std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVariable>& vars,
+                                           const std::vector<MarginalizationFactor>& factors, std::vector<int>* kept_index,
+                                           double eigen_threshold) {
+  Eigen::MatrixXd H;
+  Eigen::VectorXd b;
+  bool ok = false;
+  linearize_dense(vars, factors, &H, &b, &ok);
+  if (!ok) return nullptr;
+  return marginalize_information(vars, H, b, kept_index, eigen_threshold);
+}
+
+std::shared_ptr<MarginalPrior> marginalize_information(const std::vector<MarginalizationVariable>& vars, const Eigen::MatrixXd& H_in,
+                                                       const Eigen::VectorXd& b_in, std::vector<int>* kept_index,
+                                                       double eigen_threshold) {
+  // Columns: marginalized variables first, then kept ones, each in list order.
+  std::vector<int> col(vars.size(), -1), off(vars.size(), 0);
+  int nm = 0, n = 0;
+  for (std::size_t i = 0, o = 0; i < vars.size(); ++i) off[i] = static_cast<int>(o), o += static_cast<std::size_t>(vars[i].tangent_dim());
+  for (int pass = 0; pass < 2; ++pass) {
+    for (std::size_t i = 0; i < vars.size(); ++i) {
+      if (vars[i].marginalize == (pass == 0)) {
+        col[i] = n;
+        n += vars[i].tangent_dim();
+      }
     }
-    H.noalias() += J.transpose() * J;
-    b.noalias() += J.transpose() * r;
+    if (pass == 0) nm = n;
+  }
+  SULVIO_ASSERT(H_in.rows() == n && H_in.cols() == n && b_in.size() == n, "information size does not match the variables");
+  const int nk = n - nm;
+  if (nk == 0) return nullptr;
+  // Permute the list-ordered information into [marginalized; kept].
+  std::vector<int> perm(static_cast<std::size_t>(n));
+  for (std::size_t i = 0; i < vars.size(); ++i)
+    for (int k = 0; k < vars[i].tangent_dim(); ++k) perm[static_cast<std::size_t>(col[i] + k)] = off[i] + k;
+  Eigen::MatrixXd H(n, n);
+  Eigen::VectorXd b(n);
+  for (int r = 0; r < n; ++r) {
+    b[r] = b_in[perm[static_cast<std::size_t>(r)]];
+    for (int c = 0; c < n; ++c) H(r, c) = H_in(perm[static_cast<std::size_t>(r)], perm[static_cast<std::size_t>(c)]);
   }
   // Eigen-decompositions are taken after Jacobi scaling (unit diagonal): the blocks mix units whose
   // information differs by 1e6 and more (biases against pixels), and a threshold relative to the

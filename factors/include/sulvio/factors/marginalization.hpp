@@ -68,4 +68,16 @@ std::shared_ptr<MarginalPrior> marginalize(const std::vector<MarginalizationVari
                                            const std::vector<MarginalizationFactor>& factors,
                                            std::vector<int>* kept_index = nullptr, double eigen_threshold = 1e-12);
 
+/// The same from an information form already linearized at the variables' x0: H = J'J and b = J'r
+/// over the variables' tangents in list order (e.g. a sparse solver's normal equations with the
+/// landmarks already Schur-complemented out). Returns null if nothing is kept.
+std::shared_ptr<MarginalPrior> marginalize_information(const std::vector<MarginalizationVariable>& vars, const Eigen::MatrixXd& H,
+                                                       const Eigen::VectorXd& b, std::vector<int>* kept_index = nullptr,
+                                                       double eigen_threshold = 1e-12);
+
+/// Whitened H = J'J and b = J'r of the factors at the variables' x0, in list order; ok is false if a
+/// factor fails to evaluate.
+void linearize_dense(const std::vector<MarginalizationVariable>& vars, const std::vector<MarginalizationFactor>& factors,
+                     Eigen::MatrixXd* H, Eigen::VectorXd* b, bool* ok);
+
 }  // namespace sulvio
