@@ -11,6 +11,7 @@ add_library(sulvio_core
   src/bal.cpp
   src/spline.cpp
   src/quality.cpp
+  src/geometry.cpp
 )
 add_library(sulvio::core ALIAS sulvio_core)
 target_include_directories(sulvio_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -14,6 +14,7 @@ add_executable(test_core
   core/test_metrics.cpp
   core/test_bal.cpp
   core/test_spline.cpp
+  core/test_geometry.cpp
 )
 target_link_libraries(test_core PRIVATE sulvio::core sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_core PRIVATE
