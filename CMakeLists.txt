@@ -36,6 +36,8 @@ add_subdirectory(core)
 add_subdirectory(factors)
 add_subdirectory(solver)
 add_subdirectory(frontend)
+add_subdirectory(learning)
+add_subdirectory(estimator)
 add_subdirectory(tools)
 
 if(SULVIO_BUILD_TESTS)

@@ -34,6 +34,9 @@ add_executable(sulvio
   sulvio/cmd_simulate.cpp
   sulvio/cmd_track.cpp
   sulvio/cmd_imu_check.cpp
+  sulvio/cmd_run.cpp
+  sulvio/config.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio_sim sulvio_bench spdlog::spdlog CLI11::CLI11 sulvio_warnings)
+target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_sim sulvio_bench yaml-cpp spdlog::spdlog
+                                     CLI11::CLI11 Threads::Threads sulvio_warnings)

@@ -41,11 +41,6 @@ void close_checked(File f, const fs::path& path) {
   if (std::ferror(f.get()) || std::fclose(f.release()) != 0) throw IoError(path, "write failed");
 }
 
-void print_stamp_s(std::FILE* f, int64_t t_ns) {
-  const char* sign = t_ns < 0 ? "-" : "";
-  const long long a = t_ns < 0 ? -static_cast<long long>(t_ns) : static_cast<long long>(t_ns);
-  std::fprintf(f, "%s%lld.%09lld", sign, a / 1'000'000'000LL, a % 1'000'000'000LL);
-}
 
 }  // namespace
 
@@ -133,15 +128,21 @@ std::vector<GroundTruthState> read_euroc_groundtruth(const fs::path& path) {
   return out;
 }
 
+std::string tum_line(const StampedPose& p) {
+  const Vec3& t = p.T_w_b.translation();
+  const Eigen::Quaterniond& q = p.T_w_b.quaternion();
+  const char* sign = p.t_ns < 0 ? "-" : "";
+  const long long a = p.t_ns < 0 ? -static_cast<long long>(p.t_ns) : static_cast<long long>(p.t_ns);
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "%s%lld.%09lld %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", sign, a / 1'000'000'000LL, a % 1'000'000'000LL, t.x(),
+                t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
+  return buf;
+}
+
 void write_tum(const fs::path& path, const Trajectory& traj) {
   File f = open_for_write(path);
-  std::fprintf(f.get(), "# timestamp[s] tx ty tz qx qy qz qw\n");
-  for (const auto& p : traj) {
-    const Vec3& t = p.T_w_b.translation();
-    const Eigen::Quaterniond& q = p.T_w_b.quaternion();
-    print_stamp_s(f.get(), p.t_ns);
-    std::fprintf(f.get(), " %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
-  }
+  std::fputs(kTumHeader, f.get());
+  for (const auto& p : traj) std::fputs(tum_line(p).c_str(), f.get());
   close_checked(std::move(f), path);
 }
 

@@ -207,6 +207,9 @@ VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions
     out.resolve_setup_s = again.times.setup_s;
     out.resolve_total_s = again.times.total_s;
     out.resolve_iterations = again.iterations;
+    // A new structure (one observation fewer, as after an outlier removal): the same Solver rebuilds.
+    problem.remove_factor(static_cast<solver::FactorId>(problem.num_factors() - 1));
+    out.new_structure_setup_s = s.solve().times.setup_s;
   }
   {  // Tracking: a pose-only problem per frame against the window's landmarks, seen from keyframe 0.
     const CameraCalibration c0 = load_euroc_camera(window.calibration / "cam0" / "sensor.yaml", "cam0");

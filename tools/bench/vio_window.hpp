@@ -25,6 +25,8 @@ struct VioWindowRuns {
   /// structure): set-up and total of that second solve.
   double resolve_setup_s = 0.0, resolve_total_s = 0.0;
   int resolve_iterations = 0;
+  /// Set-up of the same Solver after one factor was removed (a changed structure is rebuilt).
+  double new_structure_setup_s = 0.0;
   /// Per-frame tracking: build and solve a pose-only problem (one SE3, stereo reprojections of
   /// known landmarks, Huber), mean over repetitions; and its set-up share.
   double pose_only_s = 0.0, pose_only_setup_s = 0.0;

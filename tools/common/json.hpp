@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstddef>
 #include <cstdio>
 #include <fstream>
 #include <string>
@@ -32,6 +33,16 @@ class JsonWriter {
   JsonWriter& value(const char* key, std::size_t v) {
     prefix(key);
     out_ += std::to_string(v);
+    return *this;
+  }
+  JsonWriter& value(const char* key, long long v) {
+    prefix(key);
+    out_ += std::to_string(v);
+    return *this;
+  }
+  JsonWriter& value(const char* key, std::nullptr_t) {
+    prefix(key);
+    out_ += "null";
     return *this;
   }
   JsonWriter& value(const char* key, int v) {

@@ -59,6 +59,7 @@ int run_bench_window(const WindowArgs& a) {
                 std::abs(r.sulvio.final_cost - r.ceres.final_cost) / r.ceres.final_cost);
     std::printf("  sulvio set-up %.3f ms; the same Solver again: set-up %.3f ms, %d iterations in %.3f ms\n", 1e3 * r.sulvio.phases.at("setup"),
                 1e3 * r.resolve_setup_s, r.resolve_iterations, 1e3 * r.resolve_total_s);
+    std::printf("  after removing one factor (new structure): set-up %.3f ms\n", 1e3 * r.new_structure_setup_s);
     std::printf("  pose-only tracking problem (%d reprojections, Huber, build + solve): %.3f ms, of which set-up %.3f ms\n",
                 r.pose_only_factors, 1e3 * r.pose_only_s, 1e3 * r.pose_only_setup_s);
     j.begin_object()
@@ -68,6 +69,7 @@ int run_bench_window(const WindowArgs& a) {
         .value("setup_s", r.resolve_setup_s)
         .value("total_s", r.resolve_total_s)
         .value("iterations", r.resolve_iterations)
+        .value("new_structure_setup_s", r.new_structure_setup_s)
         .value("pose_only_solve_s", r.pose_only_s)
         .value("pose_only_setup_s", r.pose_only_setup_s)
         .value("pose_only_factors", r.pose_only_factors)

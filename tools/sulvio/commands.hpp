@@ -16,5 +16,6 @@ Action register_bench_window(CLI::App& app);
 Action register_simulate(CLI::App& app);
 Action register_track(CLI::App& app);
 Action register_imu_check(CLI::App& app);
+Action register_run(CLI::App& app);
 
 }  // namespace sulvio::tools

@@ -22,6 +22,8 @@ int main(int argc, char** argv) {
     CLI::App* sub = app.add_subcommand(name, help);
     actions[sub] = reg(*sub);
   };
+  add("run", "Run the stereo VIO over an EuRoC folder (trajectory, keyframes, per-frame timing, evaluation against ground truth)",
+      sulvio::tools::register_run);
   add("eval", "Evaluate an estimated trajectory against ground truth (ATE, frame-to-frame RPE, RPE)",
       sulvio::tools::register_eval);
   add("simulate", "Render an EuRoC-format stereo-inertial sequence from a real trajectory and calibration",

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include "sulvio/core/sensors.hpp"
@@ -27,6 +28,9 @@ std::vector<GroundTruthState> read_euroc_groundtruth(const std::filesystem::path
 
 /// Write TUM with nanosecond-exact stamps ("%d.%09d") and 9 decimals; throws IoError on failure.
 void write_tum(const std::filesystem::path& path, const Trajectory& traj);
+/// The header line and one pose line of that format (for files written pose by pose).
+inline constexpr const char* kTumHeader = "# timestamp[s] tx ty tz qx qy qz qw\n";
+std::string tum_line(const StampedPose& pose);
 /// Write EuRoC ground-truth csv with the official header.
 void write_euroc_groundtruth(const std::filesystem::path& path, const std::vector<GroundTruthState>& states);
 

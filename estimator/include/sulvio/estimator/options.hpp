@@ -1,0 +1,106 @@
+// Every parameter of the estimator, with EuRoC defaults. The tools layer maps a YAML config onto
+// these structs (tools/sulvio/config.cpp); data/config/euroc.yaml lists them all with their defaults.
+#pragma once
+
+#include <map>
+#include <string>
+
+#include "sulvio/frontend/stereo_frontend.hpp"
+
+namespace sulvio::estimator {
+
+struct ImuOptions {
+  double gravity_m_s2 = 9.81;       ///< magnitude of gravity in the world frame (along -z)
+  /// Multiplies sensor.yaml's noise densities (white noise and random walk). Real IMUs are worse than
+  /// their datasheet (docs/imu.md: the real V1_02 residuals are 5-30x the white-noise model).
+  double noise_scale = 1.0;
+  double walk_scale = 1.0;          ///< multiplies the bias random-walk densities
+  /// A gap between IMU samples longer than this is bridged by linear interpolation, with a warning.
+  double warn_gap_s = 0.02;
+  /// A gap longer than this cannot be bridged: the estimator restarts (reinitializes) after it.
+  double max_gap_s = 0.5;
+};
+
+struct InitOptions {
+  /// Length of the rest test and of the moving-start alignment window, s.
+  double window_s = 1.0;
+  /// Rest: accelerometer and gyro standard deviations over the window below these, and the median
+  /// feature motion in the images below static_max_motion_px.
+  double static_max_accel_std_m_s2 = 0.25;
+  double static_max_gyro_std_rad_s = 0.05;
+  double static_max_motion_px = 1.5;
+  /// Moving start: visual odometry keyframes this far apart, aligned with the IMU once they span
+  /// window_s (gyro bias, velocities, gravity).
+  double align_keyframe_dt_s = 0.1;
+  /// |g| estimated by the alignment before it is fixed must be within this fraction of gravity_m_s2.
+  double align_gravity_tolerance = 0.1;
+  /// Largest position residual of the alignment (m) accepted.
+  double align_max_residual_m = 0.05;
+  /// Priors of the first state (gauge before the first marginalization): position and yaw tight,
+  /// roll/pitch, biases as estimated.
+  double prior_position_sigma_m = 1e-3;
+  double prior_yaw_sigma_rad = 1e-3;
+  double prior_roll_pitch_sigma_rad = 0.02;
+  double prior_gyro_bias_sigma_rad_s = 0.005;
+  double prior_accel_bias_sigma_m_s2 = 0.1;
+  int min_stereo_landmarks = 20;    ///< landmarks a first keyframe needs
+};
+
+struct KeyframeOptions {
+  double min_interval_s = 0.1;       ///< never two keyframes closer than this
+  double max_interval_s = 0.5;       ///< always a keyframe after this
+  double min_parallax_px = 12.0;     ///< median rotation-compensated motion of the tracks since the last keyframe
+  double min_tracked_ratio = 0.6;    ///< map landmarks seen now / seen at the last keyframe
+  int min_tracked = 50;              ///< or when fewer map landmarks than this are seen
+};
+
+struct TrackingOptions {
+  double huber_px = 1.5;             ///< Huber threshold on the whitened residual (sigmas)
+  double chi2_threshold = 5.991;     ///< 95% of chi^2(2): observations beyond are outliers
+  int max_iterations = 8;
+  int min_inliers = 12;              ///< fewer: the frame is bridged by the IMU alone
+  int lost_frames_to_reset = 20;     ///< after this many bridged frames in a row the estimator restarts
+  double ransac_threshold_px = 2.0;  ///< PnP RANSAC (re-localization when the IMU prediction fails)
+};
+
+struct MappingOptions {
+  int window_keyframes = 10;
+  int max_iterations = 8;            ///< LM iterations of the window BA
+  int refine_iterations = 4;         ///< LM iterations after outliers were removed
+  double huber_px = 1.5;             ///< Huber threshold on the whitened residual (sigmas)
+  double chi2_threshold = 5.991;     ///< observations beyond are removed after each BA
+  double min_depth_m = 0.1;
+  double max_depth_m = 40.0;
+  double stereo_max_error_px = 1.0;  ///< triangulation check: reprojection error in both cameras
+  double min_parallax_deg = 1.0;     ///< multi-view triangulation of mono tracks needs this parallax
+  /// At marginalization, landmarks observed in the oldest keyframe whose tracks have ended and that
+  /// are seen by at least two keyframes are marginalized with it (their information kept in the
+  /// prior); the other observations in the oldest keyframe are dropped.
+  bool marginalize_ended_tracks = true;
+  int solver_threads = 1;
+  /// Relative pose of the oldest and newest keyframe with its covariance after every BA (one extra
+  /// factorization), for the consistency (NEES) check.
+  bool window_covariance = false;
+};
+
+struct LearnerSelection {
+  std::string name = "uniform";
+  std::map<std::string, std::string> options;  ///< passed to the learner (learning/registry.hpp)
+};
+
+struct EstimatorOptions {
+  FrontendOptions frontend;
+  ImuOptions imu;
+  InitOptions init;
+  KeyframeOptions keyframe;
+  TrackingOptions tracking;
+  MappingOptions mapping;
+  LearnerSelection learner;
+  /// One thread in a fixed order (byte-identical output for the same input), instead of mapping on
+  /// its own thread beside tracking.
+  bool deterministic = false;
+
+  bool is_valid(std::string* why) const;
+};
+
+}  // namespace sulvio::estimator

@@ -1,0 +1,239 @@
+#include "sulvio/estimator/tracker.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <mutex>
+
+#include "sulvio/core/assert.hpp"
+#include "sulvio/core/geometry.hpp"
+#include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/reprojection.hpp"
+#include "sulvio/solver/solver.hpp"
+
+namespace sulvio::estimator {
+namespace {
+using Mat9 = Eigen::Matrix<double, 9, 9>;
+using Mat69 = Eigen::Matrix<double, 6, 9>;
+
+Eigen::MatrixXd sqrt_of_information(const Eigen::Matrix2d& omega) {
+  const Eigen::LLT<Eigen::Matrix2d> llt(0.5 * (omega + omega.transpose()));
+  SULVIO_ASSERT(llt.info() == Eigen::Success && omega.allFinite(), "a learner returned an information that is not positive definite");
+  return Eigen::MatrixXd(llt.matrixU());
+}
+}  // namespace
+
+Tracker::Tracker(const EstimatorOptions& options, std::shared_ptr<const learning::Rig> rig, const ImuNoise& noise,
+                 const learning::UncertaintyLearner* learner, std::shared_mutex* learner_mutex)
+    : o_(options),
+      rig_(std::move(rig)),
+      noise_(noise),
+      gravity_(0.0, 0.0, -options.imu.gravity_m_s2),
+      learner_(learner),
+      learner_mutex_(learner_mutex),
+      huber_(std::make_shared<solver::HuberLoss>(options.tracking.huber_px)) {
+  // Pixels per radian near the optical axis of cam0, for thresholds given in pixels.
+  Vec2 a, b;
+  focal_px_ = rig_->camera[0]->project(Vec3(0, 0, 1), &a) && rig_->camera[0]->project(Vec3(1e-3, 0, 1), &b) ? (b - a).norm() / 1e-3 : 460.0;
+}
+
+void Tracker::set_reference(std::uint64_t seq, const NavState& ref, const Mat15& covariance) {
+  ref_seq_ = seq;
+  ref_ = ref;
+  ref_cov_ = covariance;
+  pre_ = std::make_unique<ImuPreintegration>(ref.b_g, ref.b_a, noise_);
+  pre_end_ns_ = ref.t_ns;
+  sent_[seq] = ref.T_w_b;
+  // Keep the record short: only keyframes a lagging map can still refer to.
+  for (auto it = sent_.begin(); it != sent_.end();) it = it->first + 64 < seq ? sent_.erase(it) : std::next(it);
+}
+
+void Tracker::rebase(std::uint64_t seq, const NavState& state) {
+  Mat15 C = Mat15::Zero();
+  C.topLeftCorner<9, 9>() = last_pred_cov_;
+  C.bottomRightCorner<6, 6>() = ref_cov_.bottomRightCorner<6, 6>();
+  set_reference(seq, state, C);
+}
+
+void Tracker::set_map(std::shared_ptr<const MapSnapshot> map, const Mat15& newest_covariance) {
+  map_ = std::move(map);
+  if (map_->keyframe_seq == ref_seq_) {
+    // The reference itself was optimized: restart the preintegration at its new biases.
+    ref_ = map_->newest;
+    ref_cov_ = newest_covariance;
+    if (pre_) pre_->reintegrate(ref_.b_g, ref_.b_a);
+    return;
+  }
+  // An older keyframe: move the reference by the correction the BA made to that keyframe.
+  const auto sent = sent_.find(map_->keyframe_seq);
+  if (sent == sent_.end()) return;
+  const SE3 correction = map_->newest.T_w_b * sent->second.inverse();
+  ref_.T_w_b = correction * ref_.T_w_b;
+  ref_.v_w = correction.so3() * ref_.v_w;
+  ref_.b_g = map_->newest.b_g;
+  ref_.b_a = map_->newest.b_a;
+  if (pre_) pre_->reintegrate(ref_.b_g, ref_.b_a);
+}
+
+NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Eigen::Matrix<double, 9, 9>* covariance) {
+  SULVIO_ASSERT(pre_ != nullptr, "tracking has no reference");
+  if (t_ns > pre_end_ns_ && imu.covers(pre_end_ns_, t_ns)) {
+    imu.integrate(pre_end_ns_, t_ns, pre_.get());
+    pre_end_ns_ = t_ns;
+  }
+  const double dt = pre_->dt_s();
+  const Mat3 Rk = ref_.T_w_b.rotation_matrix();
+  NavState s = ref_;
+  s.t_ns = t_ns;
+  const SO3 R = ref_.T_w_b.so3() * pre_->delta_R();
+  const Vec3 p = ref_.T_w_b.translation() + ref_.v_w * dt + 0.5 * gravity_ * dt * dt + Rk * pre_->delta_p();
+  s.T_w_b = SE3(R, p);
+  s.v_w = ref_.v_w + gravity_ * dt + Rk * pre_->delta_v();
+  if (covariance) {
+    // State of the prediction: [rho; theta; v] (9); reference [rho; theta; v; b_g; b_a] (15);
+    // preintegration noise [theta; v; p] (9).
+    const Mat3 Rj_t = R.matrix().transpose();
+    Eigen::Matrix<double, 9, 15> A = Eigen::Matrix<double, 9, 15>::Zero();
+    A.block<3, 3>(0, 0) = Rj_t * Rk;
+    A.block<3, 3>(0, 3) = -Rj_t * Rk * hat(pre_->delta_p());
+    A.block<3, 3>(0, 6) = Rj_t * dt;
+    A.block<3, 3>(0, 9) = Rj_t * Rk * pre_->d_p_d_bg();
+    A.block<3, 3>(0, 12) = Rj_t * Rk * pre_->d_p_d_ba();
+    A.block<3, 3>(3, 3) = pre_->delta_R().matrix().transpose();
+    A.block<3, 3>(3, 9) = pre_->d_R_d_bg();
+    A.block<3, 3>(6, 3) = -Rk * hat(pre_->delta_v());
+    A.block<3, 3>(6, 6) = Mat3::Identity();
+    A.block<3, 3>(6, 9) = Rk * pre_->d_v_d_bg();
+    A.block<3, 3>(6, 12) = Rk * pre_->d_v_d_ba();
+    Mat9 B = Mat9::Zero();
+    B.block<3, 3>(0, 6) = Rj_t * Rk;  // n_p
+    B.block<3, 3>(3, 0) = Mat3::Identity();  // n_theta
+    B.block<3, 3>(6, 3) = Rk;  // n_v
+    *covariance = A * ref_cov_ * A.transpose() + B * pre_->covariance() * B.transpose();
+    *covariance = 0.5 * (*covariance + covariance->transpose());
+  }
+  return s;
+}
+
+bool Tracker::optimize(const std::vector<Match>& matches, const SE3& T_pred, const Eigen::Matrix<double, 6, 6>& cov_T, SE3* T,
+                       std::vector<std::uint64_t>* inlier_ids, int* inliers) {
+  solver::Values values;
+  solver::Problem problem;
+  const solver::VarId pose = values.add_se3(*T);
+  problem.add_factor(std::make_shared<Se3PriorFactor>(T_pred), {pose}, sqrt_information(cov_T));
+  struct Entry {
+    solver::FactorId id;
+    std::size_t match;
+  };
+  std::vector<Entry> entries;
+  {
+    std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
+    for (std::size_t m = 0; m < matches.size(); ++m) {
+      const FeatureObservation& f = *matches[m].f;
+      for (int cam = 0; cam < (f.stereo ? 2 : 1); ++cam) {
+        const SE3 T_w_c = *T * rig_->T_b_c[cam];
+        const Vec3 p_c = T_w_c.inverse() * matches[m].lm->p_w;
+        Vec2 uv;
+        if (p_c.z() < o_.mapping.min_depth_m || !rig_->camera[cam]->project(p_c, &uv)) continue;
+        learning::Observation ob;
+        ob.camera = cam;
+        ob.uv = cam == 0 ? f.px0 : f.px1;
+        const Vec2 xy = cam == 0 ? f.xy0 : f.xy1;
+        ob.bearing_c = Vec3(xy.x(), xy.y(), 1.0).normalized();
+        ob.stereo = f.stereo;
+        ob.quality = f.quality;
+        const Eigen::Matrix2d info = learner_->information({*matches[m].lm, ob, T_w_c, *rig_->camera[cam]});
+        const solver::FactorId id = problem.add_factor(
+            std::make_shared<PoseOnlyReprojectionFactor>(rig_->camera[cam], rig_->T_b_c[cam], matches[m].lm->p_w, ob.uv), {pose},
+            sqrt_of_information(info), huber_);
+        entries.push_back({id, m});
+      }
+    }
+  }
+  solver::SolverOptions so;
+  so.max_iterations = o_.tracking.max_iterations;
+  solver::Solver solver(problem, values, so);
+  for (int round = 0; round < 2; ++round) {
+    const solver::SolverSummary s = solver.solve();
+    if (!s.usable()) return false;
+    // chi^2 gate on the plain whitened residual.
+    int removed = 0;
+    for (auto& e : entries) {
+      if (e.id < 0) continue;
+      const solver::FactorEntry& fe = problem.factor(e.id);
+      const double* params[1] = {values.data(pose)};
+      Vec2 r;
+      const bool ok = fe.factor->evaluate(params, r.data(), nullptr);
+      if (!ok || (Eigen::Matrix2d(fe.sqrt_info) * r).squaredNorm() > o_.tracking.chi2_threshold) {
+        problem.remove_factor(e.id);
+        e.id = -1;
+        ++removed;
+      }
+    }
+    if (removed == 0) break;
+  }
+  *T = values.se3(pose);
+  inlier_ids->clear();
+  *inliers = 0;
+  for (const auto& e : entries) {
+    if (e.id < 0) continue;
+    ++*inliers;
+    const std::uint64_t id = matches[e.match].f->id;
+    if (inlier_ids->empty() || inlier_ids->back() != id) inlier_ids->push_back(id);
+  }
+  return true;
+}
+
+TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation>& features, const ImuBuffer& imu) {
+  TrackingOutput out;
+  Mat9 P;
+  const NavState pred = predict(t_ns, imu, &P);
+  last_pred_cov_ = P;
+  out.state = pred;
+  if (!map_) return out;
+  std::vector<Match> matches;
+  for (const FeatureObservation& f : features) {
+    const auto it = map_->landmarks.find(f.id);
+    if (it != map_->landmarks.end()) matches.push_back({&it->second, &f});
+  }
+  out.matched = static_cast<int>(matches.size());
+  const Eigen::Matrix<double, 6, 6> P_T = P.topLeftCorner<6, 6>();
+  SE3 T = pred.T_w_b;
+  int inliers = 0;
+  bool ok = optimize(matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers) && inliers >= o_.tracking.min_inliers;
+  if (!ok && matches.size() >= 6) {
+    // Re-localize: P3P RANSAC on cam0 bearings, the predicted rotation as a prior.
+    std::vector<Vec3> pw, bc;
+    for (const Match& m : matches) {
+      pw.push_back(m.lm->p_w);
+      bc.push_back(Vec3(m.f->xy0.x(), m.f->xy0.y(), 1.0).normalized());
+    }
+    PnpOptions po;
+    po.threshold_rad = o_.tracking.ransac_threshold_px / focal_px_;
+    po.min_inliers = o_.tracking.min_inliers;
+    const SE3 T_b_c0 = rig_->T_b_c[0];
+    po.rotation_prior = (pred.T_w_b * T_b_c0).so3().inverse();
+    po.prior_max_angle_rad = 0.2;
+    PnpResult pr;
+    if (pnp_ransac(pw, bc, po, &pr)) {
+      T = pr.T_c_w.inverse() * T_b_c0.inverse();
+      // The prediction failed: a weak prior around the RANSAC pose, so the vision decides.
+      ok = optimize(matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers) &&
+           inliers >= o_.tracking.min_inliers;
+      out.relocalized = ok;
+    }
+  }
+  out.inliers = inliers;
+  if (!ok) return out;
+  out.ok = true;
+  out.state.T_w_b = T;
+  // Velocity by conditioning on the pose: v = v^ + P_vT P_TT^-1 d, d = Log(T^^-1 T).
+  const Vec6 d = T.minus(pred.T_w_b);
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(P_T);
+  if (ldlt.info() == Eigen::Success && !out.relocalized) {
+    const Vec3 dv = P.block<3, 6>(6, 0) * ldlt.solve(d);
+    if (dv.allFinite()) out.state.v_w = pred.v_w + dv;
+  }
+  return out;
+}
+
+}  // namespace sulvio::estimator

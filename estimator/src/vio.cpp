@@ -1,0 +1,376 @@
+#include "sulvio/estimator/vio.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include "sulvio/core/assert.hpp"
+#include "sulvio/core/time.hpp"
+#include "sulvio/estimator/keyframe_policy.hpp"
+#include "sulvio/learning/registry.hpp"
+
+namespace sulvio::estimator {
+namespace {
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+double yaw_of(const SO3& R) {
+  const Mat3 m = R.matrix();
+  return std::atan2(m(1, 0), m(0, 0));
+}
+
+ImuNoise scaled_noise(const ImuCalibration& c, const ImuOptions& o) {
+  ImuNoise n = ImuNoise::from(c);
+  n.gyro_noise_density *= o.noise_scale;
+  n.accel_noise_density *= o.noise_scale;
+  n.gyro_random_walk *= o.walk_scale;
+  n.accel_random_walk *= o.walk_scale;
+  return n;
+}
+
+std::shared_ptr<learning::Rig> make_rig(const CameraCalibration& c0, const CameraCalibration& c1) {
+  auto r = std::make_shared<learning::Rig>();
+  r->camera[0] = c0.model;
+  r->camera[1] = c1.model;
+  r->T_b_c[0] = c0.T_b_c;
+  r->T_b_c[1] = c1.T_b_c;
+  return r;
+}
+
+const EstimatorOptions& validated(const EstimatorOptions& o) {
+  std::string why;
+  if (!o.is_valid(&why)) throw std::invalid_argument(why);
+  return o;
+}
+}  // namespace
+
+const char* to_string(FrameStatus s) {
+  switch (s) {
+    case FrameStatus::kInitializing: return "initializing";
+    case FrameStatus::kTracking: return "tracking";
+    case FrameStatus::kImuOnly: return "imu-only";
+    case FrameStatus::kSkipped: return "skipped";
+  }
+  return "?";
+}
+
+VioSystem::VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu)
+    : o_(validated(options)),
+      rig_(make_rig(cam0, cam1)),
+      noise_(scaled_noise(imu, options.imu)),
+      learner_(learning::make_learner(options.learner.name, options.learner.options, &learner_options_)),
+      frontend_(cam0, cam1, options.frontend),
+      initializer_(options, rig_, noise_) {
+  if (!o_.deterministic) mapper_ = std::thread([this] { mapping_loop(); });
+}
+
+VioSystem::~VioSystem() { stop_mapping(); }
+
+void VioSystem::event(int64_t t, EstimatorEvent::Level l, std::string m) { events_.push_back({t, l, std::move(m)}); }
+
+bool VioSystem::add_imu(const ImuSample& s) { return imu_.add(s); }
+
+std::optional<Mat3> VioSystem::gyro_rotation_c0(int64_t t0_ns, int64_t t1_ns, const Vec3& b_g) const {
+  if (t1_ns <= t0_ns || !imu_.covers(t0_ns, t1_ns)) return std::nullopt;
+  ImuPreintegration pre(b_g, Vec3::Zero(), noise_);
+  imu_.integrate(t0_ns, t1_ns, &pre);
+  const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
+  return R_b_c.transpose() * pre.delta_R().matrix() * R_b_c;
+}
+
+void VioSystem::skip_frame(int64_t t_ns) {
+  frontend_.reset();
+  prev_frame_ns_.reset();
+  event(t_ns, EstimatorEvent::Level::kWarning, "frame skipped: the next frame detects features afresh");
+}
+
+// --- mapping thread ---------------------------------------------------------------------------------
+
+void VioSystem::mapping_loop() {
+  while (true) {
+    KeyframeInput job;
+    {
+      std::unique_lock<std::mutex> lk(map_m_);
+      map_cv_.wait(lk, [&] { return map_stop_ || !map_in_.empty(); });
+      if (map_in_.empty()) return;  // stopping
+      job = std::move(map_in_.front());
+      map_in_.pop_front();
+      map_busy_ = true;
+    }
+    map_done_cv_.notify_all();  // the queue has room again
+    WindowResult r = window_->add_keyframe(job);
+    {
+      std::lock_guard<std::mutex> lk(map_m_);
+      map_out_.push_back({std::move(r), job.seq});
+      map_busy_ = false;
+    }
+    map_done_cv_.notify_all();
+  }
+}
+
+void VioSystem::stop_mapping() {
+  if (!mapper_.joinable()) return;
+  {
+    std::lock_guard<std::mutex> lk(map_m_);
+    map_stop_ = true;
+  }
+  map_cv_.notify_all();
+  mapper_.join();
+}
+
+void VioSystem::send_keyframe(KeyframeInput in) {
+  if (o_.deterministic) {
+    const std::uint64_t seq = in.seq;
+    const WindowResult r = window_->add_keyframe(in);
+    handle(r, seq);
+    return;
+  }
+  std::unique_lock<std::mutex> lk(map_m_);
+  // One keyframe may wait while the window works on another; beyond that tracking waits.
+  map_done_cv_.wait(lk, [&] { return map_in_.empty(); });
+  map_in_.push_back(std::move(in));
+  lk.unlock();
+  map_cv_.notify_one();
+}
+
+void VioSystem::apply_map_outputs() {
+  if (o_.deterministic) return;
+  std::deque<MapOutput> out;
+  {
+    std::lock_guard<std::mutex> lk(map_m_);
+    out.swap(map_out_);
+  }
+  for (MapOutput& m : out) {
+    handle(m.result, m.seq);
+    if (state_ != State::kRunning) break;  // a restart discards the rest
+  }
+}
+
+void VioSystem::handle(const WindowResult& r, std::uint64_t seq) {
+  for (const auto& e : r.events) events_.push_back(e);
+  for (const auto& f : r.finished) finished_.push_back(f);
+  if (!r.ok) {
+    restart(r.events.empty() ? 0 : r.events.back().t_ns, "the window BA failed");
+    return;
+  }
+  diagnostics_.push_back(r.diagnostics);
+  (void)seq;
+  if (tracker_ && r.snapshot) tracker_->set_map(r.snapshot, r.newest_covariance);
+}
+
+void VioSystem::restart(int64_t t_ns, const std::string& why) {
+  event(t_ns, EstimatorEvent::Level::kWarning, "restart: " + why + "; initializing again");
+  if (!o_.deterministic) {
+    std::unique_lock<std::mutex> lk(map_m_);
+    map_done_cv_.wait(lk, [&] { return map_in_.empty() && !map_busy_; });
+    for (MapOutput& m : map_out_)
+      for (const auto& f : m.result.finished) finished_.push_back(f);
+    map_out_.clear();
+  }
+  if (window_) {
+    for (const auto& f : window_->finish()) finished_.push_back(f);
+    window_.reset();
+  }
+  tracker_.reset();
+  initializer_.reset();
+  state_ = State::kInitializing;
+  lost_frames_ = 0;
+  ++restarts_;
+}
+
+void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
+  window_ = std::make_unique<SlidingWindow>(o_, rig_, noise_, learner_.get(), &learner_mutex_);
+  window_->set_drop_marginal_prior(drop_prior_);
+  std::vector<Initializer::Keyframe> kfs = init.keyframes;
+  if (last_good_) {
+    // Continue the trajectory: the new world frame placed at the last good pose (position and yaw).
+    const NavState& x = kfs.back().state;
+    const SO3 Rz = SO3::exp(Vec3(0, 0, yaw_of(last_good_->T_w_b.so3()) - yaw_of(x.T_w_b.so3())));
+    const SE3 T_w_wn(Rz, last_good_->T_w_b.translation() - Rz * x.T_w_b.translation());
+    for (auto& k : kfs) {
+      k.state.T_w_b = T_w_wn * k.state.T_w_b;
+      k.state.v_w = Rz * k.state.v_w;
+    }
+  }
+  WindowResult last;
+  std::uint64_t seq = 0;
+  for (std::size_t i = 0; i < kfs.size(); ++i) {
+    KeyframeInput in;
+    in.seq = seq = next_seq_++;
+    in.initial = kfs[i].state;
+    in.features = kfs[i].features;
+    if (i > 0) in.imu = imu_.covering(kfs[i - 1].state.t_ns, kfs[i].state.t_ns);
+    in.first = i == 0;
+    in.at_rest = init.at_rest;
+    last = window_->add_keyframe(in);
+    for (const auto& e : last.events) events_.push_back(e);
+    for (const auto& f : last.finished) finished_.push_back(f);
+    if (!last.ok) {
+      window_.reset();
+      initializer_.reset();
+      event(t_ns, EstimatorEvent::Level::kWarning, "initialization rejected: its first window BA failed; trying again");
+      return;
+    }
+    diagnostics_.push_back(last.diagnostics);
+  }
+  tracker_ = std::make_unique<Tracker>(o_, rig_, noise_, learner_.get(), &learner_mutex_);
+  tracker_->set_reference(seq, last.snapshot->newest, last.newest_covariance);
+  tracker_->set_map(last.snapshot, last.newest_covariance);
+  last_kf_features_ = kfs.back().features;
+  last_kf_ns_ = kfs.back().state.t_ns;
+  last_kf_state_ = last.snapshot->newest;
+  tracked_at_kf_ = static_cast<int>(last.snapshot->landmarks.size());
+  state_ = State::kRunning;
+  if (!initialized_at_) initialized_at_ = t_ns;
+  event(t_ns, EstimatorEvent::Level::kInfo, "initialized: " + init.message);
+}
+
+FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayImage& cam1) {
+  const auto t_start = Clock::now();
+  FrameResult res;
+  res.t_ns = t_ns;
+  apply_map_outputs();
+  if (prev_frame_ns_ && t_ns <= *prev_frame_ns_) {
+    res.status = FrameStatus::kSkipped;
+    event(t_ns, EstimatorEvent::Level::kWarning, "frame not after the previous one: skipped");
+    return res;
+  }
+  if (imu_.empty() || imu_.last_ns() < t_ns || imu_.first_ns() > t_ns) {
+    res.status = FrameStatus::kSkipped;
+    event(t_ns, EstimatorEvent::Level::kWarning, "no IMU samples around this frame: skipped");
+    return res;
+  }
+  if (prev_frame_ns_) {
+    const double gap = imu_.longest_gap_s(*prev_frame_ns_, t_ns);
+    if (gap > o_.imu.max_gap_s) {
+      char buf[128];
+      std::snprintf(buf, sizeof buf, "IMU gap of %.3f s (more than %.3f s cannot be bridged)", gap, o_.imu.max_gap_s);
+      if (state_ == State::kRunning) restart(t_ns, buf);
+      else event(t_ns, EstimatorEvent::Level::kWarning, buf);
+      initializer_.reset();
+      frontend_.reset();
+      prev_frame_ns_.reset();
+    } else if (gap > o_.imu.warn_gap_s) {
+      char buf[128];
+      std::snprintf(buf, sizeof buf, "IMU gap of %.3f s bridged by interpolation", gap);
+      event(t_ns, EstimatorEvent::Level::kWarning, buf);
+    }
+  }
+  const Vec3 bg = state_ == State::kRunning ? tracker_->reference().b_g : initializer_.gyro_bias();
+  const std::optional<Mat3> R = prev_frame_ns_ ? gyro_rotation_c0(*prev_frame_ns_, t_ns, bg) : std::nullopt;
+  const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, R);
+  prev_frame_ns_ = t_ns;
+  res.features = static_cast<int>(rec.features.size());
+  res.stereo = static_cast<int>(rec.stereo_matches);
+  res.timings.frontend_ms = rec.timings.total_ms;
+  imu_.drop_before(t_ns - 30 * kNsPerSecond);
+
+  if (state_ == State::kInitializing) {
+    const Initializer::Result init = initializer_.add_frame(t_ns, rec.features, imu_);
+    if (!init.ready) {
+      if (!init.message.empty()) event(t_ns, EstimatorEvent::Level::kDebug, init.message);
+      res.status = FrameStatus::kInitializing;
+      res.timings.total_ms = ms_since(t_start);
+      return res;
+    }
+    const auto t_map = Clock::now();
+    start_window(init, t_ns);
+    res.timings.mapping_ms = ms_since(t_map);
+    if (state_ != State::kRunning) {
+      res.status = FrameStatus::kInitializing;
+      res.timings.total_ms = ms_since(t_start);
+      return res;
+    }
+    res.status = FrameStatus::kTracking;
+    res.state = last_kf_state_;
+    res.keyframe = true;
+    res.matched = res.inliers = tracked_at_kf_;
+    last_good_ = res.state;
+    res.timings.total_ms = ms_since(t_start);
+    return res;
+  }
+
+  const auto t_track = Clock::now();
+  const TrackingOutput tr = tracker_->track(t_ns, rec.features, imu_);
+  res.timings.tracking_ms = ms_since(t_track);
+  res.matched = tr.matched;
+  res.inliers = tr.inliers;
+  res.state = tr.state;
+  if (tr.relocalized) event(t_ns, EstimatorEvent::Level::kInfo, "tracking re-localized by P3P RANSAC");
+  if (!tr.ok) {
+    res.status = FrameStatus::kImuOnly;
+    if (++lost_frames_ >= o_.tracking.lost_frames_to_reset) {
+      restart(t_ns, "tracking lost for " + std::to_string(lost_frames_) + " frames");
+    } else if (lost_frames_ == 1) {
+      event(t_ns, EstimatorEvent::Level::kWarning,
+            "too few visual inliers (" + std::to_string(tr.inliers) + " of " + std::to_string(tr.matched) + "): bridging by the IMU");
+    }
+    res.timings.total_ms = ms_since(t_start);
+    return res;
+  }
+  res.status = FrameStatus::kTracking;
+  lost_frames_ = 0;
+  last_good_ = tr.state;
+
+  const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
+  const Mat3 R_cnow_ckf = R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * last_kf_state_.T_w_b.rotation_matrix() * R_b_c;
+  Vec2 a, b;
+  const double focal = rig_->camera[0]->project(Vec3(0, 0, 1), &a) && rig_->camera[0]->project(Vec3(1e-3, 0, 1), &b) ? (b - a).norm() / 1e-3 : 460.0;
+  const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, focal);
+  const int tracked = static_cast<int>(tr.inlier_ids.size());
+  const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);
+  if (d.make && imu_.covers(last_kf_ns_, t_ns)) {
+    KeyframeInput in;
+    in.seq = next_seq_++;
+    in.initial = tr.state;
+    in.features = rec.features;
+    in.imu = imu_.covering(last_kf_ns_, t_ns);
+    tracker_->rebase(in.seq, tr.state);
+    last_kf_features_ = rec.features;
+    last_kf_ns_ = t_ns;
+    last_kf_state_ = tr.state;
+    tracked_at_kf_ = tracked;
+    res.keyframe = true;
+    const auto t_map = Clock::now();
+    send_keyframe(std::move(in));
+    if (o_.deterministic) res.timings.mapping_ms = ms_since(t_map);
+  }
+  res.timings.total_ms = ms_since(t_start);
+  return res;
+}
+
+std::vector<FinishedKeyframe> VioSystem::take_finished_keyframes() {
+  apply_map_outputs();
+  std::vector<FinishedKeyframe> out;
+  out.swap(finished_);
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.t_ns < b.t_ns; });
+  return out;
+}
+
+std::vector<WindowDiagnostics> VioSystem::take_diagnostics() {
+  std::vector<WindowDiagnostics> out;
+  out.swap(diagnostics_);
+  return out;
+}
+
+std::vector<EstimatorEvent> VioSystem::take_events() {
+  std::vector<EstimatorEvent> out;
+  out.swap(events_);
+  return out;
+}
+
+void VioSystem::finish() {
+  if (!o_.deterministic && mapper_.joinable()) {
+    std::unique_lock<std::mutex> lk(map_m_);
+    map_done_cv_.wait(lk, [&] { return map_in_.empty() && !map_busy_; });
+  }
+  apply_map_outputs();
+  stop_mapping();
+  if (window_) {
+    for (const auto& f : window_->finish()) finished_.push_back(f);
+    window_.reset();
+  }
+}
+
+}  // namespace sulvio::estimator

@@ -1,0 +1,568 @@
+#include "sulvio/estimator/window.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <mutex>
+#include <set>
+
+#include "sulvio/core/assert.hpp"
+#include "sulvio/core/geometry.hpp"
+#include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/marginalization.hpp"
+#include "sulvio/factors/reprojection.hpp"
+
+namespace sulvio::estimator {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+/// L with L'L = Omega (the transpose of Omega's Cholesky factor).
+Eigen::MatrixXd sqrt_of_information(const Eigen::Matrix2d& omega) {
+  const Eigen::LLT<Eigen::Matrix2d> llt(0.5 * (omega + omega.transpose()));
+  SULVIO_ASSERT(llt.info() == Eigen::Success && omega.allFinite(), "a learner returned an information that is not positive definite");
+  return Eigen::MatrixXd(llt.matrixU());
+}
+
+Vec3 bearing_of(const Vec2& xy) { return Vec3(xy.x(), xy.y(), 1.0).normalized(); }
+
+/// Whitened squared residual of a problem entry at the values, and the unwhitened residual.
+bool entry_chi2(const solver::FactorEntry& e, const solver::Values& values, double* chi2, Vec2* raw) {
+  const double* params[2] = {values.data(e.vars[0]), values.data(e.vars[1])};
+  Vec2 r;
+  if (!e.factor->evaluate(params, r.data(), nullptr) || !r.allFinite()) return false;
+  if (raw) *raw = r;
+  const Vec2 w = e.sqrt_info.size() ? Eigen::Matrix2d(e.sqrt_info) * r : r;
+  *chi2 = w.squaredNorm();
+  return true;
+}
+
+}  // namespace
+
+SlidingWindow::SlidingWindow(const EstimatorOptions& options, std::shared_ptr<const learning::Rig> rig, const ImuNoise& noise,
+                             learning::UncertaintyLearner* learner, std::shared_mutex* learner_mutex)
+    : o_(options),
+      rig_(std::move(rig)),
+      noise_(noise),
+      gravity_(0.0, 0.0, -options.imu.gravity_m_s2),
+      learner_(learner),
+      learner_mutex_(learner_mutex),
+      huber_(std::make_shared<solver::HuberLoss>(options.mapping.huber_px)) {
+  solver::SolverOptions so;
+  so.num_threads = o_.mapping.solver_threads;
+  so.max_iterations = o_.mapping.max_iterations;
+  solver_ = std::make_unique<solver::Solver>(problem_, values_, so);
+}
+
+SlidingWindow::~SlidingWindow() = default;
+
+NavState SlidingWindow::state_of(const Kf& k) const {
+  NavState s;
+  s.t_ns = k.t_ns;
+  s.T_w_b = values_.se3(k.pose);
+  s.v_w = values_.vector(k.vel);
+  s.b_g = values_.vector(k.bias).head<3>();
+  s.b_a = values_.vector(k.bias).tail<3>();
+  return s;
+}
+
+const SlidingWindow::Kf* SlidingWindow::keyframe(std::uint64_t seq) const {
+  for (const Kf& k : kfs_)
+    if (k.seq == seq) return &k;
+  return nullptr;
+}
+
+SE3 SlidingWindow::T_w_c(const Kf& k, int cam) const { return values_.se3(k.pose) * rig_->T_b_c[cam]; }
+
+void SlidingWindow::add_imu_factors(Kf& k, const Kf& prev, const std::vector<ImuSample>& imu) {
+  const Vec6 b = values_.vector(prev.bias);
+  k.pre = std::make_shared<ImuPreintegration>(
+      ImuPreintegration::integrate_window(imu, prev.t_ns, k.t_ns, b.head<3>(), b.tail<3>(), noise_));
+  k.imu = problem_.add_factor(std::make_shared<ImuFactor>(k.pre, gravity_), {prev.pose, prev.vel, prev.bias, k.pose, k.vel},
+                              sqrt_information(k.pre->covariance()));
+  k.walk = problem_.add_factor(std::make_shared<BiasRandomWalkFactor>(), {prev.bias, k.bias},
+                               sqrt_information(BiasRandomWalkFactor::covariance(noise_, k.pre->dt_s())));
+}
+
+void SlidingWindow::reintegrate_if_needed() {
+  for (std::size_t i = 1; i < kfs_.size(); ++i) {
+    Kf& k = kfs_[i];
+    if (!k.pre || k.imu < 0) continue;
+    const Vec6 b = values_.vector(kfs_[i - 1].bias);
+    if (!k.pre->needs_reintegration(b.head<3>(), b.tail<3>())) continue;
+    auto pre = std::make_shared<ImuPreintegration>(*k.pre);
+    pre->reintegrate(b.head<3>(), b.tail<3>());
+    k.pre = pre;
+    problem_.remove_factor(k.imu);
+    k.imu = problem_.add_factor(std::make_shared<ImuFactor>(k.pre, gravity_), {kfs_[i - 1].pose, kfs_[i - 1].vel, kfs_[i - 1].bias, k.pose, k.vel},
+                                sqrt_information(k.pre->covariance()));
+  }
+}
+
+void SlidingWindow::add_gauge_priors(Kf& k, bool at_rest) {
+  const InitOptions& io = o_.init;
+  const SE3 T0 = values_.se3(k.pose);
+  // r = Log(T0^-1 T) = [rho; theta] in the body frame; world-axis sigmas for the rotation:
+  // theta_w = R0 theta_b, so L_theta = W R0 with W = diag(1/s_rp, 1/s_rp, 1/s_yaw).
+  Eigen::MatrixXd L = Eigen::MatrixXd::Zero(6, 6);
+  L.topLeftCorner(3, 3) = Mat3::Identity() / io.prior_position_sigma_m;
+  const Vec3 w(1.0 / io.prior_roll_pitch_sigma_rad, 1.0 / io.prior_roll_pitch_sigma_rad, 1.0 / io.prior_yaw_sigma_rad);
+  L.bottomRightCorner(3, 3) = w.asDiagonal() * T0.rotation_matrix();
+  k.priors.push_back(problem_.add_factor(std::make_shared<Se3PriorFactor>(T0), {k.pose}, L));
+  Eigen::MatrixXd Lb = Eigen::MatrixXd::Zero(6, 6);
+  Lb.diagonal() << Vec3::Constant(1.0 / io.prior_gyro_bias_sigma_rad_s), Vec3::Constant(1.0 / io.prior_accel_bias_sigma_m_s2);
+  k.priors.push_back(problem_.add_factor(std::make_shared<VectorPriorFactor<6>>(values_.vector(k.bias)), {k.bias}, Lb));
+  if (at_rest) {
+    k.priors.push_back(problem_.add_factor(std::make_shared<VectorPriorFactor<3>>(Vec3::Zero()), {k.vel},
+                                           Eigen::MatrixXd(Eigen::Matrix3d::Identity() / 0.01)));
+  }
+}
+
+bool SlidingWindow::add_observation(Lm& lm, const Kf& k, int feature, int cam) {
+  const FeatureObservation& f = k.features[static_cast<std::size_t>(feature)];
+  const Vec2 uv = cam == 0 ? f.px0 : f.px1;
+  // A projection that fails (behind the camera) would make the whole BA fail at its start.
+  const Vec3 p_c = T_w_c(k, cam).inverse() * values_.vector(lm.var);
+  Vec2 proj;
+  if (p_c.z() < o_.mapping.min_depth_m || !rig_->camera[cam]->project(p_c, &proj)) return false;
+  auto factor = std::make_shared<ReprojectionFactor>(rig_->camera[cam], rig_->T_b_c[cam], uv);
+  const solver::FactorId id = problem_.add_factor(factor, {k.pose, lm.var}, Eigen::MatrixXd::Identity(2, 2), huber_);
+  lm.obs.push_back({k.seq, cam, id});
+  learning::Observation ob;
+  ob.t_ns = k.t_ns;
+  ob.camera = cam;
+  ob.uv = uv;
+  ob.bearing_c = bearing_of(cam == 0 ? f.xy0 : f.xy1);
+  ob.stereo = f.stereo;
+  ob.quality = f.quality;
+  lm.view.observations.push_back(ob);
+  return true;
+}
+
+bool SlidingWindow::try_stereo_landmark(const Kf& k, int feature) {
+  const FeatureObservation& f = k.features[static_cast<std::size_t>(feature)];
+  const SE3 T0 = T_w_c(k, 0), T1 = T_w_c(k, 1);
+  Vec3 p;
+  TriangulationInfo info;
+  if (!triangulate({T0, T1}, {bearing_of(f.xy0), bearing_of(f.xy1)}, &p, &info)) return false;
+  if (info.min_depth < o_.mapping.min_depth_m || info.min_depth > o_.mapping.max_depth_m) return false;
+  for (int c = 0; c < 2; ++c) {
+    Vec2 uv;
+    if (!rig_->camera[c]->project((c == 0 ? T0 : T1).inverse() * p, &uv)) return false;
+    if ((uv - (c == 0 ? f.px0 : f.px1)).norm() > o_.mapping.stereo_max_error_px) return false;
+  }
+  Lm lm;
+  lm.id = f.id;
+  lm.var = values_.add_vector(p);
+  problem_.set_eliminate(lm.var, true);
+  lm.view.id = f.id;
+  lm.view.p_w = p;
+  auto [it, inserted] = lms_.emplace(f.id, std::move(lm));
+  SULVIO_ASSERT(inserted, "landmark exists already");
+  if (!add_observation(it->second, k, feature, 0) || !add_observation(it->second, k, feature, 1)) {
+    remove_landmark(it);
+    return false;
+  }
+  return true;
+}
+
+bool SlidingWindow::try_multiview_landmark(std::uint64_t id, Candidate& c) {
+  if (c.kf.size() < 2) return false;
+  std::vector<SE3> T;
+  std::vector<Vec3> b;
+  std::vector<const Kf*> ks;
+  for (std::size_t i = 0; i < c.kf.size(); ++i) {
+    const Kf* k = keyframe(c.kf[i]);
+    if (!k) continue;
+    T.push_back(T_w_c(*k, 0));
+    b.push_back(bearing_of(k->features[static_cast<std::size_t>(c.feature[i])].xy0));
+    ks.push_back(k);
+  }
+  if (T.size() < 2) return false;
+  Vec3 p;
+  TriangulationInfo info;
+  if (!triangulate(T, b, &p, &info)) return false;
+  if (info.parallax_rad < o_.mapping.min_parallax_deg * M_PI / 180.0) return false;
+  if (info.min_depth < o_.mapping.min_depth_m || info.min_depth > o_.mapping.max_depth_m) return false;
+  for (std::size_t i = 0; i < T.size(); ++i) {
+    Vec2 uv;
+    if (!rig_->camera[0]->project(T[i].inverse() * p, &uv)) return false;
+    const int fi = c.feature[i];
+    if ((uv - ks[i]->features[static_cast<std::size_t>(fi)].px0).norm() > 2.0 * o_.mapping.stereo_max_error_px) return false;
+  }
+  Lm lm;
+  lm.id = id;
+  lm.var = values_.add_vector(p);
+  problem_.set_eliminate(lm.var, true);
+  lm.view.id = id;
+  lm.view.p_w = p;
+  auto [it, inserted] = lms_.emplace(id, std::move(lm));
+  SULVIO_ASSERT(inserted, "landmark exists already");
+  int added = 0;
+  for (std::size_t i = 0; i < c.kf.size(); ++i) {
+    const Kf* k = keyframe(c.kf[i]);
+    if (!k) continue;
+    added += add_observation(it->second, *k, c.feature[i], 0);
+    if (k->features[static_cast<std::size_t>(c.feature[i])].stereo) added += add_observation(it->second, *k, c.feature[i], 1);
+  }
+  if (added < 2) {
+    remove_landmark(it);
+    return false;
+  }
+  return true;
+}
+
+void SlidingWindow::add_observations(Kf& k) {
+  for (std::size_t i = 0; i < k.features.size(); ++i) {
+    const FeatureObservation& f = k.features[i];
+    const auto it = lms_.find(f.id);
+    if (it != lms_.end()) {
+      add_observation(it->second, k, static_cast<int>(i), 0);
+      if (f.stereo) add_observation(it->second, k, static_cast<int>(i), 1);
+      continue;
+    }
+    if (f.stereo && try_stereo_landmark(k, static_cast<int>(i))) {
+      candidates_.erase(f.id);
+      continue;
+    }
+    Candidate& c = candidates_[f.id];
+    c.kf.push_back(k.seq);
+    c.feature.push_back(static_cast<int>(i));
+    if (try_multiview_landmark(f.id, c)) candidates_.erase(f.id);
+  }
+}
+
+Eigen::MatrixXd SlidingWindow::observation_sqrt_info(const Lm& lm, std::size_t i) const {
+  const Kf* k = keyframe(lm.obs[i].kf);
+  const int cam = lm.obs[i].cam;
+  const SE3 Twc = T_w_c(*k, cam);
+  const learning::ObservationQuery q{lm.view, lm.view.observations[i], Twc, *rig_->camera[cam]};
+  return sqrt_of_information(learner_->information(q));
+}
+
+void SlidingWindow::reweight() {
+  std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
+  for (auto& [id, lm] : lms_) {
+    lm.view.p_w = values_.vector(lm.var);
+    for (std::size_t i = 0; i < lm.obs.size(); ++i) problem_.set_sqrt_info(lm.obs[i].factor, observation_sqrt_info(lm, i));
+  }
+}
+
+void SlidingWindow::remove_observation(Lm& lm, std::size_t i) {
+  problem_.remove_factor(lm.obs[i].factor);
+  lm.obs.erase(lm.obs.begin() + static_cast<std::ptrdiff_t>(i));
+  lm.view.observations.erase(lm.view.observations.begin() + static_cast<std::ptrdiff_t>(i));
+}
+
+void SlidingWindow::remove_landmark(std::unordered_map<std::uint64_t, Lm>::iterator it) {
+  for (const Obs& ob : it->second.obs) problem_.remove_factor(ob.factor);
+  values_.remove(it->second.var);
+  problem_.set_eliminate(it->second.var, false);
+  lms_.erase(it);
+}
+
+int SlidingWindow::remove_outliers() {
+  int removed = 0;
+  for (auto it = lms_.begin(); it != lms_.end();) {
+    Lm& lm = it->second;
+    for (std::size_t i = lm.obs.size(); i-- > 0;) {
+      double chi2 = 0.0;
+      if (!entry_chi2(problem_.factor(lm.obs[i].factor), values_, &chi2, nullptr) || chi2 > o_.mapping.chi2_threshold) {
+        remove_observation(lm, i);
+        ++removed;
+      }
+    }
+    ++it;
+  }
+  prune_landmarks();
+  return removed;
+}
+
+void SlidingWindow::prune_landmarks() {
+  for (auto it = lms_.begin(); it != lms_.end();) {
+    // What is left must still fix the point: two keyframes, or both cameras of one.
+    std::set<std::uint64_t> kfs;
+    bool pair = false;
+    std::set<std::pair<std::uint64_t, int>> seen;
+    for (const Obs& ob : it->second.obs) {
+      kfs.insert(ob.kf);
+      seen.insert({ob.kf, ob.cam});
+      pair |= seen.count({ob.kf, 1 - ob.cam}) > 0;
+    }
+    if (kfs.size() < 2 && !pair) {
+      const auto next = std::next(it);
+      remove_landmark(it);
+      it = next;
+    } else {
+      ++it;
+    }
+  }
+}
+
+void SlidingWindow::learner_backward() {
+  if (!learner_->wants_updates()) return;
+  learning::Window w;
+  w.rig = rig_.get();
+  std::unordered_map<std::uint64_t, int> index;
+  for (const Kf& k : kfs_) {
+    index[k.seq] = static_cast<int>(w.keyframes.size());
+    w.keyframes.push_back({k.t_ns, values_.se3(k.pose)});
+  }
+  std::vector<solver::VarId> vars;
+  w.landmarks.reserve(lms_.size());
+  for (auto& [id, lm] : lms_) {
+    learning::Landmark v = lm.view;
+    v.p_w = values_.vector(lm.var);
+    for (std::size_t i = 0; i < lm.obs.size(); ++i) {
+      learning::Observation& ob = v.observations[i];
+      ob.keyframe = index.at(lm.obs[i].kf);
+      double chi2 = 0.0;
+      Vec2 r = Vec2::Zero();
+      ob.inlier = entry_chi2(problem_.factor(lm.obs[i].factor), values_, &chi2, &r) && chi2 <= o_.mapping.chi2_threshold;
+      ob.residual_px = r;
+    }
+    w.landmarks.push_back(std::move(v));
+    vars.push_back(lm.var);
+  }
+  if (learner_->wants_landmark_covariances()) {
+    std::vector<Eigen::MatrixXd> covs;
+    solver_->marginal_covariances(vars, &covs);
+    for (std::size_t i = 0; i < covs.size(); ++i) {
+      if (covs[i].rows() != 3) continue;
+      w.landmarks[i].covariance_w = covs[i];
+      w.landmarks[i].has_covariance = true;
+    }
+  }
+  std::unique_lock<std::shared_mutex> lock(*learner_mutex_);
+  learner_->update(w);
+}
+
+void SlidingWindow::compute_diagnostics(WindowResult* res) {
+  WindowDiagnostics* d = &res->diagnostics;
+  d->keyframes = static_cast<int>(kfs_.size());
+  d->landmarks = static_cast<int>(lms_.size());
+  int obs = 0;
+  for (const auto& [id, lm] : lms_) obs += static_cast<int>(lm.obs.size());
+  d->observations = obs;
+  d->t_oldest_ns = kfs_.front().t_ns;
+  d->t_newest_ns = kfs_.back().t_ns;
+  d->T_w_oldest = values_.se3(kfs_.front().pose);
+  d->T_w_newest = values_.se3(kfs_.back().pose);
+  // One factorization for the tracking prior (newest pose, velocity, biases) and, when asked, the
+  // oldest pose with its cross-covariance to the newest.
+  const Kf& kn = kfs_.back();
+  std::vector<solver::VarId> vars = {kn.pose, kn.vel, kn.bias};
+  const bool diag = o_.mapping.window_covariance && kfs_.size() >= 2;
+  if (diag) vars.push_back(kfs_.front().pose);
+  Eigen::MatrixXd C;
+  if (!solver_->joint_marginal_covariance(vars, &C)) {
+    res->events.push_back({kn.t_ns, EstimatorEvent::Level::kWarning, "window covariance unavailable (singular system)"});
+    return;
+  }
+  res->newest_covariance = C.topLeftCorner(15, 15);
+  if (diag) {
+    // Order [oldest pose; newest pose].
+    d->covariance.topLeftCorner<6, 6>() = C.block(15, 15, 6, 6);
+    d->covariance.topRightCorner<6, 6>() = C.block(15, 0, 6, 6);
+    d->covariance.bottomLeftCorner<6, 6>() = C.block(0, 15, 6, 6);
+    d->covariance.bottomRightCorner<6, 6>() = C.block(0, 0, 6, 6);
+  }
+}
+
+bool SlidingWindow::marginalize_oldest(std::vector<EstimatorEvent>* events) {
+  Kf& k0 = kfs_.front();
+  Kf& k1 = kfs_[1];
+  const std::uint64_t newest = kfs_.back().seq;
+  std::vector<solver::FactorId> fold;
+  if (k1.imu >= 0) fold.push_back(k1.imu);
+  if (k1.walk >= 0) fold.push_back(k1.walk);
+  for (solver::FactorId f : k0.priors) fold.push_back(f);
+  if (prior_ >= 0) fold.push_back(prior_);
+  std::vector<std::uint64_t> marg_lms;
+  for (auto& [id, lm] : lms_) {
+    bool in_k0 = false, in_newest = false;
+    std::set<std::uint64_t> kfs;
+    for (const Obs& ob : lm.obs) {
+      in_k0 |= ob.kf == k0.seq;
+      in_newest |= ob.kf == newest;
+      kfs.insert(ob.kf);
+    }
+    if (!in_k0) continue;
+    if (o_.mapping.marginalize_ended_tracks && !in_newest && kfs.size() >= 2) {
+      marg_lms.push_back(id);
+      for (const Obs& ob : lm.obs) fold.push_back(ob.factor);
+    } else {
+      for (std::size_t i = lm.obs.size(); i-- > 0;)
+        if (lm.obs[i].kf == k0.seq) remove_observation(lm, i);
+    }
+  }
+  if (drop_prior_) {
+    // Test hook: forget everything the oldest keyframe knew.
+    for (solver::FactorId f : fold) problem_.remove_factor(f);
+    prior_ = -1;
+  } else {
+    // The folded factors over a copy of their variables; landmarks eliminated by the Schur complement.
+    solver::Values sub;
+    solver::Problem sp;
+    std::unordered_map<solver::VarId, solver::VarId> to_sub;
+    std::vector<solver::VarId> to_main;
+    auto map_var = [&](solver::VarId v) {
+      const auto it = to_sub.find(v);
+      if (it != to_sub.end()) return it->second;
+      const solver::VarId s = values_.kind(v) == solver::VarKind::kSE3 ? sub.add_se3(values_.se3(v))
+                                                                      : sub.add_vector(values_.data(v), values_.ambient_dim(v));
+      to_sub[v] = s;
+      if (to_main.size() <= static_cast<std::size_t>(s)) to_main.resize(static_cast<std::size_t>(s) + 1, -1);
+      to_main[static_cast<std::size_t>(s)] = v;
+      return s;
+    };
+    for (solver::FactorId f : fold) {
+      const solver::FactorEntry& e = problem_.factor(f);
+      std::vector<solver::VarId> vars;
+      for (solver::VarId v : e.vars) vars.push_back(map_var(v));
+      sp.add_factor(e.factor, vars, e.sqrt_info, e.loss);
+    }
+    for (std::uint64_t id : marg_lms) sp.set_eliminate(to_sub.at(lms_.at(id).var));
+    solver::SolverOptions so;
+    solver::Solver s(sp, sub, so);
+    std::vector<solver::VarId> order;
+    Eigen::MatrixXd H;
+    Eigen::VectorXd b;
+    std::shared_ptr<MarginalPrior> prior;
+    std::vector<int> kept;
+    std::vector<MarginalizationVariable> mv;
+    if (s.reduced_normal_equations(&order, &H, &b)) {
+      for (solver::VarId v : order) {
+        MarginalizationVariable m;
+        m.is_se3 = sub.kind(v) == solver::VarKind::kSE3;
+        m.x0.assign(sub.data(v), sub.data(v) + sub.ambient_dim(v));
+        const solver::VarId main = to_main[static_cast<std::size_t>(v)];
+        m.marginalize = main == k0.pose || main == k0.vel || main == k0.bias;
+        mv.push_back(std::move(m));
+      }
+      prior = marginalize_information(mv, H, b, &kept);
+    }
+    for (solver::FactorId f : fold) problem_.remove_factor(f);
+    prior_ = -1;
+    if (prior) {
+      std::vector<solver::VarId> vars;
+      for (int i : kept) vars.push_back(to_main[static_cast<std::size_t>(order[static_cast<std::size_t>(i)])]);
+      prior_ = problem_.add_factor(prior, vars);
+    } else {
+      events->push_back({k0.t_ns, EstimatorEvent::Level::kWarning, "marginalization produced no prior (the window lost its gauge)"});
+    }
+  }
+  for (std::uint64_t id : marg_lms) {
+    Lm& lm = lms_.at(id);
+    lm.obs.clear();  // their factors were folded (removed) above
+    values_.remove(lm.var);
+    problem_.set_eliminate(lm.var, false);
+    lms_.erase(id);
+  }
+  values_.remove(k0.pose);
+  values_.remove(k0.vel);
+  values_.remove(k0.bias);
+  for (auto it = candidates_.begin(); it != candidates_.end();) {
+    Candidate& c = it->second;
+    for (std::size_t i = c.kf.size(); i-- > 0;) {
+      if (c.kf[i] == k0.seq) {
+        c.kf.erase(c.kf.begin() + static_cast<std::ptrdiff_t>(i));
+        c.feature.erase(c.feature.begin() + static_cast<std::ptrdiff_t>(i));
+      }
+    }
+    it = c.kf.empty() ? candidates_.erase(it) : std::next(it);
+  }
+  k1.imu = k1.walk = -1;
+  k1.pre.reset();
+  kfs_.pop_front();
+  prune_landmarks();  // landmarks that lost what fixed them
+  return true;
+}
+
+std::shared_ptr<const MapSnapshot> SlidingWindow::snapshot() const {
+  auto s = std::make_shared<MapSnapshot>();
+  s->keyframe_seq = kfs_.back().seq;
+  s->newest = state_of(kfs_.back());
+  s->landmarks.reserve(lms_.size());
+  for (const auto& [id, lm] : lms_) {
+    learning::Landmark v = lm.view;
+    v.p_w = values_.vector(lm.var);
+    s->landmarks.emplace(id, std::move(v));
+  }
+  for (const Kf& k : kfs_) s->keyframe_poses.emplace_back(k.seq, values_.se3(k.pose));
+  return s;
+}
+
+WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
+  WindowResult res;
+  const auto t_start = Clock::now();
+  SULVIO_ASSERT(in.first == kfs_.empty(), "the first keyframe of a window, and only it, has first set");
+  Kf k;
+  k.seq = in.seq;
+  k.t_ns = in.initial.t_ns;
+  k.features = in.features;
+  k.pose = values_.add_se3(in.initial.T_w_b);
+  k.vel = values_.add_vector(in.initial.v_w);
+  Vec6 b;
+  b << in.initial.b_g, in.initial.b_a;
+  k.bias = values_.add_vector(b);
+  for (solver::VarId v : {k.pose, k.vel, k.bias}) problem_.set_eliminate(v, false);
+  if (!kfs_.empty()) add_imu_factors(k, kfs_.back(), in.imu);
+  if (in.first) add_gauge_priors(k, in.at_rest);
+  kfs_.push_back(std::move(k));
+  add_observations(kfs_.back());
+  reintegrate_if_needed();
+  reweight();
+
+  solver::SolverOptions so = solver_->options();
+  so.max_iterations = o_.mapping.max_iterations;
+  solver_->set_options(so);
+  solver::SolverSummary sum = solver_->solve();
+  res.diagnostics.iterations = sum.iterations;
+  if (!sum.usable()) {
+    res.ok = false;
+    res.events.push_back({kfs_.back().t_ns, EstimatorEvent::Level::kWarning, "window BA failed: " + sum.brief()});
+    return res;
+  }
+  res.diagnostics.outliers_removed = remove_outliers();
+  if (res.diagnostics.outliers_removed > 0 && o_.mapping.refine_iterations > 0) {
+    so.max_iterations = o_.mapping.refine_iterations;
+    solver_->set_options(so);
+    sum = solver_->solve();
+    res.diagnostics.iterations += sum.iterations;
+    if (!sum.usable()) {
+      res.ok = false;
+      res.events.push_back({kfs_.back().t_ns, EstimatorEvent::Level::kWarning, "window BA failed after outlier removal: " + sum.brief()});
+      return res;
+    }
+  }
+  // A diverged window (a velocity no MAV reaches) is a failure, not a state to publish.
+  for (const Kf& kf : kfs_) {
+    if (!values_.vector(kf.vel).allFinite() || values_.vector(kf.vel).norm() > 50.0) {
+      res.ok = false;
+      res.events.push_back({kf.t_ns, EstimatorEvent::Level::kWarning, "window BA diverged (velocity beyond 50 m/s)"});
+      return res;
+    }
+  }
+  learner_backward();
+  compute_diagnostics(&res);
+  res.diagnostics.ba_ms = ms_since(t_start);
+  const auto t_marg = Clock::now();
+  while (static_cast<int>(kfs_.size()) > o_.mapping.window_keyframes) {
+    res.finished.push_back({kfs_.front().t_ns, state_of(kfs_.front())});
+    marginalize_oldest(&res.events);
+  }
+  res.diagnostics.marginalization_ms = ms_since(t_marg);
+  res.snapshot = snapshot();
+  return res;
+}
+
+std::vector<FinishedKeyframe> SlidingWindow::finish() {
+  std::vector<FinishedKeyframe> out;
+  for (const Kf& k : kfs_) out.push_back({k.t_ns, state_of(k)});
+  return out;
+}
+
+}  // namespace sulvio::estimator

@@ -1,0 +1,97 @@
+// The uncertainty-learner interface: every visual observation gets its own 2x2 information matrix
+// (1/px^2) from a learner, and after each window bundle adjustment the learner sees the optimized
+// window and may update what it knows (Choi, Park, Hwang, Kim, "Statistical Uncertainty Learning for
+// Robust Visual-Inertial State Estimation": the forward pass weights the next BA and the per-frame
+// tracking, the backward pass learns from the last BA).
+//
+// A learner knows measurements and states, never the solver or the factors: the estimator turns the
+// information Omega into the factor's square-root information (L with L'L = Omega). Adding a learner
+// takes one class and one registration line (registry.hpp; docs/learning.md has a complete example).
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "sulvio/core/camera.hpp"
+#include "sulvio/core/quality.hpp"
+#include "sulvio/core/se3.hpp"
+
+namespace sulvio::learning {
+
+using Mat2 = Eigen::Matrix2d;
+
+/// One observation of a landmark by one camera.
+struct Observation {
+  int64_t t_ns = 0;          ///< stamp of the frame
+  int keyframe = -1;         ///< index into Window::keyframes in the backward pass; -1 for a tracked frame
+  int camera = 0;            ///< 0 (cam0, left) or 1 (cam1)
+  Vec2 uv = Vec2::Zero();    ///< measured pixel (distorted; pixel centres at integers)
+  Vec3 bearing_c = Vec3::UnitZ();  ///< unit bearing of uv in the camera frame (undistorted)
+  bool stereo = false;       ///< the feature was matched in both cameras in this frame
+  QualitySignals quality;    ///< the frontend's signals (NaN where absent)
+  /// Backward pass only: projection of the optimized landmark minus uv, px (NaN in the forward pass).
+  Vec2 residual_px = Vec2::Constant(std::numeric_limits<double>::quiet_NaN());
+  /// Backward pass only: whether the window kept it as an inlier after the BA.
+  bool inlier = true;
+};
+
+/// A landmark: the frontend's track id, its world position and its observations in the window.
+struct Landmark {
+  std::uint64_t id = 0;
+  Vec3 p_w = Vec3::Zero();
+  std::vector<Observation> observations;
+  /// World-frame covariance (m^2) from the solver, when the estimator computed it (see
+  /// UncertaintyLearner::wants_landmark_covariances); has_covariance false otherwise.
+  Mat3 covariance_w = Mat3::Zero();
+  bool has_covariance = false;
+};
+
+/// The stereo rig: camera models and extrinsics T_b_c (camera -> body).
+struct Rig {
+  std::shared_ptr<const CameraModel> camera[2];
+  SE3 T_b_c[2];
+};
+
+struct WindowKeyframe {
+  int64_t t_ns = 0;
+  SE3 T_w_b;  ///< optimized body pose; camera c is at T_w_b * rig.T_b_c[c]
+};
+
+/// The optimized window after a BA (the backward pass).
+struct Window {
+  const Rig* rig = nullptr;
+  std::vector<WindowKeyframe> keyframes;
+  std::vector<Landmark> landmarks;
+};
+
+/// The forward pass: one observation to weight, with its landmark (current estimate and its
+/// observations in the window so far) and the camera pose it is seen from (current estimate).
+struct ObservationQuery {
+  const Landmark& landmark;
+  const Observation& observation;
+  const SE3& T_w_c;
+  const CameraModel& camera;
+};
+
+class UncertaintyLearner {
+ public:
+  virtual ~UncertaintyLearner() = default;
+  /// The registered name.
+  virtual std::string name() const = 0;
+  /// Forward: the information (1/px^2) of one observation; symmetric positive definite and finite for
+  /// every input. Called from the tracking and the mapping threads at once (hence const), never while
+  /// update() runs.
+  virtual Mat2 information(const ObservationQuery& query) const = 0;
+  /// Backward: the optimized window after each BA.
+  virtual void update(const Window& window) { (void)window; }
+  /// False if update() does nothing (the estimator then skips building the window for it).
+  virtual bool wants_updates() const { return true; }
+  /// True if update() wants each landmark's solver covariance in the window (one extra factorization
+  /// per BA).
+  virtual bool wants_landmark_covariances() const { return false; }
+};
+
+}  // namespace sulvio::learning

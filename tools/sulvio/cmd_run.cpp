@@ -1,0 +1,424 @@
+// sulvio run: the VIO over an EuRoC ASL folder (real or simulated), written as it goes:
+//   trajectory.txt  frame-rate trajectory (TUM, body frame, nanosecond stamps), one line per frame
+//   keyframes.txt   keyframe trajectory, each keyframe when it leaves the window (final)
+//   frames.csv      per-frame status, counts and timings
+//   config.yaml     the config in effect (every key, the learner's options with their defaults)
+//   summary.json    counts, timing, and with ground truth the evaluation and the window NEES
+// Ctrl-C stops after the current frame and writes everything.
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <fstream>
+#include <mutex>
+#include <numeric>
+#include <thread>
+
+#include "common/json.hpp"
+#include "sulvio/commands.hpp"
+#include "sulvio/config.hpp"
+#include "sulvio/core/euroc.hpp"
+#include "sulvio/core/io_error.hpp"
+#include "sulvio/core/metrics.hpp"
+#include "sulvio/core/time.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+#include "sulvio/estimator/vio.hpp"
+#include "sulvio/frontend/image_stream.hpp"
+
+namespace sulvio::tools {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_sigint(int) { g_stop = true; }
+
+struct RunArgs {
+  std::string dataset, config, learner, out, json_name = "summary.json";
+  bool deterministic = false;
+  std::size_t frames = 0;
+  double start_s = 0.0;
+  bool progress = true;
+};
+
+double percentile(std::vector<double> v, double q) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(std::lround(q * static_cast<double>(v.size() - 1)))];
+}
+double mean(const std::vector<double>& v) { return v.empty() ? std::nan("") : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size()); }
+
+/// A text file written line by line and flushed, so that a stopped run keeps what it wrote.
+class LineFile {
+ public:
+  explicit LineFile(const std::filesystem::path& p) : path_(p), f_(std::fopen(p.c_str(), "w")) {
+    if (!f_) throw IoError(p, "cannot create the file");
+  }
+  ~LineFile() {
+    if (f_) std::fclose(f_);
+  }
+  void write(const std::string& s) {
+    if (std::fputs(s.c_str(), f_) < 0 || std::fflush(f_) != 0) throw IoError(path_, "cannot write (disk full?)");
+  }
+
+ private:
+  std::filesystem::path path_;
+  std::FILE* f_;
+};
+
+/// Write a file atomically: into NAME.tmp, then renamed.
+void write_atomic(const std::filesystem::path& p, const std::string& text) {
+  const std::filesystem::path tmp = p.string() + ".tmp";
+  {
+    std::ofstream out(tmp);
+    out << text;
+    if (!out) throw IoError(tmp, "cannot write");
+  }
+  std::filesystem::rename(tmp, p);
+}
+
+/// Images decoded ahead on their own thread (PNG decoding is a third of a frame's work).
+class Prefetcher {
+ public:
+  struct Item {
+    bool ok = false;
+    std::size_t index = 0;
+    StereoImages images;
+    std::string error;
+    double decode_ms = 0.0;
+  };
+  Prefetcher(const EurocDataset& ds, std::size_t begin, std::size_t end) : stream_(ds), end_(end) {
+    stream_.seek(begin);
+    thread_ = std::thread([this] { loop(); });
+  }
+  ~Prefetcher() {
+    {
+      std::lock_guard<std::mutex> lk(m_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  /// The next item; false at the end.
+  bool next(Item* it) {
+    std::unique_lock<std::mutex> lk(m_);
+    cv_.wait(lk, [&] { return !q_.empty() || done_; });
+    if (q_.empty()) return false;
+    *it = std::move(q_.front());
+    q_.pop_front();
+    lk.unlock();
+    cv_.notify_all();
+    return true;
+  }
+
+ private:
+  void loop() {
+    while (true) {
+      {
+        std::unique_lock<std::mutex> lk(m_);
+        cv_.wait(lk, [&] { return stop_ || q_.size() < 4; });
+        if (stop_) break;
+      }
+      if (stream_.position() >= end_) break;
+      Item it;
+      it.index = stream_.position();
+      const auto t0 = Clock::now();
+      try {
+        if (!stream_.next(&it.images)) break;
+        it.ok = true;
+      } catch (const IoError& e) {
+        it.error = e.what();
+      }
+      it.decode_ms = ms_since(t0);
+      {
+        std::lock_guard<std::mutex> lk(m_);
+        q_.push_back(std::move(it));
+      }
+      cv_.notify_all();
+    }
+    std::lock_guard<std::mutex> lk(m_);
+    done_ = true;
+    cv_.notify_all();
+  }
+  StereoImageStream stream_;
+  std::size_t end_;
+  std::thread thread_;
+  std::mutex m_;
+  std::condition_variable cv_;
+  std::deque<Item> q_;
+  bool stop_ = false, done_ = false;
+};
+
+/// Ground-truth pose at t by interpolation on SE3 between the bracketing states (none if the
+/// neighbours are more than 20 ms apart or t is outside).
+std::optional<SE3> gt_pose_at(const std::vector<GroundTruthState>& gt, int64_t t) {
+  const auto it = std::lower_bound(gt.begin(), gt.end(), t, [](const GroundTruthState& g, int64_t x) { return g.t_ns < x; });
+  if (it == gt.end()) return std::nullopt;
+  if (it->t_ns == t) return it->T_w_b;
+  if (it == gt.begin()) return std::nullopt;
+  const GroundTruthState& a = *(it - 1);
+  const GroundTruthState& b = *it;
+  if (b.t_ns - a.t_ns > 20'000'000) return std::nullopt;
+  const double u = static_cast<double>(t - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns);
+  return a.T_w_b.plus(u * b.T_w_b.minus(a.T_w_b));
+}
+
+std::string sequence_name(const std::filesystem::path& dataset) {
+  std::filesystem::path p = std::filesystem::weakly_canonical(dataset);
+  if (p.filename() == "mav0") p = p.parent_path();
+  return p.filename().string();
+}
+
+void stats_json(JsonWriter& j, const char* key, const std::vector<double>& v) {
+  j.begin_object(key).value("count", v.size()).value("mean", mean(v)).value("median", percentile(v, 0.5)).value("p99", percentile(v, 0.99));
+  j.value("max", v.empty() ? std::nan("") : *std::max_element(v.begin(), v.end())).end_object();
+}
+
+int run_vio(const RunArgs& a) {
+  EurocOptions eo;
+  eo.allow_missing_images = true;
+  const EurocDataset ds = EurocDataset::open(a.dataset, eo);
+  for (const auto& w : ds.warnings()) spdlog::warn("{}", w.str());
+  if (ds.stereo_frames().empty()) throw IoError(a.dataset, "no stereo frames");
+
+  estimator::EstimatorOptions opt = a.config.empty() ? estimator::EstimatorOptions{} : load_config(a.config);
+  if (!a.learner.empty()) opt.learner.name = a.learner;
+  if (a.deterministic) opt.deterministic = true;
+  const bool has_gt = ds.has_groundtruth();
+  if (has_gt) opt.mapping.window_covariance = true;  // the NEES check below
+
+  const std::filesystem::path out = a.out.empty() ? std::filesystem::path("out/run") / sequence_name(a.dataset) : std::filesystem::path(a.out);
+  std::filesystem::create_directories(out);
+  estimator::VioSystem vio(opt, ds.cam0(), ds.cam1(), ds.imu_calibration());
+  write_atomic(out / "config.yaml", config_to_yaml(opt, &vio.learner_options()));
+  spdlog::info("sulvio run: {} ({} stereo frames), learner {}, {} mode, output in {}", a.dataset, ds.stereo_frames().size(),
+               opt.learner.name, opt.deterministic ? "deterministic (one thread)" : "two-thread", out.string());
+
+  // Frames to run.
+  const auto& frames = ds.stereo_frames();
+  const int64_t t_first = frames.front().t_ns;
+  std::size_t begin = 0;
+  while (begin < frames.size() && dt_s(t_first, frames[begin].t_ns) < a.start_s) ++begin;
+  const std::size_t end = a.frames ? std::min(frames.size(), begin + a.frames) : frames.size();
+  if (begin >= end) throw IoError(a.dataset, "no frames after --start");
+
+  LineFile traj(out / "trajectory.txt"), kfs(out / "keyframes.txt"), fcsv(out / "frames.csv");
+  traj.write(kTumHeader);
+  kfs.write(kTumHeader);
+  fcsv.write("index,t_ns,status,features,stereo,matched,inliers,keyframe,decode_ms,frontend_ms,tracking_ms,mapping_ms,total_ms\n");
+
+  g_stop = false;
+  std::signal(SIGINT, on_sigint);
+  const bool bar = a.progress && isatty(fileno(stderr));
+  const auto& imu = ds.imu();
+  std::size_t imu_next = 0;
+  Trajectory est;
+  std::vector<double> decode_ms, frontend_ms, tracking_ms, latency_ms, ba_ms, marg_ms;
+  std::vector<double> nees;
+  std::size_t processed = 0, tracked = 0, imu_only = 0, skipped = 0, initializing = 0, keyframes = 0, unreadable = 0;
+  const auto t_run = Clock::now();
+  auto last_bar = Clock::now() - std::chrono::seconds(1);
+
+  auto drain = [&] {
+    for (const auto& e : vio.take_events()) {
+      const std::string stamp = std::to_string(e.t_ns);
+      if (e.level == estimator::EstimatorEvent::Level::kWarning) spdlog::warn("[{}] {}", stamp, e.message);
+      else if (e.level == estimator::EstimatorEvent::Level::kInfo) spdlog::info("[{}] {}", stamp, e.message);
+      else spdlog::debug("[{}] {}", stamp, e.message);
+    }
+    for (const auto& k : vio.take_finished_keyframes()) kfs.write(tum_line({k.t_ns, k.state.T_w_b}));
+    for (const auto& d : vio.take_diagnostics()) {
+      ba_ms.push_back(d.ba_ms);
+      marg_ms.push_back(d.marginalization_ms);
+      if (!has_gt || d.covariance.isZero()) continue;
+      const auto go = gt_pose_at(ds.groundtruth(), d.t_oldest_ns), gn = gt_pose_at(ds.groundtruth(), d.t_newest_ns);
+      if (!go || !gn) continue;
+      const SE3 rel_est = d.T_w_oldest.inverse() * d.T_w_newest, rel_gt = go->inverse() * *gn;
+      const Vec6 e = rel_est.minus(rel_gt);
+      Eigen::Matrix<double, 6, 12> J;
+      J << -rel_est.inverse().adjoint(), Mat6::Identity();
+      const Mat6 C = J * d.covariance * J.transpose();
+      const Eigen::LDLT<Mat6> ldlt(C);
+      if (ldlt.info() == Eigen::Success && ldlt.isPositive()) nees.push_back(e.dot(ldlt.solve(e)));
+    }
+  };
+
+  {
+    Prefetcher pf(ds, begin, end);
+    Prefetcher::Item item;
+    while (!g_stop && pf.next(&item)) {
+      const int64_t t = frames[item.index].t_ns;
+      // The IMU up to a little past the frame.
+      while (imu_next < imu.size() && imu[imu_next].t_ns <= t + 10'000'000) vio.add_imu(imu[imu_next++]);
+      ++processed;
+      if (!item.ok) {
+        spdlog::warn("{} (frame skipped)", item.error);
+        vio.skip_frame(t);
+        ++unreadable;
+        fcsv.write(std::to_string(item.index) + "," + std::to_string(t) + ",unreadable,0,0,0,0,0,0,0,0,0,0\n");
+        continue;
+      }
+      const estimator::FrameResult r = vio.process(t, item.images.cam0, item.images.cam1);
+      decode_ms.push_back(item.decode_ms);
+      switch (r.status) {
+        case estimator::FrameStatus::kTracking: ++tracked; break;
+        case estimator::FrameStatus::kImuOnly: ++imu_only; break;
+        case estimator::FrameStatus::kSkipped: ++skipped; break;
+        case estimator::FrameStatus::kInitializing: ++initializing; break;
+      }
+      keyframes += r.keyframe;
+      const bool has_pose = r.status == estimator::FrameStatus::kTracking || r.status == estimator::FrameStatus::kImuOnly;
+      if (has_pose) {
+        est.push_back({t, r.state.T_w_b});
+        traj.write(tum_line(est.back()));
+        frontend_ms.push_back(r.timings.frontend_ms);
+        tracking_ms.push_back(r.timings.tracking_ms);
+        latency_ms.push_back(r.timings.frontend_ms + r.timings.tracking_ms + r.timings.mapping_ms);
+      }
+      char line[256];
+      std::snprintf(line, sizeof line, "%zu,%lld,%s,%d,%d,%d,%d,%d,%.3f,%.3f,%.3f,%.3f,%.3f\n", item.index, static_cast<long long>(t),
+                    estimator::to_string(r.status), r.features, r.stereo, r.matched, r.inliers, r.keyframe ? 1 : 0, item.decode_ms,
+                    r.timings.frontend_ms, r.timings.tracking_ms, r.timings.mapping_ms, r.timings.total_ms);
+      fcsv.write(line);
+      drain();
+      if (bar && std::chrono::duration<double>(Clock::now() - last_bar).count() > 0.2) {
+        last_bar = Clock::now();
+        const double el = std::chrono::duration<double>(Clock::now() - t_run).count();
+        const double fps = static_cast<double>(processed) / std::max(el, 1e-9);
+        const double eta = static_cast<double>(end - begin - processed) / std::max(fps, 1e-9);
+        std::fprintf(stderr, "\r  frame %zu/%zu  %.1f frames/s  ETA %d:%02d  %-12s", processed, end - begin, fps, static_cast<int>(eta) / 60,
+                     static_cast<int>(eta) % 60, estimator::to_string(r.status));
+      }
+    }
+  }
+  vio.finish();
+  drain();
+  const double wall_s = std::chrono::duration<double>(Clock::now() - t_run).count();
+  if (bar) std::fprintf(stderr, "\r%70s\r", "");
+  if (g_stop) spdlog::warn("interrupted after {} frames; everything up to there is written", processed);
+  std::signal(SIGINT, SIG_DFL);
+
+  const double fps = static_cast<double>(processed) / wall_s;
+  std::printf("sulvio run: %zu frames in %.2f s (%.1f frames/s), %zu keyframes, %d restarts\n", processed, wall_s, fps, keyframes, vio.restarts());
+  std::printf("  frames: %zu tracked, %zu IMU-only, %zu initializing, %zu skipped, %zu unreadable\n", tracked, imu_only, initializing, skipped,
+              unreadable);
+  std::printf("  per frame (ms): decode %.2f (own thread) | frontend median %.2f | tracking median %.2f p99 %.2f | latency median %.2f p99 %.2f\n",
+              mean(decode_ms), percentile(frontend_ms, 0.5), percentile(tracking_ms, 0.5), percentile(tracking_ms, 0.99),
+              percentile(latency_ms, 0.5), percentile(latency_ms, 0.99));
+  const double sum_dec = std::accumulate(decode_ms.begin(), decode_ms.end(), 0.0), sum_fe = std::accumulate(frontend_ms.begin(), frontend_ms.end(), 0.0),
+               sum_tr = std::accumulate(tracking_ms.begin(), tracking_ms.end(), 0.0), sum_ba = std::accumulate(ba_ms.begin(), ba_ms.end(), 0.0),
+               sum_mg = std::accumulate(marg_ms.begin(), marg_ms.end(), 0.0);
+  const double sum_all = sum_dec + sum_fe + sum_tr + sum_ba + sum_mg;
+  std::printf("  window: BA %.2f ms per keyframe (median %.2f, p99 %.2f), marginalization %.2f ms\n", mean(ba_ms), percentile(ba_ms, 0.5),
+              percentile(ba_ms, 0.99), mean(marg_ms));
+  std::printf("  time shares: decode %.1f%% | frontend %.1f%% | tracking %.1f%% | window BA %.1f%% | marginalization %.1f%%\n", 100 * sum_dec / sum_all,
+              100 * sum_fe / sum_all, 100 * sum_tr / sum_all, 100 * sum_ba / sum_all, 100 * sum_mg / sum_all);
+
+  JsonWriter j;
+  j.begin_object()
+      .value("dataset", a.dataset)
+      .value("sequence", sequence_name(a.dataset))
+      .value("learner", opt.learner.name)
+      .value("deterministic", opt.deterministic)
+      .value("frames", processed)
+      .value("frames_tracked", tracked)
+      .value("frames_imu_only", imu_only)
+      .value("frames_initializing", initializing)
+      .value("frames_skipped", skipped + unreadable)
+      .value("interrupted", g_stop.load())
+      .value("wall_s", wall_s)
+      .value("frames_per_s", fps)
+      .value("keyframes", keyframes)
+      .value("restarts", vio.restarts());
+  if (vio.initialized_at_ns()) j.value("initialized_at_ns", static_cast<long long>(*vio.initialized_at_ns()));
+  else j.value("initialized_at_ns", nullptr);
+  j.begin_object("timing_ms");
+  stats_json(j, "decode", decode_ms);
+  stats_json(j, "frontend", frontend_ms);
+  stats_json(j, "tracking", tracking_ms);
+  stats_json(j, "latency", latency_ms);
+  stats_json(j, "ba_per_keyframe", ba_ms);
+  stats_json(j, "marginalization", marg_ms);
+  j.begin_object("share")
+      .value("decode", sum_dec / sum_all)
+      .value("frontend", sum_fe / sum_all)
+      .value("tracking", sum_tr / sum_all)
+      .value("window_ba", sum_ba / sum_all)
+      .value("marginalization", sum_mg / sum_all)
+      .end_object();
+  j.end_object();
+
+  if (has_gt && est.size() >= 2) {
+    Trajectory gt;
+    for (const auto& g : ds.groundtruth()) gt.push_back({g.t_ns, g.T_w_b});
+    std::printf("\n  evaluation against %s (%zu poses):\n", (ds.mav0() / "state_groundtruth_estimate0/data.csv").c_str(), gt.size());
+    std::printf("  %-24s %10s %10s %10s %7s\n", "metric", "rmse", "median", "max", "n");
+    j.begin_object("eval");
+    for (AlignmentMode mode : {AlignmentMode::kSE3, AlignmentMode::kPosYaw}) {
+      EvalOptions eo2;
+      eo2.align = mode;
+      eo2.rpe_distances_m = {1.0, 5.0};
+      try {
+        const EvalResult r = evaluate(gt, est, eo2);
+        const std::string m = to_string(mode);
+        std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", ("ATE " + m + " [m]").c_str(), r.ate_m.rmse, r.ate_m.median, r.ate_m.max, r.ate_m.count);
+        j.value(("ate_" + m + "_rmse_m").c_str(), r.ate_m.rmse);
+        j.value(("ate_" + m + "_max_m").c_str(), r.ate_m.max);
+        if (mode == AlignmentMode::kSE3) {
+          std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", "f2f trans [cm]", 100 * r.f2f_trans_m.rmse, 100 * r.f2f_trans_m.median,
+                      100 * r.f2f_trans_m.max, r.f2f_trans_m.count);
+          std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", "f2f rot [deg]", r.f2f_rot_deg.rmse, r.f2f_rot_deg.median, r.f2f_rot_deg.max,
+                      r.f2f_rot_deg.count);
+          j.value("f2f_trans_rmse_cm", 100 * r.f2f_trans_m.rmse).value("f2f_rot_rmse_deg", r.f2f_rot_deg.rmse);
+          j.value("ate_rot_se3_rmse_deg", r.ate_rot_deg.rmse).value("gt_length_m", r.gt_length_m).value("pairs", r.pairs);
+          for (const RpeResult& p : r.rpe) {
+            char name[64];
+            std::snprintf(name, sizeof name, "RPE %g m trans [m]", p.distance_m);
+            std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", name, p.trans_m.rmse, p.trans_m.median, p.trans_m.max, p.trans_m.count);
+            std::snprintf(name, sizeof name, "RPE %g m rot [deg]", p.distance_m);
+            std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", name, p.rot_deg.rmse, p.rot_deg.median, p.rot_deg.max, p.rot_deg.count);
+            j.value(("rpe_" + std::to_string(static_cast<int>(p.distance_m)) + "m_trans_rmse_m").c_str(), p.trans_m.rmse);
+            j.value(("rpe_" + std::to_string(static_cast<int>(p.distance_m)) + "m_rot_rmse_deg").c_str(), p.rot_deg.rmse);
+          }
+        }
+      } catch (const std::invalid_argument& e) {
+        spdlog::warn("evaluation ({}): {}", to_string(mode), e.what());
+      }
+    }
+    j.end_object();
+    if (!nees.empty()) {
+      std::printf("  window consistency: relative pose oldest -> newest keyframe, mean NEES %.2f over %zu windows (ideal 6), median %.2f\n", mean(nees),
+                  nees.size(), percentile(nees, 0.5));
+      j.begin_object("window_nees").value("mean", mean(nees)).value("median", percentile(nees, 0.5)).value("count", nees.size()).value("ideal", 6.0);
+      j.end_object();
+    }
+  }
+  j.end_object();
+  write_atomic(out / a.json_name, j.str() + "\n");
+  spdlog::info("wrote {}", (out / a.json_name).string());
+  return g_stop ? 130 : 0;
+}
+
+}  // namespace
+
+Action register_run(CLI::App& app) {
+  auto a = std::make_shared<RunArgs>();
+  app.add_option("dataset", a->dataset, "EuRoC ASL folder (the one holding mav0/, or mav0 itself), real or simulated")->required();
+  app.add_option("--config", a->config, "YAML config (data/config/euroc.yaml lists every key); defaults without it");
+  app.add_option("--learner", a->learner, "Uncertainty learner by name (overrides the config's learner.name)");
+  app.add_option("--out", a->out, "Output folder (default out/run/<sequence>)");
+  app.add_flag("--deterministic", a->deterministic, "One thread in a fixed order: the same input gives byte-identical output");
+  app.add_option("--frames", a->frames, "Process at most N frames (0: all)");
+  app.add_option("--start", a->start_s, "Start this many seconds after the first frame")->check(CLI::NonNegativeNumber);
+  app.add_flag("!--no-progress", a->progress, "No progress bar (it is off anyway when stderr is not a terminal)");
+  return [a] { return run_vio(*a); };
+}
+
+}  // namespace sulvio::tools
