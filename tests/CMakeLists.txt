@@ -32,6 +32,10 @@ add_executable(test_frontend frontend/test_image_stream.cpp frontend/test_stereo
 target_link_libraries(test_frontend PRIVATE sulvio::frontend sulvio_sim sulvio_test_main sulvio_warnings)
 # The patch aligner is internal to the frontend; its test checks it directly.
 target_include_directories(test_frontend PRIVATE ${PROJECT_SOURCE_DIR}/frontend/src)
+# OpenCV's decoder is the reference for the fast PNG decoder.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgcodecs)
+target_include_directories(test_frontend SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(test_frontend PRIVATE opencv_imgcodecs opencv_core)
 target_compile_definitions(test_frontend PRIVATE
   SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
   SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")

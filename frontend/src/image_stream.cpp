@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "sulvio/core/assert.hpp"
+#include "png_decoder.hpp"
 #include "sulvio/core/io_error.hpp"
 
 namespace sulvio {
@@ -15,6 +16,28 @@ namespace sulvio {
 GrayImage load_gray_image(const std::filesystem::path& path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) throw IoError(path, "image not found");
+  // 8-bit greyscale PNG (EuRoC's, the simulator's): the fast decoder; anything else through OpenCV.
+  if (path.extension() == ".png" || path.extension() == ".PNG") {
+    thread_local std::vector<std::uint8_t> bytes;  // reused: see png_decoder.cpp
+    if (std::FILE* f = std::fopen(path.c_str(), "rb")) {
+      std::fseek(f, 0, SEEK_END);
+      const long n = std::ftell(f);
+      std::fseek(f, 0, SEEK_SET);
+      bytes.resize(n > 0 ? static_cast<std::size_t>(n) : 0);
+      const bool ok = n > 0 && std::fread(bytes.data(), 1, bytes.size(), f) == bytes.size();
+      std::fclose(f);
+      if (!ok) throw IoError(path, n == 0 ? "empty image file" : "cannot read image file");
+    } else {
+      throw IoError(path, "cannot open image file");
+    }
+    GrayImage g;
+    std::string why;
+    switch (detail::decode_gray8_png(bytes, &g, &why)) {
+      case detail::PngDecode::kOk: return g;
+      case detail::PngDecode::kCorrupt: throw IoError(path, "cannot decode image: corrupt PNG (" + why + ")");
+      case detail::PngDecode::kUnsupported: break;
+    }
+  }
   cv::Mat m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
   if (m.empty()) throw IoError(path, "cannot decode image (corrupt or unsupported format)");
   if (m.depth() != CV_8U) throw IoError(path, "image is not 8-bit (depth code " + std::to_string(m.depth()) + ")");

@@ -7,6 +7,8 @@
 #include "sulvio/core/io_error.hpp"
 #include "sulvio/frontend/image_stream.hpp"
 
+#include <opencv2/imgcodecs.hpp>
+
 using namespace sulvio;
 namespace fs = std::filesystem;
 
@@ -65,4 +67,46 @@ TEST_CASE("A corrupt or missing image names the file and line, and the stream go
   CHECK_THROWS_WITH(stream.next(&im), Catch::Contains("cam1/data.csv:4") && Catch::Contains("not found"));
   CHECK_FALSE(stream.next(&im));
   CHECK_THROWS_WITH(load_gray_image(root / "nope.png"), Catch::Contains("nope.png") && Catch::Contains("not found"));
+}
+
+TEST_CASE("The fast PNG decoder gives OpenCV's pixels, and refuses damaged files with the reason", "[frontend][io]") {
+  // Real EuRoC frames (written by OpenCV with adaptive filters, level 9: every filter type occurs)
+  // and the project's own encoder (Up filter, Huffman-only), against OpenCV's decoder as reference.
+  const fs::path tmp = fs::path(SULVIO_TEST_TMP) / "png_decoder";
+  fs::create_directories(tmp);
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(kMicro / "mav0" / "cam0" / "data")) files.push_back(e.path());
+  GrayImage synthetic;
+  synthetic.width = 97, synthetic.height = 61;
+  for (int i = 0; i < synthetic.width * synthetic.height; ++i) synthetic.pixels.push_back(static_cast<std::uint8_t>((i * 37) ^ (i >> 3)));
+  save_gray_png(tmp / "own.png", synthetic);
+  files.push_back(tmp / "own.png");
+  for (const fs::path& f : files) {
+    CAPTURE(f.string());
+    const GrayImage fast = load_gray_image(f);
+    const cv::Mat ref = cv::imread(f.string(), cv::IMREAD_UNCHANGED);
+    REQUIRE(fast.width == ref.cols);
+    REQUIRE(fast.height == ref.rows);
+    std::size_t differ = 0;
+    for (int y = 0; y < ref.rows; ++y)
+      for (int x = 0; x < ref.cols; ++x) differ += fast.at(x, y) != ref.at<std::uint8_t>(y, x);
+    CHECK(differ == 0);
+  }
+  CHECK(load_gray_image(tmp / "own.png").pixels == synthetic.pixels);
+  // Damage: a flipped bit in the image data (CRC), a truncated file.
+  std::ifstream in(files.front(), std::ios::binary);
+  std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::vector<char> flipped = bytes;
+  flipped[flipped.size() / 2] ^= 0x10;
+  std::ofstream(tmp / "flipped.png", std::ios::binary).write(flipped.data(), static_cast<std::streamsize>(flipped.size()));
+  std::ofstream(tmp / "truncated.png", std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size() / 3));
+  for (const char* name : {"flipped.png", "truncated.png"}) {
+    try {
+      load_gray_image(tmp / name);
+      FAIL("a damaged PNG was accepted: " << name);
+    } catch (const IoError& e) {
+      CHECK(e.file() == tmp / name);
+      CHECK(std::string(e.what()).find("corrupt PNG") != std::string::npos);
+    }
+  }
 }

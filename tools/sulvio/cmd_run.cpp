@@ -222,6 +222,7 @@ int run_vio(const RunArgs& a) {
   Trajectory est;
   std::vector<double> decode_ms, frontend_ms, tracking_ms, latency_ms, ba_ms, marg_ms;
   std::vector<double> nees;
+  std::unique_ptr<LineFile> wcsv;  // windows.csv: the window consistency check, one row per BA (with ground truth)
   std::size_t processed = 0, tracked = 0, imu_only = 0, skipped = 0, initializing = 0, keyframes = 0, unreadable = 0;
   const auto t_run = Clock::now();
   auto last_bar = Clock::now() - std::chrono::seconds(1);
@@ -246,7 +247,21 @@ int run_vio(const RunArgs& a) {
       J << -rel_est.inverse().adjoint(), Mat6::Identity();
       const Mat6 C = J * d.covariance * J.transpose();
       const Eigen::LDLT<Mat6> ldlt(C);
-      if (ldlt.info() == Eigen::Success && ldlt.isPositive()) nees.push_back(e.dot(ldlt.solve(e)));
+      if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) continue;
+      nees.push_back(e.dot(ldlt.solve(e)));
+      if (!wcsv) {
+        wcsv = std::make_unique<LineFile>(out / "windows.csv");
+        wcsv->write("t_oldest_ns,t_newest_ns,e_rho_x,e_rho_y,e_rho_z,e_theta_x,e_theta_y,e_theta_z,s_rho_x,s_rho_y,s_rho_z,s_theta_x,s_theta_y,s_theta_z,nees,"
+                    "nees_rho,nees_theta,keyframes,landmarks,observations,iterations,ba_ms\n");
+      }
+      char row[512];
+      const Vec6 sd = C.diagonal().cwiseSqrt();
+      const double nr = e.head<3>().dot(C.topLeftCorner<3, 3>().ldlt().solve(e.head<3>()));
+      const double nt = e.tail<3>().dot(C.bottomRightCorner<3, 3>().ldlt().solve(e.tail<3>()));
+      std::snprintf(row, sizeof row, "%lld,%lld,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4f,%.4f,%.4f,%d,%d,%d,%d,%.3f\n",
+                    static_cast<long long>(d.t_oldest_ns), static_cast<long long>(d.t_newest_ns), e[0], e[1], e[2], e[3], e[4], e[5], sd[0], sd[1], sd[2],
+                    sd[3], sd[4], sd[5], nees.back(), nr, nt, d.keyframes, d.landmarks, d.observations, d.iterations, d.ba_ms);
+      wcsv->write(row);
     }
   };
 
