@@ -36,6 +36,7 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(tracking.ransac_threshold_px > 0.0)) return fail("tracking.ransac_threshold_px must be > 0");
   if (mapping.window_keyframes < 2) return fail("mapping.window_keyframes must be >= 2");
   if (mapping.window_keyframes > 40) return fail("mapping.window_keyframes must be <= 40 (the solver's variables per factor)");
+  if (!(mapping.function_tolerance > 0.0 && mapping.function_tolerance < 1.0)) return fail("mapping.function_tolerance must be in (0, 1)");
   if (mapping.max_iterations < 1 || mapping.refine_iterations < 0) return fail("mapping.max_iterations >= 1, mapping.refine_iterations >= 0");
   if (!(mapping.min_depth_m > 0.0) || !(mapping.max_depth_m > mapping.min_depth_m)) return fail("need 0 < mapping.min_depth_m < mapping.max_depth_m");
   if (!(mapping.stereo_max_error_px > 0.0)) return fail("mapping.stereo_max_error_px must be > 0");

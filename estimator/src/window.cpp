@@ -53,6 +53,7 @@ SlidingWindow::SlidingWindow(const EstimatorOptions& options, std::shared_ptr<co
   solver::SolverOptions so;
   so.num_threads = o_.mapping.solver_threads;
   so.max_iterations = o_.mapping.max_iterations;
+  so.function_tolerance = o_.mapping.function_tolerance;
   solver_ = std::make_unique<solver::Solver>(problem_, values_, so);
 }
 
@@ -515,6 +516,9 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
   add_observations(kfs_.back());
   reintegrate_if_needed();
   reweight();
+  WindowDiagnostics& dg = res.diagnostics;
+  dg.setup_ms = ms_since(t_start);
+  auto t_phase = Clock::now();
 
   solver::SolverOptions so = solver_->options();
   so.max_iterations = o_.mapping.max_iterations;
@@ -526,11 +530,16 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
     res.events.push_back({kfs_.back().t_ns, EstimatorEvent::Level::kWarning, "window BA failed: " + sum.brief()});
     return res;
   }
+  dg.solve_ms = ms_since(t_phase);
+  t_phase = Clock::now();
   res.diagnostics.outliers_removed = remove_outliers();
+  dg.outlier_ms = ms_since(t_phase);
+  t_phase = Clock::now();
   if (res.diagnostics.outliers_removed > 0 && o_.mapping.refine_iterations > 0) {
     so.max_iterations = o_.mapping.refine_iterations;
     solver_->set_options(so);
     sum = solver_->solve();
+    dg.solve_ms += ms_since(t_phase);
     res.diagnostics.iterations += sum.iterations;
     if (!sum.usable()) {
       res.ok = false;
@@ -546,8 +555,12 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
       return res;
     }
   }
+  t_phase = Clock::now();
   learner_backward();
+  dg.learner_ms = ms_since(t_phase);
+  t_phase = Clock::now();
   compute_diagnostics(&res);
+  dg.covariance_ms = ms_since(t_phase);
   res.diagnostics.ba_ms = ms_since(t_start);
   const auto t_marg = Clock::now();
   while (static_cast<int>(kfs_.size()) > o_.mapping.window_keyframes) {
@@ -555,7 +568,9 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
     marginalize_oldest(&res.events);
   }
   res.diagnostics.marginalization_ms = ms_since(t_marg);
+  t_phase = Clock::now();
   res.snapshot = snapshot();
+  dg.snapshot_ms = ms_since(t_phase);
   return res;
 }
 

@@ -252,15 +252,18 @@ int run_vio(const RunArgs& a) {
       if (!wcsv) {
         wcsv = std::make_unique<LineFile>(out / "windows.csv");
         wcsv->write("t_oldest_ns,t_newest_ns,e_rho_x,e_rho_y,e_rho_z,e_theta_x,e_theta_y,e_theta_z,s_rho_x,s_rho_y,s_rho_z,s_theta_x,s_theta_y,s_theta_z,nees,"
-                    "nees_rho,nees_theta,keyframes,landmarks,observations,iterations,ba_ms\n");
+                    "nees_rho,nees_theta,keyframes,landmarks,observations,iterations,ba_ms,setup_ms,solve_ms,outlier_ms,learner_ms,covariance_ms,"
+                    "marginalization_ms,snapshot_ms\n");
       }
-      char row[512];
+      char row[768];
       const Vec6 sd = C.diagonal().cwiseSqrt();
       const double nr = e.head<3>().dot(C.topLeftCorner<3, 3>().ldlt().solve(e.head<3>()));
       const double nt = e.tail<3>().dot(C.bottomRightCorner<3, 3>().ldlt().solve(e.tail<3>()));
-      std::snprintf(row, sizeof row, "%lld,%lld,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4f,%.4f,%.4f,%d,%d,%d,%d,%.3f\n",
+      std::snprintf(row, sizeof row,
+                    "%lld,%lld,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4e,%.4f,%.4f,%.4f,%d,%d,%d,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n",
                     static_cast<long long>(d.t_oldest_ns), static_cast<long long>(d.t_newest_ns), e[0], e[1], e[2], e[3], e[4], e[5], sd[0], sd[1], sd[2],
-                    sd[3], sd[4], sd[5], nees.back(), nr, nt, d.keyframes, d.landmarks, d.observations, d.iterations, d.ba_ms);
+                    sd[3], sd[4], sd[5], nees.back(), nr, nt, d.keyframes, d.landmarks, d.observations, d.iterations, d.ba_ms, d.setup_ms, d.solve_ms,
+                    d.outlier_ms, d.learner_ms, d.covariance_ms, d.marginalization_ms, d.snapshot_ms);
       wcsv->write(row);
     }
   };

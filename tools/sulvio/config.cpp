@@ -175,6 +175,7 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(int, "mapping.window_keyframes", mapping.window_keyframes),
       SULVIO_FIELD(int, "mapping.max_iterations", mapping.max_iterations),
       SULVIO_FIELD(int, "mapping.refine_iterations", mapping.refine_iterations),
+      SULVIO_FIELD(double, "mapping.function_tolerance", mapping.function_tolerance),
       SULVIO_FIELD(double, "mapping.huber_px", mapping.huber_px),
       SULVIO_FIELD(double, "mapping.chi2_threshold", mapping.chi2_threshold),
       SULVIO_FIELD(double, "mapping.min_depth_m", mapping.min_depth_m),

@@ -67,6 +67,10 @@ struct MappingOptions {
   int window_keyframes = 10;
   int max_iterations = 8;            ///< LM iterations of the window BA
   int refine_iterations = 4;         ///< LM iterations after outliers were removed
+  /// LM stops when the cost changes by less than this fraction. A window re-solved at every keyframe
+  /// starts close to its optimum: after the first step the cost is within 0.3% of where it ends, and
+  /// 1e-4 saves half the iterations of the solver's default 1e-6 (docs/estimator.md).
+  double function_tolerance = 1e-4;
   double huber_px = 1.5;             ///< Huber threshold on the whitened residual (sigmas)
   double chi2_threshold = 5.991;     ///< observations beyond are removed after each BA
   double min_depth_m = 0.1;

@@ -63,6 +63,9 @@ struct WindowDiagnostics {
   int keyframes = 0, landmarks = 0, observations = 0;
   int iterations = 0;
   double ba_ms = 0.0, marginalization_ms = 0.0;
+  /// Where the window's time went: new variables, factors and landmarks; the LM solves; outlier
+  /// removal; the learner's backward pass; covariances; the snapshot for tracking.
+  double setup_ms = 0.0, solve_ms = 0.0, outlier_ms = 0.0, learner_ms = 0.0, covariance_ms = 0.0, snapshot_ms = 0.0;
   int outliers_removed = 0;
 };
 
