@@ -1,5 +1,7 @@
 #include "sulvio/estimator/vio.hpp"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -88,6 +90,7 @@ void VioSystem::skip_frame(int64_t t_ns) {
 // --- mapping thread ---------------------------------------------------------------------------------
 
 void VioSystem::mapping_loop() {
+  pthread_setname_np(pthread_self(), "sulvio-mapping");
   while (true) {
     KeyframeInput job;
     {

@@ -6,6 +6,7 @@
 //   summary.json    counts, timing, and with ground truth the evaluation and the window NEES
 // Ctrl-C stops after the current frame and writes everything.
 #include <spdlog/spdlog.h>
+#include <pthread.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -46,6 +47,7 @@ struct RunArgs {
   std::size_t frames = 0;
   double start_s = 0.0;
   bool progress = true;
+  int opencv_threads = 1;
 };
 
 double percentile(std::vector<double> v, double q) {
@@ -120,6 +122,7 @@ class Prefetcher {
 
  private:
   void loop() {
+    pthread_setname_np(pthread_self(), "sulvio-decode");
     while (true) {
       {
         std::unique_lock<std::mutex> lk(m_);
@@ -196,6 +199,9 @@ int run_vio(const RunArgs& a) {
 
   const std::filesystem::path out = a.out.empty() ? std::filesystem::path("out/run") / sequence_name(a.dataset) : std::filesystem::path(a.out);
   std::filesystem::create_directories(out);
+  // The pipeline is parallel by stages (decoding, tracking, mapping): OpenCV's own threads inside
+  // the frontend would only compete with them on a two-core machine.
+  set_frontend_threads(a.opencv_threads);
   estimator::VioSystem vio(opt, ds.cam0(), ds.cam1(), ds.imu_calibration());
   write_atomic(out / "config.yaml", config_to_yaml(opt, &vio.learner_options()));
   spdlog::info("sulvio run: {} ({} stereo frames), learner {}, {} mode, output in {}", a.dataset, ds.stereo_frames().size(),
@@ -435,6 +441,7 @@ Action register_run(CLI::App& app) {
   app.add_flag("--deterministic", a->deterministic, "One thread in a fixed order: the same input gives byte-identical output");
   app.add_option("--frames", a->frames, "Process at most N frames (0: all)");
   app.add_option("--start", a->start_s, "Start this many seconds after the first frame")->check(CLI::NonNegativeNumber);
+  app.add_option("--opencv-threads", a->opencv_threads, "Threads OpenCV may use inside the frontend")->check(CLI::PositiveNumber)->capture_default_str();
   app.add_flag("!--no-progress", a->progress, "No progress bar (it is off anyway when stderr is not a terminal)");
   return [a] { return run_vio(*a); };
 }
