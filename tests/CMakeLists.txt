@@ -55,3 +55,12 @@ target_compile_definitions(test_tools PRIVATE
 catch_discover_tests(test_tools)
 
 add_subdirectory(tools)
+
+add_executable(test_learning learning/test_learning.cpp)
+target_link_libraries(test_learning PRIVATE sulvio::learning sulvio_test_main sulvio_warnings)
+catch_discover_tests(test_learning)
+
+add_executable(test_config tools/test_config.cpp)
+target_link_libraries(test_config PRIVATE sulvio_config sulvio_test_main sulvio_warnings)
+target_compile_definitions(test_config PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
+catch_discover_tests(test_config)

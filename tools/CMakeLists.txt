@@ -25,6 +25,11 @@ add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp)
 target_include_directories(sulvio_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio_bench PUBLIC sulvio::core PRIVATE sulvio::solver sulvio::factors Ceres::ceres sulvio_warnings)
 
+# The estimator's YAML config (every key of EstimatorOptions), shared by the CLI and its tests.
+add_library(sulvio_config STATIC sulvio/config.cpp)
+target_include_directories(sulvio_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sulvio_config PUBLIC sulvio::estimator PRIVATE yaml-cpp sulvio_warnings)
+
 add_executable(sulvio
   sulvio/main.cpp
   sulvio/cmd_eval.cpp
@@ -35,8 +40,7 @@ add_executable(sulvio
   sulvio/cmd_track.cpp
   sulvio/cmd_imu_check.cpp
   sulvio/cmd_run.cpp
-  sulvio/config.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_sim sulvio_bench yaml-cpp spdlog::spdlog
+target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_config sulvio_sim sulvio_bench spdlog::spdlog
                                      CLI11::CLI11 Threads::Threads sulvio_warnings)

@@ -372,6 +372,56 @@ void SlidingWindow::compute_diagnostics(WindowResult* res) {
   }
 }
 
+std::shared_ptr<MarginalPrior> marginalize_factors(const solver::Problem& problem, const solver::Values& values,
+                                                   const std::vector<solver::FactorId>& fold, const std::vector<solver::VarId>& marginalize,
+                                                   const std::vector<solver::VarId>& landmarks, std::vector<solver::VarId>* kept) {
+  // The folded factors over a copy of their variables, so that the window's own problem and its
+  // solver's structure are untouched; the landmarks are eliminated by the solver's Schur complement.
+  solver::Values sub;
+  solver::Problem sp;
+  std::unordered_map<solver::VarId, solver::VarId> to_sub;
+  std::vector<solver::VarId> to_main;
+  auto map_var = [&](solver::VarId v) {
+    const auto it = to_sub.find(v);
+    if (it != to_sub.end()) return it->second;
+    const solver::VarId s = values.kind(v) == solver::VarKind::kSE3 ? sub.add_se3(values.se3(v)) : sub.add_vector(values.data(v), values.ambient_dim(v));
+    to_sub[v] = s;
+    if (to_main.size() <= static_cast<std::size_t>(s)) to_main.resize(static_cast<std::size_t>(s) + 1, -1);
+    to_main[static_cast<std::size_t>(s)] = v;
+    return s;
+  };
+  for (solver::FactorId f : fold) {
+    const solver::FactorEntry& e = problem.factor(f);
+    std::vector<solver::VarId> vars;
+    for (solver::VarId v : e.vars) vars.push_back(map_var(v));
+    sp.add_factor(e.factor, vars, e.sqrt_info, e.loss);
+  }
+  for (solver::VarId l : landmarks) {
+    const auto it = to_sub.find(l);
+    if (it != to_sub.end()) sp.set_eliminate(it->second);
+  }
+  solver::Solver s(sp, sub, solver::SolverOptions{});
+  std::vector<solver::VarId> order;
+  Eigen::MatrixXd H;
+  Eigen::VectorXd b;
+  if (!s.reduced_normal_equations(&order, &H, &b)) return nullptr;
+  std::vector<MarginalizationVariable> mv;
+  for (solver::VarId v : order) {
+    MarginalizationVariable m;
+    m.is_se3 = sub.kind(v) == solver::VarKind::kSE3;
+    m.x0.assign(sub.data(v), sub.data(v) + sub.ambient_dim(v));
+    const solver::VarId main = to_main[static_cast<std::size_t>(v)];
+    m.marginalize = std::find(marginalize.begin(), marginalize.end(), main) != marginalize.end();
+    mv.push_back(std::move(m));
+  }
+  std::vector<int> kept_index;
+  std::shared_ptr<MarginalPrior> prior = marginalize_information(mv, H, b, &kept_index);
+  kept->clear();
+  if (prior)
+    for (int i : kept_index) kept->push_back(to_main[static_cast<std::size_t>(order[static_cast<std::size_t>(i)])]);
+  return prior;
+}
+
 bool SlidingWindow::marginalize_oldest(std::vector<EstimatorEvent>* events) {
   Kf& k0 = kfs_.front();
   Kf& k1 = kfs_[1];
@@ -404,53 +454,17 @@ bool SlidingWindow::marginalize_oldest(std::vector<EstimatorEvent>* events) {
     for (solver::FactorId f : fold) problem_.remove_factor(f);
     prior_ = -1;
   } else {
-    // The folded factors over a copy of their variables; landmarks eliminated by the Schur complement.
-    solver::Values sub;
-    solver::Problem sp;
-    std::unordered_map<solver::VarId, solver::VarId> to_sub;
-    std::vector<solver::VarId> to_main;
-    auto map_var = [&](solver::VarId v) {
-      const auto it = to_sub.find(v);
-      if (it != to_sub.end()) return it->second;
-      const solver::VarId s = values_.kind(v) == solver::VarKind::kSE3 ? sub.add_se3(values_.se3(v))
-                                                                      : sub.add_vector(values_.data(v), values_.ambient_dim(v));
-      to_sub[v] = s;
-      if (to_main.size() <= static_cast<std::size_t>(s)) to_main.resize(static_cast<std::size_t>(s) + 1, -1);
-      to_main[static_cast<std::size_t>(s)] = v;
-      return s;
-    };
-    for (solver::FactorId f : fold) {
-      const solver::FactorEntry& e = problem_.factor(f);
-      std::vector<solver::VarId> vars;
-      for (solver::VarId v : e.vars) vars.push_back(map_var(v));
-      sp.add_factor(e.factor, vars, e.sqrt_info, e.loss);
-    }
-    for (std::uint64_t id : marg_lms) sp.set_eliminate(to_sub.at(lms_.at(id).var));
-    solver::SolverOptions so;
-    solver::Solver s(sp, sub, so);
-    std::vector<solver::VarId> order;
-    Eigen::MatrixXd H;
-    Eigen::VectorXd b;
-    std::shared_ptr<MarginalPrior> prior;
-    std::vector<int> kept;
-    std::vector<MarginalizationVariable> mv;
-    if (s.reduced_normal_equations(&order, &H, &b)) {
-      for (solver::VarId v : order) {
-        MarginalizationVariable m;
-        m.is_se3 = sub.kind(v) == solver::VarKind::kSE3;
-        m.x0.assign(sub.data(v), sub.data(v) + sub.ambient_dim(v));
-        const solver::VarId main = to_main[static_cast<std::size_t>(v)];
-        m.marginalize = main == k0.pose || main == k0.vel || main == k0.bias;
-        mv.push_back(std::move(m));
-      }
-      prior = marginalize_information(mv, H, b, &kept);
-    }
+    std::vector<solver::VarId> kept;
+    const std::shared_ptr<MarginalPrior> prior =
+        marginalize_factors(problem_, values_, fold, {k0.pose, k0.vel, k0.bias}, [&] {
+          std::vector<solver::VarId> v;
+          for (std::uint64_t id : marg_lms) v.push_back(lms_.at(id).var);
+          return v;
+        }(), &kept);
     for (solver::FactorId f : fold) problem_.remove_factor(f);
     prior_ = -1;
     if (prior) {
-      std::vector<solver::VarId> vars;
-      for (int i : kept) vars.push_back(to_main[static_cast<std::size_t>(order[static_cast<std::size_t>(i)])]);
-      prior_ = problem_.add_factor(prior, vars);
+      prior_ = problem_.add_factor(prior, kept);
     } else {
       events->push_back({k0.t_ns, EstimatorEvent::Level::kWarning, "marginalization produced no prior (the window lost its gauge)"});
     }

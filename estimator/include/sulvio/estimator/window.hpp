@@ -37,6 +37,7 @@
 #include "sulvio/estimator/options.hpp"
 #include "sulvio/estimator/types.hpp"
 #include "sulvio/factors/imu_preintegration.hpp"
+#include "sulvio/factors/marginalization.hpp"
 #include "sulvio/frontend/stereo_frontend.hpp"
 #include "sulvio/learning/learner.hpp"
 #include "sulvio/solver/solver.hpp"
@@ -72,6 +73,14 @@ struct WindowResult {
   std::shared_ptr<const MapSnapshot> snapshot;
   std::vector<EstimatorEvent> events;
 };
+
+/// The marginalization step of the window, on its own: the factors `fold` of a problem linearized at
+/// the values, the `landmarks` among their variables eliminated by the Schur complement, then the
+/// variables `marginalize` out of what remains. Returns the prior over the other variables (their
+/// ids in `kept`, in the prior's order), or null if nothing is left.
+std::shared_ptr<MarginalPrior> marginalize_factors(const solver::Problem& problem, const solver::Values& values,
+                                                   const std::vector<solver::FactorId>& fold, const std::vector<solver::VarId>& marginalize,
+                                                   const std::vector<solver::VarId>& landmarks, std::vector<solver::VarId>* kept);
 
 class SlidingWindow {
  public:
