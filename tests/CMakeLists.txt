@@ -64,3 +64,9 @@ add_executable(test_config tools/test_config.cpp)
 target_link_libraries(test_config PRIVATE sulvio_config sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_config PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 catch_discover_tests(test_config)
+
+add_executable(test_estimator estimator/test_estimator.cpp estimator/test_vio.cpp)
+# The simulator gives the estimator's tests sequences with known truth.
+target_link_libraries(test_estimator PRIVATE sulvio::estimator sulvio_sim sulvio_test_main sulvio_warnings)
+target_compile_definitions(test_estimator PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data" SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
+catch_discover_tests(test_estimator)

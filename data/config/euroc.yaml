@@ -51,8 +51,8 @@ imu:
 # Initialization: rest test, moving-start alignment, priors of the first state.
 init:
   window_s: 1.0  # rest test / alignment span, s
-  static_max_accel_std_m_s2: 0.25
-  static_max_gyro_std_rad_s: 0.05
+  static_max_accel_std_m_s2: 1.5  # a MAV at rest vibrates (real V1_01: 0.3-1.1)
+  static_max_gyro_std_rad_s: 0.1
   static_max_motion_px: 1.5
   align_keyframe_dt_s: 0.1
   align_gravity_tolerance: 0.1
@@ -63,6 +63,8 @@ init:
   prior_gyro_bias_sigma_rad_s: 0.005
   prior_accel_bias_sigma_m_s2: 0.1
   min_stereo_landmarks: 20
+  prior_velocity_rest_sigma_m_s: 0.01
+  prior_velocity_moving_sigma_m_s: 0.1
 
 # Keyframe policy.
 keyframe:

@@ -20,7 +20,7 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(init.align_gravity_tolerance > 0.0 && init.align_gravity_tolerance < 1.0)) return fail("init.align_gravity_tolerance must be in (0, 1)");
   if (!(init.align_max_residual_m > 0.0)) return fail("init.align_max_residual_m must be > 0");
   for (double s : {init.prior_position_sigma_m, init.prior_yaw_sigma_rad, init.prior_roll_pitch_sigma_rad, init.prior_gyro_bias_sigma_rad_s,
-                   init.prior_accel_bias_sigma_m_s2})
+                   init.prior_accel_bias_sigma_m_s2, init.prior_velocity_rest_sigma_m_s, init.prior_velocity_moving_sigma_m_s})
     if (!(s > 0.0)) return fail("init.prior_*_sigma must be > 0");
   if (init.min_stereo_landmarks < 3) return fail("init.min_stereo_landmarks must be >= 3");
   if (!(keyframe.min_interval_s >= 0.0) || !(keyframe.max_interval_s > keyframe.min_interval_s))

@@ -115,10 +115,11 @@ void SlidingWindow::add_gauge_priors(Kf& k, bool at_rest) {
   Eigen::MatrixXd Lb = Eigen::MatrixXd::Zero(6, 6);
   Lb.diagonal() << Vec3::Constant(1.0 / io.prior_gyro_bias_sigma_rad_s), Vec3::Constant(1.0 / io.prior_accel_bias_sigma_m_s2);
   k.priors.push_back(problem_.add_factor(std::make_shared<VectorPriorFactor<6>>(values_.vector(k.bias)), {k.bias}, Lb));
-  if (at_rest) {
-    k.priors.push_back(problem_.add_factor(std::make_shared<VectorPriorFactor<3>>(Vec3::Zero()), {k.vel},
-                                           Eigen::MatrixXd(Eigen::Matrix3d::Identity() / 0.01)));
-  }
+  // Velocity: zero at rest; after a moving-start alignment its estimate, loosely (a window of one
+  // keyframe has no other information on it).
+  const double sv = at_rest ? io.prior_velocity_rest_sigma_m_s : io.prior_velocity_moving_sigma_m_s;
+  k.priors.push_back(problem_.add_factor(std::make_shared<VectorPriorFactor<3>>(at_rest ? Vec3::Zero() : Vec3(values_.vector(k.vel))), {k.vel},
+                                         Eigen::MatrixXd(Eigen::Matrix3d::Identity() / sv)));
 }
 
 bool SlidingWindow::add_observation(Lm& lm, const Kf& k, int feature, int cam) {

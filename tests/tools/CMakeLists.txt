@@ -73,3 +73,25 @@ set_tests_properties(cli.track.real PROPERTIES PASS_REGULAR_EXPRESSION "3 stereo
 # The IMU factor's consistency check on the bundled real V1_02 IMU and ground truth, and its errors.
 add_test(NAME cli.imu_check.real_v1_02
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_imu_check.py $<TARGET_FILE:sulvio> ${PROJECT_SOURCE_DIR}/data)
+
+# sulvio run: a 6 s simulated sequence (a moving start), twice deterministically (same bytes), the
+# summary's keys and evaluation, Ctrl-C; the real V1_01 frames; a bad config named by file and line.
+set(RUN_SIM ${CMAKE_CURRENT_BINARY_DIR}/run_cli)
+add_test(NAME cli.run.simulate
+         COMMAND sulvio simulate --trajectory ${V101}/groundtruth_official.txt --calib ${PROJECT_SOURCE_DIR}/data/euroc/calibration
+                 --out ${RUN_SIM} --start 40 --seconds 6 --seed 4 --preset medium --overwrite)
+set_tests_properties(cli.run.simulate PROPERTIES FIXTURES_SETUP run_cli)
+add_test(NAME cli.run.simulated
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_run.py $<TARGET_FILE:sulvio> ${RUN_SIM})
+set_tests_properties(cli.run.simulated PROPERTIES FIXTURES_REQUIRED run_cli)
+add_test(NAME cli.run.real
+         COMMAND sulvio run ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz --deterministic --out ${CMAKE_CURRENT_BINARY_DIR}/run_real)
+set_tests_properties(cli.run.real PROPERTIES PASS_REGULAR_EXPRESSION "initialized: static start")
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/bad_config.yaml "mapping:\n  window_keyframes: 10\n  huber: 2\n")
+add_test(NAME cli.run.bad_config
+         COMMAND sulvio run ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz --config ${CMAKE_CURRENT_BINARY_DIR}/bad_config.yaml
+                 --out ${CMAKE_CURRENT_BINARY_DIR}/run_bad)
+set_tests_properties(cli.run.bad_config PROPERTIES PASS_REGULAR_EXPRESSION "bad_config.yaml:3: unknown key 'mapping.huber'")
+add_test(NAME cli.run.unknown_learner
+         COMMAND sulvio run ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz --learner nosuch --out ${CMAKE_CURRENT_BINARY_DIR}/run_bad)
+set_tests_properties(cli.run.unknown_learner PROPERTIES PASS_REGULAR_EXPRESSION "unknown learner 'nosuch' \\(registered: uniform")

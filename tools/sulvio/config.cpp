@@ -158,6 +158,8 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(double, "init.prior_gyro_bias_sigma_rad_s", init.prior_gyro_bias_sigma_rad_s),
       SULVIO_FIELD(double, "init.prior_accel_bias_sigma_m_s2", init.prior_accel_bias_sigma_m_s2),
       SULVIO_FIELD(int, "init.min_stereo_landmarks", init.min_stereo_landmarks),
+      SULVIO_FIELD(double, "init.prior_velocity_rest_sigma_m_s", init.prior_velocity_rest_sigma_m_s),
+      SULVIO_FIELD(double, "init.prior_velocity_moving_sigma_m_s", init.prior_velocity_moving_sigma_m_s),
 
       SULVIO_FIELD(double, "keyframe.min_interval_s", keyframe.min_interval_s),
       SULVIO_FIELD(double, "keyframe.max_interval_s", keyframe.max_interval_s),

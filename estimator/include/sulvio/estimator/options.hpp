@@ -25,9 +25,11 @@ struct InitOptions {
   /// Length of the rest test and of the moving-start alignment window, s.
   double window_s = 1.0;
   /// Rest: accelerometer and gyro standard deviations over the window below these, and the median
-  /// feature motion in the images below static_max_motion_px.
-  double static_max_accel_std_m_s2 = 0.25;
-  double static_max_gyro_std_rad_s = 0.05;
+  /// feature motion in the images below static_max_motion_px. A MAV at rest with its motors running
+  /// vibrates: on the real V1_01 start the accelerometer's std is 0.3-1.1 m/s^2 and the gyro's
+  /// 0.02-0.08 rad/s per second of data, so the images decide (OpenVINS' EuRoC config also uses 1.5).
+  double static_max_accel_std_m_s2 = 1.5;
+  double static_max_gyro_std_rad_s = 0.1;
   double static_max_motion_px = 1.5;
   /// Moving start: visual odometry keyframes this far apart, aligned with the IMU once they span
   /// window_s (gyro bias, velocities, gravity).
@@ -44,6 +46,9 @@ struct InitOptions {
   double prior_gyro_bias_sigma_rad_s = 0.005;
   double prior_accel_bias_sigma_m_s2 = 0.1;
   int min_stereo_landmarks = 20;    ///< landmarks a first keyframe needs
+  /// Velocity prior of the first keyframe: at rest (zero) and after a moving-start alignment.
+  double prior_velocity_rest_sigma_m_s = 0.01;
+  double prior_velocity_moving_sigma_m_s = 0.1;
 };
 
 struct KeyframeOptions {

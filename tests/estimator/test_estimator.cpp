@@ -1,0 +1,435 @@
+// The estimator's parts against independent computation and the simulator's truth: IMU buffer,
+// visual-inertial alignment (exact poses and IMU), static start, moving start on rendered frames,
+// stereo and multi-view triangulation and PnP on the frontend's features, the keyframe policy, and the
+// window's marginalization against the dense Schur complement of the full problem.
+#include <Eigen/Dense>
+#include <filesystem>
+#include <random>
+
+#include "common/numeric.hpp"
+#include "sim/simulation.hpp"
+#include "sulvio/core/geometry.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+#include "sulvio/estimator/imu_buffer.hpp"
+#include "sulvio/estimator/initializer.hpp"
+#include "sulvio/estimator/keyframe_policy.hpp"
+#include "sulvio/estimator/window.hpp"
+#include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/reprojection.hpp"
+#include "sulvio/frontend/stereo_frontend.hpp"
+
+using namespace sulvio;
+using namespace sulvio::estimator;
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kData = SULVIO_DATA_DIR;
+
+sim::Simulation simulation(double start_s, double seconds, const char* preset = "medium") {
+  std::vector<std::size_t> lines;
+  const fs::path gt = kData / "euroc" / "V1_01_easy" / "groundtruth_official.txt";
+  sim::SimulationOptions o;
+  o.start_s = start_s;
+  o.seconds = seconds;
+  o.seed = 5;
+  o.preset = sim::preset(preset);
+  return sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o);
+}
+
+ImuNoise noise_of(const sim::Simulation& s) { return ImuNoise::from(s.imu_calibration()); }
+
+std::shared_ptr<learning::Rig> rig_of(const sim::Simulation& s) {
+  auto r = std::make_shared<learning::Rig>();
+  for (int c = 0; c < 2; ++c) r->camera[c] = s.camera(c).model, r->T_b_c[c] = s.camera(c).T_b_c;
+  return r;
+}
+
+double angle_deg(const Vec3& a, const Vec3& b) { return std::atan2(a.cross(b).norm(), a.dot(b)) * 180.0 / M_PI; }
+
+}  // namespace
+
+TEST_CASE("IMU buffer: coverage, gaps, and integration equal to the factors' own preintegration", "[estimator][imu]") {
+  ImuBuffer b;
+  std::vector<ImuSample> all;
+  for (int k = 0; k < 100; ++k) {
+    ImuSample s;
+    s.t_ns = 1'000'000'000 + k * 5'000'000 + (k >= 60 ? 40'000'000 : 0);  // a 45 ms gap after sample 59
+    s.gyro_rad_s = Vec3(0.1 * std::sin(0.1 * k), 0.2, -0.05 * k / 100.0);
+    s.accel_m_s2 = Vec3(0.3, 9.81 + 0.01 * k, -0.2 * std::cos(0.05 * k));
+    CHECK(b.add(s));
+    all.push_back(s);
+  }
+  CHECK_FALSE(b.add(all[50]));  // out of order: refused
+  const int64_t t0 = 1'002'500'000, t1 = 1'400'000'000;
+  CHECK(b.covers(t0, t1));
+  CHECK_FALSE(b.covers(999'000'000, t1));
+  CHECK(b.longest_gap_s(t0, t1) == Approx(0.045));
+  CHECK(b.longest_gap_s(t0, 1'200'000'000) == Approx(0.005));
+  ImuPreintegration mine(Vec3::Zero(), Vec3::Zero(), ImuNoise{1e-3, 1e-2, 1e-5, 1e-4});
+  b.integrate(t0, t1, &mine);
+  const auto ref = ImuPreintegration::integrate_window(b.covering(t0, t1), t0, t1, Vec3::Zero(), Vec3::Zero(), ImuNoise{1e-3, 1e-2, 1e-5, 1e-4});
+  CHECK(mine.dt_s() == Approx(ref.dt_s()));
+  CHECK((mine.delta_p() - ref.delta_p()).norm() < 1e-12);
+  CHECK(mine.delta_R().minus(ref.delta_R()).norm() < 1e-12);
+  CHECK((mine.covariance() - ref.covariance()).norm() < 1e-15);
+}
+
+TEST_CASE("Visual-inertial alignment recovers gravity, velocities and gyro bias from exact poses", "[estimator][init]") {
+  // The simulator's exact states and its noise-free IMU (constant true biases), over 1 s of moving
+  // V1_01; the poses expressed in an arbitrary "VO" frame (rotated and shifted).
+  const sim::Simulation s = simulation(12.0, 2.0);
+  const sim::SynthesizedImu imu = s.imu(/*add_noise=*/false);
+  const SE3 T_vo_w = SE3::exp((Vec6() << 0.3, -1.0, 2.0, 0.4, -0.2, 1.1).finished());
+  for (bool with_accel_bias : {false, true}) {
+    CAPTURE(with_accel_bias);
+    ImuBuffer b;
+    const Vec3 ba = imu.truth.front().b_a;
+    for (const ImuSample& x : imu.samples) {
+      ImuSample y = x;
+      if (!with_accel_bias) y.accel_m_s2 -= ba;
+      b.add(y);
+    }
+    std::vector<int64_t> t;
+    std::vector<SE3> T;
+    std::vector<Vec3> v_true;
+    for (int k = 0; k <= 10; ++k) {
+      const std::size_t i = static_cast<std::size_t>(40 + 20 * k);  // every 0.1 s from 0.2 s on
+      t.push_back(imu.truth[i].t_ns);
+      T.push_back(T_vo_w * imu.truth[i].T_w_b);
+      v_true.push_back(T_vo_w.so3() * imu.truth[i].v_w);
+    }
+    const AlignmentResult r = align_visual_inertial(t, T, b, noise_of(s), InitOptions{}, 9.81);
+    INFO(r.why);
+    REQUIRE(r.ok);
+    const Vec3 g_true = T_vo_w.so3() * Vec3(0, 0, -9.81);
+    CHECK((r.b_g - imu.truth.front().b_g).norm() < 2e-4);
+    // An accelerometer bias is not estimated: it tilts gravity by about |b_a| / g.
+    const double tilt_bound = with_accel_bias ? 1.2 * ba.norm() / 9.81 * 180 / M_PI + 0.02 : 0.02;
+    CHECK(angle_deg(r.g_vo, g_true) < tilt_bound);
+    double worst_v = 0.0;
+    for (std::size_t k = 0; k < v_true.size(); ++k) worst_v = std::max(worst_v, (r.v_vo[k] - v_true[k]).norm());
+    CHECK(worst_v < (with_accel_bias ? 0.05 : 0.005));
+  }
+  // An IMU that does not fit the poses (accelerometer 20% weak: |g| 7.85) is refused.
+  ImuBuffer b;
+  for (const ImuSample& x : imu.samples) {
+    ImuSample y = x;
+    y.accel_m_s2 *= 0.8;
+    b.add(y);
+  }
+  std::vector<int64_t> t;
+  std::vector<SE3> T;
+  for (int k = 0; k <= 10; ++k) {
+    const std::size_t i = static_cast<std::size_t>(40 + 20 * k);
+    t.push_back(imu.truth[i].t_ns);
+    T.push_back(imu.truth[i].T_w_b);
+  }
+  const AlignmentResult bad = align_visual_inertial(t, T, b, noise_of(s), InitOptions{}, 9.81);
+  CHECK_FALSE(bad.ok);
+  CHECK(bad.gravity_norm == Approx(0.8 * 9.81).epsilon(0.02));
+  CHECK(bad.why.find("|g|") != std::string::npos);
+}
+
+TEST_CASE("Static start: gravity direction, gyro bias and the accelerometer bias along gravity from rest", "[estimator][init]") {
+  // A body at rest, tilted, with IMU white noise at EuRoC's densities and known biases; the images
+  // show the same features every frame.
+  const SO3 R_w_b = SO3::exp(Vec3(0.3, -0.2, 1.0));
+  const Vec3 bg(0.01, -0.02, 0.005), ba(0.03, -0.04, 0.05);
+  std::mt19937 g(3);
+  std::normal_distribution<double> n(0.0, 1.0);
+  ImuBuffer imu;
+  const double sg = 1.7e-4 * std::sqrt(200.0), sa = 2e-3 * std::sqrt(200.0);
+  for (int k = 0; k <= 600; ++k) {
+    ImuSample s;
+    s.t_ns = k * 5'000'000LL;
+    s.gyro_rad_s = bg + sg * Vec3(n(g), n(g), n(g));
+    s.accel_m_s2 = R_w_b.inverse() * Vec3(0, 0, 9.81) + ba + sa * Vec3(n(g), n(g), n(g));
+    imu.add(s);
+  }
+  std::vector<FeatureObservation> features;
+  for (int i = 0; i < 60; ++i) {
+    FeatureObservation f;
+    f.id = static_cast<std::uint64_t>(i);
+    f.px0 = Vec2(10.0 * i, 5.0 * i);
+    f.stereo = true;
+    features.push_back(f);
+  }
+  EstimatorOptions o;
+  auto rig = std::make_shared<learning::Rig>();
+  for (int c = 0; c < 2; ++c) {
+    const std::string name = c == 0 ? "cam0" : "cam1";
+    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
+    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
+  }
+  Initializer init(o, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3});
+  Initializer::Result r;
+  int frames = 0;
+  for (int64_t t = 0; t <= 2'000'000'000 && !r.ready; t += 50'000'000, ++frames) r = init.add_frame(t, features, imu);
+  REQUIRE(r.ready);
+  CHECK(r.at_rest);
+  CHECK(frames == 21);  // ready as soon as the rest window (1 s) is full
+  INFO(r.message);
+  const NavState& x = r.keyframes.front().state;
+  const Vec3 up_est = x.T_w_b.so3().inverse() * Vec3::UnitZ(), up_true = R_w_b.inverse() * Vec3::UnitZ();
+  // Tilt: the horizontal accelerometer bias looks like a tilt (0.05 / 9.81 rad = 0.29 deg here).
+  CHECK(angle_deg(up_est, up_true) < 0.35);
+  CHECK((x.b_g - bg).norm() < 1e-3);
+  CHECK(x.b_a.dot(up_est) == Approx(ba.dot(up_true)).margin(0.01));
+  CHECK(x.v_w.norm() == 0.0);
+  // A moving IMU (one strong jolt) is not at rest.
+  ImuBuffer moving;
+  for (int k = 0; k <= 600; ++k) {
+    ImuSample s;
+    s.t_ns = k * 5'000'000LL;
+    s.gyro_rad_s = bg + Vec3(0, 0, k % 40 < 20 ? 0.5 : -0.5);
+    s.accel_m_s2 = R_w_b.inverse() * Vec3(0, 0, 9.81) + Vec3(k % 50 < 25 ? 3.0 : -3.0, 0, 0);
+    moving.add(s);
+  }
+  Initializer init2(o, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3});
+  Initializer::Result r2;
+  for (int64_t t = 0; t <= 1'500'000'000; t += 50'000'000) r2 = init2.add_frame(t, features, moving);
+  CHECK_FALSE(r2.at_rest);
+}
+
+TEST_CASE("Moving start on rendered frames: the alignment matches the simulator's truth", "[estimator][init][sim]") {
+  const sim::Simulation s = simulation(12.0, 2.6);
+  const sim::SynthesizedImu imu = s.imu();
+  ImuBuffer b;
+  for (const ImuSample& x : imu.samples) b.add(x);
+  EstimatorOptions o;
+  StereoFrontend fe(s.camera(0), s.camera(1), o.frontend);
+  Initializer init(o, rig_of(s), noise_of(s));
+  Initializer::Result r;
+  std::size_t f = 0;
+  for (; f < s.frame_times().size() && !r.ready; ++f) {
+    const int64_t t = s.frame_times()[f];
+    std::optional<Mat3> R;
+    if (f > 0) R = (s.T_w_c(0, s.frame_times()[f - 1]).so3().inverse() * s.T_w_c(0, t).so3()).matrix();
+    const FrameRecord rec = fe.process(t, s.render(0, f), s.render(1, f), R);
+    r = init.add_frame(t, rec.features, b);
+  }
+  INFO(r.message);
+  REQUIRE(r.ready);
+  CHECK_FALSE(r.at_rest);
+  CHECK(f <= 30);  // the alignment window is 1 s: ready within 1.5 s
+  const auto truth_at = [&](int64_t t) {
+    for (const auto& g : imu.truth)
+      if (g.t_ns == t) return g;
+    FAIL("no truth at the keyframe stamp");
+    return imu.truth.front();
+  };
+  // Gravity direction in the body frame and speed, which do not depend on the world's yaw and origin.
+  double worst_tilt = 0, worst_v = 0;
+  for (const auto& k : r.keyframes) {
+    const GroundTruthState g = truth_at(k.state.t_ns);
+    worst_tilt = std::max(worst_tilt, angle_deg(k.state.T_w_b.so3().inverse() * Vec3::UnitZ(), g.T_w_b.so3().inverse() * Vec3::UnitZ()));
+    worst_v = std::max(worst_v, std::abs(k.state.v_w.norm() - g.v_w.norm()));
+  }
+  CHECK(worst_tilt < 1.0);
+  CHECK(worst_v < 0.05);
+  CHECK((r.keyframes.back().state.b_g - imu.truth.front().b_g).norm() < 0.005);
+}
+
+TEST_CASE("Triangulation and PnP on the frontend's features against the simulator's truth", "[estimator][geometry][sim]") {
+  const sim::Simulation s = simulation(20.0, 1.2, "easy");
+  StereoFrontend fe(s.camera(0), s.camera(1), FrontendOptions{});
+  std::vector<FrameRecord> recs;
+  for (std::size_t f = 0; f < 21; ++f) {
+    const int64_t t = s.frame_times()[f];
+    std::optional<Mat3> R;
+    if (f > 0) R = (s.T_w_c(0, s.frame_times()[f - 1]).so3().inverse() * s.T_w_c(0, t).so3()).matrix();
+    recs.push_back(fe.process(t, s.render(0, f), s.render(1, f), R));
+  }
+  const auto bearing = [](const Vec2& xy) { return Vec3(xy.x(), xy.y(), 1.0).normalized(); };
+  // Stereo, frame 0: relative depth error against the true scene point under the feature.
+  const int64_t t0 = recs[0].t_ns;
+  std::vector<double> rel;
+  std::vector<Vec3> pw;
+  std::vector<Vec3> bc;
+  for (const auto& f : recs[0].features) {
+    if (!f.stereo) continue;
+    const auto X = s.feature_point(0, t0, f.px0);
+    if (!X) continue;
+    Vec3 p;
+    TriangulationInfo info;
+    if (!triangulate({s.T_w_c(0, t0), s.T_w_c(1, t0)}, {bearing(f.xy0), bearing(f.xy1)}, &p, &info)) continue;
+    // The error in units of disparity: a disparity error d moves the point by z^2 d / (f b), so
+    // |p - X| f b / z^2 is the disparity error in pixels (baseline b 0.11 m, focal f 458 px).
+    const double depth = (s.T_w_c(0, t0).inverse() * *X).z();
+    rel.push_back((p - *X).norm() * 458.0 * 0.110 / (depth * depth));
+  }
+  REQUIRE(rel.size() > 100);
+  std::sort(rel.begin(), rel.end());
+  INFO("disparity-equivalent error: median " << rel[rel.size() / 2] << " px, 90% " << rel[rel.size() * 9 / 10] << " px");
+  // The frontend's stereo error against the truth: 0.094 px median on sim easy, 2.5% beyond 2 px
+  // (docs/frontend.md).
+  CHECK(rel[rel.size() / 2] < 0.2);
+  CHECK(rel[rel.size() * 9 / 10] < 1.5);
+  // With the true projections (through the real distortion) instead of the tracked pixels, the
+  // triangulation is exact.
+  double worst_exact = 0.0;
+  int exact_n = 0;
+  for (const auto& f : recs[0].features) {
+    const auto X = s.feature_point(0, t0, f.px0);
+    if (!X) continue;
+    const auto u0 = s.project(0, t0, *X, false), u1 = s.project(1, t0, *X, false);
+    Vec3 b0, b1, p;
+    if (!u0 || !u1 || !s.camera(0).model->unproject(*u0, &b0) || !s.camera(1).model->unproject(*u1, &b1)) continue;
+    REQUIRE(triangulate({s.T_w_c(0, t0), s.T_w_c(1, t0)}, {b0, b1}, &p));
+    worst_exact = std::max(worst_exact, (p - *X).norm() / (s.T_w_c(0, t0).inverse() * *X).z());
+    ++exact_n;
+  }
+  CHECK(exact_n > 100);
+  CHECK(worst_exact < 1e-6);
+  // Multi-view: tracks seen at frames 0 and 20 (1 s apart), cam0 only.
+  const int64_t t1 = recs[20].t_ns;
+  std::vector<double> mv;
+  for (const auto& f1 : recs[20].features) {
+    for (const auto& f0 : recs[0].features) {
+      if (f0.id != f1.id) continue;
+      const auto X = s.feature_point(0, t0, f0.px0);
+      Vec3 p;
+      TriangulationInfo info;
+      if (!X || !triangulate({s.T_w_c(0, t0), s.T_w_c(0, t1)}, {bearing(f0.xy0), bearing(f1.xy0)}, &p, &info)) continue;
+      if (info.parallax_rad < 2.0 * M_PI / 180.0) continue;
+      mv.push_back((p - *X).norm() / (s.T_w_c(0, t0).inverse() * *X).z());
+      pw.push_back(*X);
+      bc.push_back(bearing(f1.xy0));
+    }
+  }
+  REQUIRE(mv.size() > 30);
+  std::sort(mv.begin(), mv.end());
+  CHECK(mv[mv.size() / 2] < 0.02);
+  // PnP at frame 20 from the true points of the tracked features: the true camera pose.
+  PnpOptions po;
+  po.threshold_rad = 2.0 / 458.0;
+  PnpResult res;
+  REQUIRE(pnp_ransac(pw, bc, po, &res));
+  const SE3 err = res.T_c_w * s.T_w_c(0, t1);
+  CHECK(err.translation().norm() < 0.01);
+  CHECK(err.so3().log().norm() * 180 / M_PI < 0.1);
+}
+
+TEST_CASE("Keyframe policy: time, parallax and tracking", "[estimator][keyframe]") {
+  const KeyframeOptions o;
+  CHECK_FALSE(decide_keyframe(o, 0.05, 100.0, 10, 200).make);  // too soon, whatever else
+  CHECK(std::string(decide_keyframe(o, 0.6, 0.0, 200, 200).reason) == "time");
+  CHECK(std::string(decide_keyframe(o, 0.2, 20.0, 200, 200).reason) == "parallax");
+  CHECK(std::string(decide_keyframe(o, 0.2, 2.0, 30, 200).reason) == "few-tracked");
+  CHECK(std::string(decide_keyframe(o, 0.2, 2.0, 100, 200).reason) == "tracked-ratio");
+  CHECK_FALSE(decide_keyframe(o, 0.2, 2.0, 150, 200).make);
+  // Parallax: a pure rotation moves every feature yet gives none; a translation does.
+  std::vector<FeatureObservation> kf, now_rot, now_trans;
+  const Mat3 R = SO3::exp(Vec3(0.0, 0.05, 0.01)).matrix();
+  for (int i = 0; i < 40; ++i) {
+    FeatureObservation f;
+    f.id = static_cast<std::uint64_t>(i);
+    const Vec3 p(0.1 * (i % 7) - 0.3, 0.08 * (i % 5) - 0.2, 2.0 + 0.1 * i);
+    f.xy0 = p.head<2>() / p.z();
+    kf.push_back(f);
+    const Vec3 pr = R * p;
+    f.xy0 = pr.head<2>() / pr.z();
+    now_rot.push_back(f);
+    const Vec3 pt = p + Vec3(0.2, 0.0, 0.0);
+    f.xy0 = pt.head<2>() / pt.z();
+    now_trans.push_back(f);
+  }
+  CHECK(median_parallax_px(kf, now_rot, R, 458.0) < 1e-9);
+  CHECK(median_parallax_px(kf, now_trans, Mat3::Identity(), 458.0) > 10.0);
+  CHECK(median_parallax_px(kf, {}, Mat3::Identity(), 458.0) == 0.0);
+}
+
+TEST_CASE("Window marginalization equals the dense Schur complement of the full problem", "[estimator][marginalization]") {
+  // Three keyframes (pose, velocity, biases) with IMU and bias-walk factors, a prior on the first,
+  // and landmarks observed by all of them; marginalize keyframe 0 and the landmarks seen only up to
+  // keyframe 1. Reference: the dense J'J of all the folded factors, Schur-complemented.
+  const sim::Simulation s = simulation(15.0, 1.5);
+  const sim::SynthesizedImu imu = s.imu();
+  const ImuNoise noise = noise_of(s);
+  solver::Values values;
+  solver::Problem problem;
+  std::vector<solver::FactorId> fold;
+  std::vector<solver::VarId> pose, vel, bias, lms;
+  std::mt19937 g(9);
+  std::normal_distribution<double> n(0.0, 1.0);
+  const std::size_t idx[3] = {0, 60, 120};
+  for (std::size_t k = 0; k < 3; ++k) {
+    const GroundTruthState& x = imu.truth[idx[k]];
+    pose.push_back(values.add_se3(x.T_w_b.plus(0.01 * Vec6(n(g), n(g), n(g), n(g), n(g), n(g)))));
+    vel.push_back(values.add_vector(Vec3(x.v_w + 0.02 * Vec3(n(g), n(g), n(g)))));
+    bias.push_back(values.add_vector(Vec6::Zero()));
+  }
+  fold.push_back(problem.add_factor(std::make_shared<Se3PriorFactor>(imu.truth[0].T_w_b), {pose[0]}, Eigen::MatrixXd(100.0 * Eigen::MatrixXd::Identity(6, 6))));
+  fold.push_back(problem.add_factor(std::make_shared<VectorPriorFactor<6>>(Vec6::Zero()), {bias[0]}, Eigen::MatrixXd(10.0 * Eigen::MatrixXd::Identity(6, 6))));
+  std::vector<solver::FactorId> kept_factors;
+  for (std::size_t k = 0; k + 1 < 3; ++k) {
+    auto pre = std::make_shared<ImuPreintegration>(ImuPreintegration::integrate_window(imu.samples, imu.truth[idx[k]].t_ns, imu.truth[idx[k + 1]].t_ns,
+                                                                                       Vec3::Zero(), Vec3::Zero(), noise));
+    const solver::FactorId a = problem.add_factor(std::make_shared<ImuFactor>(pre), {pose[k], vel[k], bias[k], pose[k + 1], vel[k + 1]},
+                                                  sqrt_information(pre->covariance()));
+    const solver::FactorId w = problem.add_factor(std::make_shared<BiasRandomWalkFactor>(), {bias[k], bias[k + 1]},
+                                                  sqrt_information(BiasRandomWalkFactor::covariance(noise, pre->dt_s())));
+    (k == 0 ? fold : kept_factors).push_back(a);
+    (k == 0 ? fold : kept_factors).push_back(w);
+  }
+  const auto huber = std::make_shared<solver::HuberLoss>(1.5);
+  for (int l = 0; l < 25; ++l) {
+    const Vec3 X = imu.truth[60].T_w_b * s.camera(0).T_b_c * Vec3(0.6 * n(g), 0.4 * n(g), 3.0 + std::abs(n(g)));
+    const solver::VarId v = values.add_vector(Vec3(X + 0.05 * Vec3(n(g), n(g), n(g))));
+    problem.set_eliminate(v);
+    const bool marginalized = l < 15;  // seen by keyframes 0 and 1 only
+    if (marginalized) lms.push_back(v);
+    for (std::size_t k = 0; k < (marginalized ? 2u : 3u); ++k) {
+      const SE3 Twc = imu.truth[idx[k]].T_w_b * s.camera(0).T_b_c;
+      Vec2 uv;
+      REQUIRE(s.camera(0).model->project(Twc.inverse() * X, &uv));
+      const solver::FactorId f = problem.add_factor(std::make_shared<ReprojectionFactor>(s.camera(0).model, s.camera(0).T_b_c, uv + Vec2(n(g), n(g))),
+                                                    {pose[k], v}, Eigen::MatrixXd(Eigen::Matrix2d::Identity() / 0.8), huber);
+      if (marginalized) fold.push_back(f);
+    }
+  }
+  std::vector<solver::VarId> kept;
+  const auto prior = marginalize_factors(problem, values, fold, {pose[0], vel[0], bias[0]}, lms, &kept);
+  REQUIRE(prior);
+  // Kept: keyframe 1's pose, velocity and biases (keyframe 2 takes no part in the folded factors).
+  CHECK(kept == std::vector<solver::VarId>({pose[1], vel[1], bias[1]}));
+  // Dense reference over [kf0 (15); lms (45); kf1 (15)], robust weights at the current residuals.
+  std::vector<solver::VarId> order = {pose[0], vel[0], bias[0]};
+  order.insert(order.end(), lms.begin(), lms.end());
+  order.insert(order.end(), {pose[1], vel[1], bias[1]});
+  std::map<solver::VarId, int> col;
+  int ncols = 0;
+  for (solver::VarId v : order) col[v] = ncols, ncols += values.tangent_dim(v);
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(ncols, ncols);
+  Eigen::VectorXd bvec = Eigen::VectorXd::Zero(ncols);
+  for (solver::FactorId f : fold) {
+    const solver::FactorEntry& e = problem.factor(f);
+    const int rd = e.factor->residual_dim();
+    std::vector<const double*> params;
+    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jac;
+    std::vector<double*> jp;
+    for (solver::VarId v : e.vars) params.push_back(values.data(v)), jac.emplace_back(rd, values.tangent_dim(v));
+    for (auto& j : jac) jp.push_back(j.data());
+    Eigen::VectorXd r(rd);
+    REQUIRE(e.factor->evaluate(params.data(), r.data(), jp.data()));
+    Eigen::MatrixXd J = Eigen::MatrixXd::Zero(rd, ncols);
+    for (std::size_t k = 0; k < e.vars.size(); ++k) J.middleCols(col[e.vars[k]], jac[k].cols()) = jac[k];
+    const Eigen::MatrixXd L = e.sqrt_info.size() ? e.sqrt_info : Eigen::MatrixXd::Identity(rd, rd);
+    J = L * J;
+    r = L * r;
+    double w = 1.0;
+    if (e.loss) {
+      double rho[3];
+      e.loss->evaluate(r.squaredNorm(), rho);
+      w = rho[1];  // IRLS weight (the solver's Triggs correction reduces to it for Huber)
+    }
+    H += w * J.transpose() * J;
+    bvec += w * J.transpose() * r;
+  }
+  const int nm = 60, nk = 15;
+  const Eigen::MatrixXd Hs = H.bottomRightCorner(nk, nk) - H.bottomLeftCorner(nk, nm) * H.topLeftCorner(nm, nm).inverse() * H.topRightCorner(nm, nk);
+  const Eigen::VectorXd bs = bvec.tail(nk) - H.bottomLeftCorner(nk, nm) * H.topLeftCorner(nm, nm).inverse() * bvec.head(nm);
+  CHECK_MATRIX_CLOSE(prior->information(), Hs, 1e-7);
+  CHECK_MATRIX_CLOSE(prior->information_vector(), bs, 1e-7);
+}

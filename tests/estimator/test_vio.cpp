@@ -1,0 +1,192 @@
+// The whole VIO end to end: a 20 s simulated MH_04 sequence written as an EuRoC folder and read back
+// by the same reader as real data, in deterministic mode (byte-identical twice), with an ATE bound
+// that the broken variants must fail (a wrong stereo extrinsic, the marginal prior dropped), the
+// two-thread mode, and real EuRoC frames (a static start with the real IMU).
+#include <catch2/catch.hpp>
+#include <filesystem>
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <functional>
+
+#include "sim/simulation.hpp"
+#include "sulvio/core/euroc.hpp"
+#include "sulvio/core/metrics.hpp"
+#include "sulvio/core/trajectory_io.hpp"
+#include "sulvio/estimator/vio.hpp"
+#include "sulvio/frontend/image_stream.hpp"
+
+using namespace sulvio;
+using namespace sulvio::estimator;
+namespace fs = std::filesystem;
+
+namespace {
+
+const fs::path kData = SULVIO_DATA_DIR;
+
+/// 20 s of MH_04 (fast motion, landmarks come and go) from 20 s into the sequence (a moving start),
+/// rendered once per test process into a folder of its own (ctest runs test cases in parallel
+/// processes; `tag` names the folder).
+const fs::path& sequence(const char* tag) {
+  static const fs::path dir = [tag] {
+    const fs::path out = fs::path(SULVIO_TEST_TMP) / (std::string("vio_e2e_MH_04_20s_") + tag);
+    std::vector<std::size_t> lines;
+    const fs::path gt = kData / "euroc" / "MH_04_difficult" / "groundtruth_19s-41s.txt";
+    sim::SimulationOptions o;
+    o.start_s = 1.0;
+    o.seconds = 20.0;
+    o.seed = 2;
+    o.preset = sim::preset("medium");
+    sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o).write(out, /*overwrite=*/true);
+    return out;
+  }();
+  return dir;
+}
+
+struct Run {
+  Trajectory est;
+  std::string text;  ///< the trajectory as written (TUM lines)
+  double ate_m = 1e9;
+  int restarts = 0;
+  std::size_t keyframes = 0;
+  std::optional<int64_t> initialized_at;
+  std::vector<EstimatorEvent> events;
+  double velocity_rmse = 0.0;      ///< m/s against the ground truth, over the tracked frames
+  double accel_bias_error = 0.0;   ///< m/s^2, last frame
+  double gyro_bias_error = 0.0;    ///< rad/s, last frame
+  int windows = 0, windows_with_covariance = 0;  ///< BAs, and those whose window covariance exists
+};
+
+Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(CameraCalibration&)>& mutate_cam1 = {}, bool drop_prior = false) {
+  EurocOptions eo;
+  eo.allow_missing_images = true;
+  const EurocDataset ds = EurocDataset::open(folder, eo);
+  CameraCalibration cam1 = ds.cam1();
+  if (mutate_cam1) mutate_cam1(cam1);
+  o.mapping.window_covariance = true;
+  VioSystem vio(o, ds.cam0(), cam1, ds.imu_calibration());
+  vio.set_drop_marginal_prior(drop_prior);
+  StereoImageStream stream(ds);
+  StereoImages im;
+  std::size_t next_imu = 0;
+  Run r;
+  std::vector<NavState> states;
+  while (stream.next(&im)) {
+    while (next_imu < ds.imu().size() && ds.imu()[next_imu].t_ns <= im.t_ns + 10'000'000) vio.add_imu(ds.imu()[next_imu++]);
+    const FrameResult f = vio.process(im.t_ns, im.cam0, im.cam1);
+    r.keyframes += f.keyframe;
+    for (const double x : {f.state.T_w_b.translation().x(), f.state.T_w_b.translation().y(), f.state.T_w_b.translation().z(), f.state.v_w.norm()})
+      REQUIRE(std::isfinite(x));
+    if (f.status == FrameStatus::kTracking || f.status == FrameStatus::kImuOnly) {
+      r.est.push_back({f.t_ns, f.state.T_w_b});
+      r.text += tum_line(r.est.back());
+      states.push_back(f.state);
+    }
+    for (auto& e : vio.take_events()) r.events.push_back(e);
+    for (const auto& d : vio.take_diagnostics()) ++r.windows, r.windows_with_covariance += !d.covariance.isZero();
+  }
+  vio.finish();
+  r.restarts = vio.restarts();
+  r.initialized_at = vio.initialized_at_ns();
+  if (ds.has_groundtruth() && r.est.size() >= 2) {
+    Trajectory gt;
+    for (const auto& g : ds.groundtruth()) gt.push_back({g.t_ns, g.T_w_b});
+    EvalOptions eo2;
+    eo2.rpe_distances_m = {};
+    const EvalResult ev = evaluate(gt, r.est, eo2);
+    r.ate_m = ev.ate_m.rmse;
+    // Velocities and biases against the truth at the same stamps (velocity rotated into the ground
+    // truth's frame by the ATE alignment).
+    double sq = 0.0;
+    int n = 0;
+    for (const NavState& x : states) {
+      const auto it = std::lower_bound(ds.groundtruth().begin(), ds.groundtruth().end(), x.t_ns,
+                                       [](const GroundTruthState& g, int64_t t) { return g.t_ns < t; });
+      if (it == ds.groundtruth().end() || it->t_ns != x.t_ns) continue;
+      sq += (ev.alignment.R * x.v_w - it->v_w).squaredNorm(), ++n;
+      r.accel_bias_error = (x.b_a - it->b_a).norm();
+      r.gyro_bias_error = (x.b_g - it->b_g).norm();
+    }
+    r.velocity_rmse = n ? std::sqrt(sq / n) : 1e9;
+  }
+  return r;
+}
+
+EstimatorOptions deterministic() {
+  EstimatorOptions o;
+  o.deterministic = true;
+  return o;
+}
+
+}  // namespace
+
+TEST_CASE("VIO end to end: a 20 s simulated sequence, deterministic; broken variants fail the bound", "[estimator][vio][sim]") {
+  // The bound sits between the working system and its broken variants, measured below.
+  constexpr double kAteBound = 0.008;
+  const Run a = run(sequence("deterministic"), deterministic());
+  INFO("ATE " << a.ate_m << " m over " << a.est.size() << " frames, " << a.keyframes << " keyframes; velocity " << a.velocity_rmse
+                << " m/s, biases " << a.accel_bias_error << " m/s^2, " << a.gyro_bias_error << " rad/s");
+  REQUIRE(a.initialized_at);
+  CHECK(a.restarts == 0);
+  CHECK(a.est.size() >= 370);  // 400 frames, about 20 to initialize
+  // The gauge: every window after the first has its covariance (no solve is rank-deficient).
+  CHECK(a.windows_with_covariance >= a.windows - 1);
+  CHECK(a.ate_m < kAteBound);
+  // Deterministic: the same input gives the same result. (Byte-identical across processes, which
+  // `cli.run.simulated` checks; within one process Eigen's vectorized sums may start at another
+  // element where the heap hands out differently aligned buffers, which moves the last digit.)
+  const Run b = run(sequence("deterministic"), deterministic());
+  REQUIRE(b.est.size() == a.est.size());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < a.est.size(); ++i) {
+    CHECK(a.est[i].t_ns == b.est[i].t_ns);
+    worst = std::max(worst, (a.est[i].T_w_b.translation() - b.est[i].T_w_b.translation()).norm());
+  }
+  CHECK(worst < 1e-6);
+  // cam1's extrinsic off by 0.5 degrees about its vertical axis: every stereo depth is biased.
+  const Run wrong_extrinsic = run(sequence("deterministic"), deterministic(), [](CameraCalibration& c) {
+    c.T_b_c = c.T_b_c * SE3(SO3::exp(Vec3(0.0, 0.5 * M_PI / 180.0, 0.0)), Vec3::Zero());
+  });
+  INFO("wrong extrinsic: ATE " << wrong_extrinsic.ate_m);
+  CHECK(wrong_extrinsic.ate_m > kAteBound);
+  // The marginal prior dropped at every marginalization: the window forgets what left it.
+  const Run no_prior = run(sequence("deterministic"), deterministic(), {}, /*drop_prior=*/true);
+  INFO("no marginal prior: ATE " << no_prior.ate_m << ", velocity " << no_prior.velocity_rmse << " m/s, biases " << no_prior.accel_bias_error
+                                  << " m/s^2, " << no_prior.gyro_bias_error << " rad/s");
+  CHECK(no_prior.ate_m > kAteBound);
+  CHECK(no_prior.windows_with_covariance < no_prior.windows / 2);  // gauge-free windows are singular
+}
+
+TEST_CASE("VIO end to end: the two-thread mode gives a trajectory as good", "[estimator][vio][sim]") {
+  EstimatorOptions o;
+  o.deterministic = false;
+  const Run r = run(sequence("threads"), o);
+  INFO("ATE " << r.ate_m);
+  REQUIRE(r.initialized_at);
+  CHECK(r.restarts == 0);
+  CHECK(r.ate_m < 0.008);
+}
+
+TEST_CASE("VIO on real EuRoC frames: a static start with the real IMU, the pose stays put", "[estimator][vio][real]") {
+  // The first 3 s of the real V1_01 (the MAV on the ground, motors running), every 4th frame of the
+  // 95 real ones (5 Hz, 16 stereo pairs), with the real IMU: data/euroc/V1_01_real_5hz. The whole 95
+  // frames are in the benchmark (docs/estimator.md).
+  const Run r = run(kData / "euroc" / "V1_01_real_5hz", deterministic());
+  std::string log;
+  for (const auto& e : r.events) log += e.message + "\n";
+  INFO(log);
+  REQUIRE(r.initialized_at);
+  CHECK(r.restarts == 0);
+  REQUIRE(r.est.size() >= 10);
+  bool static_start = false;
+  for (const auto& e : r.events) static_start |= e.message.find("static start") != std::string::npos;
+  CHECK(static_start);
+  double worst_t = 0.0, worst_r = 0.0;
+  for (const auto& p : r.est) {
+    worst_t = std::max(worst_t, (p.T_w_b.translation() - r.est.front().T_w_b.translation()).norm());
+    worst_r = std::max(worst_r, rotation_angle(p.T_w_b.so3(), r.est.front().T_w_b.so3()) * 180.0 / M_PI);
+  }
+  INFO("largest motion from the start: " << worst_t << " m, " << worst_r << " deg");
+  CHECK(worst_t < 0.02);
+  CHECK(worst_r < 0.5);
+}
