@@ -337,7 +337,8 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     res.keyframe = true;
     const auto t_map = Clock::now();
     send_keyframe(std::move(in));
-    if (o_.deterministic) res.timings.mapping_ms = ms_since(t_map);
+    // Deterministic: the window's work; two threads: the time tracking waited for the mapping thread.
+    res.timings.mapping_ms = ms_since(t_map);
   }
   res.timings.total_ms = ms_since(t_start);
   return res;

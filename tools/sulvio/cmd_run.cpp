@@ -227,6 +227,7 @@ int run_vio(const RunArgs& a) {
   std::size_t imu_next = 0;
   Trajectory est;
   std::vector<double> decode_ms, frontend_ms, tracking_ms, latency_ms, ba_ms, marg_ms;
+  std::vector<double> decode_wait_ms, mapping_wait_ms;  // the main thread waiting for the other two
   std::vector<double> nees;
   std::unique_ptr<LineFile> wcsv;  // windows.csv: the window consistency check, one row per BA (with ground truth)
   std::size_t processed = 0, tracked = 0, imu_only = 0, skipped = 0, initializing = 0, keyframes = 0, unreadable = 0;
@@ -277,7 +278,10 @@ int run_vio(const RunArgs& a) {
   {
     Prefetcher pf(ds, begin, end);
     Prefetcher::Item item;
-    while (!g_stop && pf.next(&item)) {
+    while (!g_stop) {
+      const auto t_wait = Clock::now();
+      if (!pf.next(&item)) break;
+      decode_wait_ms.push_back(ms_since(t_wait));
       const int64_t t = frames[item.index].t_ns;
       // The IMU up to a little past the frame.
       while (imu_next < imu.size() && imu[imu_next].t_ns <= t + 10'000'000) vio.add_imu(imu[imu_next++]);
@@ -312,6 +316,7 @@ int run_vio(const RunArgs& a) {
                     r.timings.frontend_ms, r.timings.tracking_ms, r.timings.mapping_ms, r.timings.total_ms);
       fcsv.write(line);
       drain();
+      if (!opt.deterministic) mapping_wait_ms.push_back(r.timings.mapping_ms);
       if (bar && std::chrono::duration<double>(Clock::now() - last_bar).count() > 0.2) {
         last_bar = Clock::now();
         const double el = std::chrono::duration<double>(Clock::now() - t_run).count();
@@ -340,6 +345,10 @@ int run_vio(const RunArgs& a) {
                sum_tr = std::accumulate(tracking_ms.begin(), tracking_ms.end(), 0.0), sum_ba = std::accumulate(ba_ms.begin(), ba_ms.end(), 0.0),
                sum_mg = std::accumulate(marg_ms.begin(), marg_ms.end(), 0.0);
   const double sum_all = sum_dec + sum_fe + sum_tr + sum_ba + sum_mg;
+  if (!opt.deterministic) {
+    const double dw = std::accumulate(decode_wait_ms.begin(), decode_wait_ms.end(), 0.0), mw = std::accumulate(mapping_wait_ms.begin(), mapping_wait_ms.end(), 0.0);
+    std::printf("  tracking thread waited %.1f%% of the run for images, %.1f%% for the mapping thread\n", 0.1 * dw / wall_s, 0.1 * mw / wall_s);
+  }
   std::printf("  window: BA %.2f ms per keyframe (median %.2f, p99 %.2f), marginalization %.2f ms\n", mean(ba_ms), percentile(ba_ms, 0.5),
               percentile(ba_ms, 0.99), mean(marg_ms));
   std::printf("  time shares: decode %.1f%% | frontend %.1f%% | tracking %.1f%% | window BA %.1f%% | marginalization %.1f%%\n", 100 * sum_dec / sum_all,
@@ -370,6 +379,8 @@ int run_vio(const RunArgs& a) {
   stats_json(j, "latency", latency_ms);
   stats_json(j, "ba_per_keyframe", ba_ms);
   stats_json(j, "marginalization", marg_ms);
+  stats_json(j, "wait_for_images", decode_wait_ms);
+  stats_json(j, "wait_for_mapping", mapping_wait_ms);
   j.begin_object("share")
       .value("decode", sum_dec / sum_all)
       .value("frontend", sum_fe / sum_all)

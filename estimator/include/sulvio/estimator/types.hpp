@@ -32,7 +32,7 @@ const char* to_string(FrameStatus s);
 struct FrameTimings {
   double frontend_ms = 0.0;
   double tracking_ms = 0.0;     ///< prediction, matching and pose optimization
-  double mapping_ms = 0.0;      ///< window work done in this frame's call (deterministic mode)
+  double mapping_ms = 0.0;      ///< window work in this call (deterministic), or the wait for the mapping thread
   double total_ms = 0.0;
 };
 
