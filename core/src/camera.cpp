@@ -237,4 +237,11 @@ bool PinholeCamera::undistort_planar(const Vec2& target, Vec2* out) const {
   return true;
 }
 
+double pixels_per_radian(const CameraModel& camera) {
+  Vec2 a, b;
+  const double h = 1e-4;
+  SULVIO_ASSERT(camera.project(Vec3(0, 0, 1), &a) && camera.project(Vec3(h, 0, 1), &b), "the optical axis does not project");
+  return (b - a).norm() / std::atan(h);
+}
+
 }  // namespace sulvio

@@ -258,7 +258,9 @@ bool pnp_ransac(const std::vector<Vec3>& p_w, const std::vector<Vec3>& bearing_c
         // Iterations for the confidence at this inlier ratio: log(1 - p) / log(1 - w^3).
         const double w = static_cast<double>(c) / static_cast<double>(n);
         const double denom = std::log(std::max(1e-12, 1.0 - w * w * w));
-        needed = denom < 0.0 ? static_cast<int>(std::ceil(std::log(1.0 - o.confidence) / denom)) : o.max_iterations;
+        // In double first: the quotient can exceed INT_MAX for a weak best hypothesis.
+        needed = denom < 0.0 ? static_cast<int>(std::min<double>(o.max_iterations, std::ceil(std::log(1.0 - o.confidence) / denom)))
+                             : o.max_iterations;
       }
     }
   }

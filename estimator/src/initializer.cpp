@@ -217,9 +217,7 @@ bool Initializer::try_moving(int64_t t_ns, const std::vector<FeatureObservation>
     bc.push_back(bearing_of(f.xy0));
   }
   PnpOptions po;
-  Vec2 a, b;
-  const double focal = rig_->camera[0]->project(Vec3(0, 0, 1), &a) && rig_->camera[0]->project(Vec3(1e-3, 0, 1), &b) ? (b - a).norm() / 1e-3 : 460.0;
-  po.threshold_rad = o_.tracking.ransac_threshold_px / focal;
+  po.threshold_rad = o_.tracking.ransac_threshold_px / pixels_per_radian(*rig_->camera[0]);
   po.min_inliers = std::max(10, o_.tracking.min_inliers);
   PnpResult pr;
   if (pw.size() < 10 || !pnp_ransac(pw, bc, po, &pr)) {

@@ -14,6 +14,9 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(imu.gravity_m_s2 > 0.0)) return fail("imu.gravity_m_s2 must be > 0");
   if (!(imu.noise_scale > 0.0) || !(imu.walk_scale > 0.0)) return fail("imu.noise_scale and imu.walk_scale must be > 0");
   if (!(imu.warn_gap_s > 0.0) || !(imu.max_gap_s >= imu.warn_gap_s)) return fail("need 0 < imu.warn_gap_s <= imu.max_gap_s");
+  // Durations are turned into int64 nanoseconds: keep them to what makes sense (and fits).
+  for (double d : {imu.warn_gap_s, imu.max_gap_s, init.window_s, init.align_keyframe_dt_s, keyframe.min_interval_s, keyframe.max_interval_s})
+    if (!(d <= 3600.0)) return fail("durations (imu.*_gap_s, init.window_s, init.align_keyframe_dt_s, keyframe.*_interval_s) must be at most 3600 s");
   if (!(init.window_s > 0.0)) return fail("init.window_s must be > 0");
   if (!(init.align_keyframe_dt_s > 0.0) || !(init.align_keyframe_dt_s * 2.0 <= init.window_s))
     return fail("init.align_keyframe_dt_s must be > 0 and at most half of init.window_s");

@@ -5,6 +5,7 @@
 #include <mutex>
 
 #include "sulvio/core/assert.hpp"
+#include "weights.hpp"
 #include "sulvio/core/geometry.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/factors/reprojection.hpp"
@@ -15,11 +16,6 @@ namespace {
 using Mat9 = Eigen::Matrix<double, 9, 9>;
 using Mat69 = Eigen::Matrix<double, 6, 9>;
 
-Eigen::MatrixXd sqrt_of_information(const Eigen::Matrix2d& omega) {
-  const Eigen::LLT<Eigen::Matrix2d> llt(0.5 * (omega + omega.transpose()));
-  SULVIO_ASSERT(llt.info() == Eigen::Success && omega.allFinite(), "a learner returned an information that is not positive definite");
-  return Eigen::MatrixXd(llt.matrixU());
-}
 }  // namespace
 
 Tracker::Tracker(const EstimatorOptions& options, std::shared_ptr<const learning::Rig> rig, const ImuNoise& noise,
@@ -31,9 +27,7 @@ Tracker::Tracker(const EstimatorOptions& options, std::shared_ptr<const learning
       learner_(learner),
       learner_mutex_(learner_mutex),
       huber_(std::make_shared<solver::HuberLoss>(options.tracking.huber_px)) {
-  // Pixels per radian near the optical axis of cam0, for thresholds given in pixels.
-  Vec2 a, b;
-  focal_px_ = rig_->camera[0]->project(Vec3(0, 0, 1), &a) && rig_->camera[0]->project(Vec3(1e-3, 0, 1), &b) ? (b - a).norm() / 1e-3 : 460.0;
+  focal_px_ = pixels_per_radian(*rig_->camera[0]);  // thresholds given in pixels, applied to angles
 }
 
 void Tracker::set_reference(std::uint64_t seq, const NavState& ref, const Mat15& covariance) {
@@ -67,6 +61,10 @@ void Tracker::set_map(std::shared_ptr<const MapSnapshot> map, const Mat15& newes
   const auto sent = sent_.find(map_->keyframe_seq);
   if (sent == sent_.end()) return;
   const SE3 correction = map_->newest.T_w_b * sent->second.inverse();
+  // The keyframes sent after it were tracked in the uncorrected frame: they move with the reference,
+  // so that the BA's result for them, which will contain this correction, is not applied twice.
+  for (auto& [seq, T] : sent_)
+    if (seq > map_->keyframe_seq) T = correction * T;
   ref_.T_w_b = correction * ref_.T_w_b;
   ref_.v_w = correction.so3() * ref_.v_w;
   ref_.b_g = map_->newest.b_g;
@@ -114,7 +112,7 @@ NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Eigen::Matrix<doub
   return s;
 }
 
-bool Tracker::optimize(const std::vector<Match>& matches, const SE3& T_pred, const Eigen::Matrix<double, 6, 6>& cov_T, SE3* T,
+bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE3& T_pred, const Eigen::Matrix<double, 6, 6>& cov_T, SE3* T,
                        std::vector<std::uint64_t>* inlier_ids, int* inliers) {
   solver::Values values;
   solver::Problem problem;
@@ -135,6 +133,7 @@ bool Tracker::optimize(const std::vector<Match>& matches, const SE3& T_pred, con
         Vec2 uv;
         if (p_c.z() < o_.mapping.min_depth_m || !rig_->camera[cam]->project(p_c, &uv)) continue;
         learning::Observation ob;
+        ob.t_ns = t_ns;
         ob.camera = cam;
         ob.uv = cam == 0 ? f.px0 : f.px1;
         const Vec2 xy = cam == 0 ? f.xy0 : f.xy1;
@@ -144,7 +143,7 @@ bool Tracker::optimize(const std::vector<Match>& matches, const SE3& T_pred, con
         const Eigen::Matrix2d info = learner_->information({*matches[m].lm, ob, T_w_c, *rig_->camera[cam]});
         const solver::FactorId id = problem.add_factor(
             std::make_shared<PoseOnlyReprojectionFactor>(rig_->camera[cam], rig_->T_b_c[cam], matches[m].lm->p_w, ob.uv), {pose},
-            sqrt_of_information(info), huber_);
+            detail::sqrt_of_information(info), huber_);
         entries.push_back({id, m});
       }
     }
@@ -152,9 +151,11 @@ bool Tracker::optimize(const std::vector<Match>& matches, const SE3& T_pred, con
   solver::SolverOptions so;
   so.max_iterations = o_.tracking.max_iterations;
   solver::Solver solver(problem, values, so);
-  for (int round = 0; round < 2; ++round) {
+  // Solve, gate, and solve again if the gate removed anything (two gating rounds at most).
+  for (int round = 0; round < 3; ++round) {
     const solver::SolverSummary s = solver.solve();
     if (!s.usable()) return false;
+    if (round == 2) break;
     // chi^2 gate on the plain whitened residual.
     int removed = 0;
     for (auto& e : entries) {
@@ -199,7 +200,7 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
   const Eigen::Matrix<double, 6, 6> P_T = P.topLeftCorner<6, 6>();
   SE3 T = pred.T_w_b;
   int inliers = 0;
-  bool ok = optimize(matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers) && inliers >= o_.tracking.min_inliers;
+  bool ok = optimize(t_ns, matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers) && inliers >= o_.tracking.min_inliers;
   if (!ok && matches.size() >= 6) {
     // Re-localize: P3P RANSAC on cam0 bearings, the predicted rotation as a prior.
     std::vector<Vec3> pw, bc;
@@ -217,7 +218,7 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
     if (pnp_ransac(pw, bc, po, &pr)) {
       T = pr.T_c_w.inverse() * T_b_c0.inverse();
       // The prediction failed: a weak prior around the RANSAC pose, so the vision decides.
-      ok = optimize(matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers) &&
+      ok = optimize(t_ns, matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers) &&
            inliers >= o_.tracking.min_inliers;
       out.relocalized = ok;
     }

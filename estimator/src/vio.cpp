@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "sulvio/core/assert.hpp"
+#include "sulvio/core/geometry.hpp"
 #include "sulvio/core/time.hpp"
 #include "sulvio/estimator/keyframe_policy.hpp"
 #include "sulvio/learning/registry.hpp"
@@ -82,9 +83,9 @@ std::optional<Mat3> VioSystem::gyro_rotation_c0(int64_t t0_ns, int64_t t1_ns, co
 }
 
 void VioSystem::skip_frame(int64_t t_ns) {
-  frontend_.reset();
-  prev_frame_ns_.reset();
-  event(t_ns, EstimatorEvent::Level::kWarning, "frame skipped: the next frame detects features afresh");
+  // The frontend tracks the next frame from the last one it saw (its tracks and ids go on, so
+  // tracking keeps its landmarks), with the gyro rotation over both intervals.
+  event(t_ns, EstimatorEvent::Level::kWarning, "frame skipped: the next frame is tracked from the previous one");
 }
 
 // --- mapping thread ---------------------------------------------------------------------------------
@@ -145,8 +146,12 @@ void VioSystem::apply_map_outputs() {
     out.swap(map_out_);
   }
   for (MapOutput& m : out) {
-    handle(m.result, m.seq);
-    if (state_ != State::kRunning) break;  // a restart discards the rest
+    if (state_ == State::kRunning) {
+      handle(m.result, m.seq);
+    } else {
+      // After a restart the rest belongs to the old window: its finished keyframes are still final.
+      for (const auto& f : m.result.finished) finished_.push_back(f);
+    }
   }
 }
 
@@ -175,6 +180,7 @@ void VioSystem::restart(int64_t t_ns, const std::string& why) {
     for (const auto& f : window_->finish()) finished_.push_back(f);
     window_.reset();
   }
+  if (tracker_ && tracker_->map()) last_map_ = tracker_->map_ptr();
   tracker_.reset();
   initializer_.reset();
   state_ = State::kInitializing;
@@ -187,10 +193,41 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   window_->set_drop_marginal_prior(drop_prior_);
   std::vector<Initializer::Keyframe> kfs = init.keyframes;
   if (last_good_) {
-    // Continue the trajectory: the new world frame placed at the last good pose (position and yaw).
-    const NavState& x = kfs.back().state;
-    const SO3 Rz = SO3::exp(Vec3(0, 0, yaw_of(last_good_->T_w_b.so3()) - yaw_of(x.T_w_b.so3())));
-    const SE3 T_w_wn(Rz, last_good_->T_w_b.translation() - Rz * x.T_w_b.translation());
+    // Continue the trajectory: the new world frame placed (position and yaw; gravity fixes the rest)
+    // where the old map sees the newest keyframe, by P3P RANSAC against the landmarks the frontend
+    // still tracks; failing that, at the last good pose.
+    // The first of the new keyframes that the old map relocalizes (the oldest sees most of it).
+    const NavState* x = &kfs.back().state;
+    SE3 target = last_good_->T_w_b;
+    std::string how = "at the last good pose";
+    bool relocalized = false;
+    for (std::size_t k = 0; last_map_ && k < kfs.size() && !relocalized; ++k) {
+      std::vector<Vec3> pw, bc;
+      for (const auto& f : kfs[k].features) {
+        const auto it = last_map_->landmarks.find(f.id);
+        if (it == last_map_->landmarks.end()) continue;
+        pw.push_back(it->second.p_w);
+        bc.push_back(Vec3(f.xy0.x(), f.xy0.y(), 1.0).normalized());
+      }
+      PnpOptions po;
+      po.threshold_rad = o_.tracking.ransac_threshold_px / pixels_per_radian(*rig_->camera[0]);
+      po.min_inliers = std::max(20, o_.tracking.min_inliers);
+      PnpResult pr;
+      if (pw.size() >= 20 && pnp_ransac(pw, bc, po, &pr)) {
+        target = pr.T_c_w.inverse() * rig_->T_b_c[0].inverse();
+        x = &kfs[k].state;
+        how = "against the last map (P3P, " + std::to_string(pr.num_inliers) + " of " + std::to_string(pw.size()) + " landmarks)";
+        relocalized = true;
+      }
+    }
+    if (last_map_ && !relocalized) {
+      std::size_t seen = 0;
+      for (const auto& f : kfs.front().features) seen += last_map_->landmarks.count(f.id);
+      how += " (the old map's landmarks in the first new keyframe: " + std::to_string(seen) + ")";
+    }
+    const SO3 Rz = SO3::exp(Vec3(0, 0, yaw_of(target.so3()) - yaw_of(x->T_w_b.so3())));
+    const SE3 T_w_wn(Rz, target.translation() - Rz * x->T_w_b.translation());
+    event(t_ns, EstimatorEvent::Level::kInfo, "the new segment is placed " + how);
     for (auto& k : kfs) {
       k.state.T_w_b = T_w_wn * k.state.T_w_b;
       k.state.v_w = Rz * k.state.v_w;
@@ -223,7 +260,9 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   last_kf_features_ = kfs.back().features;
   last_kf_ns_ = kfs.back().state.t_ns;
   last_kf_state_ = last.snapshot->newest;
-  tracked_at_kf_ = static_cast<int>(last.snapshot->landmarks.size());
+  // As tracking counts it later: landmarks of the window that this keyframe sees.
+  tracked_at_kf_ = 0;
+  for (const auto& f : last_kf_features_) tracked_at_kf_ += last.snapshot->landmarks.count(f.id) > 0;
   state_ = State::kRunning;
   if (!initialized_at_) initialized_at_ = t_ns;
   event(t_ns, EstimatorEvent::Level::kInfo, "initialized: " + init.message);
@@ -234,25 +273,35 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   FrameResult res;
   res.t_ns = t_ns;
   apply_map_outputs();
-  if (prev_frame_ns_ && t_ns <= *prev_frame_ns_) {
+  if (last_frame_ns_ && t_ns <= *last_frame_ns_) {
     res.status = FrameStatus::kSkipped;
     event(t_ns, EstimatorEvent::Level::kWarning, "frame not after the previous one: skipped");
     return res;
   }
   if (imu_.empty() || imu_.last_ns() < t_ns || imu_.first_ns() > t_ns) {
+    // No pose without the IMU, but the frontend keeps tracking, so that its tracks (and the
+    // landmarks they are) are still there when the IMU comes back.
+    const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, std::nullopt);
+    prev_frame_ns_ = last_frame_ns_ = t_ns;
+    res.features = static_cast<int>(rec.features.size());
+    res.stereo = static_cast<int>(rec.stereo_matches);
+    res.timings.frontend_ms = rec.timings.total_ms;
     res.status = FrameStatus::kSkipped;
-    event(t_ns, EstimatorEvent::Level::kWarning, "no IMU samples around this frame: skipped");
+    event(t_ns, EstimatorEvent::Level::kWarning, "no IMU samples around this frame: no pose (the images are still tracked)");
+    res.timings.total_ms = ms_since(t_start);
     return res;
   }
-  if (prev_frame_ns_) {
-    const double gap = imu_.longest_gap_s(*prev_frame_ns_, t_ns);
+  if (last_frame_ns_) {
+    // From the last frame seen, also across a skipped (unreadable) one: the IMU between must be whole.
+    const double gap = imu_.longest_gap_s(*last_frame_ns_, t_ns);
     if (gap > o_.imu.max_gap_s) {
       char buf[128];
       std::snprintf(buf, sizeof buf, "IMU gap of %.3f s (more than %.3f s cannot be bridged)", gap, o_.imu.max_gap_s);
       if (state_ == State::kRunning) restart(t_ns, buf);
       else event(t_ns, EstimatorEvent::Level::kWarning, buf);
       initializer_.reset();
-      frontend_.reset();
+      // The images are fine: the frontend keeps its tracks (and ids), so the next segment can be
+      // placed against the last map (start_window); only the gyro prediction is missing once.
       prev_frame_ns_.reset();
     } else if (gap > o_.imu.warn_gap_s) {
       char buf[128];
@@ -263,7 +312,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   const Vec3 bg = state_ == State::kRunning ? tracker_->reference().b_g : initializer_.gyro_bias();
   const std::optional<Mat3> R = prev_frame_ns_ ? gyro_rotation_c0(*prev_frame_ns_, t_ns, bg) : std::nullopt;
   const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, R);
-  prev_frame_ns_ = t_ns;
+  prev_frame_ns_ = last_frame_ns_ = t_ns;
   res.features = static_cast<int>(rec.features.size());
   res.stereo = static_cast<int>(rec.stereo_matches);
   res.timings.frontend_ms = rec.timings.total_ms;
@@ -303,6 +352,24 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   if (tr.relocalized) event(t_ns, EstimatorEvent::Level::kInfo, "tracking re-localized by P3P RANSAC");
   if (!tr.ok) {
     res.status = FrameStatus::kImuOnly;
+    // Too few matches (the tracks were lost, not rejected): a keyframe at the IMU prediction lets the
+    // window triangulate the new tracks, and tracking has landmarks again at the next frame.
+    if (tr.matched < o_.tracking.min_inliers && dt_s(last_kf_ns_, t_ns) >= o_.keyframe.min_interval_s && res.stereo >= o_.init.min_stereo_landmarks &&
+        imu_.covers(last_kf_ns_, t_ns)) {
+      KeyframeInput in;
+      in.seq = next_seq_++;
+      in.initial = tr.state;
+      in.features = rec.features;
+      in.imu = imu_.covering(last_kf_ns_, t_ns);
+      tracker_->rebase(in.seq, tr.state);
+      last_kf_features_ = rec.features;
+      last_kf_ns_ = t_ns;
+      last_kf_state_ = tr.state;
+      tracked_at_kf_ = res.stereo;
+      res.keyframe = true;
+      event(t_ns, EstimatorEvent::Level::kInfo, "tracking found " + std::to_string(tr.matched) + " landmarks: a keyframe at the IMU prediction");
+      send_keyframe(std::move(in));
+    }
     if (++lost_frames_ >= o_.tracking.lost_frames_to_reset) {
       restart(t_ns, "tracking lost for " + std::to_string(lost_frames_) + " frames");
     } else if (lost_frames_ == 1) {
@@ -318,9 +385,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
 
   const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
   const Mat3 R_cnow_ckf = R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * last_kf_state_.T_w_b.rotation_matrix() * R_b_c;
-  Vec2 a, b;
-  const double focal = rig_->camera[0]->project(Vec3(0, 0, 1), &a) && rig_->camera[0]->project(Vec3(1e-3, 0, 1), &b) ? (b - a).norm() / 1e-3 : 460.0;
-  const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, focal);
+  const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, pixels_per_radian(*rig_->camera[0]));
   const int tracked = static_cast<int>(tr.inlier_ids.size());
   const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);
   if (d.make && imu_.covers(last_kf_ns_, t_ns)) {

@@ -8,6 +8,7 @@
 #include <set>
 
 #include "sulvio/core/assert.hpp"
+#include "weights.hpp"
 #include "sulvio/core/geometry.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/factors/marginalization.hpp"
@@ -19,12 +20,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-/// L with L'L = Omega (the transpose of Omega's Cholesky factor).
-Eigen::MatrixXd sqrt_of_information(const Eigen::Matrix2d& omega) {
-  const Eigen::LLT<Eigen::Matrix2d> llt(0.5 * (omega + omega.transpose()));
-  SULVIO_ASSERT(llt.info() == Eigen::Success && omega.allFinite(), "a learner returned an information that is not positive definite");
-  return Eigen::MatrixXd(llt.matrixU());
-}
 
 Vec3 bearing_of(const Vec2& xy) { return Vec3(xy.x(), xy.y(), 1.0).normalized(); }
 
@@ -109,11 +104,12 @@ void SlidingWindow::add_gauge_priors(Kf& k, bool at_rest) {
   // theta_w = R0 theta_b, so L_theta = W R0 with W = diag(1/s_rp, 1/s_rp, 1/s_yaw).
   Eigen::MatrixXd L = Eigen::MatrixXd::Zero(6, 6);
   L.topLeftCorner(3, 3) = Mat3::Identity() / io.prior_position_sigma_m;
-  const Vec3 w(1.0 / io.prior_roll_pitch_sigma_rad, 1.0 / io.prior_roll_pitch_sigma_rad, 1.0 / io.prior_yaw_sigma_rad);
-  L.bottomRightCorner(3, 3) = w.asDiagonal() * T0.rotation_matrix();
+  const Mat3 R0 = T0.rotation_matrix();
+  const double w[3] = {1.0 / io.prior_roll_pitch_sigma_rad, 1.0 / io.prior_roll_pitch_sigma_rad, 1.0 / io.prior_yaw_sigma_rad};
+  for (int i = 0; i < 3; ++i) L.block(3 + i, 3, 1, 3) = w[i] * R0.row(i);
   k.priors.push_back(problem_.add_factor(std::make_shared<Se3PriorFactor>(T0), {k.pose}, L));
   Eigen::MatrixXd Lb = Eigen::MatrixXd::Zero(6, 6);
-  Lb.diagonal() << Vec3::Constant(1.0 / io.prior_gyro_bias_sigma_rad_s), Vec3::Constant(1.0 / io.prior_accel_bias_sigma_m_s2);
+  for (int i = 0; i < 6; ++i) Lb(i, i) = 1.0 / (i < 3 ? io.prior_gyro_bias_sigma_rad_s : io.prior_accel_bias_sigma_m_s2);
   k.priors.push_back(problem_.add_factor(std::make_shared<VectorPriorFactor<6>>(values_.vector(k.bias)), {k.bias}, Lb));
   // Velocity: zero at rest; after a moving-start alignment its estimate, loosely (a window of one
   // keyframe has no other information on it).
@@ -174,13 +170,13 @@ bool SlidingWindow::try_multiview_landmark(std::uint64_t id, Candidate& c) {
   if (c.kf.size() < 2) return false;
   std::vector<SE3> T;
   std::vector<Vec3> b;
-  std::vector<const Kf*> ks;
+  std::vector<const FeatureObservation*> fs;  // parallel to T and b
   for (std::size_t i = 0; i < c.kf.size(); ++i) {
     const Kf* k = keyframe(c.kf[i]);
     if (!k) continue;
     T.push_back(T_w_c(*k, 0));
-    b.push_back(bearing_of(k->features[static_cast<std::size_t>(c.feature[i])].xy0));
-    ks.push_back(k);
+    fs.push_back(&k->features[static_cast<std::size_t>(c.feature[i])]);
+    b.push_back(bearing_of(fs.back()->xy0));
   }
   if (T.size() < 2) return false;
   Vec3 p;
@@ -191,8 +187,7 @@ bool SlidingWindow::try_multiview_landmark(std::uint64_t id, Candidate& c) {
   for (std::size_t i = 0; i < T.size(); ++i) {
     Vec2 uv;
     if (!rig_->camera[0]->project(T[i].inverse() * p, &uv)) return false;
-    const int fi = c.feature[i];
-    if ((uv - ks[i]->features[static_cast<std::size_t>(fi)].px0).norm() > 2.0 * o_.mapping.stereo_max_error_px) return false;
+    if ((uv - fs[i]->px0).norm() > 2.0 * o_.mapping.stereo_max_error_px) return false;
   }
   Lm lm;
   lm.id = id;
@@ -241,7 +236,7 @@ Eigen::MatrixXd SlidingWindow::observation_sqrt_info(const Lm& lm, std::size_t i
   const int cam = lm.obs[i].cam;
   const SE3 Twc = T_w_c(*k, cam);
   const learning::ObservationQuery q{lm.view, lm.view.observations[i], Twc, *rig_->camera[cam]};
-  return sqrt_of_information(learner_->information(q));
+  return detail::sqrt_of_information(learner_->information(q));
 }
 
 void SlidingWindow::reweight() {
@@ -538,13 +533,18 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
   solver::SolverOptions so = solver_->options();
   so.max_iterations = o_.mapping.max_iterations;
   solver_->set_options(so);
+  // A failed or diverged BA leaves the estimate it started from: finish() then hands out the last
+  // good states, never those of a diverged solve.
+  const std::vector<double> before = values_.raw();
+  auto fail = [&](const std::string& why, int64_t t) {
+    values_.set_raw(before);
+    res.ok = false;
+    res.events.push_back({t, EstimatorEvent::Level::kWarning, why});
+    return res;
+  };
   solver::SolverSummary sum = solver_->solve();
   res.diagnostics.iterations = sum.iterations;
-  if (!sum.usable()) {
-    res.ok = false;
-    res.events.push_back({kfs_.back().t_ns, EstimatorEvent::Level::kWarning, "window BA failed: " + sum.brief()});
-    return res;
-  }
+  if (!sum.usable()) return fail("window BA failed: " + sum.brief(), kfs_.back().t_ns);
   dg.solve_ms = ms_since(t_phase);
   t_phase = Clock::now();
   res.diagnostics.outliers_removed = remove_outliers();
@@ -556,19 +556,12 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
     sum = solver_->solve();
     dg.solve_ms += ms_since(t_phase);
     res.diagnostics.iterations += sum.iterations;
-    if (!sum.usable()) {
-      res.ok = false;
-      res.events.push_back({kfs_.back().t_ns, EstimatorEvent::Level::kWarning, "window BA failed after outlier removal: " + sum.brief()});
-      return res;
-    }
+    if (!sum.usable()) return fail("window BA failed after outlier removal: " + sum.brief(), kfs_.back().t_ns);
   }
   // A diverged window (a velocity no MAV reaches) is a failure, not a state to publish.
   for (const Kf& kf : kfs_) {
-    if (!values_.vector(kf.vel).allFinite() || values_.vector(kf.vel).norm() > 50.0) {
-      res.ok = false;
-      res.events.push_back({kf.t_ns, EstimatorEvent::Level::kWarning, "window BA diverged (velocity beyond 50 m/s)"});
-      return res;
-    }
+    if (!values_.vector(kf.vel).allFinite() || values_.vector(kf.vel).norm() > 50.0 || !values_.se3(kf.pose).translation().allFinite())
+      return fail("window BA diverged (velocity beyond 50 m/s)", kf.t_ns);
   }
   t_phase = Clock::now();
   learner_backward();

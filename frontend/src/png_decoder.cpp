@@ -60,7 +60,8 @@ PngDecode decode_gray8_png(const std::vector<std::uint8_t>& bytes, GrayImage* ou
       w = be32(data), h = be32(data + 4);
       // 8-bit greyscale, deflate, standard filtering, no interlace; anything else goes to OpenCV.
       if (data[8] != 8 || data[9] != 0 || data[10] != 0 || data[11] != 0 || data[12] != 0) return PngDecode::kUnsupported;
-      if (w == 0 || h == 0 || w > 65535 || h > 65535) return corrupt("invalid image size");
+      // A damaged header must not make us allocate gigabytes: 2^26 pixels is 9x a 4K frame.
+      if (w == 0 || h == 0 || static_cast<std::uint64_t>(w) * h > (1ull << 26)) return corrupt("invalid image size");
       have_ihdr = true;
     } else if (std::memcmp(type, "IDAT", 4) == 0) {
       if (idat_chunks++ == 0) {

@@ -2,6 +2,7 @@
 #include <catch2/catch.hpp>
 #include <random>
 
+#include "sulvio/core/camera.hpp"
 #include "sulvio/core/geometry.hpp"
 
 using namespace sulvio;
@@ -161,4 +162,13 @@ TEST_CASE("RANSAC PnP finds the pose and rejects the outliers", "[core][geometry
     o.rotation_prior = SO3::exp(Vec3(0, 0, M_PI / 2)) * T_w_c.so3().inverse();
     CHECK_FALSE(pnp_ransac(pw, bc, o, &res));
   }
+}
+
+TEST_CASE("Pixels per radian near the axis: the focal length of a pinhole camera", "[core][geometry]") {
+  const PinholeCamera plain(752, 480, Vec4(458.654, 457.296, 367.215, 248.375), DistortionModel::kNone, Vec4::Zero());
+  CHECK(pixels_per_radian(plain) == Approx(458.654).epsilon(1e-6));
+  // EuRoC's radtan distortion barely changes it at the centre.
+  const PinholeCamera euroc(752, 480, Vec4(458.654, 457.296, 367.215, 248.375), DistortionModel::kRadTan,
+                            Vec4(-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05));
+  CHECK(pixels_per_radian(euroc) == Approx(458.654).epsilon(1e-3));
 }

@@ -4,7 +4,9 @@
 // window's marginalization against the dense Schur complement of the full problem.
 #include <Eigen/Dense>
 #include <filesystem>
+#include <map>
 #include <random>
+#include <shared_mutex>
 
 #include "common/numeric.hpp"
 #include "sim/simulation.hpp"
@@ -13,7 +15,9 @@
 #include "sulvio/estimator/imu_buffer.hpp"
 #include "sulvio/estimator/initializer.hpp"
 #include "sulvio/estimator/keyframe_policy.hpp"
+#include "sulvio/estimator/tracker.hpp"
 #include "sulvio/estimator/window.hpp"
+#include "sulvio/learning/registry.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/factors/reprojection.hpp"
 #include "sulvio/frontend/stereo_frontend.hpp"
@@ -432,4 +436,42 @@ TEST_CASE("Window marginalization equals the dense Schur complement of the full 
   const Eigen::VectorXd bs = bvec.tail(nk) - H.bottomLeftCorner(nk, nm) * H.topLeftCorner(nm, nm).inverse() * bvec.head(nm);
   CHECK_MATRIX_CLOSE(prior->information(), Hs, 1e-7);
   CHECK_MATRIX_CLOSE(prior->information_vector(), bs, 1e-7);
+}
+
+TEST_CASE("Tracking reference: a lagging map's correction is applied once", "[estimator][tracking]") {
+  auto rig = std::make_shared<learning::Rig>();
+  for (int c = 0; c < 2; ++c) {
+    const std::string name = c == 0 ? "cam0" : "cam1";
+    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
+    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
+  }
+  std::shared_mutex m;
+  std::map<std::string, std::string> eff;
+  auto learner = learning::make_learner("uniform", {}, &eff);
+  Tracker tr(EstimatorOptions{}, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3}, learner.get(), &m);
+  auto state = [](int64_t t, const Vec3& p) {
+    NavState x;
+    x.t_ns = t;
+    x.T_w_b = SE3(SO3::exp(Vec3(0.0, 0.0, 0.1 * p.x())), p);
+    return x;
+  };
+  tr.set_reference(1, state(0, Vec3(0, 0, 0)), Mat15::Identity());
+  tr.rebase(2, state(1, Vec3(1, 0, 0)));  // keyframe 2 sent while keyframe 1 is still being mapped
+  // The map for keyframe 1 arrives: the BA moved it by C.
+  const SE3 C(SO3::exp(Vec3(0.0, 0.0, 0.02)), Vec3(0.05, -0.03, 0.01));
+  auto map1 = std::make_shared<MapSnapshot>();
+  map1->keyframe_seq = 1;
+  map1->newest = state(0, Vec3(0, 0, 0));
+  map1->newest.T_w_b = C * map1->newest.T_w_b;
+  tr.set_map(map1, Mat15::Identity());
+  const SE3 expected = C * state(1, Vec3(1, 0, 0)).T_w_b;
+  CHECK(tr.reference().T_w_b.minus(expected).norm() < 1e-12);
+  tr.rebase(3, state(2, Vec3(2, 0, 0)));  // keyframe 3, tracked in the corrected frame
+  // The map for keyframe 2 arrives, consistent with the correction: the reference must not move again.
+  auto map2 = std::make_shared<MapSnapshot>();
+  map2->keyframe_seq = 2;
+  map2->newest = state(1, Vec3(1, 0, 0));
+  map2->newest.T_w_b = expected;
+  tr.set_map(map2, Mat15::Identity());
+  CHECK(tr.reference().T_w_b.minus(state(2, Vec3(2, 0, 0)).T_w_b).norm() < 1e-12);
 }

@@ -57,7 +57,9 @@ struct Run {
   int windows = 0, windows_with_covariance = 0;  ///< BAs, and those whose window covariance exists
 };
 
-Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(CameraCalibration&)>& mutate_cam1 = {}, bool drop_prior = false) {
+/// drop_imu: IMU samples for which it returns true are never given to the VIO (gaps).
+Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(CameraCalibration&)>& mutate_cam1 = {}, bool drop_prior = false,
+        const std::function<bool(int64_t)>& drop_imu = {}) {
   EurocOptions eo;
   eo.allow_missing_images = true;
   const EurocDataset ds = EurocDataset::open(folder, eo);
@@ -72,7 +74,10 @@ Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(Cam
   Run r;
   std::vector<NavState> states;
   while (stream.next(&im)) {
-    while (next_imu < ds.imu().size() && ds.imu()[next_imu].t_ns <= im.t_ns + 10'000'000) vio.add_imu(ds.imu()[next_imu++]);
+    while (next_imu < ds.imu().size() && ds.imu()[next_imu].t_ns <= im.t_ns + 10'000'000) {
+      const ImuSample& s = ds.imu()[next_imu++];
+      if (!drop_imu || !drop_imu(s.t_ns)) vio.add_imu(s);
+    }
     const FrameResult f = vio.process(im.t_ns, im.cam0, im.cam1);
     r.keyframes += f.keyframe;
     for (const double x : {f.state.T_w_b.translation().x(), f.state.T_w_b.translation().y(), f.state.T_w_b.translation().z(), f.state.v_w.norm()})
@@ -165,6 +170,37 @@ TEST_CASE("VIO end to end: the two-thread mode gives a trajectory as good", "[es
   REQUIRE(r.initialized_at);
   CHECK(r.restarts == 0);
   CHECK(r.ate_m < 0.008);
+}
+
+TEST_CASE("VIO end to end: IMU gaps are bridged or restart the estimator, never NaN", "[estimator][vio][sim]") {
+  const fs::path& seq = sequence("imu_gaps");
+  const EurocDataset ds = EurocDataset::open(seq);
+  const int64_t t0 = ds.stereo_frames().front().t_ns;
+  auto has = [](const Run& r, const char* text) {
+    for (const auto& e : r.events)
+      if (e.message.find(text) != std::string::npos) return true;
+    return false;
+  };
+  // 50 ms without samples 8 s in: interpolated across, with a warning.
+  const Run short_gap = run(seq, deterministic(), {}, false, [&](int64_t t) { return t > t0 + 8'000'000'000 && t < t0 + 8'050'000'000; });
+  INFO("short gap: ATE " << short_gap.ate_m);
+  CHECK(has(short_gap, "bridged by interpolation"));
+  CHECK(short_gap.restarts == 0);
+  CHECK(short_gap.ate_m < 0.008);
+  // 0.8 s without samples: the estimator restarts, initializes again, and the trajectory goes on.
+  const Run long_gap = run(seq, deterministic(), {}, false, [&](int64_t t) { return t > t0 + 8'000'000'000 && t < t0 + 8'800'000'000; });
+  CHECK(has(long_gap, "restart: IMU gap"));
+  CHECK(long_gap.restarts == 1);
+  std::size_t after = 0;
+  for (const auto& p : long_gap.est) after += p.t_ns > t0 + 11'000'000'000;
+  CHECK(after > 150);  // tracked again within about 1.5 s of the gap
+  std::string log;
+  for (const auto& e : long_gap.events)
+    if (e.level != EstimatorEvent::Level::kDebug) log += std::to_string(e.t_ns) + " " + e.message + "\n";
+  INFO(log);
+  INFO("long gap: ATE " << long_gap.ate_m);
+  CHECK(has(long_gap, "placed against the last map"));
+  CHECK(long_gap.ate_m < 0.05);  // the new segment placed where the old map sees it (measured 0.015 m)
 }
 
 TEST_CASE("VIO on real EuRoC frames: a static start with the real IMU, the pose stays put", "[estimator][vio][real]") {

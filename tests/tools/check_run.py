@@ -2,8 +2,9 @@
 """`sulvio run` as a user runs it: on a simulated folder twice in --deterministic mode (the outputs are
 byte-identical: trajectory, keyframes, the per-frame status columns), the documented files and summary
 keys, the evaluation against the folder's ground truth; then interrupted by SIGINT mid-run (exit 130,
-every file complete up to the frame where it stopped, summary written)."""
-import csv, json, os, signal, subprocess, sys, tempfile, time
+every file complete up to the frame where it stopped, summary written); then with a corrupt image in
+the middle (a warning naming the file and its data.csv line, the run goes on)."""
+import csv, json, os, shutil, signal, subprocess, sys, tempfile, time
 
 sulvio, folder = sys.argv[1], sys.argv[2]
 
@@ -57,4 +58,20 @@ with tempfile.TemporaryDirectory() as tmp:
     assert all(len(l.split()) == 8 and l.endswith("\n") for l in part)
     full = lines[: len(part)]
     assert part == full, "an interrupted run wrote something else than the full run up to there"
+
+    # A corrupt image in the middle of cam1.
+    bad = os.path.join(tmp, "bad")
+    shutil.copytree(folder, bad, symlinks=True)
+    rows = [l for l in open(os.path.join(bad, "mav0", "cam1", "data.csv")) if not l.startswith("#")]
+    victim = rows[len(rows) // 2].strip().split(",")[1]
+    with open(os.path.join(bad, "mav0", "cam1", "data", victim), "r+b") as f:
+        f.seek(100)
+        f.write(b"\x00" * 64)
+    d = os.path.join(tmp, "d")
+    r = subprocess.run([sulvio, "run", bad, "--deterministic", "--out", d], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-800:]
+    assert victim in r.stderr and "data.csv:" in r.stderr and "skipped" in r.stderr, r.stderr[-800:]
+    jd = json.load(open(os.path.join(d, "summary.json")))
+    assert jd["frames"] == frames and jd["frames_skipped"] == 1 and jd["restarts"] == 0, jd
+    assert jd["eval"]["ate_se3_rmse_m"] < 0.02, jd["eval"]
 print("ok")

@@ -136,7 +136,7 @@ class Prefetcher {
       try {
         if (!stream_.next(&it.images)) break;
         it.ok = true;
-      } catch (const IoError& e) {
+      } catch (const std::exception& e) {  // IoError names the file; anything else must not kill the thread
         it.error = e.what();
       }
       it.decode_ms = ms_since(t0);

@@ -212,7 +212,7 @@ void walk(const YAML::Node& node, const std::string& prefix, EstimatorOptions& o
     const std::size_t line = static_cast<std::size_t>(it->first.Mark().line + 1);
     const std::string key = it->first.as<std::string>();
     const std::string path = prefix.empty() ? key : prefix + "." + key;
-    const YAML::Node& value = it->second;
+    const YAML::Node value = it->second;  // a copy: the iterator's pair is a temporary
     if (path == "learner.options") {
       if (value.IsNull()) continue;
       if (!value.IsMap()) throw IoError(file, line, "'learner.options' must be a map of option names to values");

@@ -96,6 +96,10 @@ class PinholeCamera final : public CameraModel {
   double max_theta_ = M_PI / 2.0;
 };
 
+/// Pixels per radian near the optical axis (the focal length for a pinhole model), for thresholds
+/// given in pixels that are applied to angles. From the projection itself, so for any model.
+double pixels_per_radian(const CameraModel& camera);
+
 /// A camera of a rig: its model, its extrinsic T_b_c (camera -> body/IMU) and its frame rate.
 struct CameraCalibration {
   std::string name;                          ///< "cam0", "cam1", ...

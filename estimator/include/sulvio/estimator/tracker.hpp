@@ -54,6 +54,7 @@ class Tracker {
   /// applied to the reference.
   void set_map(std::shared_ptr<const MapSnapshot> map, const Mat15& newest_covariance);
   const MapSnapshot* map() const { return map_.get(); }
+  const std::shared_ptr<const MapSnapshot>& map_ptr() const { return map_; }
   std::uint64_t reference_seq() const { return ref_seq_; }
   const NavState& reference() const { return ref_; }
 
@@ -67,7 +68,7 @@ class Tracker {
     const learning::Landmark* lm;
     const FeatureObservation* f;
   };
-  bool optimize(const std::vector<Match>& matches, const SE3& T_pred, const Eigen::Matrix<double, 6, 6>& cov_T, SE3* T,
+  bool optimize(int64_t t_ns, const std::vector<Match>& matches, const SE3& T_pred, const Eigen::Matrix<double, 6, 6>& cov_T, SE3* T,
                 std::vector<std::uint64_t>* inlier_ids, int* inliers);
 
   EstimatorOptions o_;

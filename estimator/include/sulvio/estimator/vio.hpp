@@ -9,8 +9,9 @@
 // in the caller's thread right away, so the output depends on the input only.
 //
 // A restart (IMU gap beyond ImuOptions::max_gap_s, tracking lost for lost_frames_to_reset frames, a
-// failed window BA) clears the window and initializes again; the new world frame is placed at the
-// last good pose (position and yaw), so the trajectory continues.
+// failed window BA) clears the window and initializes again; the new world frame is placed (position
+// and yaw) where the last map sees the new segment's newest keyframe (P3P against the landmarks the
+// frontend still tracks), or else at the last good pose, so the trajectory continues.
 #pragma once
 
 #include <condition_variable>
@@ -98,7 +99,9 @@ class VioSystem {
   State state_ = State::kInitializing;
   std::optional<int64_t> initialized_at_;
   std::optional<NavState> last_good_;      ///< last tracked state (restarts continue from it)
-  std::optional<int64_t> prev_frame_ns_;
+  std::shared_ptr<const MapSnapshot> last_map_;  ///< the map before a restart (the next segment is placed against it)
+  std::optional<int64_t> prev_frame_ns_;   ///< previous frame the frontend tracked from (reset by a skipped frame)
+  std::optional<int64_t> last_frame_ns_;   ///< last frame given, skipped ones included (IMU gaps, time order)
   std::uint64_t next_seq_ = 1;
   std::vector<FeatureObservation> last_kf_features_;
   int64_t last_kf_ns_ = 0;

@@ -43,8 +43,9 @@ struct Landmark {
   std::uint64_t id = 0;
   Vec3 p_w = Vec3::Zero();
   std::vector<Observation> observations;
-  /// World-frame covariance (m^2) from the solver, when the estimator computed it (see
-  /// UncertaintyLearner::wants_landmark_covariances); has_covariance false otherwise.
+  /// World-frame covariance (m^2) from the solver: in the backward pass, when the learner asks for it
+  /// (UncertaintyLearner::wants_landmark_covariances); has_covariance false otherwise, and always in
+  /// the forward pass (a learner keeps what it learned by landmark id).
   Mat3 covariance_w = Mat3::Zero();
   bool has_covariance = false;
 };
