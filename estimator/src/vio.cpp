@@ -268,6 +268,23 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   event(t_ns, EstimatorEvent::Level::kInfo, "initialized: " + init.message);
 }
 
+double VioSystem::make_keyframe(const NavState& state, const std::vector<FeatureObservation>& features, int tracked) {
+  KeyframeInput in;
+  in.seq = next_seq_++;
+  in.initial = state;
+  in.features = features;
+  in.imu = imu_.covering(last_kf_ns_, state.t_ns);
+  tracker_->rebase(in.seq, state);
+  last_kf_features_ = features;
+  last_kf_ns_ = state.t_ns;
+  last_kf_state_ = state;
+  tracked_at_kf_ = tracked;
+  // Deterministic: the window's work; two threads: the time tracking waited for the mapping thread.
+  const auto t_map = Clock::now();
+  send_keyframe(std::move(in));
+  return ms_since(t_map);
+}
+
 FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayImage& cam1) {
   const auto t_start = Clock::now();
   FrameResult res;
@@ -356,19 +373,9 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     // window triangulate the new tracks, and tracking has landmarks again at the next frame.
     if (tr.matched < o_.tracking.min_inliers && dt_s(last_kf_ns_, t_ns) >= o_.keyframe.min_interval_s && res.stereo >= o_.init.min_stereo_landmarks &&
         imu_.covers(last_kf_ns_, t_ns)) {
-      KeyframeInput in;
-      in.seq = next_seq_++;
-      in.initial = tr.state;
-      in.features = rec.features;
-      in.imu = imu_.covering(last_kf_ns_, t_ns);
-      tracker_->rebase(in.seq, tr.state);
-      last_kf_features_ = rec.features;
-      last_kf_ns_ = t_ns;
-      last_kf_state_ = tr.state;
-      tracked_at_kf_ = res.stereo;
-      res.keyframe = true;
       event(t_ns, EstimatorEvent::Level::kInfo, "tracking found " + std::to_string(tr.matched) + " landmarks: a keyframe at the IMU prediction");
-      send_keyframe(std::move(in));
+      res.timings.mapping_ms = make_keyframe(tr.state, rec.features, res.stereo);
+      res.keyframe = true;
     }
     if (++lost_frames_ >= o_.tracking.lost_frames_to_reset) {
       restart(t_ns, "tracking lost for " + std::to_string(lost_frames_) + " frames");
@@ -389,21 +396,8 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   const int tracked = static_cast<int>(tr.inlier_ids.size());
   const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);
   if (d.make && imu_.covers(last_kf_ns_, t_ns)) {
-    KeyframeInput in;
-    in.seq = next_seq_++;
-    in.initial = tr.state;
-    in.features = rec.features;
-    in.imu = imu_.covering(last_kf_ns_, t_ns);
-    tracker_->rebase(in.seq, tr.state);
-    last_kf_features_ = rec.features;
-    last_kf_ns_ = t_ns;
-    last_kf_state_ = tr.state;
-    tracked_at_kf_ = tracked;
+    res.timings.mapping_ms = make_keyframe(tr.state, rec.features, tracked);
     res.keyframe = true;
-    const auto t_map = Clock::now();
-    send_keyframe(std::move(in));
-    // Deterministic: the window's work; two threads: the time tracking waited for the mapping thread.
-    res.timings.mapping_ms = ms_since(t_map);
   }
   res.timings.total_ms = ms_since(t_start);
   return res;

@@ -76,6 +76,9 @@ class VioSystem {
   };
   void start_window(const Initializer::Result& init, int64_t t_ns);
   void send_keyframe(KeyframeInput in);
+  /// The frame at `state` becomes a keyframe: the tracking reference, the keyframe policy's record,
+  /// the window's input. `tracked`: map landmarks it sees (for the policy). Returns the ms spent.
+  double make_keyframe(const NavState& state, const std::vector<FeatureObservation>& features, int tracked);
   void apply_map_outputs();
   void handle(const WindowResult& r, std::uint64_t seq);
   void restart(int64_t t_ns, const std::string& why);
