@@ -147,8 +147,10 @@ EurocDataset EurocDataset::open(const fs::path& root, const EurocOptions& option
 
 std::vector<ImuSample> EurocDataset::imu_between(int64_t t0_ns, int64_t t1_ns) const {
   auto by_t = [](const ImuSample& s, int64_t t) { return s.t_ns < t; };
-  const auto b = std::lower_bound(imu_.begin(), imu_.end(), t0_ns, by_t);
-  const auto e = std::lower_bound(b, imu_.end(), t1_ns, by_t);
+  auto b = std::lower_bound(imu_.begin(), imu_.end(), t0_ns, by_t);
+  if (b != imu_.begin() && (b == imu_.end() || b->t_ns > t0_ns)) --b;  // the last sample at or before t0
+  auto e = std::lower_bound(b, imu_.end(), t1_ns, by_t);                 // the first at or after t1
+  if (e != imu_.end()) ++e;
   return {b, e};
 }
 

@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "patch_refiner.hpp"
+#include "write_image.hpp"
 #include "sulvio/core/assert.hpp"
 #include "sulvio/core/io_error.hpp"
 
@@ -55,12 +56,6 @@ double epipolar_distance(const Mat3& E, const Vec3& x1, const Vec3& x2) {
   const Vec3 l = E * x1;
   const double n = std::hypot(l.x(), l.y());
   return n > 0.0 ? std::abs(x2.dot(l)) / n : std::numeric_limits<double>::infinity();
-}
-
-Mat3 skew(const Vec3& v) {
-  Mat3 m;
-  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
-  return m;
 }
 
 }  // namespace
@@ -135,7 +130,7 @@ StereoFrontend::StereoFrontend(const CameraCalibration& cam0, const CameraCalibr
   const SE3 T_c1_c0 = cam1.T_b_c.inverse() * cam0.T_b_c;
   s_->R_c1_c0 = T_c1_c0.so3().matrix();
   s_->t_c1_c0 = T_c1_c0.translation();
-  s_->E_c1_c0 = skew(s_->t_c1_c0) * s_->R_c1_c0;
+  s_->E_c1_c0 = hat(s_->t_c1_c0) * s_->R_c1_c0;
   // Pixels per normalized unit: the Jacobian of the projection at the principal ray.
   Eigen::Matrix<double, 2, 3> J;
   Vec2 uv;
@@ -312,7 +307,7 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
       std::vector<Vec3> n(cur.size());
       for (std::size_t i = 0; i < cur.size(); ++i) n[i] = (R_cur_prev * x1[i]).cross(x2[i]);
       auto count = [&](const Vec3& t, std::vector<char>* mask) {
-        const Mat3 E = skew(t) * R_cur_prev;
+        const Mat3 E = hat(t) * R_cur_prev;
         std::size_t c = 0;
         for (std::size_t i = 0; i < cur.size(); ++i) {
           const bool in = ok[i] && epipolar_distance(E, x1[i], x2[i]) < thr;
@@ -630,13 +625,7 @@ void StereoFrontend::write_debug_image(const std::filesystem::path& png) const {
   const std::string text = std::to_string(s.last.features.size()) + " features, " + std::to_string(s.last.stereo_matches) +
                            " stereo, " + std::to_string(s.last.detected) + " new";
   cv::putText(canvas, text, cv::Point(8, 20), cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(0, 255, 255), 1, cv::LINE_AA);
-  bool ok = false;
-  try {
-    ok = cv::imwrite(png.string(), canvas);
-  } catch (const cv::Exception& e) {
-    throw IoError(png, std::string("cannot write debug image: ") + e.what());
-  }
-  if (!ok) throw IoError(png, "cannot write debug image");
+  detail::write_image(png, canvas);
 }
 
 }  // namespace sulvio

@@ -64,9 +64,26 @@ void check_camera(const PinholeCamera& cam) {
       }
     }
   }
-  INFO("pixels " << n << ", failed " << failed << ", worst reprojection " << worst << " px");
-  CHECK(failed == 0);
-  CHECK(worst <= CameraModel::kUnprojectTolerancePx);
+  INFO("pixels " << n << ", refused " << failed << ", worst reprojection " << worst << " px");
+  CHECK(failed == 0);  // unproject() refuses no pixel of the image
+  // Independent of unproject's own convergence test: rays of known direction, projected by the
+  // forward model, must come back as the same direction.
+  std::size_t rays = 0;
+  double worst_angle = 0.0;
+  for (double ax = -1.2; ax <= 1.2; ax += 0.05) {
+    for (double ay = -1.0; ay <= 1.0; ay += 0.05) {
+      const Vec3 ray = Vec3(std::tan(ax), std::tan(ay), 1.0).normalized();
+      Vec2 uv;
+      if (!cam.project(ray, &uv) || !cam.in_image(uv)) continue;
+      Vec3 b;
+      REQUIRE(cam.unproject(uv, &b));
+      worst_angle = std::max(worst_angle, std::atan2(ray.cross(b).norm(), ray.dot(b)));
+      ++rays;
+    }
+  }
+  INFO("rays in the image " << rays << ", worst angle " << worst_angle << " rad");
+  CHECK(rays > 300);
+  CHECK(worst_angle < 1e-9);
 }
 }  // namespace
 

@@ -66,8 +66,16 @@ TEST_CASE("EuRoC reader: a well-formed folder", "[core][euroc]") {
   CHECK_FALSE(ds.has_groundtruth());
   CHECK(ds.stereo_frames()[2].cam1.path == f.root / "mav0/cam1/data" / (stamp(2) + ".png"));
   CHECK(ds.imu()[1].gyro_rad_s.isApprox(Vec3(-0.0991, 0.1390, 0.0237)));
-  // Half-open IMU window [frame 0, frame 1): 10 samples at 200 Hz.
-  CHECK(ds.imu_between(ds.stereo_frames()[0].t_ns, ds.stereo_frames()[1].t_ns).size() == 10);
+  // The IMU covering [frame 0, frame 1]: 11 samples at 200 Hz, both ends on a sample stamp; between
+  // stamps, the samples either side are included.
+  const int64_t f0 = ds.stereo_frames()[0].t_ns, f1 = ds.stereo_frames()[1].t_ns;
+  CHECK(ds.imu_between(f0, f1).size() == 11);
+  CHECK(ds.imu_between(f0, f1).front().t_ns == f0);
+  CHECK(ds.imu_between(f0, f1).back().t_ns == f1);
+  const auto mid = ds.imu_between(f0 + 1'000'000, f1 - 1'000'000);
+  CHECK(mid.size() == 11);
+  CHECK(mid.front().t_ns < f0 + 1'000'000);
+  CHECK(mid.back().t_ns > f1 - 1'000'000);
   // The mav0 folder itself is accepted too.
   CHECK(EurocDataset::open(f.root / "mav0").stereo_frames().size() == 5);
   CHECK(ds.cam1().name == "cam1");

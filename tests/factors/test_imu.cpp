@@ -247,3 +247,22 @@ TEST_CASE("Noise-free IMU of a spline fitted to real motion reproduces it over 5
   CHECK(e_rot < 1e-4);
   CHECK(e_pos < 1e-3);
 }
+
+TEST_CASE("The reader's IMU window and the preintegration's contract agree: imu_between feeds integrate_window", "[factors][imu]") {
+  // Real V1_01: camera stamps fall on IMU stamps; windows that start and end between samples too.
+  const EurocDataset ds = EurocDataset::open(fs::path(SULVIO_DATA_DIR) / "euroc" / "V1_01_real_5hz");
+  const auto& frames = ds.stereo_frames();
+  REQUIRE(frames.size() >= 3);
+  const ImuNoise noise = ImuNoise::from(ds.imu_calibration());
+  for (std::size_t i = 0; i + 1 < frames.size(); ++i) {
+    for (const int64_t shift : {int64_t{0}, int64_t{1'234'567}}) {
+      const int64_t t0 = frames[i].t_ns + shift, t1 = frames[i + 1].t_ns - shift;
+      const std::vector<ImuSample> imu = ds.imu_between(t0, t1);
+      REQUIRE(imu.size() >= 2);
+      CHECK(imu.front().t_ns <= t0);
+      CHECK(imu.back().t_ns >= t1);
+      const ImuPreintegration pre = ImuPreintegration::integrate_window(imu, t0, t1, Vec3::Zero(), Vec3::Zero(), noise);
+      CHECK(pre.dt_s() == Approx(static_cast<double>(t1 - t0) * 1e-9).epsilon(1e-12));
+    }
+  }
+}

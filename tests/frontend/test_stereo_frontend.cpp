@@ -42,6 +42,7 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
   std::vector<double> track_err, stereo_err;
   std::size_t steps = 0, bad = 0, tracked = 0, rejected = 0, stereo_total = 0, stereo_wrong = 0;
   double stereo = 0, ms = 0;
+  std::map<std::uint64_t, std::size_t> born;  // id -> frame of detection
   for (std::size_t f = 0; f < frames; ++f) {
     const int64_t t = s.frame_times()[f];
     std::optional<Mat3> R;
@@ -55,6 +56,9 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
     std::map<std::uint64_t, std::pair<Vec2, Vec2>> next;
     for (const FeatureObservation& o : rec.features) {
       CHECK(std::isfinite(o.quality[QualitySignal::kDetectorScore]));
+      // Age: frames since this id was detected, counted here, not by the frontend.
+      if (o.age == 0) born[o.id] = f;
+      CHECK((born.count(o.id) && o.age == static_cast<int>(f - born[o.id])));
       CHECK(o.quality[QualitySignal::kTrackAge] == o.age);
       CHECK(std::isfinite(o.quality[QualitySignal::kStereoEpipolarError]) == o.stereo);
       if (o.age == 0) {
@@ -79,10 +83,10 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
         if (uv1) stereo_err.push_back((*uv1 - o.px1).norm());
         if (!uv1 || (*uv1 - o.px1).norm() > 2.0) ++stereo_wrong;
       }
-      // Normalized coordinates are the undistorted pixels.
-      Vec3 b;
-      REQUIRE(s.camera(0).model->unproject(o.px0, &b));
-      CHECK((b.hnormalized() - o.xy0).norm() < 1e-6);
+      // Normalized coordinates are the undistorted pixels: the forward model takes them back.
+      Vec2 px;
+      REQUIRE(s.camera(0).model->project(o.xy0.homogeneous(), &px));
+      CHECK((px - o.px0).norm() < 1e-6);
     }
     last.swap(next);
   }
@@ -169,7 +173,11 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
   StereoImageStream stream(ds);
   StereoImages im;
   std::vector<FrameRecord> recs;
-  while (stream.next(&im)) recs.push_back(fe.process(im.t_ns, im.cam0, im.cam1));
+  GrayImage last_cam0;
+  while (stream.next(&im)) {
+    recs.push_back(fe.process(im.t_ns, im.cam0, im.cam1));
+    last_cam0 = im.cam0;
+  }
   REQUIRE(recs.size() == 3);
   CHECK(recs[0].features.size() == 200);
   for (const auto& r : recs) {
@@ -183,26 +191,40 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
     for (const auto& b : recs[0].features)
       if (a.id == b.id) same += (a.px0 - b.px0).norm() < 1.0;
   CHECK(same >= 150);
-  // Every stereo match triangulates in front of both cameras (independent midpoint triangulation).
+  // Every stereo match triangulates (independent midpoint triangulation) in front of both cameras,
+  // inside the room (0.3 to 20 m), with rays that nearly meet: their gap, over the depth, within
+  // 3 px of angle (the frontend's epipolar gate is 2 px).
   const SE3 T_c1_c0 = ds.cam1().T_b_c.inverse() * ds.cam0().T_b_c;
+  const double f0 = 458.0;  // cam0's focal length, px
+  int checked = 0;
   for (const auto& o : recs[1].features) {
     if (!o.stereo) continue;
-    const Vec3 b0 = o.xy0.homogeneous().normalized(), b1 = T_c1_c0.so3() * o.xy1.homogeneous().normalized();
+    const Vec3 b0 = o.xy0.homogeneous().normalized();
     const Vec3 c1 = T_c1_c0.inverse().translation();  // cam1's centre in cam0
     const Vec3 b1_in_0 = T_c1_c0.so3().inverse() * o.xy1.homogeneous().normalized();
     // Solve d0 b0 - d1 b1 = c1 in least squares.
     Eigen::Matrix<double, 3, 2> M;
     M << b0, -b1_in_0;
     const Vec2 d = M.colPivHouseholderQr().solve(c1);
-    (void)b1;
-    CHECK(d.x() > 0.0);
+    CHECK(d.x() > 0.3);
+    CHECK(d.x() < 20.0);
     CHECK(d.y() > 0.0);
+    const double gap = (d.x() * b0 - (c1 + d.y() * b1_in_0)).norm();
+    CHECK(gap / d.x() < 3.0 / f0);
+    ++checked;
   }
+  CHECK(checked >= 100);
+  // The debug image: both cameras side by side, the features drawn over cam0's pixels.
   const fs::path dbg = fs::path(SULVIO_TEST_TMP) / "frontend_debug.png";
   fs::create_directories(dbg.parent_path());
   fe.write_debug_image(dbg);
-  CHECK(fs::file_size(dbg) > 10000);
-  CHECK(load_gray_image(dbg).width == 2 * 752);
+  const GrayImage drawn = load_gray_image(dbg);
+  REQUIRE(drawn.width == 2 * 752);
+  REQUIRE(drawn.height == last_cam0.height);
+  std::size_t changed = 0;
+  for (int y = 0; y < drawn.height; ++y)
+    for (int x = 0; x < last_cam0.width; ++x) changed += std::abs(int(drawn.at(x, y)) - int(last_cam0.at(x, y))) > 30;
+  CHECK(changed > 200 * 8);  // 200 markers of a few pixels each
 }
 
 TEST_CASE("Frontend goes on across a corrupt image; bad options are rejected", "[frontend][io]") {

@@ -2,6 +2,7 @@
 // convergence to the known truth, degenerate problems, covariances, robust losses, threads.
 #include <Eigen/Dense>
 #include <algorithm>
+#include <random>
 
 #include "common/numeric.hpp"
 #include "common/synthetic_ba.hpp"
@@ -228,7 +229,7 @@ TEST_CASE("Marginal covariances equal the dense inverse of J'J", "[solver][covar
   }
 }
 
-TEST_CASE("Robust loss: Triggs-corrected LM resists an outlier", "[solver][loss]") {
+TEST_CASE("Robust loss: LM with Huber or Cauchy resists an outlier", "[solver][loss]") {
   auto run = [](std::shared_ptr<const Loss> loss) {
     auto ba = make_synthetic_ba(6, 60, 0.01, 0.02, 21);
     ba.values.set_se3(ba.poses[0], ba.true_poses[0]);
@@ -508,6 +509,21 @@ class LinearSumFactor final : public Factor {
   Vec6 c_;
 };
 
+/// rho(s) = s + c s^2 / 2: rho'' = c > 0 everywhere, the case where Triggs' correction has its
+/// curvature term (Huber, Cauchy and Tukey all have rho'' <= 0).
+class QuarticLoss final : public Loss {
+ public:
+  explicit QuarticLoss(double c) : c_(c) {}
+  void evaluate(double s, double rho[3]) const override {
+    rho[0] = s + 0.5 * c_ * s * s;
+    rho[1] = 1.0 + c_ * s;
+    rho[2] = c_;
+  }
+
+ private:
+  double c_;
+};
+
 /// The Schur step of a LinearSystem against the dense solve.
 void check_step_against_dense(const Problem& problem, const Values& values, double inv_radius) {
   LinearSystem sys(problem, values, {});
@@ -661,5 +677,94 @@ TEST_CASE("Joint covariance of two poses and the reduced normal equations equal 
     const Eigen::VectorXd b_ref = g.head(nr) - H.topRightCorner(nr, ne) * Hll_inv * g.tail(ne);
     CHECK_MATRIX_CLOSE(S, S_ref, 1e-9);
     CHECK_MATRIX_CLOSE(b, b_ref, 1e-9);
+  }
+}
+
+TEST_CASE("Robust loss with rho'' > 0: the corrected system is the Newton step of the robust cost", "[solver][loss]") {
+  // One factor r = A x - c, x in R^3, under rho(s) = s + c s^2 / 2. Triggs' correction makes the
+  // Gauss-Newton model's Hessian J' (rho' I + 2 rho'' r r') J and its gradient rho' J' r: the step is
+  // -H^-1 g. Without the curvature term the step would be the plain least-squares one, -(A'A)^-1 A' r.
+  Eigen::Matrix<double, 6, 3> A;
+  A << 1.0, 0.2, -0.3, 0.1, 0.9, 0.4, -0.2, 0.3, 1.1, 0.5, -0.1, 0.2, 0.0, 0.6, -0.4, 0.3, 0.2, 0.8;
+  Vec6 c;
+  c << 0.4, -0.7, 1.2, 0.3, -0.5, 0.9;
+  const Vec3 x0(0.2, -0.1, 0.3);
+  Values values;
+  const VarId x = values.add_vector(x0);
+  Problem problem;
+  const double k = 0.8;
+  problem.add_factor(std::make_shared<LinearSumFactor>(std::vector<Eigen::Matrix<double, 6, 3>>{A}, c), {x}, {},
+                     std::make_shared<QuarticLoss>(k));
+  SolverOptions opt;
+  opt.jacobi_scaling = false;
+  LinearSystem sys(problem, values, opt);
+  double cost;
+  REQUIRE(sys.linearize(values, &cost, true));
+  Eigen::VectorXd delta;
+  double model_change;
+  REQUIRE(sys.solve(1e-14, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+  const Vec6 r = A * x0 - c;
+  const double sq = r.squaredNorm();
+  const Eigen::Matrix3d H = A.transpose() * ((1.0 + k * sq) * Eigen::Matrix<double, 6, 6>::Identity() + 2.0 * k * r * r.transpose()) * A;
+  const Vec3 g = (1.0 + k * sq) * A.transpose() * r;
+  const Vec3 newton = -H.ldlt().solve(g);
+  const Vec3 plain = -(A.transpose() * A).ldlt().solve(A.transpose() * r);
+  INFO("step " << delta.transpose() << ", Newton " << newton.transpose() << ", plain least squares " << plain.transpose());
+  REQUIRE(delta.size() == 3);
+  CHECK((delta - newton).norm() < 1e-8 * newton.norm());
+  CHECK((newton - plain).norm() > 0.05 * newton.norm());  // the two differ: the check can tell them apart
+  CHECK(cost == Approx(0.5 * (sq + 0.5 * k * sq * sq)));
+}
+
+namespace {
+/// r = A x_a + B x_p - c: a linear factor of any residual size over a 6-dimensional variable and a
+/// landmark of any size, for the Schur kernels no BA factor reaches.
+class LinearPairFactor final : public Factor {
+ public:
+  LinearPairFactor(Eigen::MatrixXd A, Eigen::MatrixXd B, Eigen::VectorXd c) : A_(std::move(A)), B_(std::move(B)), c_(std::move(c)) {}
+  int residual_dim() const override { return static_cast<int>(c_.size()); }
+  int num_variables() const override { return 2; }
+  int tangent_dim(int i) const override { return static_cast<int>(i == 0 ? A_.cols() : B_.cols()); }
+  bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override {
+    Eigen::Map<Eigen::VectorXd> r(residual, c_.size());
+    r = A_ * Eigen::Map<const Eigen::VectorXd>(params[0], A_.cols()) + B_ * Eigen::Map<const Eigen::VectorXd>(params[1], B_.cols()) - c_;
+    using RowMap = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
+    if (jacobians && jacobians[0]) RowMap(jacobians[0], A_.rows(), A_.cols()) = A_;
+    if (jacobians && jacobians[1]) RowMap(jacobians[1], B_.rows(), B_.cols()) = B_;
+    return true;
+  }
+
+ private:
+  Eigen::MatrixXd A_, B_;
+  Eigen::VectorXd c_;
+};
+}  // namespace
+
+TEST_CASE("Schur kernels for 4-dimensional residuals and 1-dimensional landmarks agree with the dense solve", "[solver][linear]") {
+  // The specialized kernels kR4P3A6 (residual 4, landmark 3) and kR2P1A6 (residual 2, landmark 1),
+  // and the generic one (residual 3), each on 5 six-dimensional variables and 40 landmarks seen by 3.
+  for (const auto& [rdim, pdim] : std::vector<std::pair<int, int>>{{4, 3}, {2, 1}, {3, 2}}) {
+    std::mt19937 rng(static_cast<unsigned>(10 * rdim + pdim));
+    std::normal_distribution<double> n(0.0, 1.0);
+    auto random = [&](int r, int c) {
+      Eigen::MatrixXd m(r, c);
+      for (int i = 0; i < r; ++i)
+        for (int j = 0; j < c; ++j) m(i, j) = n(rng);
+      return m;
+    };
+    Values values;
+    Problem problem;
+    std::vector<VarId> a;
+    for (int i = 0; i < 5; ++i) a.push_back(values.add_vector(Eigen::VectorXd(random(6, 1))));
+    for (int j = 0; j < 40; ++j) {
+      const VarId x = values.add_vector(Eigen::VectorXd(random(pdim, 1)));
+      problem.set_eliminate(x);
+      for (int k = 0; k < 3; ++k)
+        problem.add_factor(std::make_shared<LinearPairFactor>(random(rdim, 6), random(rdim, pdim), Eigen::VectorXd(random(rdim, 1))),
+                           {a[static_cast<std::size_t>((j + k) % 5)], x});
+    }
+    INFO("residual " << rdim << ", landmark " << pdim);
+    check_step_against_dense(problem, values, 1e-3);
+    check_step_against_dense(problem, values, 1e-9);
   }
 }

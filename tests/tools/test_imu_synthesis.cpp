@@ -85,8 +85,10 @@ TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the tr
   // (variance (N - 1/2)/N of the model's for the rotation and velocity). Measured 8.31 +- 0.09.
   const auto a_short = summarize_imu_chi2(make_imu_check_intervals(still.samples, still.truth, 0.05, o.noise, o.gravity_w), ImuErrorModel{});
   WARN("no bias walk, 0.05 s: " << a_short.count << " intervals, mean chi2 " << a_short.mean << " +- " << a_short.sem);
-  CHECK(a_short.mean > 9.0 * 0.88);
-  CHECK(a_short.mean < 9.0);
+  // Same seed, same draws: the figure is reproducible, and a change beyond 3 of its standard errors
+  // (about 3%) is a change of the preintegration or the synthesis.
+  CHECK(std::abs(a_short.mean - 8.31) < 3.0 * a_short.sem);
+  CHECK(a_short.sem < 0.15);
 
   o.noise.gyro_random_walk = 10 * 1.9393e-05;
   o.noise.accel_random_walk = 10 * 3.0e-3;

@@ -78,8 +78,12 @@ TEST_CASE("Simulator: noise-free IMU reproduces the ground truth after 5 s", "[t
   const sim::Simulation s = make(20.0, 5.2, 1);
   const sim::SynthesizedImu imu = s.imu(false);
   const GroundTruthState& a = imu.truth.front();
-  // The written ground truth is the spline itself.
-  CHECK(a.T_w_b.translation().isApprox(s.T_w_b(a.t_ns).translation(), 1e-15));
+  // The ground truth's velocity is the derivative of its positions (central differences, 1 ms).
+  for (std::size_t i = 0; i < imu.truth.size(); i += 97) {
+    const int64_t t = imu.truth[i].t_ns, h = 1'000'000;
+    const Vec3 v_num = (s.T_w_b(t + h).translation() - s.T_w_b(t - h).translation()) / 2e-3;
+    CHECK((imu.truth[i].v_w - v_num).norm() < 1e-4);
+  }
   const int64_t t1 = a.t_ns + 5'000'000'000LL;
   const auto pre = ImuPreintegration::integrate_window(imu.samples, a.t_ns, t1, a.b_g, a.b_a, ImuNoise::from(s.imu_calibration()));
   const GroundTruthState& b = *std::find_if(imu.truth.begin(), imu.truth.end(), [&](const GroundTruthState& x) { return x.t_ns == t1; });

@@ -70,7 +70,9 @@ class EurocDataset {
   const std::vector<ImageRecord>& unmatched_cam1() const { return unmatched_[1]; }
 
   const std::vector<ImuSample>& imu() const { return imu_; }
-  /// IMU samples with t0_ns <= t < t1_ns (binary search).
+  /// The IMU samples that cover [t0_ns, t1_ns]: from the last at or before t0 to the first at or after
+  /// t1 (fewer where the stream does not reach that far), what ImuPreintegration::integrate_window
+  /// needs to interpolate both ends. Binary search.
   std::vector<ImuSample> imu_between(int64_t t0_ns, int64_t t1_ns) const;
   /// Number of IMU gaps longer than options.imu_gap_periods nominal periods.
   std::size_t imu_gap_count() const { return imu_gaps_; }
