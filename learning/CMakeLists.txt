@@ -1,6 +1,10 @@
 # learning: uncertainty models. They know measurements and states (core), not the solver, the
 # factors or the frontend.
 add_library(sulvio_learning
+  src/binned.cpp
+  src/geometric.cpp
+  src/multiview.cpp
+  src/pixel_covariance.cpp
   src/registry.cpp
   src/uniform.cpp
 )

@@ -56,7 +56,7 @@ catch_discover_tests(test_tools)
 
 add_subdirectory(tools)
 
-add_executable(test_learning learning/test_learning.cpp)
+add_executable(test_learning learning/test_learning.cpp learning/test_learners.cpp)
 target_link_libraries(test_learning PRIVATE sulvio::learning sulvio_test_main sulvio_warnings)
 catch_discover_tests(test_learning)
 

@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <chrono>
 #include <mutex>
 
 #include "sulvio/core/assert.hpp"
@@ -138,9 +139,12 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
         ob.uv = cam == 0 ? f.px0 : f.px1;
         const Vec2 xy = cam == 0 ? f.xy0 : f.xy1;
         ob.bearing_c = Vec3(xy.x(), xy.y(), 1.0).normalized();
+        ob.T_w_c = T_w_c;
         ob.stereo = f.stereo;
         ob.quality = f.quality;
-        const Eigen::Matrix2d info = learner_->information({*matches[m].lm, ob, T_w_c, *rig_->camera[cam]});
+        const auto t_learner = std::chrono::steady_clock::now();
+        const Eigen::Matrix2d info = learner_->information({*matches[m].lm, ob, T_w_c, *rig_->camera[cam], rig_.get()});
+        learner_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_learner).count();
         const solver::FactorId id = problem.add_factor(
             std::make_shared<PoseOnlyReprojectionFactor>(rig_->camera[cam], rig_->T_b_c[cam], matches[m].lm->p_w, ob.uv), {pose},
             detail::sqrt_of_information(info), huber_);
@@ -186,6 +190,7 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
 
 TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation>& features, const ImuBuffer& imu) {
   TrackingOutput out;
+  learner_ms_ = 0.0;
   Mat9 P;
   const NavState pred = predict(t_ns, imu, &P);
   last_pred_cov_ = P;
@@ -224,6 +229,7 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
     }
   }
   out.inliers = inliers;
+  out.learner_ms = learner_ms_;
   if (!ok) return out;
   out.ok = true;
   out.state.T_w_b = T;

@@ -58,13 +58,28 @@ const char* to_string(FrameStatus s) {
   return "?";
 }
 
-VioSystem::VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu)
+VioSystem::VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu,
+                     const learning::LearnerContext& context)
+    : VioSystem(options, cam0, cam1, imu, [&] {
+        MadeLearner m;
+        m.learner = learning::make_learner(validated(options).learner.name, options.learner.options, &m.effective, context);
+        return m;
+      }()) {}
+
+VioSystem::VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu,
+                     std::unique_ptr<learning::UncertaintyLearner> learner)
+    : VioSystem(options, cam0, cam1, imu, MadeLearner{std::move(learner), {}}) {}
+
+VioSystem::VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu,
+                     MadeLearner made)
     : o_(validated(options)),
       rig_(make_rig(cam0, cam1)),
       noise_(scaled_noise(imu, options.imu)),
-      learner_(learning::make_learner(options.learner.name, options.learner.options, &learner_options_)),
+      learner_options_(std::move(made.effective)),
+      learner_(std::move(made.learner)),
       frontend_(cam0, cam1, options.frontend),
       initializer_(options, rig_, noise_) {
+  if (!learner_) throw std::invalid_argument("VioSystem: no learner given");
   if (!o_.deterministic) mapper_ = std::thread([this] { mapping_loop(); });
 }
 
@@ -183,6 +198,10 @@ void VioSystem::restart(int64_t t_ns, const std::string& why) {
   if (tracker_ && tracker_->map()) last_map_ = tracker_->map_ptr();
   tracker_.reset();
   initializer_.reset();
+  {
+    std::unique_lock<std::shared_mutex> lock(learner_mutex_);
+    learner_->reset();
+  }
   state_ = State::kInitializing;
   lost_frames_ = 0;
   ++restarts_;
@@ -363,6 +382,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   const auto t_track = Clock::now();
   const TrackingOutput tr = tracker_->track(t_ns, rec.features, imu_);
   res.timings.tracking_ms = ms_since(t_track);
+  res.timings.learner_ms = tr.learner_ms;
   res.matched = tr.matched;
   res.inliers = tr.inliers;
   res.state = tr.state;

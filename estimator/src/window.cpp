@@ -133,6 +133,7 @@ bool SlidingWindow::add_observation(Lm& lm, const Kf& k, int feature, int cam) {
   ob.camera = cam;
   ob.uv = uv;
   ob.bearing_c = bearing_of(cam == 0 ? f.xy0 : f.xy1);
+  ob.T_w_c = T_w_c(k, cam);
   ob.stereo = f.stereo;
   ob.quality = f.quality;
   lm.view.observations.push_back(ob);
@@ -231,20 +232,23 @@ void SlidingWindow::add_observations(Kf& k) {
   }
 }
 
-Eigen::MatrixXd SlidingWindow::observation_sqrt_info(const Lm& lm, std::size_t i) const {
-  const Kf* k = keyframe(lm.obs[i].kf);
-  const int cam = lm.obs[i].cam;
-  const SE3 Twc = T_w_c(*k, cam);
-  const learning::ObservationQuery q{lm.view, lm.view.observations[i], Twc, *rig_->camera[cam]};
-  return detail::sqrt_of_information(learner_->information(q));
+void SlidingWindow::refresh_view(Lm& lm) const {
+  lm.view.p_w = values_.vector(lm.var);
+  for (std::size_t i = 0; i < lm.obs.size(); ++i) lm.view.observations[i].T_w_c = T_w_c(*keyframe(lm.obs[i].kf), lm.obs[i].cam);
 }
 
-void SlidingWindow::reweight() {
+double SlidingWindow::reweight() {
+  const auto t0 = Clock::now();
   std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
   for (auto& [id, lm] : lms_) {
-    lm.view.p_w = values_.vector(lm.var);
-    for (std::size_t i = 0; i < lm.obs.size(); ++i) problem_.set_sqrt_info(lm.obs[i].factor, observation_sqrt_info(lm, i));
+    refresh_view(lm);
+    for (std::size_t i = 0; i < lm.obs.size(); ++i) {
+      const learning::Observation& ob = lm.view.observations[i];
+      const learning::ObservationQuery q{lm.view, ob, ob.T_w_c, *rig_->camera[ob.camera], rig_.get()};
+      problem_.set_sqrt_info(lm.obs[i].factor, detail::sqrt_of_information(learner_->information(q)));
+    }
   }
+  return ms_since(t0);
 }
 
 void SlidingWindow::remove_observation(Lm& lm, std::size_t i) {
@@ -298,8 +302,9 @@ void SlidingWindow::prune_landmarks() {
   }
 }
 
-void SlidingWindow::learner_backward() {
-  if (!learner_->wants_updates()) return;
+double SlidingWindow::learner_backward() {
+  double covariance_ms = 0.0;
+  if (!learner_->wants_updates()) return covariance_ms;
   learning::Window w;
   w.rig = rig_.get();
   std::unordered_map<std::uint64_t, int> index;
@@ -310,8 +315,8 @@ void SlidingWindow::learner_backward() {
   std::vector<solver::VarId> vars;
   w.landmarks.reserve(lms_.size());
   for (auto& [id, lm] : lms_) {
+    refresh_view(lm);
     learning::Landmark v = lm.view;
-    v.p_w = values_.vector(lm.var);
     for (std::size_t i = 0; i < lm.obs.size(); ++i) {
       learning::Observation& ob = v.observations[i];
       ob.keyframe = index.at(lm.obs[i].kf);
@@ -324,8 +329,10 @@ void SlidingWindow::learner_backward() {
     vars.push_back(lm.var);
   }
   if (learner_->wants_landmark_covariances()) {
+    const auto t_cov = Clock::now();
     std::vector<Eigen::MatrixXd> covs;
     solver_->marginal_covariances(vars, &covs);
+    covariance_ms += ms_since(t_cov);
     for (std::size_t i = 0; i < covs.size(); ++i) {
       if (covs[i].rows() != 3) continue;
       w.landmarks[i].covariance_w = covs[i];
@@ -334,6 +341,7 @@ void SlidingWindow::learner_backward() {
   }
   std::unique_lock<std::shared_mutex> lock(*learner_mutex_);
   learner_->update(w);
+  return covariance_ms;
 }
 
 void SlidingWindow::compute_diagnostics(WindowResult* res) {
@@ -492,15 +500,24 @@ bool SlidingWindow::marginalize_oldest(std::vector<EstimatorEvent>* events) {
   return true;
 }
 
+const SlidingWindow::Kf* SlidingWindow::diverged() const {
+  for (const Kf& kf : kfs_)
+    if (!values_.vector(kf.vel).allFinite() || values_.vector(kf.vel).norm() > 50.0 || !values_.se3(kf.pose).translation().allFinite()) return &kf;
+  return nullptr;
+}
+
 std::shared_ptr<const MapSnapshot> SlidingWindow::snapshot() const {
   auto s = std::make_shared<MapSnapshot>();
   s->keyframe_seq = kfs_.back().seq;
   s->newest = state_of(kfs_.back());
   s->landmarks.reserve(lms_.size());
   for (const auto& [id, lm] : lms_) {
-    learning::Landmark v = lm.view;
-    v.p_w = values_.vector(lm.var);
-    s->landmarks.emplace(id, std::move(v));
+    Lm copy;
+    copy.var = lm.var;
+    copy.obs = lm.obs;
+    copy.view = lm.view;
+    refresh_view(copy);  // the solved position and camera poses, whether or not a backward pass ran
+    s->landmarks.emplace(id, std::move(copy.view));
   }
   for (const Kf& k : kfs_) s->keyframe_poses.emplace_back(k.seq, values_.se3(k.pose));
   return s;
@@ -525,8 +542,8 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
   kfs_.push_back(std::move(k));
   add_observations(kfs_.back());
   reintegrate_if_needed();
-  reweight();
   WindowDiagnostics& dg = res.diagnostics;
+  dg.learner_forward_ms = reweight();
   dg.setup_ms = ms_since(t_start);
   auto t_phase = Clock::now();
 
@@ -559,16 +576,37 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
     if (!sum.usable()) return fail("window BA failed after outlier removal: " + sum.brief(), kfs_.back().t_ns);
   }
   // A diverged window (a velocity no MAV reaches) is a failure, not a state to publish.
-  for (const Kf& kf : kfs_) {
-    if (!values_.vector(kf.vel).allFinite() || values_.vector(kf.vel).norm() > 50.0 || !values_.se3(kf.pose).translation().allFinite())
-      return fail("window BA diverged (velocity beyond 50 m/s)", kf.t_ns);
+  if (const Kf* kf = diverged()) return fail("window BA diverged (velocity beyond 50 m/s)", kf->t_ns);
+  t_phase = Clock::now();
+  double landmark_cov_ms = learner_backward();
+  dg.learner_ms = ms_since(t_phase) - landmark_cov_ms;
+  // Algorithm 2: what the backward pass learned weights the window again, solved again, learned from.
+  // A round that fails or diverges is dropped: the window keeps the last good round's state.
+  const int alternations = learner_->wants_updates() ? learner_->alternations() : 1;
+  for (int a = 1; a < alternations; ++a) {
+    const std::vector<double> good = values_.raw();
+    dg.learner_forward_ms += reweight();
+    t_phase = Clock::now();
+    so.max_iterations = std::max(1, o_.mapping.refine_iterations);
+    solver_->set_options(so);
+    sum = solver_->solve();
+    dg.solve_ms += ms_since(t_phase);
+    res.diagnostics.iterations += sum.iterations;
+    if (!sum.usable() || diverged()) {
+      values_.set_raw(good);
+      res.events.push_back({kfs_.back().t_ns, EstimatorEvent::Level::kWarning,
+                            "learner alternation " + std::to_string(a + 1) + " failed (" + sum.brief() + "); the previous round's estimate is kept"});
+      break;
+    }
+    t_phase = Clock::now();
+    const double c = learner_backward();
+    landmark_cov_ms += c;
+    dg.learner_ms += ms_since(t_phase) - c;
+    dg.alternations = a + 1;
   }
   t_phase = Clock::now();
-  learner_backward();
-  dg.learner_ms = ms_since(t_phase);
-  t_phase = Clock::now();
   compute_diagnostics(&res);
-  dg.covariance_ms = ms_since(t_phase);
+  dg.covariance_ms = ms_since(t_phase) + landmark_cov_ms;
   res.diagnostics.ba_ms = ms_since(t_start);
   const auto t_marg = Clock::now();
   while (static_cast<int>(kfs_.size()) > o_.mapping.window_keyframes) {

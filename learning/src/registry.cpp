@@ -7,6 +7,9 @@
 #include <mutex>
 #include <sstream>
 
+#include "sulvio/learning/binned.hpp"
+#include "sulvio/learning/geometric.hpp"
+#include "sulvio/learning/multiview.hpp"
 #include "sulvio/learning/uniform.hpp"
 
 namespace sulvio::learning {
@@ -22,10 +25,17 @@ std::string format_number(double v) {
 struct Registry {
   std::mutex m;
   std::vector<LearnerInfo> learners;
+  template <typename L>
+  void add(const char* name, const char* description) {
+    learners.push_back({name, description, [](LearnerOptions& o) { return std::unique_ptr<UncertaintyLearner>(new L(o)); }});
+  }
   Registry() {
     // The built-in learners: one line each.
-    learners.push_back({"uniform", "one fixed pixel sigma for every observation (the paper's baseline)",
-                        [](LearnerOptions& o) { return std::unique_ptr<UncertaintyLearner>(new UniformLearner(o)); }});
+    add<UniformLearner>("uniform", "one fixed pixel sigma for every observation (the paper's baseline)");
+    add<GeometricLearner>("geometric", "covariance from the triangulation geometry of the landmark's views (the paper's Phase 1)");
+    add<MultiviewLearner>("multiview", "empirical covariance of the per-view back-projections after each BA (the paper's Phase 2)");
+    add<QualityLearner>("quality", "pixel noise per quality bin (level, KLT residual, camera) from leverage-corrected BA residuals");
+    add<OracleLearner>("oracle", "the true error variance per quality bin, from the simulator's truth (simulated folders only)");
   }
 };
 
@@ -35,6 +45,8 @@ Registry& registry() {
 }
 
 }  // namespace
+
+void LearnerOptions::refuse(const std::string& why) const { throw std::invalid_argument("learner '" + learner_ + "': " + why); }
 
 void LearnerOptions::fail(const std::string& key, const std::string& what) const {
   throw std::invalid_argument("learner '" + learner_ + "', option '" + key + "': " + what);
@@ -120,14 +132,14 @@ std::vector<LearnerInfo> registered_learners() {
 }
 
 std::unique_ptr<UncertaintyLearner> make_learner(const std::string& name, const std::map<std::string, std::string>& options,
-                                                 std::map<std::string, std::string>* effective) {
+                                                 std::map<std::string, std::string>* effective, const LearnerContext& context) {
   std::string known;
   for (const LearnerInfo& l : registered_learners()) {
     if (l.name != name) {
       known += (known.empty() ? "" : ", ") + l.name;
       continue;
     }
-    LearnerOptions o(name, options);
+    LearnerOptions o(name, options, context);
     std::unique_ptr<UncertaintyLearner> learner = l.make(o);
     o.check_all_used();
     if (effective) *effective = o.effective();

@@ -3,6 +3,8 @@
 // that the broken variants must fail (a wrong stereo extrinsic, the marginal prior dropped), the
 // two-thread mode, and real EuRoC frames (a static start with the real IMU).
 #include <catch2/catch.hpp>
+
+#include <map>
 #include <filesystem>
 #include <algorithm>
 #include <cmath>
@@ -158,8 +160,26 @@ TEST_CASE("VIO end to end: a 20 s simulated sequence, deterministic; broken vari
   const Run no_prior = run(sequence("deterministic"), deterministic(), {}, /*drop_prior=*/true);
   INFO("no marginal prior: ATE " << no_prior.ate_m << ", velocity " << no_prior.velocity_rmse << " m/s, biases " << no_prior.accel_bias_error
                                   << " m/s^2, " << no_prior.gyro_bias_error << " rad/s");
-  CHECK(no_prior.ate_m > kAteBound);
+  // Its windows are gauge-free and singular, so its figures move with the last digits of any sum
+  // (ATE 6.9 to 12.4 mm across builds that differ only in memory layout): the biases, which only the
+  // prior carries from window to window, are the reliable sign.
+  CHECK((no_prior.ate_m > kAteBound || no_prior.accel_bias_error > 3.0 * a.accel_bias_error));
+  CHECK(no_prior.accel_bias_error > 2.0 * a.accel_bias_error);
   CHECK(no_prior.windows_with_covariance < no_prior.windows / 2);  // gauge-free windows are singular
+}
+
+TEST_CASE("VIO end to end with the learned weights: geometric, multiview (two alternations), quality", "[estimator][vio][sim][learning]") {
+  for (const auto& [name, options] : std::vector<std::pair<std::string, std::map<std::string, std::string>>>{
+           {"geometric", {}}, {"multiview", {{"alternations", "2"}}}, {"quality", {}}}) {
+    EstimatorOptions o = deterministic();
+    o.learner.name = name;
+    o.learner.options = options;
+    const Run r = run(sequence("deterministic"), o);
+    INFO(name << ": ATE " << r.ate_m << " m, " << r.keyframes << " keyframes, " << r.restarts << " restarts");
+    REQUIRE(r.initialized_at);
+    CHECK(r.restarts == 0);
+    CHECK(r.ate_m < 0.008);
+  }
 }
 
 TEST_CASE("VIO end to end: the two-thread mode gives a trajectory as good", "[estimator][vio][sim]") {

@@ -36,6 +36,7 @@ struct TrackingOutput {
   NavState state;
   int matched = 0, inliers = 0;
   bool relocalized = false;    ///< RANSAC was needed
+  double learner_ms = 0.0;     ///< time in the learner's forward pass
   std::vector<std::uint64_t> inlier_ids;
 };
 
@@ -77,6 +78,7 @@ class Tracker {
   Vec3 gravity_;
   const learning::UncertaintyLearner* learner_;
   std::shared_mutex* learner_mutex_;
+  double learner_ms_ = 0.0;  ///< of the frame being tracked
   std::shared_ptr<const solver::Loss> huber_;
   double focal_px_ = 460.0;
 

@@ -32,6 +32,7 @@ const char* to_string(FrameStatus s);
 struct FrameTimings {
   double frontend_ms = 0.0;
   double tracking_ms = 0.0;     ///< prediction, matching and pose optimization
+  double learner_ms = 0.0;      ///< of tracking_ms: the learner's forward pass (information())
   double mapping_ms = 0.0;      ///< window work in this call (deterministic), or the wait for the mapping thread
   double total_ms = 0.0;
 };
@@ -64,8 +65,13 @@ struct WindowDiagnostics {
   int iterations = 0;
   double ba_ms = 0.0, marginalization_ms = 0.0;
   /// Where the window's time went: new variables, factors and landmarks; the LM solves; outlier
-  /// removal; the learner's backward pass; covariances; the snapshot for tracking.
+  /// removal; the learner's backward pass; covariances (the window's, and the landmarks' a learner
+  /// asked for); the snapshot for tracking.
   double setup_ms = 0.0, solve_ms = 0.0, outlier_ms = 0.0, learner_ms = 0.0, covariance_ms = 0.0, snapshot_ms = 0.0;
+  /// The learner's forward pass over every window observation: the first is part of setup_ms, those
+  /// of later alternations are counted here only.
+  double learner_forward_ms = 0.0;
+  int alternations = 1;         ///< forward/backward rounds (UncertaintyLearner::alternations())
   int outliers_removed = 0;
 };
 

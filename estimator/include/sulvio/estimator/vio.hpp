@@ -39,7 +39,13 @@ namespace sulvio::estimator {
 class VioSystem {
  public:
   /// Throws std::invalid_argument for invalid options or an unknown learner (with the reason).
-  VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu);
+  /// context: what the learner may use besides its options (the truth API on simulated folders).
+  VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu,
+            const learning::LearnerContext& context = {});
+  /// With a learner the caller made (e.g. wrapped to record what it returns); options.learner is not
+  /// used, and learner_options() is empty.
+  VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu,
+            std::unique_ptr<learning::UncertaintyLearner> learner);
   ~VioSystem();
   VioSystem(const VioSystem&) = delete;
   VioSystem& operator=(const VioSystem&) = delete;
@@ -69,6 +75,12 @@ class VioSystem {
   void set_drop_marginal_prior(bool drop) { drop_prior_ = drop; }
 
  private:
+  struct MadeLearner {
+    std::unique_ptr<learning::UncertaintyLearner> learner;
+    std::map<std::string, std::string> effective;
+  };
+  VioSystem(const EstimatorOptions& options, const CameraCalibration& cam0, const CameraCalibration& cam1, const ImuCalibration& imu,
+            MadeLearner made);
   enum class State { kInitializing, kRunning };
   struct MapOutput {
     WindowResult result;

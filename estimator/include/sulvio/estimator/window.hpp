@@ -144,18 +144,23 @@ class SlidingWindow {
   bool add_observation(Lm& lm, const Kf& k, int feature, int cam);
   bool try_stereo_landmark(const Kf& k, int feature);
   bool try_multiview_landmark(std::uint64_t id, Candidate& c);
-  void reweight();
+  /// The learner's forward pass over every observation (their views refreshed first); returns the ms.
+  double reweight();
+  /// The first keyframe whose state is beyond belief (non-finite, faster than 50 m/s), or null.
+  const Kf* diverged() const;
+  /// A landmark's view (position, its observations' camera poses) from the current values.
+  void refresh_view(Lm& lm) const;
   /// Observations beyond the chi^2 gate removed, then prune_landmarks(); returns how many.
   int remove_outliers();
   /// Landmarks no longer fixed (fewer than two keyframes and no stereo pair) removed.
   void prune_landmarks();
   void remove_observation(Lm& lm, std::size_t i);
   void remove_landmark(std::unordered_map<std::uint64_t, Lm>::iterator it);
-  void learner_backward();
+  /// The learner's backward pass; returns the ms spent on landmark covariances for it (not the learner's time).
+  double learner_backward();
   bool marginalize_oldest(std::vector<EstimatorEvent>* events);
   void compute_diagnostics(WindowResult* r);
   std::shared_ptr<const MapSnapshot> snapshot() const;
-  Eigen::MatrixXd observation_sqrt_info(const Lm& lm, std::size_t i) const;
 
   EstimatorOptions o_;
   std::shared_ptr<const learning::Rig> rig_;

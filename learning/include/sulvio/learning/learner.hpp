@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,10 @@ struct Observation {
   int camera = 0;            ///< 0 (cam0, left) or 1 (cam1)
   Vec2 uv = Vec2::Zero();    ///< measured pixel (distorted; pixel centres at integers)
   Vec3 bearing_c = Vec3::UnitZ();  ///< unit bearing of uv in the camera frame (undistorted)
+  /// Current estimate of the observing camera's pose (camera -> world). In a landmark's observation
+  /// list it is the estimate of the last re-weighting (before the BA in the forward pass, after it in
+  /// the backward pass).
+  SE3 T_w_c;
   bool stereo = false;       ///< the feature was matched in both cameras in this frame
   QualitySignals quality;    ///< the frontend's signals (NaN where absent)
   /// Backward pass only: projection of the optimized landmark minus uv, px (NaN in the forward pass).
@@ -75,6 +80,8 @@ struct ObservationQuery {
   const Observation& observation;
   const SE3& T_w_c;
   const CameraModel& camera;
+  /// The rig (for the camera models of the landmark's other observations); null only in hand-made queries.
+  const Rig* rig = nullptr;
 };
 
 class UncertaintyLearner {
@@ -93,6 +100,31 @@ class UncertaintyLearner {
   /// True if update() wants each landmark's solver covariance in the window (one extra factorization
   /// per BA).
   virtual bool wants_landmark_covariances() const { return false; }
+  /// How many times the estimator alternates the passes inside one BA (the paper's Algorithm 2):
+  /// 1 is solve, update(); n > 1 re-weights with what update() learned and solves again, n times.
+  virtual int alternations() const { return 1; }
+  /// The estimator starts again (a restart after a failure): what was learned about landmarks in
+  /// the old world frame no longer applies. What does not depend on the frame (pixel noise) may stay.
+  virtual void reset() {}
+};
+
+/// What a learner may be given besides its options. Truth exists for simulated sequences only.
+class ObservationTruth {
+ public:
+  virtual ~ObservationTruth() = default;
+  /// The true projection (px) of the scene point that `landmark` stands for into the camera, pose and
+  /// stamp of `observation`; nullopt where unknown (the point is not on a surface, or out of view).
+  virtual std::optional<Vec2> true_pixel(const Landmark& landmark, const Observation& observation) const = 0;
+  /// The true world position of the scene point `landmark` stands for (the simulator's world frame).
+  virtual std::optional<Vec3> true_point(const Landmark& landmark) const = 0;
+  /// True for the observation that defines the landmark's true point (its true error is zero by
+  /// construction; a calibration check leaves it out).
+  virtual bool is_reference(const Landmark& landmark, const Observation& observation) const = 0;
+};
+
+struct LearnerContext {
+  /// Set by `sulvio run` on a simulated folder (mav0/sim/); null on real data.
+  std::shared_ptr<const ObservationTruth> truth;
 };
 
 }  // namespace sulvio::learning

@@ -19,8 +19,13 @@ namespace sulvio::learning {
 
 class LearnerOptions {
  public:
-  LearnerOptions(std::string learner, std::map<std::string, std::string> values)
-      : learner_(std::move(learner)), values_(std::move(values)) {}
+  LearnerOptions(std::string learner, std::map<std::string, std::string> values, LearnerContext context = {})
+      : learner_(std::move(learner)), values_(std::move(values)), context_(std::move(context)) {}
+
+  /// What the run provides besides options (the truth API on simulated folders).
+  const LearnerContext& context() const { return context_; }
+  /// Throws std::invalid_argument naming the learner (for a learner that cannot run on this input).
+  [[noreturn]] void refuse(const std::string& why) const;
 
   /// A number in [min, max] (default if absent). Throws std::invalid_argument naming the key.
   double number(const std::string& key, double default_value, double min = -1e300, double max = 1e300);
@@ -40,6 +45,7 @@ class LearnerOptions {
   const std::string* find(const std::string& key);
   std::string learner_;
   std::map<std::string, std::string> values_;
+  LearnerContext context_;
   std::map<std::string, std::string> effective_;
   std::vector<std::string> used_;
 };
@@ -66,6 +72,7 @@ std::vector<LearnerInfo> registered_learners();
 /// message lists the known ones), an unknown option or a bad value. effective, if given, receives the
 /// options in effect.
 std::unique_ptr<UncertaintyLearner> make_learner(const std::string& name, const std::map<std::string, std::string>& options,
-                                                 std::map<std::string, std::string>* effective = nullptr);
+                                                 std::map<std::string, std::string>* effective = nullptr,
+                                                 const LearnerContext& context = {});
 
 }  // namespace sulvio::learning

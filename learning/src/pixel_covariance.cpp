@@ -1,0 +1,101 @@
+#include "sulvio/learning/pixel_covariance.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+
+namespace sulvio::learning {
+
+bool pixel_covariance(const CameraModel& camera, const SE3& T_w_c, const Vec3& p_w, const Mat3& sigma_w, Mat2* C) {
+  const SE3 T_c_w = T_w_c.inverse();
+  const Vec3 p_c = T_c_w * p_w;
+  Vec2 uv;
+  Eigen::Matrix<double, 2, 3> J;
+  if (!(p_c.z() > 0.0) || !camera.project(p_c, &uv, &J)) return false;
+  const Eigen::Matrix<double, 2, 3> JR = J * T_c_w.rotation_matrix();
+  *C = JR * sigma_w * JR.transpose();
+  return C->allFinite();
+}
+
+Mat2 information_from_covariance(const Mat2& C, const PixelMapping& m) {
+  const double lo = m.min_sigma_px * m.min_sigma_px, hi = m.max_sigma_px * m.max_sigma_px;
+  if (!C.allFinite()) return Mat2::Identity() * (1.0 / hi + m.lambda);
+  const Eigen::SelfAdjointEigenSolver<Mat2> es(0.5 * (C + C.transpose()));
+  const Vec2 ev = es.eigenvalues().cwiseMax(lo).cwiseMin(hi);
+  const Mat2& V = es.eigenvectors();
+  Mat2 omega = V * ev.cwiseInverse().asDiagonal() * V.transpose() + m.lambda * Mat2::Identity();
+  return 0.5 * (omega + omega.transpose());
+}
+
+bool triangulation_covariance(const Landmark& landmark, const Rig& rig, double sigma_px, Mat3* sigma_w) {
+  Mat3 A = Mat3::Zero();
+  int used = 0;
+  for (const Observation& ob : landmark.observations) {
+    if (ob.camera < 0 || ob.camera > 1 || !rig.camera[ob.camera]) continue;
+    const SE3 T_c_w = ob.T_w_c.inverse();
+    const Vec3 p_c = T_c_w * landmark.p_w;
+    Vec2 uv;
+    Eigen::Matrix<double, 2, 3> J;
+    if (!(p_c.z() > 0.0) || !rig.camera[ob.camera]->project(p_c, &uv, &J)) continue;
+    const Eigen::Matrix<double, 2, 3> JR = J * T_c_w.rotation_matrix();
+    A += JR.transpose() * JR;
+    ++used;
+  }
+  if (used < 2 || !A.allFinite()) return false;
+  const Eigen::SelfAdjointEigenSolver<Mat3> es(A);
+  const Vec3 ev = es.eigenvalues();
+  if (!(ev(0) > 0.0) || ev(2) / ev(0) > 1e12) return false;
+  *sigma_w = es.eigenvectors() * ev.cwiseInverse().asDiagonal() * es.eigenvectors().transpose() * (sigma_px * sigma_px);
+  return true;
+}
+
+bool triangulation_covariance_cached(const Landmark& lm, const Rig& rig, double sigma_px, Mat3* sigma_w) {
+  struct Entry {
+    bool valid = false, ok = false;
+    std::uint64_t id = 0;
+    std::size_t n = 0;
+    const Rig* rig = nullptr;
+    double sigma = 0.0;
+    Vec3 p = Vec3::Zero(), front = Vec3::Zero(), back = Vec3::Zero();
+    Mat3 cov = Mat3::Zero();
+  };
+  thread_local Entry e;
+  const std::size_t n = lm.observations.size();
+  const Vec3 front = n ? lm.observations.front().T_w_c.translation() : Vec3::Zero();
+  const Vec3 back = n ? lm.observations.back().T_w_c.translation() : Vec3::Zero();
+  if (!(e.valid && e.id == lm.id && e.n == n && e.rig == &rig && e.sigma == sigma_px && e.p == lm.p_w && e.front == front && e.back == back)) {
+    e.valid = true;
+    e.id = lm.id;
+    e.n = n;
+    e.rig = &rig;
+    e.sigma = sigma_px;
+    e.p = lm.p_w;
+    e.front = front;
+    e.back = back;
+    e.ok = triangulation_covariance(lm, rig, sigma_px, &e.cov);
+  }
+  if (e.ok) *sigma_w = e.cov;
+  return e.ok;
+}
+
+bool multiview_covariance(const Landmark& landmark, int min_observations, bool diagonal, Mat3* sigma_w) {
+  Mat3 S = Mat3::Zero();
+  int n = 0;
+  for (const Observation& ob : landmark.observations) {
+    if (!ob.inlier || !(ob.bearing_c.z() > 0.0)) continue;
+    const double d = (ob.T_w_c.inverse() * landmark.p_w).z();
+    if (!(d > 0.0)) continue;
+    const Vec3 x = ob.T_w_c * Vec3(d * ob.bearing_c.x() / ob.bearing_c.z(), d * ob.bearing_c.y() / ob.bearing_c.z(), d);
+    const Vec3 e = x - landmark.p_w;
+    S += e * e.transpose();
+    ++n;
+  }
+  if (n < std::max(2, min_observations)) return false;
+  S /= static_cast<double>(n - 1);
+  if (diagonal) S = Mat3(S.diagonal().asDiagonal());
+  if (!S.allFinite()) return false;
+  *sigma_w = S;
+  return true;
+}
+
+}  // namespace sulvio::learning
