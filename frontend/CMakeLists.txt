@@ -5,6 +5,7 @@ find_path(LIBDEFLATE_INCLUDE_DIR libdeflate.h REQUIRED)
 find_library(LIBDEFLATE_LIBRARY deflate REQUIRED)
 
 add_library(sulvio_frontend
+  src/debug_draw.cpp
   src/image_stream.cpp
   src/stereo_frontend.cpp
   src/patch_refiner.cpp

@@ -40,6 +40,7 @@ add_executable(sulvio
   sulvio/cmd_track.cpp
   sulvio/cmd_imu_check.cpp
   sulvio/cmd_run.cpp
+  sulvio/learner_truth.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_config sulvio_sim sulvio_bench spdlog::spdlog

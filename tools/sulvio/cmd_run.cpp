@@ -30,7 +30,10 @@
 #include "sulvio/core/time.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 #include "sulvio/estimator/vio.hpp"
+#include "sulvio/frontend/debug_draw.hpp"
 #include "sulvio/frontend/image_stream.hpp"
+#include "sulvio/learner_truth.hpp"
+#include "sulvio/learning/registry.hpp"
 
 namespace sulvio::tools {
 namespace {
@@ -48,6 +51,10 @@ struct RunArgs {
   double start_s = 0.0;
   bool progress = true;
   int opencv_threads = 1;
+  std::vector<std::string> learner_options;  ///< KEY=VALUE, over the config's learner.options
+  bool truth_calibration = false;
+  std::string debug_dir;
+  std::size_t debug_every = 20;
 };
 
 double percentile(std::vector<double> v, double q) {
@@ -184,6 +191,47 @@ void stats_json(JsonWriter& j, const char* key, const std::vector<double>& v) {
   j.value("max", v.empty() ? std::nan("") : *std::max_element(v.begin(), v.end())).end_object();
 }
 
+void calibration_json(JsonWriter& j, const char* key, const CalibrationStats& s, double ideal) {
+  const double n = static_cast<double>(s.count);
+  j.begin_object(key).value("count", s.count);
+  j.value("mean_nees", s.count ? s.nees_sum / n : std::nan("")).value("ideal", ideal).value("median_nees", s.median_nees());
+  j.value("median_ideal", ideal == 2.0 ? 1.386 : 2.366);
+  j.value("within_95", s.count ? static_cast<double>(s.within95) / n : std::nan(""));
+  j.value("true_variance", s.count ? s.true_var_sum / n : std::nan("")).value("claimed_variance", s.count ? s.claimed_var_sum / n : std::nan(""));
+  j.end_object();
+}
+
+void write_calibration(JsonWriter& j, const CalibrationRecorder::Result& r) {
+  auto line = [](const char* what, const CalibrationStats& s, double ideal) {
+    if (!s.count) return;
+    const double n = static_cast<double>(s.count);
+    std::printf("  %-34s NEES mean %6.2f (ideal %.0f) median %5.2f (%.2f), inside 95%%: %5.1f%%, claimed var %.4f, n %zu\n", what,
+                s.nees_sum / n, ideal, s.median_nees(), ideal == 2 ? 1.386 : 2.366, 100.0 * static_cast<double>(s.within95) / n,
+                s.claimed_var_sum / n, s.count);
+  };
+  std::printf("\n  calibration against the simulator's truth:\n");
+  line("observations, window BA (px)", r.window, 2);
+  line("observations, tracking (px)", r.tracking, 2);
+  line("landmarks, solver covariance (m)", r.landmarks, 3);
+  j.begin_object("calibration");
+  calibration_json(j, "window_observations", r.window, 2.0);
+  calibration_json(j, "tracking_observations", r.tracking, 2.0);
+  calibration_json(j, "landmarks", r.landmarks, 3.0);
+  j.value("queries_without_truth", r.no_truth);
+  j.begin_array("window_by_claimed_sigma");
+  for (std::size_t b = 0; b < r.window_by_sigma.size(); ++b) {
+    const CalibrationStats& s = r.window_by_sigma[b];
+    if (!s.count) continue;
+    const double n = static_cast<double>(s.count);
+    j.begin_object().value("sigma_upper_px", b + 1 < r.window_by_sigma.size() ? CalibrationRecorder::kSigmaEdges[b] : std::nan(""));
+    j.value("count", s.count).value("mean_nees", s.nees_sum / n).value("median_nees", s.median_nees());
+    j.value("within_95", static_cast<double>(s.within95) / n).value("rms_true_sigma_px", std::sqrt(s.true_var_sum / n));
+    j.value("claimed_sigma_px", std::sqrt(s.claimed_var_sum / n)).end_object();
+  }
+  j.end_array();
+  j.end_object();
+}
+
 int run_vio(const RunArgs& a) {
   EurocOptions eo;
   eo.allow_missing_images = true;
@@ -193,6 +241,11 @@ int run_vio(const RunArgs& a) {
 
   estimator::EstimatorOptions opt = a.config.empty() ? estimator::EstimatorOptions{} : load_config(a.config);
   if (!a.learner.empty()) opt.learner.name = a.learner;
+  for (const std::string& kv : a.learner_options) {
+    const auto eq = kv.find('=');
+    if (eq == std::string::npos || eq == 0) throw std::invalid_argument("--learner-option expects KEY=VALUE, got '" + kv + "'");
+    opt.learner.options[kv.substr(0, eq)] = kv.substr(eq + 1);
+  }
   if (a.deterministic) opt.deterministic = true;
   const bool has_gt = ds.has_groundtruth();
   if (has_gt) opt.mapping.window_covariance = true;  // the NEES check below
@@ -202,8 +255,34 @@ int run_vio(const RunArgs& a) {
   // The pipeline is parallel by stages (decoding, tracking, mapping): OpenCV's own threads inside
   // the frontend would only compete with them on a two-core machine.
   set_frontend_threads(a.opencv_threads);
-  estimator::VioSystem vio(opt, ds.cam0(), ds.cam1(), ds.imu_calibration());
-  write_atomic(out / "config.yaml", config_to_yaml(opt, &vio.learner_options()));
+  // The simulator's truth, for learners that use it (oracle) and for --truth-calibration.
+  std::shared_ptr<const SimulatedTruth> truth;
+  if (std::filesystem::exists(ds.mav0() / "sim" / "scene.yaml")) {
+    const auto t_load = Clock::now();
+    truth = std::make_shared<SimulatedTruth>(std::make_shared<const sim::Simulation>(sim::Simulation::load(ds.mav0())));
+    spdlog::info("simulated folder: the truth API is available to the learner ({:.0f} ms to load)", ms_since(t_load));
+  } else if (a.truth_calibration) {
+    throw IoError(ds.mav0() / "sim", "--truth-calibration needs a simulated folder (mav0/sim/scene.yaml is missing)");
+  }
+  learning::LearnerContext context;
+  context.truth = truth;
+  std::map<std::string, std::string> learner_effective;
+  std::unique_ptr<learning::UncertaintyLearner> learner = learning::make_learner(opt.learner.name, opt.learner.options, &learner_effective, context);
+  EllipseTap* tap = nullptr;
+  if (!a.debug_dir.empty()) {
+    std::filesystem::create_directories(a.debug_dir);
+    auto t = std::make_unique<EllipseTap>(std::move(learner));
+    tap = t.get();
+    learner = std::move(t);
+  }
+  CalibrationRecorder* recorder = nullptr;
+  if (a.truth_calibration) {
+    auto r = std::make_unique<CalibrationRecorder>(std::move(learner), truth);
+    recorder = r.get();
+    learner = std::move(r);
+  }
+  estimator::VioSystem vio(opt, ds.cam0(), ds.cam1(), ds.imu_calibration(), std::move(learner));
+  write_atomic(out / "config.yaml", config_to_yaml(opt, &learner_effective));
   spdlog::info("sulvio run: {} ({} stereo frames), learner {}, {} mode, output in {}", a.dataset, ds.stereo_frames().size(),
                opt.learner.name, opt.deterministic ? "deterministic (one thread)" : "two-thread", out.string());
 
@@ -227,6 +306,7 @@ int run_vio(const RunArgs& a) {
   std::size_t imu_next = 0;
   Trajectory est;
   std::vector<double> decode_ms, frontend_ms, tracking_ms, latency_ms, ba_ms, marg_ms;
+  double learner_tracking_ms = 0.0, learner_window_ms = 0.0;  // the learner's forward and backward passes
   std::vector<double> decode_wait_ms, mapping_wait_ms;  // the main thread waiting for the other two
   std::vector<double> nees;
   std::unique_ptr<LineFile> wcsv;  // windows.csv: the window consistency check, one row per BA (with ground truth)
@@ -245,6 +325,7 @@ int run_vio(const RunArgs& a) {
     for (const auto& d : vio.take_diagnostics()) {
       ba_ms.push_back(d.ba_ms);
       marg_ms.push_back(d.marginalization_ms);
+      learner_window_ms += d.learner_forward_ms + d.learner_ms;
       if (!has_gt || d.covariance.isZero()) continue;
       const auto go = gt_pose_at(ds.groundtruth(), d.t_oldest_ns), gn = gt_pose_at(ds.groundtruth(), d.t_newest_ns);
       if (!go || !gn) continue;
@@ -295,6 +376,16 @@ int run_vio(const RunArgs& a) {
       }
       const estimator::FrameResult r = vio.process(t, item.images.cam0, item.images.cam1);
       decode_ms.push_back(item.decode_ms);
+      if (tap) {
+        std::vector<EllipseTap::Entry> entries = tap->take(t);
+        if (!entries.empty() && (processed - 1) % a.debug_every == 0) {
+          std::vector<PixelEllipse> ellipses;
+          for (const auto& e : entries) ellipses.push_back({e.uv, e.omega.inverse()});
+          EllipseDrawing d;
+          d.caption = opt.learner.name + "  " + std::to_string(t) + "  " + std::to_string(ellipses.size()) + " tracked landmarks";
+          write_ellipse_image(std::filesystem::path(a.debug_dir) / (std::to_string(t) + ".png"), item.images.cam0, ellipses, d);
+        }
+      }
       switch (r.status) {
         case estimator::FrameStatus::kTracking: ++tracked; break;
         case estimator::FrameStatus::kImuOnly: ++imu_only; break;
@@ -308,6 +399,7 @@ int run_vio(const RunArgs& a) {
         traj.write(tum_line(est.back()));
         frontend_ms.push_back(r.timings.frontend_ms);
         tracking_ms.push_back(r.timings.tracking_ms);
+        learner_tracking_ms += r.timings.learner_ms;
         latency_ms.push_back(r.timings.frontend_ms + r.timings.tracking_ms + r.timings.mapping_ms);
       }
       char line[256];
@@ -353,6 +445,9 @@ int run_vio(const RunArgs& a) {
               percentile(ba_ms, 0.99), mean(marg_ms));
   std::printf("  time shares: decode %.1f%% | frontend %.1f%% | tracking %.1f%% | window BA %.1f%% | marginalization %.1f%%\n", 100 * sum_dec / sum_all,
               100 * sum_fe / sum_all, 100 * sum_tr / sum_all, 100 * sum_ba / sum_all, 100 * sum_mg / sum_all);
+  const double learner_share = (learner_tracking_ms + learner_window_ms) / sum_all;
+  std::printf("  learner %s: %.2f%% of the processing (forward in tracking %.1f ms, forward and backward in the window %.1f ms)\n",
+              opt.learner.name.c_str(), 100 * learner_share, learner_tracking_ms, learner_window_ms);
 
   JsonWriter j;
   j.begin_object()
@@ -387,8 +482,11 @@ int run_vio(const RunArgs& a) {
       .value("tracking", sum_tr / sum_all)
       .value("window_ba", sum_ba / sum_all)
       .value("marginalization", sum_mg / sum_all)
+      .value("learner", learner_share)
       .end_object();
+  j.value("learner_tracking_total", learner_tracking_ms).value("learner_window_total", learner_window_ms);
   j.end_object();
+  if (recorder) write_calibration(j, recorder->result());
 
   if (has_gt && est.size() >= 2) {
     Trajectory gt;
@@ -448,6 +546,12 @@ Action register_run(CLI::App& app) {
   app.add_option("dataset", a->dataset, "EuRoC ASL folder (the one holding mav0/, or mav0 itself), real or simulated")->required();
   app.add_option("--config", a->config, "YAML config (data/config/euroc.yaml lists every key); defaults without it");
   app.add_option("--learner", a->learner, "Uncertainty learner by name (overrides the config's learner.name)");
+  app.add_option("--learner-option", a->learner_options, "KEY=VALUE for the learner (repeatable; over the config's learner.options)");
+  app.add_option("--debug-images", a->debug_dir,
+                 "Write cam0 images with each tracked landmark's pixel covariance ellipse from the learner (red reliable, blue uncertain) into DIR");
+  app.add_option("--debug-every", a->debug_every, "With --debug-images: every N-th frame")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_flag("--truth-calibration", a->truth_calibration,
+               "Simulated folders: compare every information the learner returns, and the window's landmark covariances, with the truth");
   app.add_option("--out", a->out, "Output folder (default out/run/<sequence>)");
   app.add_flag("--deterministic", a->deterministic, "One thread in a fixed order: the same input gives byte-identical output");
   app.add_option("--frames", a->frames, "Process at most N frames (0: all)");
