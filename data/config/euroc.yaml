@@ -99,7 +99,8 @@ mapping:
   solver_threads: 1
   window_covariance: false  # oldest/newest covariance per BA (sulvio run turns it on with ground truth)
 
-# The uncertainty learner (learning/; `sulvio run --learner NAME` overrides the name).
+# The uncertainty learner (learning/; `sulvio run --learner NAME` overrides the name): uniform,
+# geometric, multiview, quality, oracle (simulated folders only). docs/learning.md lists every option.
 learner:
   name: uniform
   options:
