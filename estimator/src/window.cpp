@@ -232,16 +232,16 @@ void SlidingWindow::add_observations(Kf& k) {
   }
 }
 
-void SlidingWindow::refresh_view(Lm& lm) const {
-  lm.view.p_w = values_.vector(lm.var);
-  for (std::size_t i = 0; i < lm.obs.size(); ++i) lm.view.observations[i].T_w_c = T_w_c(*keyframe(lm.obs[i].kf), lm.obs[i].cam);
+void SlidingWindow::refresh_view(const Lm& lm, learning::Landmark* view) const {
+  view->p_w = values_.vector(lm.var);
+  for (std::size_t i = 0; i < lm.obs.size(); ++i) view->observations[i].T_w_c = T_w_c(*keyframe(lm.obs[i].kf), lm.obs[i].cam);
 }
 
 double SlidingWindow::reweight() {
   const auto t0 = Clock::now();
   std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
   for (auto& [id, lm] : lms_) {
-    refresh_view(lm);
+    refresh_view(lm, &lm.view);
     for (std::size_t i = 0; i < lm.obs.size(); ++i) {
       const learning::Observation& ob = lm.view.observations[i];
       const learning::ObservationQuery q{lm.view, ob, ob.T_w_c, *rig_->camera[ob.camera], rig_.get()};
@@ -315,7 +315,7 @@ double SlidingWindow::learner_backward() {
   std::vector<solver::VarId> vars;
   w.landmarks.reserve(lms_.size());
   for (auto& [id, lm] : lms_) {
-    refresh_view(lm);
+    refresh_view(lm, &lm.view);
     learning::Landmark v = lm.view;
     for (std::size_t i = 0; i < lm.obs.size(); ++i) {
       learning::Observation& ob = v.observations[i];
@@ -512,12 +512,9 @@ std::shared_ptr<const MapSnapshot> SlidingWindow::snapshot() const {
   s->newest = state_of(kfs_.back());
   s->landmarks.reserve(lms_.size());
   for (const auto& [id, lm] : lms_) {
-    Lm copy;
-    copy.var = lm.var;
-    copy.obs = lm.obs;
-    copy.view = lm.view;
-    refresh_view(copy);  // the solved position and camera poses, whether or not a backward pass ran
-    s->landmarks.emplace(id, std::move(copy.view));
+    learning::Landmark v = lm.view;
+    refresh_view(lm, &v);  // the solved position and camera poses, whether or not a backward pass ran
+    s->landmarks.emplace(id, std::move(v));
   }
   for (const Kf& k : kfs_) s->keyframe_poses.emplace_back(k.seq, values_.se3(k.pose));
   return s;

@@ -1,5 +1,7 @@
 #include "sulvio/learning/binned.hpp"
 
+#include "sulvio/learning/pixel_covariance.hpp"
+
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
@@ -82,13 +84,8 @@ void QualityLearner::update(const Window& w) {
     Mat3 A = Mat3::Zero();
     for (std::size_t i = 0; i < n; ++i) {
       const Observation& ob = lm.observations[i];
-      if (!w.rig || ob.camera < 0 || ob.camera > 1 || !w.rig->camera[ob.camera]) continue;
-      const SE3 T_c_w = ob.T_w_c.inverse();
-      const Vec3 p_c = T_c_w * lm.p_w;
-      Vec2 uv;
-      Eigen::Matrix<double, 2, 3> Jp;
-      if (!(p_c.z() > 0.0) || !w.rig->camera[ob.camera]->project(p_c, &uv, &Jp)) continue;
-      J[i] = Jp * T_c_w.rotation_matrix();
+      if (!w.rig || ob.camera < 0 || ob.camera > 1 || !w.rig->camera[ob.camera] || !point_jacobian(*w.rig->camera[ob.camera], ob.T_w_c, lm.p_w, &J[i]))
+        continue;
       omega[i] = safe_inverse(bins_.covariance(QualityBins::bin(ob)));
       A += J[i].transpose() * omega[i] * J[i];
       ok[i] = true;

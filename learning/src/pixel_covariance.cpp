@@ -6,13 +6,19 @@
 
 namespace sulvio::learning {
 
-bool pixel_covariance(const CameraModel& camera, const SE3& T_w_c, const Vec3& p_w, const Mat3& sigma_w, Mat2* C) {
+bool point_jacobian(const CameraModel& camera, const SE3& T_w_c, const Vec3& p_w, Eigen::Matrix<double, 2, 3>* JR) {
   const SE3 T_c_w = T_w_c.inverse();
   const Vec3 p_c = T_c_w * p_w;
   Vec2 uv;
   Eigen::Matrix<double, 2, 3> J;
   if (!(p_c.z() > 0.0) || !camera.project(p_c, &uv, &J)) return false;
-  const Eigen::Matrix<double, 2, 3> JR = J * T_c_w.rotation_matrix();
+  *JR = J * T_c_w.rotation_matrix();
+  return true;
+}
+
+bool pixel_covariance(const CameraModel& camera, const SE3& T_w_c, const Vec3& p_w, const Mat3& sigma_w, Mat2* C) {
+  Eigen::Matrix<double, 2, 3> JR;
+  if (!point_jacobian(camera, T_w_c, p_w, &JR)) return false;
   *C = JR * sigma_w * JR.transpose();
   return C->allFinite();
 }
@@ -31,13 +37,8 @@ bool triangulation_covariance(const Landmark& landmark, const Rig& rig, double s
   Mat3 A = Mat3::Zero();
   int used = 0;
   for (const Observation& ob : landmark.observations) {
-    if (ob.camera < 0 || ob.camera > 1 || !rig.camera[ob.camera]) continue;
-    const SE3 T_c_w = ob.T_w_c.inverse();
-    const Vec3 p_c = T_c_w * landmark.p_w;
-    Vec2 uv;
-    Eigen::Matrix<double, 2, 3> J;
-    if (!(p_c.z() > 0.0) || !rig.camera[ob.camera]->project(p_c, &uv, &J)) continue;
-    const Eigen::Matrix<double, 2, 3> JR = J * T_c_w.rotation_matrix();
+    Eigen::Matrix<double, 2, 3> JR;
+    if (ob.camera < 0 || ob.camera > 1 || !rig.camera[ob.camera] || !point_jacobian(*rig.camera[ob.camera], ob.T_w_c, landmark.p_w, &JR)) continue;
     A += JR.transpose() * JR;
     ++used;
   }

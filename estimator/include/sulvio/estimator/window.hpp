@@ -148,8 +148,8 @@ class SlidingWindow {
   double reweight();
   /// The first keyframe whose state is beyond belief (non-finite, faster than 50 m/s), or null.
   const Kf* diverged() const;
-  /// A landmark's view (position, its observations' camera poses) from the current values.
-  void refresh_view(Lm& lm) const;
+  /// A view of landmark lm (position, its observations' camera poses) from the current values.
+  void refresh_view(const Lm& lm, learning::Landmark* view) const;
   /// Observations beyond the chi^2 gate removed, then prune_landmarks(); returns how many.
   int remove_outliers();
   /// Landmarks no longer fixed (fewer than two keyframes and no stereo pair) removed.

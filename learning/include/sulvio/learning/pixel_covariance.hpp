@@ -20,6 +20,10 @@ struct PixelMapping {
   double max_sigma_px = 20.0; ///< upper bound
 };
 
+/// d uv / d p_w = J_pi R_c_w of the point p_w seen by the camera at T_w_c; false if the point does not
+/// project (not in front of the camera, outside the model's domain).
+bool point_jacobian(const CameraModel& camera, const SE3& T_w_c, const Vec3& p_w, Eigen::Matrix<double, 2, 3>* JR);
+
 /// C = J R Sigma R' J' for the point p_w seen by the camera at T_w_c; false if the point does not
 /// project (behind the camera, outside the model's domain).
 bool pixel_covariance(const CameraModel& camera, const SE3& T_w_c, const Vec3& p_w, const Mat3& sigma_w, Mat2* C);
