@@ -508,7 +508,7 @@ bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
     const FactorInfo& info = finfo_[fi];
     const double* params[kMaxSlots];
     for (int k = 0; k < info.nslots; ++k) params[k] = values.data(slots_[static_cast<std::size_t>(info.slot_begin + k)].var);
-    double r[64];
+    alignas(64) double r[64];  // aligned: Eigen peels a dynamic Map by its address, which ASLR moves
     double* rp = info.rdim <= 64 ? r : nullptr;
     std::vector<double> big;
     if (!rp) {
