@@ -3,6 +3,7 @@
 add_library(sulvio_learning
   src/binned.cpp
   src/geometric.cpp
+  src/learner.cpp
   src/multiview.cpp
   src/pixel_covariance.cpp
   src/registry.cpp

@@ -125,7 +125,15 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
   };
   std::vector<Entry> entries;
   {
-    std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
+    // The observations first, then the learner's information for all of them in one timed pass, then
+    // the factors: timing each call alone would cost as much as a uniform learner's call.
+    struct Pending {
+      std::size_t match;
+      int cam;
+      learning::Observation ob;
+    };
+    std::vector<Pending> pending;
+    pending.reserve(2 * matches.size());
     for (std::size_t m = 0; m < matches.size(); ++m) {
       const FeatureObservation& f = *matches[m].f;
       for (int cam = 0; cam < (f.stereo ? 2 : 1); ++cam) {
@@ -142,14 +150,25 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
         ob.T_w_c = T_w_c;
         ob.stereo = f.stereo;
         ob.quality = f.quality;
-        const auto t_learner = std::chrono::steady_clock::now();
-        const Eigen::Matrix2d info = learner_->information({*matches[m].lm, ob, T_w_c, *rig_->camera[cam], rig_.get()});
-        learner_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_learner).count();
-        const solver::FactorId id = problem.add_factor(
-            std::make_shared<PoseOnlyReprojectionFactor>(rig_->camera[cam], rig_->T_b_c[cam], matches[m].lm->p_w, ob.uv), {pose},
-            detail::sqrt_of_information(info), huber_);
-        entries.push_back({id, m});
+        pending.push_back({m, cam, std::move(ob)});
       }
+    }
+    std::vector<Eigen::Matrix2d> info(pending.size());
+    {
+      std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
+      const auto t_learner = std::chrono::steady_clock::now();
+      for (std::size_t k = 0; k < pending.size(); ++k) {
+        const Pending& p = pending[k];
+        info[k] = learner_->information({*matches[p.match].lm, p.ob, p.ob.T_w_c, *rig_->camera[p.cam], rig_.get()});
+      }
+      learner_ms_ += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_learner).count();
+    }
+    for (std::size_t k = 0; k < pending.size(); ++k) {
+      const Pending& p = pending[k];
+      const solver::FactorId id = problem.add_factor(
+          std::make_shared<PoseOnlyReprojectionFactor>(rig_->camera[p.cam], rig_->T_b_c[p.cam], matches[p.match].lm->p_w, p.ob.uv), {pose},
+          detail::sqrt_of_information(info[k]), huber_);
+      entries.push_back({id, p.match});
     }
   }
   solver::SolverOptions so;

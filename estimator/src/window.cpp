@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <mutex>
 #include <set>
 
@@ -232,21 +233,39 @@ void SlidingWindow::add_observations(Kf& k) {
   }
 }
 
-void SlidingWindow::refresh_view(const Lm& lm, learning::Landmark* view) const {
+const SE3& SlidingWindow::CameraPoses::of(std::uint64_t kf, int cam) const {
+  for (std::size_t i = 0; i < seq.size(); ++i)
+    if (seq[i] == kf) return T_w_c[i][static_cast<std::size_t>(cam)];
+  SULVIO_ASSERT(false, "an observation of a keyframe that is not in the window");
+  return T_w_c.front()[0];
+}
+
+SlidingWindow::CameraPoses SlidingWindow::camera_poses() const {
+  CameraPoses p;
+  p.seq.reserve(kfs_.size());
+  p.T_w_c.reserve(kfs_.size());
+  for (const Kf& k : kfs_) {
+    p.seq.push_back(k.seq);
+    p.T_w_c.push_back({T_w_c(k, 0), T_w_c(k, 1)});
+  }
+  return p;
+}
+
+void SlidingWindow::refresh_view(const Lm& lm, const CameraPoses& poses, learning::Landmark* view) const {
   view->p_w = values_.vector(lm.var);
-  for (std::size_t i = 0; i < lm.obs.size(); ++i) view->observations[i].T_w_c = T_w_c(*keyframe(lm.obs[i].kf), lm.obs[i].cam);
+  for (std::size_t i = 0; i < lm.obs.size(); ++i) view->observations[i].T_w_c = poses.of(lm.obs[i].kf, lm.obs[i].cam);
 }
 
 double SlidingWindow::reweight() {
   const auto t0 = Clock::now();
   std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
+  const CameraPoses poses = camera_poses();
+  std::vector<learning::Mat2> info;
   for (auto& [id, lm] : lms_) {
-    refresh_view(lm, &lm.view);
-    for (std::size_t i = 0; i < lm.obs.size(); ++i) {
-      const learning::Observation& ob = lm.view.observations[i];
-      const learning::ObservationQuery q{lm.view, ob, ob.T_w_c, *rig_->camera[ob.camera], rig_.get()};
-      problem_.set_sqrt_info(lm.obs[i].factor, detail::sqrt_of_information(learner_->information(q)));
-    }
+    refresh_view(lm, poses, &lm.view);
+    learner_->landmark_information(lm.view, *rig_, &info);
+    SULVIO_ASSERT(info.size() == lm.obs.size(), "a learner's landmark_information() must give one information per observation");
+    for (std::size_t i = 0; i < lm.obs.size(); ++i) problem_.set_sqrt_info(lm.obs[i].factor, detail::sqrt_of_information(info[i]));
   }
   return ms_since(t0);
 }
@@ -314,9 +333,14 @@ double SlidingWindow::learner_backward() {
   }
   std::vector<solver::VarId> vars;
   w.landmarks.reserve(lms_.size());
+  const CameraPoses poses = camera_poses();
+  std::vector<Lm*> owners;
+  owners.reserve(lms_.size());
   for (auto& [id, lm] : lms_) {
-    refresh_view(lm, &lm.view);
-    learning::Landmark v = lm.view;
+    refresh_view(lm, poses, &lm.view);
+    // The view moves into the window and back after the update (no copy of the observation lists);
+    // what only the backward pass fills is reset then, as the forward pass documents it.
+    learning::Landmark v = std::move(lm.view);
     for (std::size_t i = 0; i < lm.obs.size(); ++i) {
       learning::Observation& ob = v.observations[i];
       ob.keyframe = index.at(lm.obs[i].kf);
@@ -327,6 +351,7 @@ double SlidingWindow::learner_backward() {
     }
     w.landmarks.push_back(std::move(v));
     vars.push_back(lm.var);
+    owners.push_back(&lm);
   }
   if (learner_->wants_landmark_covariances()) {
     const auto t_cov = Clock::now();
@@ -339,8 +364,21 @@ double SlidingWindow::learner_backward() {
       w.landmarks[i].has_covariance = true;
     }
   }
-  std::unique_lock<std::shared_mutex> lock(*learner_mutex_);
-  learner_->update(w);
+  {
+    std::unique_lock<std::shared_mutex> lock(*learner_mutex_);
+    learner_->update(w);
+  }
+  for (std::size_t i = 0; i < owners.size(); ++i) {
+    learning::Landmark& v = owners[i]->view;
+    v = std::move(w.landmarks[i]);
+    v.covariance_w.setZero();
+    v.has_covariance = false;
+    for (learning::Observation& ob : v.observations) {
+      ob.keyframe = -1;
+      ob.inlier = true;
+      ob.residual_px.setConstant(std::numeric_limits<double>::quiet_NaN());
+    }
+  }
   return covariance_ms;
 }
 
@@ -511,9 +549,10 @@ std::shared_ptr<const MapSnapshot> SlidingWindow::snapshot() const {
   s->keyframe_seq = kfs_.back().seq;
   s->newest = state_of(kfs_.back());
   s->landmarks.reserve(lms_.size());
+  const CameraPoses poses = camera_poses();
   for (const auto& [id, lm] : lms_) {
     learning::Landmark v = lm.view;
-    refresh_view(lm, &v);  // the solved position and camera poses, whether or not a backward pass ran
+    refresh_view(lm, poses, &v);  // the solved position and camera poses, whether or not a backward pass ran
     s->landmarks.emplace(id, std::move(v));
   }
   for (const Kf& k : kfs_) s->keyframe_poses.emplace_back(k.seq, values_.se3(k.pose));

@@ -20,4 +20,13 @@ Mat2 GeometricLearner::information(const ObservationQuery& q) const {
   return Mat2::Identity() / (sigma_px_ * sigma_px_);
 }
 
+void GeometricLearner::landmark_information(const Landmark& lm, const Rig& rig, std::vector<Mat2>* out) const {
+  out->assign(lm.observations.size(), Mat2::Identity() / (sigma_px_ * sigma_px_));
+  ViewJacobians v;
+  view_jacobians(lm, rig, &v);
+  Mat3 sigma;
+  std::vector<char> mapped(lm.observations.size(), 0);
+  if (triangulation_covariance(v, sigma_px_, &sigma)) map_views(v, sigma, map_, out, &mapped);
+}
+
 }  // namespace sulvio::learning

@@ -1,5 +1,7 @@
 #include "sulvio/learning/multiview.hpp"
 
+#include <algorithm>
+
 #include "sulvio/learning/geometric.hpp"
 
 namespace sulvio::learning {
@@ -26,6 +28,19 @@ Mat2 MultiviewLearner::information(const ObservationQuery& q) const {
       pixel_covariance(q.camera, q.T_w_c, q.landmark.p_w, sigma, &C))
     return information_from_covariance(C, map_);
   return Mat2::Identity() / (sigma_px_ * sigma_px_);
+}
+
+void MultiviewLearner::landmark_information(const Landmark& lm, const Rig& rig, std::vector<Mat2>* out) const {
+  const std::size_t n = lm.observations.size();
+  out->assign(n, Mat2::Identity() / (sigma_px_ * sigma_px_));
+  ViewJacobians v;
+  view_jacobians(lm, rig, &v);
+  std::vector<char> mapped(n, 0);
+  if (const Mat3* s = covariance(lm.id)) map_views(v, *s, map_, out, &mapped);
+  // Views the learned covariance did not map (none learned, or not finite) fall back, as in information().
+  if (!fallback_geometric_ || std::count(mapped.begin(), mapped.end(), 1) == v.usable) return;
+  Mat3 sigma;
+  if (triangulation_covariance(v, sigma_px_, &sigma)) map_views(v, sigma, map_, out, &mapped);
 }
 
 void MultiviewLearner::update(const Window& w) {

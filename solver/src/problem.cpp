@@ -4,7 +4,7 @@
 
 namespace sulvio::solver {
 namespace {
-void check_sqrt_info(const Factor& f, const Eigen::MatrixXd& sqrt_info) {
+void check_sqrt_info(const Factor& f, const Eigen::Ref<const Eigen::MatrixXd>& sqrt_info) {
   SULVIO_ASSERT(sqrt_info.size() == 0 || (sqrt_info.rows() == f.residual_dim() && sqrt_info.cols() == f.residual_dim()),
                 "sqrt_info must be residual_dim x residual_dim");
   SULVIO_ASSERT(sqrt_info.allFinite(), "sqrt_info must be finite");
@@ -43,10 +43,12 @@ void Problem::remove_factor(FactorId id) {
   ++version_;
 }
 
-void Problem::set_sqrt_info(FactorId id, Eigen::MatrixXd sqrt_info) {
+void Problem::set_sqrt_info(FactorId id, const Eigen::Ref<const Eigen::MatrixXd>& sqrt_info) {
   FactorEntry& e = entry(id);
-  check_sqrt_info(*e.factor, sqrt_info);
-  e.sqrt_info = std::move(sqrt_info);
+  // The same shape as before was checked against the factor then (no call into the factor needed).
+  if (sqrt_info.size() == 0 || sqrt_info.rows() != e.sqrt_info.rows() || sqrt_info.cols() != e.sqrt_info.cols()) check_sqrt_info(*e.factor, sqrt_info);
+  SULVIO_ASSERT(sqrt_info.allFinite(), "sqrt_info must be finite");
+  e.sqrt_info = sqrt_info;
 }
 
 void Problem::set_loss(FactorId id, std::shared_ptr<const Loss> loss) { entry(id).loss = std::move(loss); }

@@ -350,6 +350,7 @@ TEST_CASE("Every learner returns a finite positive definite Omega for degenerate
        {Vec2::Zero(), Vec2::Zero(), Vec2::Zero()});
   make("a huge residual", Vec3(0, 0, 5), {I, SE3(SO3(), Vec3(0.2, 0, 0)), SE3(SO3(), Vec3(0.4, 0, 0))},
        {Vec2(1e6, 0), Vec2(0, -1e6), Vec2::Zero()});
+  cases[2].lm.observations[1].camera = 1;  // the rig's other camera (the same model) for one view
   Window w;
   w.rig = &r;
   for (const Case& c : cases) w.landmarks.push_back(c.lm);
@@ -367,6 +368,19 @@ TEST_CASE("Every learner returns a finite positive definite Omega for degenerate
             const Mat2 omega = l->information({c.lm, ob, ob.T_w_c, *r.camera[0], &r});
             INFO(info.name << " " << mode << ", " << c.what << ", round " << round << ": " << omega);
             CHECK(is_spd(omega));
+          }
+        }
+        // The whole landmark at once (the window's re-weighting) gives what each observation gets.
+        truth->error = Vec2(0.3, -0.2);
+        for (const Case& c : cases) {
+          std::vector<Mat2> batch;
+          l->landmark_information(c.lm, r, &batch);
+          REQUIRE(batch.size() == c.lm.observations.size());
+          for (std::size_t k = 0; k < batch.size(); ++k) {
+            const Observation& ob = c.lm.observations[k];
+            const Mat2 one = l->information({c.lm, ob, ob.T_w_c, *r.camera[ob.camera], &r});
+            INFO(info.name << " " << mode << ", " << c.what << ", observation " << k << ", round " << round << ": " << batch[k] << " vs " << one);
+            CHECK((batch[k] - one).cwiseAbs().maxCoeff() <= 1e-12 * one.cwiseAbs().maxCoeff());
           }
         }
         if (l->wants_updates()) l->update(w);

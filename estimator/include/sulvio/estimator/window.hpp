@@ -28,6 +28,8 @@
 // the prior and make the reduced system grow with every landmark).
 #pragma once
 
+#include <array>
+#include <cstdint>
 #include <deque>
 #include <memory>
 #include <shared_mutex>
@@ -148,8 +150,15 @@ class SlidingWindow {
   double reweight();
   /// The first keyframe whose state is beyond belief (non-finite, faster than 50 m/s), or null.
   const Kf* diverged() const;
+  /// Both cameras' poses T_w_c of every keyframe, by keyframe seq, from the current values.
+  struct CameraPoses {
+    std::vector<std::uint64_t> seq;
+    std::vector<std::array<SE3, 2>> T_w_c;
+    const SE3& of(std::uint64_t kf, int cam) const;
+  };
+  CameraPoses camera_poses() const;
   /// A view of landmark lm (position, its observations' camera poses) from the current values.
-  void refresh_view(const Lm& lm, learning::Landmark* view) const;
+  void refresh_view(const Lm& lm, const CameraPoses& poses, learning::Landmark* view) const;
   /// Observations beyond the chi^2 gate removed, then prune_landmarks(); returns how many.
   int remove_outliers();
   /// Landmarks no longer fixed (fewer than two keyframes and no stereo pair) removed.

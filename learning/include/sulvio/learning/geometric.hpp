@@ -16,6 +16,7 @@ class GeometricLearner final : public UncertaintyLearner {
   explicit GeometricLearner(LearnerOptions& options);
   std::string name() const override { return "geometric"; }
   Mat2 information(const ObservationQuery& query) const override;
+  void landmark_information(const Landmark& landmark, const Rig& rig, std::vector<Mat2>* out) const override;
   bool wants_updates() const override { return false; }
 
  private:

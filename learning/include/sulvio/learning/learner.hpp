@@ -93,6 +93,11 @@ class UncertaintyLearner {
   /// every input. Called from the tracking and the mapping threads at once (hence const), never while
   /// update() runs.
   virtual Mat2 information(const ObservationQuery& query) const = 0;
+  /// Forward for all observations of one landmark at once (the window's re-weighting): out[k] is the
+  /// information of landmark.observations[k] (its camera in rig, its pose T_w_c), and must equal what
+  /// information() returns for it. The default asks information() for each; a learner whose work is
+  /// per landmark (one covariance shared by all views) overrides it to do that work once.
+  virtual void landmark_information(const Landmark& landmark, const Rig& rig, std::vector<Mat2>* out) const;
   /// Backward: the optimized window after each BA.
   virtual void update(const Window& window) { (void)window; }
   /// False if update() does nothing (the estimator then skips building the window for it).

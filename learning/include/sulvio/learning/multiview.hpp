@@ -22,6 +22,7 @@ class MultiviewLearner final : public UncertaintyLearner {
   explicit MultiviewLearner(LearnerOptions& options);
   std::string name() const override { return "multiview"; }
   Mat2 information(const ObservationQuery& query) const override;
+  void landmark_information(const Landmark& landmark, const Rig& rig, std::vector<Mat2>* out) const override;
   void update(const Window& window) override;
   int alternations() const override { return alternations_; }
   void reset() override { sigma_.clear(); }

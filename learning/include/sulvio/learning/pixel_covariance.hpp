@@ -9,6 +9,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <vector>
 
 #include "sulvio/learning/learner.hpp"
 
@@ -31,14 +32,31 @@ bool pixel_covariance(const CameraModel& camera, const SE3& T_w_c, const Vec3& p
 /// clip(C)^-1 + lambda I; a non-finite C gives the information of max_sigma_px.
 Mat2 information_from_covariance(const Mat2& C, const PixelMapping& m);
 
+/// d uv / d p_w (point_jacobian) of every observation of a landmark, with its camera in the rig and its
+/// pose T_w_c; ok[k] false where the rig lacks the camera or the point does not project.
+struct ViewJacobians {
+  std::vector<Eigen::Matrix<double, 2, 3>> JR;
+  std::vector<char> ok;
+  int usable = 0;
+};
+void view_jacobians(const Landmark& landmark, const Rig& rig, ViewJacobians* views);
+
+/// For every view k that projects and is not yet `mapped`: out[k] = information_from_covariance(JR_k
+/// Sigma JR_k') where that covariance is finite, and mapped[k] set. The per-landmark form of
+/// pixel_covariance() and information_from_covariance() (a learner's landmark_information()).
+void map_views(const ViewJacobians& views, const Mat3& sigma_w, const PixelMapping& m, std::vector<Mat2>* out, std::vector<char>* mapped);
+
 /// The Phase 1 covariance of a landmark from its views: (sum_k J_k' J_k)^-1 sigma_px^2, J_k = d uv_k /
 /// d p_w of observation k (its camera in rig, its pose T_w_c). Observations whose camera the rig does not
 /// have, or that do not project, are left out. False if fewer than two remain or the views do not fix
 /// the point (the normal matrix' condition beyond 1e12).
 bool triangulation_covariance(const Landmark& landmark, const Rig& rig, double sigma_px, Mat3* sigma_w);
-/// The same with a one-entry cache per thread: the window and tracking ask for every observation of
-/// a landmark in a row, and the landmark's covariance is the same for all of them. The entry is keyed
-/// by the landmark's id, position, observation count, first and last camera positions and sigma_px.
+/// The same from the views' Jacobians.
+bool triangulation_covariance(const ViewJacobians& views, double sigma_px, Mat3* sigma_w);
+/// The same with a cache per thread (1024 entries, direct-mapped by landmark id): the window asks for
+/// every observation of a landmark in a row, tracking for the same snapshot landmarks on every frame,
+/// and the covariance is the same for all of them. An entry is keyed by the landmark's id, position,
+/// observation count, first and last camera positions and sigma_px.
 bool triangulation_covariance_cached(const Landmark& landmark, const Rig& rig, double sigma_px, Mat3* sigma_w);
 
 /// The Phase 2 covariance (Algorithm 1): observation i's normalized coordinate back-projected at its

@@ -41,7 +41,8 @@ class Problem {
   /// Remove a factor; its id becomes free for reuse.
   void remove_factor(FactorId id);
   /// New whitening (and loss) for an existing factor; the structure is unchanged.
-  void set_sqrt_info(FactorId id, Eigen::MatrixXd sqrt_info);
+  /// Copies into the factor's storage (no allocation when the size is the same as before).
+  void set_sqrt_info(FactorId id, const Eigen::Ref<const Eigen::MatrixXd>& sqrt_info);
   void set_loss(FactorId id, std::shared_ptr<const Loss> loss);
 
   /// Mark a variable for elimination by the Schur complement (landmarks: points, inverse depths).
