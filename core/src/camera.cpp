@@ -20,6 +20,9 @@ std::string to_string(DistortionModel m) {
 namespace {
 
 constexpr double kMinDepth = 1e-6;  // m; closer points are "behind" the camera
+/// rad (14 degrees): how far past the image's farthest corner an equidistant camera still projects,
+/// so that an estimate a little outside the image keeps its residual and its gradient.
+constexpr double kFovMargin = 0.25;
 
 /// First root of a radial-map derivative on a fine grid, or +inf if it stays positive.
 template <typename Deriv>
@@ -50,12 +53,31 @@ PinholeCamera::PinholeCamera(int width, int height, const Vec4& intrinsics, Dist
       break;
     case DistortionModel::kEquidistant: {
       // th_d(th) increasing; angles past 90 degrees are valid (fisheye lenses see behind the image plane).
-      const double th_max = std::min(
+      const double th_mono = std::min(
           first_nonpositive([&](double t) {
             const double t2 = t * t;
             return 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)));
           }, M_PI, 1e-5),
           M_PI - 1e-3);
+      // Cheirality: the lens sees no farther from its axis than its image does. The angle of the
+      // farthest image corner (th_d(th) = its normalized radius, by bisection on the increasing part)
+      // plus kFovMargin bounds what projects, so a camera with a field of view below 180 degrees sees
+      // nothing behind its image plane, and one beyond 180 degrees (TUM-VI) keeps what it sees.
+      auto th_d = [&](double t) {
+        const double t2 = t * t;
+        return t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
+      };
+      double th_corner = th_mono;
+      double rd_corner = 0.0;
+      for (const double u : {-0.5, width - 0.5})
+        for (const double v : {-0.5, height - 0.5})
+          rd_corner = std::max(rd_corner, std::hypot((u - intrinsics[2]) / intrinsics[0], (v - intrinsics[3]) / intrinsics[1]));
+      if (th_d(th_mono) > rd_corner) {
+        double lo = 0.0, hi = th_mono;
+        for (int it = 0; it < 60; ++it) (th_d(0.5 * (lo + hi)) < rd_corner ? lo : hi) = 0.5 * (lo + hi);
+        th_corner = hi;
+      }
+      const double th_max = std::min(th_mono, th_corner + kFovMargin);
       max_theta_ = th_max;
       max_radius_ = th_max < M_PI / 2.0 ? std::tan(th_max) : std::numeric_limits<double>::infinity();
       break;

@@ -90,6 +90,41 @@ void check_camera(const PinholeCamera& cam) {
 TEST_CASE("Pinhole radtan (EuRoC cam0): Jacobian and undistortion", "[core][camera]") { check_camera(euroc_cam0()); }
 TEST_CASE("Pinhole equidistant (TUM-VI): Jacobian and undistortion", "[core][camera]") { check_camera(tumvi_cam0()); }
 
+TEST_CASE("Equidistant cheirality: nothing beyond the image's field of view projects, behind the image plane included", "[core][camera]") {
+  // EuRoC's cam0 intrinsics with a Kannala-Brandt lens (th_d increasing up to pi): the image's
+  // farthest corner is about 47 degrees off the axis.
+  const PinholeCamera euroc_equi(752, 480, Vec4(458.654, 457.296, 367.215, 248.375), DistortionModel::kEquidistant, Vec4(-0.01, 0.002, 0, 0));
+  const double corner = std::atan(std::hypot(367.715 / 458.654, 248.875 / 457.296));  // for th_d ~ th
+  INFO("max valid angle " << euroc_equi.max_valid_angle() << " rad, corner about " << corner);
+  CHECK(euroc_equi.max_valid_angle() < M_PI / 2.0);
+  CHECK(euroc_equi.max_valid_angle() > corner);
+  Vec2 uv;
+  // Behind the camera, on the axis and just behind the image plane: refused (they were accepted up to
+  // an angle of pi - 1e-3 before the rule).
+  CHECK_FALSE(euroc_equi.project(Vec3(0, 0, -1), &uv));
+  CHECK_FALSE(euroc_equi.project(Vec3(1, 0, -0.01), &uv));
+  CHECK_FALSE(euroc_equi.project(Vec3(1, 0.3, 0.05), &uv));  // 86 degrees: in front, far outside the image
+  // Every pixel of the image still has its ray, and that ray projects back.
+  for (const Vec2& px : {Vec2(0, 0), Vec2(751, 0), Vec2(0, 479), Vec2(751, 479), Vec2(376, 240)}) {
+    Vec3 b;
+    REQUIRE(euroc_equi.unproject(px, &b));
+    REQUIRE(euroc_equi.project(b, &uv));
+    CHECK((uv - px).norm() < 1e-6);
+  }
+  // Just past the farthest corner (the margin): projects, outside the image.
+  Vec3 b;
+  REQUIRE(euroc_equi.unproject(Vec2(751, 479), &b));
+  const Vec3 axis(0, 0, 1), out = (b + 0.05 * (b - b.dot(axis) * axis).normalized()).normalized();
+  REQUIRE(euroc_equi.project(out, &uv));
+  CHECK_FALSE(euroc_equi.in_image(uv));
+  // A lens beyond 180 degrees (TUM-VI, 195) keeps what it sees behind its image plane.
+  const PinholeCamera tumvi = tumvi_cam0();
+  CHECK(tumvi.max_valid_angle() > M_PI / 2.0);
+  REQUIRE(tumvi.project(Vec3(1, 1, -0.1), &uv));  // 94 degrees, towards a corner
+  CHECK(tumvi.in_image(uv));
+  CHECK_FALSE(tumvi.project(Vec3(0, 0, -1), &uv));
+}
+
 TEST_CASE("Pinhole without distortion projects as K [x/z, y/z]", "[core][camera]") {
   const PinholeCamera cam(640, 480, Vec4(500, 400, 320, 240), DistortionModel::kNone, Vec4::Zero());
   Vec2 uv;

@@ -22,7 +22,15 @@ Eigen::MatrixXd numeric_pose(F&& f, const SE3& T) {
 }  // namespace
 
 TEST_CASE("Reprojection factor Jacobians match numeric differentiation", "[factors][reprojection]") {
-  const CameraCalibration cam = load_euroc_camera(kCalib / "cam1/sensor.yaml", "cam1");
+  // EuRoC's cam1 as calibrated (radtan), and the same intrinsics and extrinsic with an equidistant
+  // (Kannala-Brandt) lens.
+  const CameraCalibration radtan = load_euroc_camera(kCalib / "cam1/sensor.yaml", "cam1");
+  CameraCalibration equi = radtan;
+  equi.model = std::make_shared<PinholeCamera>(752, 480, Vec4(457.587, 456.134, 379.999, 255.238), DistortionModel::kEquidistant,
+                                               Vec4(-0.0128, 0.0028, -0.0009, 0.0002));
+  const bool equidistant = GENERATE(false, true);
+  const CameraCalibration& cam = equidistant ? equi : radtan;
+  INFO("camera model " << (equidistant ? "equidistant" : "radtan"));
   std::mt19937 g(2);
   std::normal_distribution<double> n(0.0, 1.0);
   int checked = 0;

@@ -8,7 +8,8 @@
 //            x_d = x (1 + k1 r2 + k2 r2^2) + [2 p1 x y + p2 (r2 + 2x^2);  p1 (r2 + 2y^2) + 2 p2 x y]
 //   equi:    r = |p_c.xy|, th = atan2(r, z), th_d = th (1 + k1 th^2 + k2 th^4 + k3 th^6 + k4 th^8),
 //            x_d = (th_d / r) p_c.xy   (Kannala & Brandt, PAMI 2006; on the angle, so fields of view
-//            past 180 degrees project; Kalibr's pinhole-equi is the same map for z > 0)
+//            past 180 degrees project; Kalibr's pinhole-equi is the same map for z > 0). Cheirality:
+//            th at most the image's farthest corner plus 0.25 rad (max_valid_angle())
 //   both:    (u, v) = (fx x_d + cx, fy y_d + cy)
 //
 // Unprojection inverts the distortion by Newton's method and reports failure unless the reprojected
@@ -81,7 +82,9 @@ class PinholeCamera final : public CameraModel {
   DistortionModel distortion() const { return model_; }
   /// Largest undistorted radius (normalized) where the radial map is still increasing.
   double max_valid_radius() const { return max_radius_; }
-  /// Equidistant only: largest angle from the optical axis that projects (rad).
+  /// Equidistant only: largest angle from the optical axis that projects (rad): that of the image's
+  /// farthest corner plus 0.25 rad, or less where th_d stops increasing. Below pi/2 for a field of
+  /// view below 180 degrees: then nothing behind the image plane projects.
   double max_valid_angle() const { return max_theta_; }
 
  private:
