@@ -24,8 +24,8 @@ const double kLengths[] = {0.05, 0.1, 0.25, 0.5, 1.0};
 
 // The terms fitted on real data: reference attitude and velocity errors, the rate errors, and the
 // accelerometer's walk. The gyro walk stays at the yaml density: over <= 1 s it is not identifiable.
-constexpr unsigned kRef = (1u << 0) | (1u << 1) | (1u << 6);
-constexpr unsigned kImu = (1u << 2) | (1u << 3) | (1u << 5);
+constexpr unsigned kRef = ImuErrorModel::kRefAttitude | ImuErrorModel::kRefVelocity | ImuErrorModel::kRefPosition;
+constexpr unsigned kImu = ImuErrorModel::kGyroRate | ImuErrorModel::kAccelRate | ImuErrorModel::kAccelWalk;
 
 ImuErrorModel yaml_walk() {
   ImuErrorModel m;
@@ -87,10 +87,14 @@ TEST_CASE("Real V1_02 IMU: the fitted error model predicts held-out intervals", 
   WARN("V1_02, " << white.count << " intervals of 0.5 s at the ground truth, sensor.yaml densities: mean chi2 " << white.mean
                  << ", median " << white.median << " (dof 9; R/v/p blocks " << white.block_mean.transpose() << "); with the in-interval walk "
                  << walk.mean);
-  // Orders of magnitude below a broken model (gravity sign: ~1e7, degrees for radians: ~1e6), far
-  // above 9: the reason for the error model.
-  CHECK(white.mean > 100.0);
-  CHECK(white.mean < 2000.0);
+  // The reason for the error model: with the yaml densities alone nearly every interval is beyond
+  // chi2(9)'s 95% quantile (5% for a consistent model), and the median is 60x chi2(9)'s (8.34).
+  CHECK(white.above_p95 > 0.9);
+  CHECK(white.median > 10.0 * 8.34);
+  // And no more than that: the mean, 671.3 when measured (sem 61 over these 77 intervals), within 3
+  // standard errors; a broken factor is far beyond (gravity's sign: ~1e7, degrees for radians: ~1e6).
+  INFO("sem " << white.sem);
+  CHECK(std::abs(white.mean - 671.3) < 3.0 * white.sem);
 
   SECTION("other times: two folds of alternate 2 s blocks, each checked on its own") {
     const int64_t t0 = s.by_length[0].front().t0_ns;
@@ -120,9 +124,11 @@ TEST_CASE("Real V1_02 IMU: the fitted error model predicts held-out intervals", 
       const auto h = summarize_imu_chi2(s.by_length[k], fit.model);
       WARN("  predicted, " << kLengths[k] << " s: " << h.count << " intervals, mean chi2 " << h.mean << " +- " << h.sem << ", median "
                            << h.median << ", above 16.9: " << h.above_p95);
-      // Not a check: a limit of the model, reported in docs/imu.md. Fitted on 0.05-0.25 s, the
-      // accelerometer walk goes to zero, and 0.5 / 1 s come out at ~25 / ~110: the model describes the
+      // A limit of the model, reported in docs/imu.md and checked so that the doc cannot go stale:
+      // fitted on 0.05-0.25 s, the accelerometer walk goes to zero, and 0.5 / 1 s come out at 24.7 +-
+      // 3.8 / 110.7 +- 33.3, each more than 3 standard errors above 9: the model describes the
       // lengths it was fitted on and does not extrapolate to longer ones.
+      CHECK(h.mean - 9.0 > 3.0 * h.sem);
     }
   }
 }
@@ -141,10 +147,12 @@ TEST_CASE("Real IMU: the error model fitted on V1_02 carries over to V1_01 and O
     const auto h = summarize_imu_chi2(s1.by_length[k], m);
     WARN("V1_01, " << kLengths[k] << " s: " << h.count << " intervals, sensor.yaml alone " << white.mean << ", model: mean chi2 " << h.mean
                    << ", median " << h.median << ", p95 " << h.p95);
-    // measured 5.4-10.0: within a factor 1.8 of 9 either way (the V1_02 terms overpredict V1_01's
-    // short intervals by up to 1.7x)
-    CHECK(h.mean > 9.0 / 1.8);
-    CHECK(h.mean < 9.0 * 1.8);
+    // Measured 5.4-10.0 (sem 0.2-1.4). Overconfident (above 9) by at most the held-out bound of the
+    // first test, 3 standard errors plus 25%; conservative by at most 1.7x: the V1_02 terms
+    // overpredict V1_01's short intervals (5.4 and 5.7 at 0.05 and 0.1 s), which is the safe side.
+    INFO("sem " << h.sem);
+    CHECK(h.mean < 9.0 + 3.0 * h.sem + 0.25 * 9.0);
+    CHECK(h.mean > 9.0 / 1.7);
   }
 }
 

@@ -111,7 +111,7 @@ TEST_CASE("IMU factor on the simulator's noisy IMU: whitened residuals at the tr
   CHECK(std::abs(with_short.mean - a_short.mean) < 0.15);
   CHECK(without_short.mean - a_short.mean > 0.5);
   // The maximum-likelihood fit recovers the walk densities it was not given.
-  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 4) | (1u << 5)).model;
+  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, ImuErrorModel::kGyroWalk | ImuErrorModel::kAccelWalk).model;
   WARN("fitted walk: gyro " << fit.gyro_walk << ", accel " << fit.accel_walk);
   CHECK(fit.gyro_walk == Approx(walk.gyro_walk).epsilon(0.3));
   CHECK(fit.accel_walk == Approx(walk.accel_walk).epsilon(0.3));
@@ -149,7 +149,7 @@ TEST_CASE("IMU consistency check: errors of the reference states enter through t
   // 3 standard errors over 1080 intervals: +-0.39 (neighbouring intervals share a state, so a little wider)
   CHECK(std::abs(with.mean - 9.0) < 0.6);
   CHECK(without.mean > 20.0);
-  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, (1u << 0) | (1u << 1)).model;
+  const ImuErrorModel fit = fit_imu_error_model(intervals, ImuErrorModel{}, ImuErrorModel::kRefAttitude | ImuErrorModel::kRefVelocity).model;
   WARN("fitted: attitude " << fit.ref_attitude_rad << " rad, velocity " << fit.ref_velocity_m_s << " m/s");
   CHECK(fit.ref_attitude_rad == Approx(s_att).epsilon(0.1));
   CHECK(fit.ref_velocity_m_s == Approx(s_vel).epsilon(0.1));

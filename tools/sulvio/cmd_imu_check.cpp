@@ -32,8 +32,8 @@ struct ImuCheckArgs {
   bool gave_imu_terms = false;  // --gyro-rate, --accel-rate and --accel-walk all given
 };
 
-constexpr unsigned kRefTerms = (1u << 0) | (1u << 1) | (1u << 6);
-constexpr unsigned kImuTerms = (1u << 2) | (1u << 3) | (1u << 5);  // the gyro walk is not identifiable over ~1 s
+constexpr unsigned kRefTerms = ImuErrorModel::kRefAttitude | ImuErrorModel::kRefVelocity | ImuErrorModel::kRefPosition;
+constexpr unsigned kImuTerms = ImuErrorModel::kGyroRate | ImuErrorModel::kAccelRate | ImuErrorModel::kAccelWalk;  // the gyro walk is not identifiable over ~1 s
 
 void summary_json(JsonWriter& j, const char* key, const ImuChi2Summary& s) {
   j.begin_object(key)

@@ -67,6 +67,16 @@ struct ImuErrorModel {
   double ref_position_m = 0.0;     ///< reference position error per state, m (each axis)
 
   static constexpr int kNumTerms = 7;
+  /// One bit per term (bit k for term(k)), for fit_imu_error_model's free_terms.
+  enum TermBit : unsigned {
+    kRefAttitude = 1u << 0,
+    kRefVelocity = 1u << 1,
+    kGyroRate = 1u << 2,
+    kAccelRate = 1u << 3,
+    kGyroWalk = 1u << 4,
+    kAccelWalk = 1u << 5,
+    kRefPosition = 1u << 6,
+  };
   double& term(int k);
   double term(int k) const;
   static const char* term_name(int k);
