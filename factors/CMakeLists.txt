@@ -4,6 +4,7 @@ add_library(sulvio_factors
   src/imu_preintegration.cpp
   src/imu_factor.cpp
   src/imu_consistency.cpp
+  src/priors.cpp
   src/reprojection.cpp
   src/marginalization.cpp
 )

@@ -4,7 +4,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "sulvio/core/camera.hpp"
+#include "sulvio/core/calibration.hpp"
 #include "sulvio/core/io_error.hpp"
 
 namespace sulvio {
@@ -134,10 +134,10 @@ ImuCalibration load_euroc_imu(const fs::path& sensor_yaml) {
   ImuCalibration imu;
   imu.T_b_i = read_transform(require(root, "T_BS", sensor_yaml), "T_BS", sensor_yaml);
   imu.rate_hz = positive(root, "rate_hz", sensor_yaml);
-  imu.gyro_noise_density = positive(root, "gyroscope_noise_density", sensor_yaml);
-  imu.gyro_random_walk = positive(root, "gyroscope_random_walk", sensor_yaml);
-  imu.accel_noise_density = positive(root, "accelerometer_noise_density", sensor_yaml);
-  imu.accel_random_walk = positive(root, "accelerometer_random_walk", sensor_yaml);
+  imu.noise.gyro_noise_density = positive(root, "gyroscope_noise_density", sensor_yaml);
+  imu.noise.gyro_random_walk = positive(root, "gyroscope_random_walk", sensor_yaml);
+  imu.noise.accel_noise_density = positive(root, "accelerometer_noise_density", sensor_yaml);
+  imu.noise.accel_random_walk = positive(root, "accelerometer_random_walk", sensor_yaml);
   return imu;
 }
 

@@ -9,6 +9,7 @@
 #include "weights.hpp"
 #include "sulvio/core/geometry.hpp"
 #include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
 #include "sulvio/solver/solver.hpp"
 

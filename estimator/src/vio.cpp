@@ -24,7 +24,7 @@ double yaw_of(const SO3& R) {
 }
 
 ImuNoise scaled_noise(const ImuCalibration& c, const ImuOptions& o) {
-  ImuNoise n = ImuNoise::from(c);
+  ImuNoise n = c.noise;
   n.gyro_noise_density *= o.noise_scale;
   n.accel_noise_density *= o.noise_scale;
   n.gyro_random_walk *= o.walk_scale;

@@ -13,6 +13,7 @@
 #include "sulvio/core/geometry.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/factors/marginalization.hpp"
+#include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
 
 namespace sulvio::estimator {

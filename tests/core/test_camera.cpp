@@ -4,7 +4,7 @@
 #include <fstream>
 
 #include "common/numeric.hpp"
-#include "sulvio/core/camera.hpp"
+#include "sulvio/core/calibration.hpp"
 #include "sulvio/core/io_error.hpp"
 
 using namespace sulvio;
@@ -177,8 +177,8 @@ TEST_CASE("EuRoC sensor.yaml and Kalibr camchain give the same rig", "[core][cam
 
   const ImuCalibration imu = load_euroc_imu(kCalib / "mav0/imu0/sensor.yaml");
   CHECK(imu.rate_hz == 200.0);
-  CHECK(imu.gyro_noise_density == 1.6968e-04);
-  CHECK(imu.accel_random_walk == 3.0e-3);
+  CHECK(imu.noise.gyro_noise_density == 1.6968e-04);
+  CHECK(imu.noise.accel_random_walk == 3.0e-3);
 }
 
 TEST_CASE("Calibration errors name the file and the key", "[core][camera][io]") {

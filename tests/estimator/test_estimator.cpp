@@ -19,6 +19,7 @@
 #include "sulvio/estimator/window.hpp"
 #include "sulvio/learning/registry.hpp"
 #include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
 #include "sulvio/frontend/stereo_frontend.hpp"
 
@@ -41,7 +42,7 @@ sim::Simulation simulation(double start_s, double seconds, const char* preset = 
   return sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o);
 }
 
-ImuNoise noise_of(const sim::Simulation& s) { return ImuNoise::from(s.imu_calibration()); }
+ImuNoise noise_of(const sim::Simulation& s) { return s.imu_calibration().noise; }
 
 std::shared_ptr<learning::Rig> rig_of(const sim::Simulation& s) {
   auto r = std::make_shared<learning::Rig>();

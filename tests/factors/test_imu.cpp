@@ -253,7 +253,7 @@ TEST_CASE("The reader's IMU window and the preintegration's contract agree: imu_
   const EurocDataset ds = EurocDataset::open(fs::path(SULVIO_DATA_DIR) / "euroc" / "V1_01_real_5hz");
   const auto& frames = ds.stereo_frames();
   REQUIRE(frames.size() >= 3);
-  const ImuNoise noise = ImuNoise::from(ds.imu_calibration());
+  const ImuNoise noise = ds.imu_calibration().noise;
   for (std::size_t i = 0; i + 1 < frames.size(); ++i) {
     for (const int64_t shift : {int64_t{0}, int64_t{1'234'567}}) {
       const int64_t t0 = frames[i].t_ns + shift, t1 = frames[i + 1].t_ns - shift;

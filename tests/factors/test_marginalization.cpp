@@ -6,6 +6,8 @@
 #include "common/numeric.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/factors/marginalization.hpp"
+#include "sulvio/core/calibration.hpp"
+#include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
 
 using namespace sulvio;

@@ -3,6 +3,8 @@
 #include <random>
 
 #include "common/numeric.hpp"
+#include "sulvio/core/calibration.hpp"
+#include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
 #include "sulvio/solver/solver.hpp"
 

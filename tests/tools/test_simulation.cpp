@@ -85,7 +85,7 @@ TEST_CASE("Simulator: noise-free IMU reproduces the ground truth after 5 s", "[t
     CHECK((imu.truth[i].v_w - v_num).norm() < 1e-4);
   }
   const int64_t t1 = a.t_ns + 5'000'000'000LL;
-  const auto pre = ImuPreintegration::integrate_window(imu.samples, a.t_ns, t1, a.b_g, a.b_a, ImuNoise::from(s.imu_calibration()));
+  const auto pre = ImuPreintegration::integrate_window(imu.samples, a.t_ns, t1, a.b_g, a.b_a, s.imu_calibration().noise);
   const GroundTruthState& b = *std::find_if(imu.truth.begin(), imu.truth.end(), [&](const GroundTruthState& x) { return x.t_ns == t1; });
   const Vec3 g(0, 0, -9.81);
   const double T = pre.dt_s();
@@ -101,7 +101,7 @@ TEST_CASE("Simulator: noise-free IMU reproduces the ground truth after 5 s", "[t
   for (std::size_t k = 0; k < noisy.samples.size(); ++k)
     sq += (noisy.samples[k].gyro_rad_s - imu.samples[k].gyro_rad_s - (noisy.truth[k].b_g - imu.truth[k].b_g)).squaredNorm();
   const double measured = std::sqrt(sq / (3.0 * static_cast<double>(noisy.samples.size())));
-  const double expected = s.imu_calibration().gyro_noise_density * std::sqrt(s.imu_calibration().rate_hz);
+  const double expected = s.imu_calibration().noise.gyro_noise_density * std::sqrt(s.imu_calibration().rate_hz);
   CHECK(measured == Approx(expected).epsilon(0.05));
 }
 
@@ -280,11 +280,11 @@ TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back 
   REQUIRE(stream.next(&later));
   CHECK(later.cam1.pixels == again.render(1, 13).pixels);
   // The IMU rebuilt from the folder is the written one (the yaml's scaled densities undone).
-  CHECK(again.imu_calibration().gyro_noise_density == Approx(s.imu_calibration().gyro_noise_density).epsilon(1e-8));
+  CHECK(again.imu_calibration().noise.gyro_noise_density == Approx(s.imu_calibration().noise.gyro_noise_density).epsilon(1e-8));
   const sim::SynthesizedImu imu_again = again.imu();
   REQUIRE(imu_again.samples.size() == ds.imu().size());
   for (std::size_t k = 0; k < ds.imu().size(); k += 53) CHECK(imu_again.samples[k].gyro_rad_s == ds.imu()[k].gyro_rad_s);
-  CHECK(ds.imu_calibration().gyro_noise_density == Approx(2.0 * s.imu_calibration().gyro_noise_density).epsilon(1e-8));
+  CHECK(ds.imu_calibration().noise.gyro_noise_density == Approx(2.0 * s.imu_calibration().noise.gyro_noise_density).epsilon(1e-8));
   const int64_t t = s.frame_times()[7];
   CHECK(again.T_w_c(1, t).translation() == s.T_w_c(1, t).translation());
   const auto p0 = s.point_at(0, t, Vec2(300, 200)), p1 = again.point_at(0, t, Vec2(300, 200));

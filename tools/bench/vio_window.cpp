@@ -8,6 +8,8 @@
 #include <random>
 
 #include "sulvio/factors/imu_factor.hpp"
+#include "sulvio/core/calibration.hpp"
+#include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
 #include "sulvio/solver/solver.hpp"
 
@@ -113,7 +115,7 @@ struct WindowProblem {
 WindowProblem build(const VioWindowOptions& o) {
   const CameraCalibration c0 = load_euroc_camera(o.calibration / "cam0" / "sensor.yaml", "cam0");
   const CameraCalibration c1 = load_euroc_camera(o.calibration / "cam1" / "sensor.yaml", "cam1");
-  const ImuNoise noise = ImuNoise::from(load_euroc_imu(o.calibration / "imu0" / "sensor.yaml"));
+  const ImuNoise noise = load_euroc_imu(o.calibration / "imu0" / "sensor.yaml").noise;
   const Motion m;
   std::mt19937 g(o.seed);
   std::normal_distribution<double> n(0.0, 1.0);

@@ -352,7 +352,7 @@ void Simulation::render_sharp(int cam, int64_t t_ns, std::vector<float>* radianc
 SynthesizedImu Simulation::imu(bool add_noise) const {
   ImuSynthesisOptions io;
   io.rate_hz = imu_.rate_hz;
-  io.noise = ImuNoise::from(imu_);
+  io.noise = imu_.noise;
   io.noise_scale = preset_.imu_noise_scale;
   io.initial_bias_gyro = bias_gyro0_;
   io.initial_bias_accel = bias_accel0_;
@@ -616,10 +616,10 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (pr.imu_noise_scale != 1.0) {
     const double k = 1.0 / pr.imu_noise_scale;
-    s.imu_.gyro_noise_density *= k;
-    s.imu_.gyro_random_walk *= k;
-    s.imu_.accel_noise_density *= k;
-    s.imu_.accel_random_walk *= k;
+    s.imu_.noise.gyro_noise_density *= k;
+    s.imu_.noise.gyro_random_walk *= k;
+    s.imu_.noise.accel_noise_density *= k;
+    s.imu_.noise.accel_random_walk *= k;
   }
   const YAML::Node sc = y["scene"];
   if (!sc) throw IoError(record, "missing key 'scene'");

@@ -21,7 +21,7 @@
 #include "sim/imu_synthesis.hpp"
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
-#include "sulvio/core/camera.hpp"
+#include "sulvio/core/calibration.hpp"
 #include "sulvio/core/spline.hpp"
 
 namespace YAML {

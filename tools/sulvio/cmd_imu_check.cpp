@@ -71,7 +71,7 @@ int run_imu_check(ImuCheckArgs a) {
     if (!fs::exists(a.imu_yaml)) throw IoError(a.imu_yaml, "no sensor.yaml beside the IMU csv; give its noise densities with --imu-yaml");
   }
   const ImuCalibration calib = load_euroc_imu(a.imu_yaml);
-  const ImuNoise noise = ImuNoise::from(calib);
+  const ImuNoise noise = calib.noise;
   std::vector<ImuSample> imu = read_euroc_imu(a.imu);
   const auto shift_ns = static_cast<int64_t>(std::llround(a.imu_shift_ms * 1e6));
   for (auto& m : imu) m.t_ns += shift_ns;

@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "sulvio/core/camera.hpp"
+#include "sulvio/core/calibration.hpp"
 #include "sulvio/core/sensors.hpp"
 
 namespace sulvio {

@@ -15,6 +15,14 @@ struct ImuSample {
   Vec3 accel_m_s2 = Vec3::Zero();    ///< specific force, m/s^2
 };
 
+/// Continuous-time IMU noise densities (imu0/sensor.yaml).
+struct ImuNoise {
+  double gyro_noise_density = 0.0;   ///< rad/s/sqrt(Hz)
+  double accel_noise_density = 0.0;  ///< m/s^2/sqrt(Hz)
+  double gyro_random_walk = 0.0;     ///< rad/s^2/sqrt(Hz)
+  double accel_random_walk = 0.0;    ///< m/s^3/sqrt(Hz)
+};
+
 /// Full ground-truth state as in EuRoC's state_groundtruth_estimate0/data.csv.
 struct GroundTruthState {
   int64_t t_ns = 0;

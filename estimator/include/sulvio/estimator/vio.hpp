@@ -23,7 +23,7 @@
 #include <thread>
 #include <vector>
 
-#include "sulvio/core/camera.hpp"
+#include "sulvio/core/calibration.hpp"
 #include "sulvio/core/image.hpp"
 #include "sulvio/estimator/imu_buffer.hpp"
 #include "sulvio/estimator/initializer.hpp"

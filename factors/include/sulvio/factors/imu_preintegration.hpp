@@ -28,24 +28,12 @@
 #include <Eigen/Core>
 #include <vector>
 
-#include "sulvio/core/camera.hpp"
 #include "sulvio/core/sensors.hpp"
 
 namespace sulvio {
 
 using Mat9 = Eigen::Matrix<double, 9, 9>;
 using Vec9 = Eigen::Matrix<double, 9, 1>;
-
-/// Continuous-time IMU noise densities (imu0/sensor.yaml).
-struct ImuNoise {
-  double gyro_noise_density = 0.0;   ///< rad/s/sqrt(Hz)
-  double accel_noise_density = 0.0;  ///< m/s^2/sqrt(Hz)
-  double gyro_random_walk = 0.0;     ///< rad/s^2/sqrt(Hz)
-  double accel_random_walk = 0.0;    ///< m/s^3/sqrt(Hz)
-  static ImuNoise from(const ImuCalibration& c) {
-    return {c.gyro_noise_density, c.accel_noise_density, c.gyro_random_walk, c.accel_random_walk};
-  }
-};
 
 class ImuPreintegration {
  public:

@@ -24,7 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "sulvio/core/camera.hpp"
+#include "sulvio/core/calibration.hpp"
 #include "sulvio/core/image.hpp"
 #include "sulvio/core/quality.hpp"
 
