@@ -451,7 +451,7 @@ std::shared_ptr<MarginalPrior> marginalize_factors(const solver::Problem& proble
   std::vector<MarginalizationVariable> mv;
   for (solver::VarId v : order) {
     MarginalizationVariable m;
-    m.is_se3 = sub.kind(v) == solver::VarKind::kSE3;
+    m.kind = sub.kind(v);
     m.x0.assign(sub.data(v), sub.data(v) + sub.ambient_dim(v));
     const solver::VarId main = to_main[static_cast<std::size_t>(v)];
     m.marginalize = std::find(marginalize.begin(), marginalize.end(), main) != marginalize.end();

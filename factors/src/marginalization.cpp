@@ -21,7 +21,7 @@ bool MarginalPrior::evaluate(const double* const* params, double* residual, doub
   std::vector<Mat6> jr_inv(kept_.size());
   for (std::size_t i = 0; i < kept_.size(); ++i) {
     const auto& v = kept_[i];
-    if (v.is_se3) {
+    if (v.kind == VarKind::kSE3) {
       d.segment<6>(offset_[i]) = load_se3(params[i]).minus(load_se3(v.x0.data()), jacobians ? &jr_inv[i] : nullptr);
     } else {
       for (int k = 0; k < v.tangent_dim(); ++k) d[offset_[i] + k] = params[i][k] - v.x0[static_cast<std::size_t>(k)];
@@ -34,7 +34,7 @@ bool MarginalPrior::evaluate(const double* const* params, double* residual, doub
       if (!jacobians[i]) continue;
       const int td = kept_[i].tangent_dim();
       Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Ji(jacobians[i], J_.rows(), td);
-      if (kept_[i].is_se3) {
+      if (kept_[i].kind == VarKind::kSE3) {
         Ji = J_.middleCols(offset_[i], 6) * jr_inv[i];
       } else {
         Ji = J_.middleCols(offset_[i], td);

@@ -17,7 +17,7 @@ const std::filesystem::path kCalib = std::filesystem::path(SULVIO_DATA_DIR) / "e
 
 MarginalizationVariable se3_var(const SE3& T, bool marg) {
   MarginalizationVariable v;
-  v.is_se3 = true;
+  v.kind = VarKind::kSE3;
   v.x0.resize(7);
   store_se3(T, v.x0.data());
   v.marginalize = marg;

@@ -13,18 +13,15 @@
 #include "sulvio/commands.hpp"
 #include "sulvio/core/euroc.hpp"
 #include "sulvio/core/io_error.hpp"
+#include "sulvio/core/metrics.hpp"
+#include "sulvio/factors/imu_preintegration.hpp"
 #include "sulvio/frontend/image_stream.hpp"
 #include "sulvio/frontend/stereo_frontend.hpp"
 
 namespace sulvio::tools {
 namespace {
 
-double median(std::vector<double> v) {
-  if (v.empty()) return std::nan("");
-  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-  std::nth_element(v.begin(), mid, v.end());
-  return *mid;
-}
+double median(std::vector<double> v) { return v.empty() ? std::nan("") : compute_stats(std::move(v)).median; }
 double mean(const std::vector<double>& v) { return v.empty() ? std::nan("") : std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size()); }
 double percentile(std::vector<double> v, double q) {
   if (v.empty()) return std::nan("");
@@ -32,17 +29,12 @@ double percentile(std::vector<double> v, double q) {
   return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
 }
 
-/// Rotation of the body from t0 to t1 by the gyro (midpoint rule), bias removed.
-Mat3 gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1, const Vec3& bias) {
-  const std::vector<ImuSample> imu = ds.imu_between(t0 - 10'000'000, t1 + 10'000'000);
-  SO3 R;
-  for (std::size_t k = 0; k + 1 < imu.size(); ++k) {
-    const int64_t a = std::max(imu[k].t_ns, t0), b = std::min(imu[k + 1].t_ns, t1);
-    if (b <= a) continue;
-    const Vec3 w = 0.5 * (imu[k].gyro_rad_s + imu[k + 1].gyro_rad_s) - bias;
-    R = R * SO3::exp(w * (1e-9 * static_cast<double>(b - a)));
-  }
-  return R.matrix();
+/// Rotation of the body from t0 to t1 by the gyro, bias removed: the preintegrated rotation; none
+/// where the IMU does not cover the interval (a gap, the stream's ends).
+std::optional<Mat3> gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1, const Vec3& bias) {
+  const std::vector<ImuSample> imu = ds.imu_between(t0, t1);
+  if (t1 <= t0 || imu.empty() || imu.front().t_ns > t0 || imu.back().t_ns < t1) return std::nullopt;
+  return ImuPreintegration::integrate_window(imu, t0, t1, bias, Vec3::Zero(), ImuNoise{}).delta_R().matrix();
 }
 
 }  // namespace
@@ -155,7 +147,7 @@ Action register_track(CLI::App& app) {
           const auto it = std::lower_bound(gt.begin(), gt.end(), images.t_ns, [](const GroundTruthState& g, int64_t t) { return g.t_ns < t; });
           bias = (it == gt.end() ? gt.back() : *it).b_g;
         }
-        R = R_b_c0.transpose() * gyro_rotation(ds, *prev_t, images.t_ns, bias) * R_b_c0;
+        if (const auto R_b = gyro_rotation(ds, *prev_t, images.t_ns, bias)) R = R_b_c0.transpose() * *R_b * R_b_c0;
       }
       const FrameRecord rec = frontend.process(images.t_ns, images.cam0, images.cam1, R);
       prev_t = images.t_ns;

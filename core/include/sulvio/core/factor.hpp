@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 #include <array>
+#include <cstdint>
 
 #include "sulvio/core/se3.hpp"
 
@@ -24,6 +25,13 @@ namespace sulvio {
 
 /// Ambient size of an SE3 variable in the solver's storage.
 inline constexpr int kSE3AmbientDim = 7;
+
+/// What a variable is: the solver stores and retracts it by kind, and a marginalization linearizes
+/// it by kind.
+enum class VarKind : std::uint8_t {
+  kVector,  ///< R^n, retraction x + d
+  kSE3,     ///< SE3 stored [qx qy qz qw tx ty tz], tangent [rho; theta], retraction T Exp(d)
+};
 
 inline SE3 load_se3(const double* p) {
   return SE3(Eigen::Quaterniond(p[3], p[0], p[1], p[2]), Vec3(p[4], p[5], p[6]));

@@ -24,10 +24,10 @@ namespace sulvio {
 
 /// A variable taking part in a marginalization: its value at the linearization point.
 struct MarginalizationVariable {
-  bool is_se3 = false;     ///< SE3 (7 ambient, 6 tangent) or R^n
-  std::vector<double> x0;  ///< ambient value
+  VarKind kind = VarKind::kVector;  ///< SE3 (7 ambient, 6 tangent) or R^n
+  std::vector<double> x0;           ///< ambient value
   bool marginalize = false;
-  int tangent_dim() const { return is_se3 ? 6 : static_cast<int>(x0.size()); }
+  int tangent_dim() const { return kind == VarKind::kSE3 ? 6 : static_cast<int>(x0.size()); }
 };
 
 /// A factor to fold in: its variables as indices into the variable list, and its sqrt-information

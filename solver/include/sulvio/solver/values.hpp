@@ -12,16 +12,14 @@
 #include <vector>
 
 #include "sulvio/core/factor.hpp"
+#include "sulvio/core/factor.hpp"
 #include "sulvio/core/se3.hpp"
 
 namespace sulvio::solver {
 
 using VarId = int;
 
-enum class VarKind : std::uint8_t {
-  kVector,  ///< R^n, retraction x + d
-  kSE3,     ///< SE3 stored [qx qy qz qw tx ty tz], tangent [rho; theta], retraction T Exp(d)
-};
+using sulvio::VarKind;  // core/factor.hpp
 
 class Values {
  public:
