@@ -90,7 +90,7 @@ struct StereoFrontend::State {
   cv::Ptr<cv::CLAHE> clahe;
 
   struct Track {
-    std::uint64_t id;
+    std::uint64_t id = 0;  // a detection candidate gets its id in select_candidates()
     cv::Point2f px0;
     // Affine reference patch (patch_refiner.hpp): null until anchored.
     std::shared_ptr<const detail::PatchTemplate> patch;
@@ -118,7 +118,133 @@ struct StereoFrontend::State {
     if (!m.undistort_normalized(Vec2(p.x, p.y), &xy)) return Vec2(std::nan(""), std::nan(""));
     return xy;
   }
+
+  /// The images of one stereo frame, preprocessed, with their pyramids.
+  struct Frame {
+    cv::Mat im0, im1;
+    std::vector<cv::Mat> pyr0, pyr1;
+    int levels0 = 0;  ///< levels of pyr0 (fewer than asked for small images)
+    detail::ImageView view0() const { return {im0.ptr<std::uint8_t>(0), im0.cols, im0.rows, im0.step[0]}; }
+  };
+  /// A feature of the frame being processed: a tracked one or a detection candidate.
+  struct Current {
+    Track track;
+    cv::Point2f prev_px;
+    bool is_new;
+    double klt_residual = 0.0, fb_error = 0.0;
+    bool drop = false;
+    int cell = -1;  ///< for a detection candidate: its grid cell (-1: a tracked feature)
+    int rank = 0;   ///< candidate order within the cell (by corner strength)
+  };
+  /// The stereo stage's result per feature.
+  enum Failure : char { kMatched, kLost, kLeftRight, kEpipolar, kDepth };
+  struct Stereo {
+    std::vector<char> matched;
+    std::vector<cv::Point2f> right;
+    std::vector<double> epi;
+    std::vector<char> why;  ///< Failure
+  };
+
+  bool inside(const cv::Point2f& p, const CameraModel& m, double border) const {
+    return p.x >= border && p.y >= border && p.x <= m.width() - 1 - border && p.y <= m.height() - 1 - border;
+  }
+
+  // The stages of process(), in order (docs/frontend.md, "Pipeline").
+  Frame prepare(const GrayImage& image0, const GrayImage& image1, const FrontendOptions& o) const;
+  void track_temporal(const Frame& f, const std::optional<Mat3>& R_prev_cur, const FrontendOptions& o, std::vector<Current>* cur,
+                      FrameRecord* rec) const;
+  void refine_against_references(const Frame& f, const FrontendOptions& o, std::vector<Current>* cur, FrameRecord* rec) const;
+  void reject_by_ransac(const std::optional<Mat3>& R_prev_cur, const FrontendOptions& o, std::vector<Current>* cur, FrameRecord* rec) const;
+  /// Appends the candidates; returns how many each grid cell wants.
+  std::vector<int> detect(const Frame& f, const FrontendOptions& o, std::vector<Current>* cur) const;
+  Stereo match_stereo(const Frame& f, const FrontendOptions& o, const std::vector<Current>& cur) const;
+  void select_candidates(const std::vector<int>& cell_want, std::vector<Current>* cur, Stereo* st, FrameRecord* rec);
+  void emit(const Frame& f, const FrontendOptions& o, const std::vector<Current>& cur, const Stereo& st, FrameRecord* rec);
 };
+
+namespace {
+
+/// 2-point RANSAC on the translation direction given the rotation (Kneip et al. 2011), with a
+/// zero-translation hypothesis for pure rotation: inlier flags of the bearing pairs (x1 previous, x2
+/// current, homogeneous normalized), thr in normalized units.
+std::vector<char> two_point_gyro_inliers(const Mat3& R_prev_cur, const std::vector<Vec3>& x1, const std::vector<Vec3>& x2, const std::vector<char>& ok,
+                                         double thr, const FrontendOptions& o) {
+  const std::size_t n_pts = x1.size();
+  std::vector<char> inlier(n_pts, 1);
+  const Mat3 R_cur_prev = R_prev_cur.transpose();
+  std::vector<Vec3> n(n_pts);
+  for (std::size_t i = 0; i < n_pts; ++i) n[i] = (R_cur_prev * x1[i]).cross(x2[i]);
+  auto count = [&](const Vec3& t, std::vector<char>* mask) {
+    const Mat3 E = hat(t) * R_cur_prev;
+    std::size_t c = 0;
+    for (std::size_t i = 0; i < n_pts; ++i) {
+      const bool in = ok[i] && epipolar_distance(E, x1[i], x2[i]) < thr;
+      if (mask) (*mask)[i] = in;
+      c += in;
+    }
+    return c;
+  };
+  // Pure rotation explains every correct match whatever t is; a zero t hypothesis measures
+  // the distance to the rotated point instead.
+  auto count_rotation = [&](std::vector<char>* mask) {
+    std::size_t c = 0;
+    for (std::size_t i = 0; i < n_pts; ++i) {
+      const Vec3 r = R_cur_prev * x1[i];
+      const bool in = ok[i] && (r.hnormalized() - x2[i].hnormalized()).norm() < thr;
+      if (mask) (*mask)[i] = in;
+      c += in;
+    }
+    return c;
+  };
+  std::size_t best = count_rotation(&inlier);
+  std::mt19937_64 rng(o.ransac_seed);
+  std::uniform_int_distribution<std::size_t> pick(0, n_pts - 1);
+  int iterations = o.ransac_max_iterations;
+  for (int it = 0; it < iterations; ++it) {
+    const std::size_t a = pick(rng), b = pick(rng);
+    if (a == b || !ok[a] || !ok[b]) continue;
+    Vec3 t = n[a].cross(n[b]);
+    if (t.norm() < 1e-12) continue;
+    t.normalize();
+    const std::size_t c = count(t, nullptr);
+    if (c > best) {
+      best = c;
+      count(t, &inlier);
+      const double w = static_cast<double>(c) / static_cast<double>(n_pts);
+      const double need = std::log(1.0 - o.ransac_confidence) / std::log(std::max(1e-12, 1.0 - w * w));
+      iterations = std::min(o.ransac_max_iterations, static_cast<int>(std::ceil(need)));
+    }
+  }
+  return inlier;
+}
+
+/// 5-point essential-matrix RANSAC (OpenCV) over the usable pairs; the others stay inliers, and so do
+/// all when the estimate degenerates (keep rather than drop all).
+std::vector<char> essential_inliers(const std::vector<Vec3>& x1, const std::vector<Vec3>& x2, const std::vector<char>& ok, double thr,
+                                    const FrontendOptions& o) {
+  std::vector<char> inlier(x1.size(), 1);
+  std::vector<cv::Point2d> p1, p2;
+  std::vector<std::size_t> idx;
+  for (std::size_t i = 0; i < x1.size(); ++i)
+    if (ok[i]) {
+      p1.emplace_back(x1[i].x(), x1[i].y());
+      p2.emplace_back(x2[i].x(), x2[i].y());
+      idx.push_back(i);
+    }
+  if (p1.size() >= 5) {
+    std::fill(inlier.begin(), inlier.end(), 0);
+    cv::Mat mask;
+    const cv::Mat E = cv::findEssentialMat(p1, p2, cv::Mat::eye(3, 3, CV_64F), cv::RANSAC, o.ransac_confidence, thr, mask);
+    if (!E.empty() && mask.total() == p1.size()) {
+      for (std::size_t k = 0; k < idx.size(); ++k) inlier[idx[k]] = mask.at<uchar>(static_cast<int>(k)) != 0;
+    } else {
+      for (std::size_t k = 0; k < idx.size(); ++k) inlier[idx[k]] = 1;
+    }
+  }
+  return inlier;
+}
+
+}  // namespace
 
 StereoFrontend::StereoFrontend(const CameraCalibration& cam0, const CameraCalibration& cam1, const FrontendOptions& options)
     : opt_(options), s_(std::make_unique<State>()) {
@@ -159,445 +285,403 @@ FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const
   SULVIO_ASSERT(image0.width == s.cam0.model->width() && image0.height == s.cam0.model->height() && image1.width == s.cam1.model->width() &&
                     image1.height == s.cam1.model->height(),
                 "image size differs from the calibration");
-
-  // Preprocessing and pyramids.
   auto t0 = Clock::now();
-  cv::Mat im0 = wrap(image0), im1 = wrap(image1);
-  if (opt_.equalization == FrontendOptions::Equalization::kHistogram) {
-    cv::Mat a, b;
-    cv::equalizeHist(im0, a);
-    cv::equalizeHist(im1, b);
-    im0 = a, im1 = b;
-  } else if (opt_.equalization == FrontendOptions::Equalization::kClahe) {
-    cv::Mat a, b;
-    s.clahe->apply(im0, a);
-    s.clahe->apply(im1, b);
-    im0 = a, im1 = b;
-  }
-  const cv::Size win(opt_.klt_window, opt_.klt_window);
-  const cv::TermCriteria crit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, opt_.klt_iterations, opt_.klt_epsilon);
-  std::vector<cv::Mat> pyr0, pyr1;
-  // The pyramids' borders must fit the larger of the two KLT windows.
-  const int wmax = std::max(opt_.klt_window, opt_.stereo_klt_window);
-  const cv::Size pyr_win(wmax, wmax);
-  const int levels0 = cv::buildOpticalFlowPyramid(im0, pyr0, pyr_win, opt_.pyramid_levels, true);  // may be fewer for small images
-  if (opt_.stereo_gain_compensation) {
-    cv::Scalar m0, s0, m1, s1;
-    cv::meanStdDev(im0, m0, s0);
-    cv::meanStdDev(im1, m1, s1);
-    if (s1[0] > 1e-3) {
-      const double gain = s0[0] / s1[0];
-      cv::Mat adjusted;
-      im1.convertTo(adjusted, CV_8U, gain, m0[0] - gain * m1[0]);
-      im1 = adjusted;
-    }
-  }
-  cv::buildOpticalFlowPyramid(im1, pyr1, pyr_win, opt_.pyramid_levels, true);
+  State::Frame f = s.prepare(image0, image1, opt_);
   rec.timings.pyramid_ms = ms_since(t0);
 
-  const CameraModel& m0 = *s.cam0.model;
-  const CameraModel& m1 = *s.cam1.model;
-  const double border = opt_.border_px;
-  auto inside = [&](const cv::Point2f& p, const CameraModel& m) {
-    return p.x >= border && p.y >= border && p.x <= m.width() - 1 - border && p.y <= m.height() - 1 - border;
-  };
-
-  struct Current {
-    State::Track track;
-    cv::Point2f prev_px;
-    bool is_new;
-    double klt_residual = 0.0, fb_error = 0.0;
-    bool drop = false;
-    int cell = -1;  ///< for a detection candidate: its grid cell (-1: a tracked feature)
-    int rank = 0;   ///< candidate order within the cell (by corner strength)
-  };
-  std::vector<int> cell_want;  // per cell: how many candidates to keep
-  std::vector<Current> cur;
-
-  // Temporal tracking with the forward-backward check.
   t0 = Clock::now();
-  if (s.has_prev && !s.tracks.empty()) {
-    std::vector<cv::Point2f> prev, next, back;
-    for (const auto& tr : s.tracks) prev.push_back(tr.px0);
-    next = prev;
-    int flags = 0;
-    if (R_prev_cur) {
-      // Rotate the previous bearings into the current frame: b_cur = R_prev_cur' b_prev.
-      const Mat3 Rt = R_prev_cur->transpose();
-      for (std::size_t i = 0; i < prev.size(); ++i) {
-        Vec3 b;
-        Vec2 uv;
-        if (m0.unproject(Vec2(prev[i].x, prev[i].y), &b) && m0.project(Rt * b, &uv) && m0.in_image(uv))
-          next[i] = cv::Point2f(static_cast<float>(uv.x()), static_cast<float>(uv.y()));
-      }
-      flags = cv::OPTFLOW_USE_INITIAL_FLOW;
-    }
-    std::vector<uchar> st, st_back;
-    std::vector<float> err, err_back;
-    cv::calcOpticalFlowPyrLK(s.prev_pyr, pyr0, prev, next, st, err, win, opt_.pyramid_levels, crit, flags);
-    back = prev;
-    cv::calcOpticalFlowPyrLK(pyr0, s.prev_pyr, next, back, st_back, err_back, win, opt_.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
-    for (std::size_t i = 0; i < prev.size(); ++i) {
-      const double fb = std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y);
-      if (!st[i] || !st_back[i] || fb > opt_.max_fb_error_px || !inside(next[i], m0)) {
-        ++rec.rejected_fb;
-        continue;
-      }
-      Current c;
-      c.track = s.tracks[i];
-      c.track.px0 = next[i];
-      c.track.age += 1;
-      c.prev_px = prev[i];
-      c.is_new = false;
-      c.klt_residual = err[i];
-      c.fb_error = fb;
-      cur.push_back(c);
-    }
-  }
-  // Against drift: align each tracked feature with its reference patch (affine warp, gain, bias),
-  // started from the frame-to-frame result; a failed or implausible alignment re-anchors the track.
-  const detail::ImageView view{im0.ptr<std::uint8_t>(0), im0.cols, im0.rows, im0.step[0]};
-  if (opt_.reference_refinement)
-    for (Current& c : cur) {
-      State::Track& tr = c.track;
-      if (!tr.patch) continue;
-      const auto r = tr.patch->align(view, tr.A, Eigen::Vector2d(tr.px0.x, tr.px0.y), tr.alpha, tr.beta, 6, 0.01);
-      const Eigen::Vector2d shift = r.t - Eigen::Vector2d(tr.px0.x, tr.px0.y);
-      const Eigen::JacobiSVD<Eigen::Matrix2d> svd(r.A);
-      const bool plausible = r.ok && shift.norm() < opt_.refinement_max_shift_px && r.rms < opt_.refinement_max_rms_dn &&
-                             svd.singularValues()(1) > 0.67 && svd.singularValues()(0) < 1.5 && inside(cv::Point2f(static_cast<float>(r.t.x()), static_cast<float>(r.t.y())), m0);
-      if (plausible) {
-        tr.px0 = cv::Point2f(static_cast<float>(r.t.x()), static_cast<float>(r.t.y()));
-        tr.A = r.A;
-        tr.alpha = r.alpha;
-        tr.beta = r.beta;
-      } else if (opt_.drop_on_refinement_failure) {
-        c.drop = true;  // the patch changed beyond an affine warp: typically a corner made by an occlusion
-      } else {
-        tr.patch.reset();  // re-anchored below, at the frame-to-frame position
-      }
-    }
-  {
-    std::vector<Current> kept;
-    for (Current& c : cur)
-      if (!c.drop) kept.push_back(std::move(c));
-    rec.rejected_refinement = cur.size() - kept.size();
-    cur.swap(kept);
-  }
+  std::vector<State::Current> cur;
+  s.track_temporal(f, R_prev_cur, opt_, &cur, &rec);
+  if (opt_.reference_refinement) s.refine_against_references(f, opt_, &cur, &rec);
   rec.timings.temporal_ms = ms_since(t0);
 
-  // RANSAC on the tracked features.
   t0 = Clock::now();
-  // Auto, or 2-point without a rotation for this frame: 5-point.
-  RansacModel model = opt_.ransac;
-  if (model == RansacModel::kAuto || model == RansacModel::kTwoPointGyro)
-    model = R_prev_cur ? RansacModel::kTwoPointGyro : RansacModel::kEssential5pt;
-  if (model != RansacModel::kNone && cur.size() >= 8) {
-    std::vector<Vec3> x1(cur.size()), x2(cur.size());
-    std::vector<char> ok(cur.size(), 1);
-    for (std::size_t i = 0; i < cur.size(); ++i) {
-      const Vec2 a = s.undistort(m0, cur[i].prev_px), b = s.undistort(m0, cur[i].track.px0);
-      x1[i] = a.homogeneous(), x2[i] = b.homogeneous();
-      ok[i] = a.allFinite() && b.allFinite();
-    }
-    const double thr = opt_.ransac_threshold_px / s.f0;
-    std::vector<char> inlier(cur.size(), 1);
-    if (model == RansacModel::kTwoPointGyro && R_prev_cur) {
-      const Mat3 R_cur_prev = R_prev_cur->transpose();
-      std::vector<Vec3> n(cur.size());
-      for (std::size_t i = 0; i < cur.size(); ++i) n[i] = (R_cur_prev * x1[i]).cross(x2[i]);
-      auto count = [&](const Vec3& t, std::vector<char>* mask) {
-        const Mat3 E = hat(t) * R_cur_prev;
-        std::size_t c = 0;
-        for (std::size_t i = 0; i < cur.size(); ++i) {
-          const bool in = ok[i] && epipolar_distance(E, x1[i], x2[i]) < thr;
-          if (mask) (*mask)[i] = in;
-          c += in;
-        }
-        return c;
-      };
-      // Pure rotation explains every correct match whatever t is; a zero t hypothesis measures
-      // the distance to the rotated point instead.
-      auto count_rotation = [&](std::vector<char>* mask) {
-        std::size_t c = 0;
-        for (std::size_t i = 0; i < cur.size(); ++i) {
-          const Vec3 r = R_cur_prev * x1[i];
-          const bool in = ok[i] && (r.hnormalized() - x2[i].hnormalized()).norm() < thr;
-          if (mask) (*mask)[i] = in;
-          c += in;
-        }
-        return c;
-      };
-      std::size_t best = count_rotation(&inlier);
-      std::mt19937_64 rng(opt_.ransac_seed);
-      std::uniform_int_distribution<std::size_t> pick(0, cur.size() - 1);
-      int iterations = opt_.ransac_max_iterations;
-      for (int it = 0; it < iterations; ++it) {
-        const std::size_t a = pick(rng), b = pick(rng);
-        if (a == b || !ok[a] || !ok[b]) continue;
-        Vec3 t = n[a].cross(n[b]);
-        if (t.norm() < 1e-12) continue;
-        t.normalize();
-        const std::size_t c = count(t, nullptr);
-        if (c > best) {
-          best = c;
-          count(t, &inlier);
-          const double w = static_cast<double>(c) / static_cast<double>(cur.size());
-          const double need = std::log(1.0 - opt_.ransac_confidence) / std::log(std::max(1e-12, 1.0 - w * w));
-          iterations = std::min(opt_.ransac_max_iterations, static_cast<int>(std::ceil(need)));
-        }
-      }
-    } else if (model == RansacModel::kEssential5pt) {
-      std::vector<cv::Point2d> p1, p2;
-      std::vector<std::size_t> idx;
-      for (std::size_t i = 0; i < cur.size(); ++i)
-        if (ok[i]) {
-          p1.emplace_back(x1[i].x(), x1[i].y());
-          p2.emplace_back(x2[i].x(), x2[i].y());
-          idx.push_back(i);
-        }
-      if (p1.size() >= 5) {
-        std::fill(inlier.begin(), inlier.end(), 0);
-        cv::Mat mask;
-        const cv::Mat E = cv::findEssentialMat(p1, p2, cv::Mat::eye(3, 3, CV_64F), cv::RANSAC, opt_.ransac_confidence, thr, mask);
-        if (!E.empty() && mask.total() == p1.size()) {
-          for (std::size_t k = 0; k < idx.size(); ++k) inlier[idx[k]] = mask.at<uchar>(static_cast<int>(k)) != 0;
-        } else {
-          for (std::size_t k = 0; k < idx.size(); ++k) inlier[idx[k]] = 1;  // degenerate: keep rather than drop all
-        }
-      }
-    }
-    std::vector<Current> kept;
-    for (std::size_t i = 0; i < cur.size(); ++i)
-      if (inlier[i]) kept.push_back(cur[i]);
-    rec.rejected_ransac = cur.size() - kept.size();
-    cur.swap(kept);
-  }
+  s.reject_by_ransac(R_prev_cur, opt_, &cur, &rec);
   rec.tracked = cur.size();
   rec.timings.ransac_ms = ms_since(t0);
 
-  // Detection in the grid cells that lack features.
   t0 = Clock::now();
-  const int W = m0.width(), H = m0.height();
-  const int cells = opt_.grid_cols * opt_.grid_rows;
-  const int cap = (opt_.target_features + cells - 1) / cells;
-  if (static_cast<int>(cur.size()) < opt_.target_features) {
-    std::vector<int> count(static_cast<std::size_t>(cells), 0);
-    cv::Mat mask(H, W, CV_8UC1, cv::Scalar(255));
-    auto cell_of = [&](const cv::Point2f& p) {
-      const int cx = std::clamp(static_cast<int>(p.x * opt_.grid_cols / W), 0, opt_.grid_cols - 1);
-      const int cy = std::clamp(static_cast<int>(p.y * opt_.grid_rows / H), 0, opt_.grid_rows - 1);
-      return cy * opt_.grid_cols + cx;
-    };
-    for (const Current& c : cur) {
-      ++count[static_cast<std::size_t>(cell_of(c.track.px0))];
-      cv::circle(mask, c.track.px0, static_cast<int>(opt_.min_distance_px), cv::Scalar(0), -1);
-    }
-    int total = static_cast<int>(cur.size());
-    // Cells in order of need, so that the emptiest are filled first.
-    std::vector<int> order(static_cast<std::size_t>(cells));
-    for (int k = 0; k < cells; ++k) order[static_cast<std::size_t>(k)] = k;
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return count[static_cast<std::size_t>(a)] < count[static_cast<std::size_t>(b)]; });
-    cell_want.assign(static_cast<std::size_t>(cells), 0);
-    for (int k : order) {
-      const int want = std::min(cap - count[static_cast<std::size_t>(k)], opt_.target_features - total);
-      if (want <= 0) continue;
-      cell_want[static_cast<std::size_t>(k)] = want;
-      const int cx = k % opt_.grid_cols, cy = k / opt_.grid_cols;
-      const int x0 = std::max(opt_.border_px, cx * W / opt_.grid_cols), x1 = std::min(W - opt_.border_px, (cx + 1) * W / opt_.grid_cols);
-      const int y0 = std::max(opt_.border_px, cy * H / opt_.grid_rows), y1 = std::min(H - opt_.border_px, (cy + 1) * H / opt_.grid_rows);
-      if (x1 - x0 < 8 || y1 - y0 < 8) continue;
-      const cv::Rect roi(x0, y0, x1 - x0, y1 - y0);
-      std::vector<cv::Point2f> corners;
-      // More candidates than needed: the stereo stage below keeps those it can match first.
-      cv::goodFeaturesToTrack(im0(roi), corners, want * opt_.detection_candidates, opt_.quality_level, opt_.min_distance_px, mask(roi), 3,
-                              false);
-      int rank = 0, kept_in_cell = 0;
-      for (cv::Point2f p : corners) {
-        p.x += static_cast<float>(x0);
-        p.y += static_cast<float>(y0);
-        const double score = min_eigen(im0, static_cast<int>(p.x), static_cast<int>(p.y), 3);
-        if (score < opt_.min_detector_score) continue;
-        Current c;
-        c.cell = k;
-        c.rank = rank++;
-        c.track.px0 = p;
-        c.track.age = 0;
-        c.track.detector_score = score;
-        // Characteristic scale: the level whose 7x7 window sees the strongest corner.
-        double best = -1.0;
-        for (int l = 0; l <= levels0; ++l) {
-          const cv::Mat& level = pyr0[static_cast<std::size_t>(2 * l)];
-          const double sc = static_cast<double>(1 << l);
-          const double e = min_eigen(level, static_cast<int>(p.x / sc), static_cast<int>(p.y / sc), 3);
-          if (e > best) best = e, c.track.level = l;
-        }
-        c.prev_px = cv::Point2f(std::nanf(""), std::nanf(""));
-        c.is_new = true;
-        cur.push_back(c);
-        cv::circle(mask, p, static_cast<int>(opt_.min_distance_px), cv::Scalar(0), -1);
-        if (kept_in_cell++ < want) ++total;
-      }
-    }
-  }
+  const std::vector<int> cell_want = s.detect(f, opt_, &cur);
   rec.timings.detect_ms = ms_since(t0);
 
-  // Stereo: KLT into cam1 from a geometric seed, right-to-left check, epipolar and depth checks.
   t0 = Clock::now();
-  std::vector<char> matched(cur.size(), 0);
-  std::vector<cv::Point2f> right(cur.size());
-  std::vector<double> epi(cur.size(), std::nan(""));
-  enum Failure : char { kMatched, kLost, kLeftRight, kEpipolar, kDepth };
-  std::vector<char> why(cur.size(), kLost);
-  if (!cur.empty()) {
-    std::vector<cv::Point2f> left(cur.size());
-    for (std::size_t i = 0; i < cur.size(); ++i) {
-      left[i] = cur[i].track.px0;
-      const State::Track& tr = cur[i].track;
-      if (!cur[i].is_new && tr.stereo) {
-        right[i] = tr.px1 + (tr.px0 - cur[i].prev_px);  // last disparity, moved with the left point
-      } else {
-        Vec3 b;
-        Vec2 uv;
-        right[i] = left[i];
-        if (m0.unproject(Vec2(left[i].x, left[i].y), &b) && b.z() > 1e-6 &&
-            m1.project(s.R_c1_c0 * (b * (opt_.stereo_default_depth_m / b.z())) + s.t_c1_c0, &uv))
-          right[i] = cv::Point2f(static_cast<float>(uv.x()), static_cast<float>(uv.y()));
-      }
-    }
-    std::vector<uchar> st, st_back;
-    std::vector<float> err, err_back;
-    const cv::TermCriteria scrit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, opt_.stereo_klt_iterations, opt_.stereo_klt_epsilon);
-    const cv::Size swin(opt_.stereo_klt_window, opt_.stereo_klt_window);
-    cv::calcOpticalFlowPyrLK(pyr0, pyr1, left, right, st, err, swin, opt_.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
-    std::vector<cv::Point2f> back = left;
-    cv::calcOpticalFlowPyrLK(pyr1, pyr0, right, back, st_back, err_back, swin, opt_.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
-    for (std::size_t i = 0; i < cur.size(); ++i) {
-      if (!st[i] || !st_back[i] || !inside(right[i], m1)) {
-        continue;
-      }
-      if (std::hypot(back[i].x - left[i].x, back[i].y - left[i].y) > opt_.stereo_max_lr_error_px) {
-        why[i] = kLeftRight;
-        continue;
-      }
-      const Vec2 a = s.undistort(m0, left[i]), b = s.undistort(m1, right[i]);
-      if (!a.allFinite() || !b.allFinite()) continue;
-      const Vec3 x0 = a.homogeneous(), x1 = b.homogeneous();
-      const double e = epipolar_distance(s.E_c1_c0, x0, x1) * s.f1;
-      if (e > opt_.stereo_max_epipolar_px) {
-        why[i] = kEpipolar;
-        continue;
-      }
-      // Depth along cam0's ray: minimize |x1 x (R d x0 + t)| over d.
-      const Vec3 u = x1.cross(s.R_c1_c0 * x0), v = x1.cross(s.t_c1_c0);
-      const double d = -u.dot(v) / std::max(u.squaredNorm(), 1e-18);
-      if (!(d > opt_.stereo_min_depth_m && d < opt_.stereo_max_depth_m)) {
-        why[i] = kDepth;
-        continue;
-      }
-      matched[i] = 1;
-      why[i] = kMatched;
-      epi[i] = e;
-    }
-  }
-  // Keep, per cell, the wanted number of candidates: stereo-matched ones first, then by strength.
-  {
-    std::vector<std::size_t> order;
-    for (std::size_t i = 0; i < cur.size(); ++i)
-      if (cur[i].cell >= 0) order.push_back(i);
-    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-      if (cur[a].cell != cur[b].cell) return cur[a].cell < cur[b].cell;
-      if (matched[a] != matched[b]) return matched[a] > matched[b];
-      return cur[a].rank < cur[b].rank;
-    });
-    std::vector<char> keep(cur.size(), 1);
-    std::vector<int> taken(cell_want.size(), 0);
-    for (std::size_t i : order) {
-      const auto k = static_cast<std::size_t>(cur[i].cell);
-      if (taken[k] < cell_want[k]) {
-        ++taken[k];
-        cur[i].track.id = s.next_id++;
-        ++rec.detected;
-      } else {
-        keep[i] = 0;
-      }
-    }
-    std::size_t w = 0;
-    for (std::size_t i = 0; i < cur.size(); ++i) {
-      if (!keep[i]) continue;
-      cur[w] = std::move(cur[i]);
-      matched[w] = matched[i];
-      right[w] = right[i];
-      epi[w] = epi[i];
-      why[w] = why[i];
-      ++w;
-    }
-    cur.resize(w);
-    matched.resize(w);
-    right.resize(w);
-    epi.resize(w);
-    why.resize(w);
-  }
-  // Failure counts over the features kept (not over discarded candidates).
-  for (char f : why) {
-    rec.stereo_lost += f == kLost;
-    rec.stereo_lr += f == kLeftRight;
-    rec.stereo_epipolar += f == kEpipolar;
-    rec.stereo_depth += f == kDepth;
-  }
+  State::Stereo st = s.match_stereo(f, opt_, cur);
+  s.select_candidates(cell_want, &cur, &st, &rec);
   rec.timings.stereo_ms = ms_since(t0);
 
-  // Records and quality signals.
   t0 = Clock::now();
-  rec.features.reserve(cur.size());
-  std::vector<State::Track> tracks;
-  tracks.reserve(cur.size());
-  s.last_prev_px.clear();
+  s.emit(f, opt_, cur, st, &rec);
+  s.prev_pyr = std::move(f.pyr0);
+  s.has_prev = true;
+  rec.timings.signals_ms = ms_since(t0);
+  rec.timings.total_ms = ms_since(t_start);
+  s.last0 = f.im0.clone();
+  s.last1 = f.im1.clone();
+  s.last = rec;
+  return rec;
+}
+
+/// Optional equalization, the pyramids, and cam1's gain compensated to cam0's mean and spread.
+StereoFrontend::State::Frame StereoFrontend::State::prepare(const GrayImage& image0, const GrayImage& image1, const FrontendOptions& o) const {
+  Frame f;
+  f.im0 = wrap(image0), f.im1 = wrap(image1);
+  if (o.equalization == FrontendOptions::Equalization::kHistogram) {
+    cv::Mat a, b;
+    cv::equalizeHist(f.im0, a);
+    cv::equalizeHist(f.im1, b);
+    f.im0 = a, f.im1 = b;
+  } else if (o.equalization == FrontendOptions::Equalization::kClahe) {
+    cv::Mat a, b;
+    clahe->apply(f.im0, a);
+    clahe->apply(f.im1, b);
+    f.im0 = a, f.im1 = b;
+  }
+  // The pyramids' borders must fit the larger of the two KLT windows.
+  const int wmax = std::max(o.klt_window, o.stereo_klt_window);
+  const cv::Size pyr_win(wmax, wmax);
+  f.levels0 = cv::buildOpticalFlowPyramid(f.im0, f.pyr0, pyr_win, o.pyramid_levels, true);  // may be fewer for small images
+  if (o.stereo_gain_compensation) {
+    cv::Scalar m0, s0, m1, s1;
+    cv::meanStdDev(f.im0, m0, s0);
+    cv::meanStdDev(f.im1, m1, s1);
+    if (s1[0] > 1e-3) {
+      const double gain = s0[0] / s1[0];
+      cv::Mat adjusted;
+      f.im1.convertTo(adjusted, CV_8U, gain, m0[0] - gain * m1[0]);
+      f.im1 = adjusted;
+    }
+  }
+  cv::buildOpticalFlowPyramid(f.im1, f.pyr1, pyr_win, o.pyramid_levels, true);
+  return f;
+}
+
+/// Temporal KLT from the previous frame (seeded by the gyro rotation when given) with the
+/// forward-backward check.
+void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<Mat3>& R_prev_cur, const FrontendOptions& o, std::vector<Current>* cur,
+                                           FrameRecord* rec) const {
+  if (!has_prev || tracks.empty()) return;
+  const CameraModel& m0 = *cam0.model;
+  const cv::Size win(o.klt_window, o.klt_window);
+  const cv::TermCriteria crit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, o.klt_iterations, o.klt_epsilon);
+  std::vector<cv::Point2f> prev, next, back;
+  for (const auto& tr : tracks) prev.push_back(tr.px0);
+  next = prev;
+  int flags = 0;
+  if (R_prev_cur) {
+    // Rotate the previous bearings into the current frame: b_cur = R_prev_cur' b_prev.
+    const Mat3 Rt = R_prev_cur->transpose();
+    for (std::size_t i = 0; i < prev.size(); ++i) {
+      Vec3 b;
+      Vec2 uv;
+      if (m0.unproject(Vec2(prev[i].x, prev[i].y), &b) && m0.project(Rt * b, &uv) && m0.in_image(uv))
+        next[i] = cv::Point2f(static_cast<float>(uv.x()), static_cast<float>(uv.y()));
+    }
+    flags = cv::OPTFLOW_USE_INITIAL_FLOW;
+  }
+  std::vector<uchar> st, st_back;
+  std::vector<float> err, err_back;
+  cv::calcOpticalFlowPyrLK(prev_pyr, f.pyr0, prev, next, st, err, win, o.pyramid_levels, crit, flags);
+  back = prev;
+  cv::calcOpticalFlowPyrLK(f.pyr0, prev_pyr, next, back, st_back, err_back, win, o.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  for (std::size_t i = 0; i < prev.size(); ++i) {
+    const double fb = std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y);
+    if (!st[i] || !st_back[i] || fb > o.max_fb_error_px || !inside(next[i], m0, o.border_px)) {
+      ++rec->rejected_fb;
+      continue;
+    }
+    Current c;
+    c.track = tracks[i];
+    c.track.px0 = next[i];
+    c.track.age += 1;
+    c.prev_px = prev[i];
+    c.is_new = false;
+    c.klt_residual = err[i];
+    c.fb_error = fb;
+    cur->push_back(c);
+  }
+}
+
+/// Against drift: each tracked feature aligned with its reference patch (affine warp, gain, bias),
+/// started from the frame-to-frame result; an implausible alignment drops the track (or re-anchors
+/// it, by option).
+void StereoFrontend::State::refine_against_references(const Frame& f, const FrontendOptions& o, std::vector<Current>* cur, FrameRecord* rec) const {
+  const detail::ImageView view = f.view0();
+  for (Current& c : *cur) {
+    Track& tr = c.track;
+    if (!tr.patch) continue;
+    const auto r = tr.patch->align(view, tr.A, Eigen::Vector2d(tr.px0.x, tr.px0.y), tr.alpha, tr.beta, 6, 0.01);
+    const Eigen::Vector2d shift = r.t - Eigen::Vector2d(tr.px0.x, tr.px0.y);
+    const Eigen::JacobiSVD<Eigen::Matrix2d> svd(r.A);
+    const bool plausible = r.ok && shift.norm() < o.refinement_max_shift_px && r.rms < o.refinement_max_rms_dn && svd.singularValues()(1) > 0.67 &&
+                           svd.singularValues()(0) < 1.5 && inside(cv::Point2f(static_cast<float>(r.t.x()), static_cast<float>(r.t.y())), *cam0.model, o.border_px);
+    if (plausible) {
+      tr.px0 = cv::Point2f(static_cast<float>(r.t.x()), static_cast<float>(r.t.y()));
+      tr.A = r.A;
+      tr.alpha = r.alpha;
+      tr.beta = r.beta;
+    } else if (o.drop_on_refinement_failure) {
+      c.drop = true;  // the patch changed beyond an affine warp: typically a corner made by an occlusion
+    } else {
+      tr.patch.reset();  // re-anchored in emit(), at the frame-to-frame position
+    }
+  }
+  std::vector<Current> kept;
+  for (Current& c : *cur)
+    if (!c.drop) kept.push_back(std::move(c));
+  rec->rejected_refinement = cur->size() - kept.size();
+  cur->swap(kept);
+}
+
+/// RANSAC on the tracked features: 2-point given the gyro rotation, 5-point essential without one
+/// (kAuto), or as the options say.
+void StereoFrontend::State::reject_by_ransac(const std::optional<Mat3>& R_prev_cur, const FrontendOptions& o, std::vector<Current>* cur,
+                                             FrameRecord* rec) const {
+  RansacModel model = o.ransac;
+  if (model == RansacModel::kAuto || model == RansacModel::kTwoPointGyro) model = R_prev_cur ? RansacModel::kTwoPointGyro : RansacModel::kEssential5pt;
+  if (model == RansacModel::kNone || cur->size() < 8) return;
+  const CameraModel& m0 = *cam0.model;
+  std::vector<Vec3> x1(cur->size()), x2(cur->size());
+  std::vector<char> ok(cur->size(), 1);
+  for (std::size_t i = 0; i < cur->size(); ++i) {
+    const Vec2 a = undistort(m0, (*cur)[i].prev_px), b = undistort(m0, (*cur)[i].track.px0);
+    x1[i] = a.homogeneous(), x2[i] = b.homogeneous();
+    ok[i] = a.allFinite() && b.allFinite();
+  }
+  const double thr = o.ransac_threshold_px / f0;
+  std::vector<char> inlier(cur->size(), 1);
+  if (model == RansacModel::kTwoPointGyro && R_prev_cur)
+    inlier = two_point_gyro_inliers(*R_prev_cur, x1, x2, ok, thr, o);
+  else if (model == RansacModel::kEssential5pt)
+    inlier = essential_inliers(x1, x2, ok, thr, o);
+  std::vector<Current> kept;
+  for (std::size_t i = 0; i < cur->size(); ++i)
+    if (inlier[i]) kept.push_back((*cur)[i]);
+  rec->rejected_ransac = cur->size() - kept.size();
+  cur->swap(kept);
+}
+
+/// Shi-Tomasi detection in the grid cells that lack features, emptiest first; each cell proposes
+/// more candidates than it wants (select_candidates() keeps the stereo-matched ones first).
+std::vector<int> StereoFrontend::State::detect(const Frame& f, const FrontendOptions& o, std::vector<Current>* cur) const {
+  const CameraModel& m0 = *cam0.model;
+  const int W = m0.width(), H = m0.height();
+  const int cells = o.grid_cols * o.grid_rows;
+  const int cap = (o.target_features + cells - 1) / cells;
+  std::vector<int> cell_want;
+  if (static_cast<int>(cur->size()) >= o.target_features) return cell_want;
+  std::vector<int> count(static_cast<std::size_t>(cells), 0);
+  cv::Mat mask(H, W, CV_8UC1, cv::Scalar(255));
+  auto cell_of = [&](const cv::Point2f& p) {
+    const int cx = std::clamp(static_cast<int>(p.x * o.grid_cols / W), 0, o.grid_cols - 1);
+    const int cy = std::clamp(static_cast<int>(p.y * o.grid_rows / H), 0, o.grid_rows - 1);
+    return cy * o.grid_cols + cx;
+  };
+  for (const Current& c : *cur) {
+    ++count[static_cast<std::size_t>(cell_of(c.track.px0))];
+    cv::circle(mask, c.track.px0, static_cast<int>(o.min_distance_px), cv::Scalar(0), -1);
+  }
+  int total = static_cast<int>(cur->size());
+  // Cells in order of need, so that the emptiest are filled first.
+  std::vector<int> order(static_cast<std::size_t>(cells));
+  for (int k = 0; k < cells; ++k) order[static_cast<std::size_t>(k)] = k;
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return count[static_cast<std::size_t>(a)] < count[static_cast<std::size_t>(b)]; });
+  cell_want.assign(static_cast<std::size_t>(cells), 0);
+  for (int k : order) {
+    const int want = std::min(cap - count[static_cast<std::size_t>(k)], o.target_features - total);
+    if (want <= 0) continue;
+    cell_want[static_cast<std::size_t>(k)] = want;
+    const int cx = k % o.grid_cols, cy = k / o.grid_cols;
+    const int x0 = std::max(o.border_px, cx * W / o.grid_cols), x1 = std::min(W - o.border_px, (cx + 1) * W / o.grid_cols);
+    const int y0 = std::max(o.border_px, cy * H / o.grid_rows), y1 = std::min(H - o.border_px, (cy + 1) * H / o.grid_rows);
+    if (x1 - x0 < 8 || y1 - y0 < 8) continue;
+    const cv::Rect roi(x0, y0, x1 - x0, y1 - y0);
+    std::vector<cv::Point2f> corners;
+    cv::goodFeaturesToTrack(f.im0(roi), corners, want * o.detection_candidates, o.quality_level, o.min_distance_px, mask(roi), 3, false);
+    int rank = 0, kept_in_cell = 0;
+    for (cv::Point2f p : corners) {
+      p.x += static_cast<float>(x0);
+      p.y += static_cast<float>(y0);
+      const double score = min_eigen(f.im0, static_cast<int>(p.x), static_cast<int>(p.y), 3);
+      if (score < o.min_detector_score) continue;
+      Current c;
+      c.cell = k;
+      c.rank = rank++;
+      c.track.px0 = p;
+      c.track.age = 0;
+      c.track.detector_score = score;
+      // Characteristic scale: the level whose 7x7 window sees the strongest corner.
+      double best = -1.0;
+      for (int l = 0; l <= f.levels0; ++l) {
+        const cv::Mat& level = f.pyr0[static_cast<std::size_t>(2 * l)];
+        const double sc = static_cast<double>(1 << l);
+        const double e = min_eigen(level, static_cast<int>(p.x / sc), static_cast<int>(p.y / sc), 3);
+        if (e > best) best = e, c.track.level = l;
+      }
+      c.prev_px = cv::Point2f(std::nanf(""), std::nanf(""));
+      c.is_new = true;
+      cur->push_back(c);
+      cv::circle(mask, p, static_cast<int>(o.min_distance_px), cv::Scalar(0), -1);
+      if (kept_in_cell++ < want) ++total;
+    }
+  }
+  return cell_want;
+}
+
+/// Stereo: KLT into cam1 from the last disparity or a default depth through T_c1_c0, then the
+/// right-to-left, epipolar and depth checks.
+StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f, const FrontendOptions& o, const std::vector<Current>& cur) const {
+  const CameraModel& m0 = *cam0.model;
+  const CameraModel& m1 = *cam1.model;
+  Stereo st;
+  st.matched.assign(cur.size(), 0);
+  st.right.resize(cur.size());
+  st.epi.assign(cur.size(), std::nan(""));
+  st.why.assign(cur.size(), kLost);
+  if (cur.empty()) return st;
+  std::vector<cv::Point2f>& right = st.right;
+  std::vector<cv::Point2f> left(cur.size());
   for (std::size_t i = 0; i < cur.size(); ++i) {
-    State::Track tr = cur[i].track;
-    if (opt_.reference_refinement && (!tr.patch || ++tr.ref_age >= opt_.reference_max_age)) {
+    left[i] = cur[i].track.px0;
+    const Track& tr = cur[i].track;
+    if (!cur[i].is_new && tr.stereo) {
+      right[i] = tr.px1 + (tr.px0 - cur[i].prev_px);  // last disparity, moved with the left point
+    } else {
+      Vec3 b;
+      Vec2 uv;
+      right[i] = left[i];
+      if (m0.unproject(Vec2(left[i].x, left[i].y), &b) && b.z() > 1e-6 && m1.project(R_c1_c0 * (b * (o.stereo_default_depth_m / b.z())) + t_c1_c0, &uv))
+        right[i] = cv::Point2f(static_cast<float>(uv.x()), static_cast<float>(uv.y()));
+    }
+  }
+  std::vector<uchar> status, status_back;
+  std::vector<float> err, err_back;
+  const cv::TermCriteria scrit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, o.stereo_klt_iterations, o.stereo_klt_epsilon);
+  const cv::Size swin(o.stereo_klt_window, o.stereo_klt_window);
+  cv::calcOpticalFlowPyrLK(f.pyr0, f.pyr1, left, right, status, err, swin, o.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  std::vector<cv::Point2f> back = left;
+  cv::calcOpticalFlowPyrLK(f.pyr1, f.pyr0, right, back, status_back, err_back, swin, o.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  for (std::size_t i = 0; i < cur.size(); ++i) {
+    if (!status[i] || !status_back[i] || !inside(right[i], m1, o.border_px)) continue;
+    if (std::hypot(back[i].x - left[i].x, back[i].y - left[i].y) > o.stereo_max_lr_error_px) {
+      st.why[i] = kLeftRight;
+      continue;
+    }
+    const Vec2 a = undistort(m0, left[i]), b = undistort(m1, right[i]);
+    if (!a.allFinite() || !b.allFinite()) continue;
+    const Vec3 x0 = a.homogeneous(), x1 = b.homogeneous();
+    const double e = epipolar_distance(E_c1_c0, x0, x1) * f1;
+    if (e > o.stereo_max_epipolar_px) {
+      st.why[i] = kEpipolar;
+      continue;
+    }
+    // Depth along cam0's ray: minimize |x1 x (R d x0 + t)| over d.
+    const Vec3 u = x1.cross(R_c1_c0 * x0), v = x1.cross(t_c1_c0);
+    const double d = -u.dot(v) / std::max(u.squaredNorm(), 1e-18);
+    if (!(d > o.stereo_min_depth_m && d < o.stereo_max_depth_m)) {
+      st.why[i] = kDepth;
+      continue;
+    }
+    st.matched[i] = 1;
+    st.why[i] = kMatched;
+    st.epi[i] = e;
+  }
+  return st;
+}
+
+/// Per cell, the wanted number of detection candidates: stereo-matched ones first, then by strength;
+/// the kept ones get their ids. Then the stereo failure counts over the features kept.
+void StereoFrontend::State::select_candidates(const std::vector<int>& cell_want, std::vector<Current>* cur_p, Stereo* st, FrameRecord* rec) {
+  std::vector<Current>& cur = *cur_p;
+  std::vector<std::size_t> order;
+  for (std::size_t i = 0; i < cur.size(); ++i)
+    if (cur[i].cell >= 0) order.push_back(i);
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    if (cur[a].cell != cur[b].cell) return cur[a].cell < cur[b].cell;
+    if (st->matched[a] != st->matched[b]) return st->matched[a] > st->matched[b];
+    return cur[a].rank < cur[b].rank;
+  });
+  std::vector<char> keep(cur.size(), 1);
+  std::vector<int> taken(cell_want.size(), 0);
+  for (std::size_t i : order) {
+    const auto k = static_cast<std::size_t>(cur[i].cell);
+    if (taken[k] < cell_want[k]) {
+      ++taken[k];
+      cur[i].track.id = next_id++;
+      ++rec->detected;
+    } else {
+      keep[i] = 0;
+    }
+  }
+  std::size_t w = 0;
+  for (std::size_t i = 0; i < cur.size(); ++i) {
+    if (!keep[i]) continue;
+    cur[w] = std::move(cur[i]);
+    st->matched[w] = st->matched[i];
+    st->right[w] = st->right[i];
+    st->epi[w] = st->epi[i];
+    st->why[w] = st->why[i];
+    ++w;
+  }
+  cur.resize(w);
+  st->matched.resize(w);
+  st->right.resize(w);
+  st->epi.resize(w);
+  st->why.resize(w);
+  for (char f : st->why) {
+    rec->stereo_lost += f == kLost;
+    rec->stereo_lr += f == kLeftRight;
+    rec->stereo_epipolar += f == kEpipolar;
+    rec->stereo_depth += f == kDepth;
+  }
+}
+
+/// The frame's records with their quality signals; the tracks carried to the next frame, their
+/// reference patches (re)anchored where missing or old.
+void StereoFrontend::State::emit(const Frame& f, const FrontendOptions& o, const std::vector<Current>& cur, const Stereo& st, FrameRecord* rec) {
+  const CameraModel& m0 = *cam0.model;
+  const CameraModel& m1 = *cam1.model;
+  const detail::ImageView view = f.view0();
+  rec->features.reserve(cur.size());
+  std::vector<Track> next;
+  next.reserve(cur.size());
+  last_prev_px.clear();
+  for (std::size_t i = 0; i < cur.size(); ++i) {
+    Track tr = cur[i].track;
+    if (o.reference_refinement && (!tr.patch || ++tr.ref_age >= o.reference_max_age)) {
       auto patch = std::make_shared<detail::PatchTemplate>();
-      if (patch->build(view, tr.px0.x, tr.px0.y, opt_.refinement_radius_px)) tr.patch = std::move(patch);
+      if (patch->build(view, tr.px0.x, tr.px0.y, o.refinement_radius_px)) tr.patch = std::move(patch);
       else tr.patch.reset();
       tr.A.setIdentity();
       tr.alpha = tr.beta = 0.0;
       tr.ref_age = 0;
     }
-    tr.stereo = matched[i];
-    if (matched[i]) tr.px1 = right[i];
-    FeatureObservation o;
-    o.id = tr.id;
-    o.px0 = Vec2(tr.px0.x, tr.px0.y);
-    o.xy0 = s.undistort(m0, tr.px0);
-    o.stereo = tr.stereo;
-    if (o.stereo) {
-      o.px1 = Vec2(tr.px1.x, tr.px1.y);
-      o.xy1 = s.undistort(m1, tr.px1);
-      ++rec.stereo_matches;
+    tr.stereo = st.matched[i];
+    if (st.matched[i]) tr.px1 = st.right[i];
+    FeatureObservation ob;
+    ob.id = tr.id;
+    ob.px0 = Vec2(tr.px0.x, tr.px0.y);
+    ob.xy0 = undistort(m0, tr.px0);
+    ob.stereo = tr.stereo;
+    if (ob.stereo) {
+      ob.px1 = Vec2(tr.px1.x, tr.px1.y);
+      ob.xy1 = undistort(m1, tr.px1);
+      ++rec->stereo_matches;
     }
-    o.age = tr.age;
+    ob.age = tr.age;
     double grad = 0.0;
-    min_eigen(im0, static_cast<int>(std::lround(tr.px0.x)), static_cast<int>(std::lround(tr.px0.y)), 3, &grad);
-    o.quality[QualitySignal::kDetectorScore] = tr.detector_score;
-    o.quality[QualitySignal::kKltResidual] = cur[i].klt_residual;
-    o.quality[QualitySignal::kForwardBackwardError] = cur[i].fb_error;
-    o.quality[QualitySignal::kPyramidLevel] = tr.level;
-    o.quality[QualitySignal::kStereoEpipolarError] = epi[i];
-    o.quality[QualitySignal::kGradientStrength] = grad;
-    o.quality[QualitySignal::kTrackAge] = tr.age;
-    rec.features.push_back(o);
-    tracks.push_back(tr);
-    s.last_prev_px.push_back(cur[i].prev_px);
+    min_eigen(f.im0, static_cast<int>(std::lround(tr.px0.x)), static_cast<int>(std::lround(tr.px0.y)), 3, &grad);
+    ob.quality[QualitySignal::kDetectorScore] = tr.detector_score;
+    ob.quality[QualitySignal::kKltResidual] = cur[i].klt_residual;
+    ob.quality[QualitySignal::kForwardBackwardError] = cur[i].fb_error;
+    ob.quality[QualitySignal::kPyramidLevel] = tr.level;
+    ob.quality[QualitySignal::kStereoEpipolarError] = st.epi[i];
+    ob.quality[QualitySignal::kGradientStrength] = grad;
+    ob.quality[QualitySignal::kTrackAge] = tr.age;
+    rec->features.push_back(ob);
+    next.push_back(tr);
+    last_prev_px.push_back(cur[i].prev_px);
   }
-  s.tracks.swap(tracks);
-  s.prev_pyr = std::move(pyr0);
-  s.has_prev = true;
-  rec.timings.signals_ms = ms_since(t0);
-  rec.timings.total_ms = ms_since(t_start);
-  s.last0 = im0.clone();
-  s.last1 = im1.clone();
-  s.last = rec;
-  return rec;
+  tracks.swap(next);
 }
 
 void StereoFrontend::write_debug_image(const std::filesystem::path& png) const {
