@@ -2,13 +2,33 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <alloca.h>
+
 #include <CLI/CLI.hpp>
+#include <cstdint>
 #include <exception>
 #include <map>
 
 #include "sulvio/commands.hpp"
 
+namespace {
+[[gnu::noinline]] int sulvio_main(int argc, char** argv);
+}
+
+// --deterministic promises the same bytes from the same input in every process. ASLR starts the
+// stack at a random multiple of 16 bytes, and Eigen peels its vectorized loops (AVX: 32 bytes) by
+// each operand's address, so a fixed-size object on the stack could take another summation order in
+// another process (the 9th digit of a pose, 2 runs in 3). Padding the stack to a multiple of 64
+// before anything runs makes every stack address the same modulo 64 in every process.
 int main(int argc, char** argv) {
+  const auto sp = reinterpret_cast<std::uintptr_t>(__builtin_frame_address(0));
+  volatile char* pad = static_cast<char*>(alloca(64 + sp % 64));
+  pad[0] = 0;
+  return sulvio_main(argc, argv);
+}
+
+namespace {
+int sulvio_main(int argc, char** argv) {
   CLI::App app{"sulvio: stereo visual-inertial odometry with learned measurement uncertainty"};
   app.require_subcommand(1);
   app.set_help_all_flag("--help-all", "Print help for every subcommand");
@@ -57,3 +77,5 @@ int main(int argc, char** argv) {
   }
   return 0;
 }
+
+}  // namespace
