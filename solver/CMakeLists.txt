@@ -8,6 +8,9 @@ add_library(sulvio_solver
   src/values.cpp
   src/problem.cpp
   src/linear_system.cpp
+  src/linear_system_covariance.cpp
+  src/linear_system_schur.cpp
+  src/linear_system_structure.cpp
   src/cholmod_backend.cpp
   src/solver.cpp
 )

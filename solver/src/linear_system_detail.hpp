@@ -1,0 +1,73 @@
+// Internal to the solver: what the parts of LinearSystem share (structure analysis in
+// linear_system_structure.cpp, the Schur kernels in linear_system_schur.cpp, evaluation and the
+// solve in linear_system.cpp, covariances in linear_system_covariance.cpp).
+#pragma once
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <chrono>
+
+namespace sulvio::solver::detail {
+
+
+using Clock = std::chrono::steady_clock;
+inline double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// Storage order of a fixed R x C block stored row-major: a single column must be ColMajor for Eigen.
+template <int R, int C>
+constexpr int row_major_order() {
+  return (C == 1 && R != 1) ? Eigen::ColMajor : Eigen::RowMajor;
+}
+template <int R, int C>
+using ConstRowMap = Eigen::Map<const Eigen::Matrix<double, R, C, row_major_order<R, C>()>>;
+template <int R, int C>
+using StridedBlock = Eigen::Map<Eigen::Matrix<double, R, C>, 0, Eigen::OuterStride<>>;
+
+// Kernel ids for landmarks whose factors all have the same sizes (residual, landmark, reduced block).
+enum Kernel { kGeneric = 0, kR2P3A9 = 1, kR2P3A6 = 2, kR2P1A6 = 3, kR4P3A6 = 4 };
+inline int kernel_for(int r, int dp, int da) {
+  if (r == 2 && dp == 3 && da == 9) return kR2P3A9;
+  if (r == 2 && dp == 3 && da == 6) return kR2P3A6;
+  if (r == 2 && dp == 1 && da == 6) return kR2P1A6;
+  if (r == 4 && dp == 3 && da == 6) return kR4P3A6;
+  return kGeneric;
+}
+
+// Variables per factor. A marginal prior over a window of N keyframes with pose, velocity and bias
+// as separate variables touches up to 3 (N - 1); 128 covers windows of 40 keyframes.
+constexpr int kMaxSlots = 128;
+
+/// A landmark block is singular in all but round-off when a squared Cholesky pivot falls below
+/// 1e-12 of the largest diagonal entry (a point seen once has an exactly rank-2 block; rounding
+/// leaves a pivot of ~1e-16 relative). A far point seen over a small baseline stays far above this.
+template <typename L, typename M>
+bool pivots_ok(const L& llt_matrix, const M& V) {
+  const double max_diag = V.diagonal().cwiseAbs().maxCoeff();
+  return llt_matrix.diagonal().cwiseAbs2().minCoeff() > 1e-12 * max_diag;
+}
+
+/// V^-1 of a landmark's (damped) block by Cholesky, stored with E'r for the back-substitution.
+/// False if V is not positive definite.
+template <int DP>
+bool invert_landmark_block(const Eigen::Matrix<double, DP, DP>& V, const Eigen::Matrix<double, DP, 1>& bv, double* vinv,
+                           double* b, Eigen::Matrix<double, DP, DP>* Vi) {
+  const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
+  if (llt.info() != Eigen::Success || !pivots_ok(llt.matrixLLT(), V)) return false;
+  *Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
+  if (!Vi->allFinite()) return false;
+  Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(vinv);
+  vinv_map = *Vi;
+  Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);
+  b_map = bv;
+  return true;
+}
+
+/// A per-thread running sum on its own cache line (adjacent doubles written by two threads in a hot
+/// loop would bounce the line between the cores).
+struct alignas(64) PaddedSum {
+  double v = 0.0;
+};
+constexpr int kMaxLandmarkDim = 16;
+
+
+}  // namespace sulvio::solver::detail
