@@ -93,7 +93,7 @@ void write_atomic(const std::filesystem::path& p, const std::string& text) {
   std::filesystem::rename(tmp, p);
 }
 
-/// Images decoded ahead on their own thread (PNG decoding is a third of a frame's work).
+/// Images decoded ahead on their own thread (PNG decoding is a third of a frame's work), or in line.
 class Prefetcher {
  public:
   struct Item {
@@ -103,11 +103,15 @@ class Prefetcher {
     std::string error;
     double decode_ms = 0.0;
   };
-  Prefetcher(const EurocDataset& ds, std::size_t begin, std::size_t end) : stream_(ds), end_(end) {
+  /// threaded false: each image is decoded on the calling thread when asked for (--deterministic:
+  /// memory handed between threads would make the heap's layout, and with it Eigen's alignment
+  /// peeling and the last digit, depend on the timing).
+  Prefetcher(const EurocDataset& ds, std::size_t begin, std::size_t end, bool threaded) : stream_(ds), end_(end), threaded_(threaded) {
     stream_.seek(begin);
-    thread_ = std::thread([this] { loop(); });
+    if (threaded_) thread_ = std::thread([this] { loop(); });
   }
   ~Prefetcher() {
+    if (!threaded_) return;
     {
       std::lock_guard<std::mutex> lk(m_);
       stop_ = true;
@@ -117,6 +121,7 @@ class Prefetcher {
   }
   /// The next item; false at the end.
   bool next(Item* it) {
+    if (!threaded_) return decode(it);
     std::unique_lock<std::mutex> lk(m_);
     cv_.wait(lk, [&] { return !q_.empty() || done_; });
     if (q_.empty()) return false;
@@ -136,17 +141,8 @@ class Prefetcher {
         cv_.wait(lk, [&] { return stop_ || q_.size() < 4; });
         if (stop_) break;
       }
-      if (stream_.position() >= end_) break;
       Item it;
-      it.index = stream_.position();
-      const auto t0 = Clock::now();
-      try {
-        if (!stream_.next(&it.images)) break;
-        it.ok = true;
-      } catch (const std::exception& e) {  // IoError names the file; anything else must not kill the thread
-        it.error = e.what();
-      }
-      it.decode_ms = ms_since(t0);
+      if (!decode(&it)) break;
       {
         std::lock_guard<std::mutex> lk(m_);
         q_.push_back(std::move(it));
@@ -157,8 +153,24 @@ class Prefetcher {
     done_ = true;
     cv_.notify_all();
   }
+  /// The next frame into *it (a decode error is an item with ok false); false at the end.
+  bool decode(Item* it) {
+    if (stream_.position() >= end_) return false;
+    *it = Item{};
+    it->index = stream_.position();
+    const auto t0 = Clock::now();
+    try {
+      if (!stream_.next(&it->images)) return false;
+      it->ok = true;
+    } catch (const std::exception& e) {  // IoError names the file; anything else must not kill the thread
+      it->error = e.what();
+    }
+    it->decode_ms = ms_since(t0);
+    return true;
+  }
   StereoImageStream stream_;
   std::size_t end_;
+  bool threaded_;
   std::thread thread_;
   std::mutex m_;
   std::condition_variable cv_;
@@ -357,7 +369,7 @@ int run_vio(const RunArgs& a) {
   };
 
   {
-    Prefetcher pf(ds, begin, end);
+    Prefetcher pf(ds, begin, end, /*threaded=*/!opt.deterministic);
     Prefetcher::Item item;
     while (!g_stop) {
       const auto t_wait = Clock::now();
@@ -430,8 +442,8 @@ int run_vio(const RunArgs& a) {
   std::printf("sulvio run: %zu frames in %.2f s (%.1f frames/s), %zu keyframes, %d restarts\n", processed, wall_s, fps, keyframes, vio.restarts());
   std::printf("  frames: %zu tracked, %zu IMU-only, %zu initializing, %zu skipped, %zu unreadable\n", tracked, imu_only, initializing, skipped,
               unreadable);
-  std::printf("  per frame (ms): decode %.2f (own thread) | frontend median %.2f | tracking median %.2f p99 %.2f | latency median %.2f p99 %.2f\n",
-              mean(decode_ms), percentile(frontend_ms, 0.5), percentile(tracking_ms, 0.5), percentile(tracking_ms, 0.99),
+  std::printf("  per frame (ms): decode %.2f (%s) | frontend median %.2f | tracking median %.2f p99 %.2f | latency median %.2f p99 %.2f\n",
+              mean(decode_ms), opt.deterministic ? "in line" : "own thread", percentile(frontend_ms, 0.5), percentile(tracking_ms, 0.5), percentile(tracking_ms, 0.99),
               percentile(latency_ms, 0.5), percentile(latency_ms, 0.99));
   const double sum_dec = std::accumulate(decode_ms.begin(), decode_ms.end(), 0.0), sum_fe = std::accumulate(frontend_ms.begin(), frontend_ms.end(), 0.0),
                sum_tr = std::accumulate(tracking_ms.begin(), tracking_ms.end(), 0.0), sum_ba = std::accumulate(ba_ms.begin(), ba_ms.end(), 0.0),
