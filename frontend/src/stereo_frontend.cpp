@@ -247,24 +247,24 @@ std::vector<char> essential_inliers(const std::vector<Vec3>& x1, const std::vect
 }  // namespace
 
 StereoFrontend::StereoFrontend(const CameraCalibration& cam0, const CameraCalibration& cam1, const FrontendOptions& options)
-    : opt_(options), s_(std::make_unique<State>()) {
+    : opt_(options), state_(std::make_unique<State>()) {
   std::string why;
   if (!opt_.is_valid(&why)) throw std::invalid_argument("invalid frontend options: " + why);
   SULVIO_ASSERT(cam0.model && cam1.model, "calibration without a camera model");
-  s_->cam0 = cam0;
-  s_->cam1 = cam1;
+  state_->cam0 = cam0;
+  state_->cam1 = cam1;
   const SE3 T_c1_c0 = cam1.T_b_c.inverse() * cam0.T_b_c;
-  s_->R_c1_c0 = T_c1_c0.so3().matrix();
-  s_->t_c1_c0 = T_c1_c0.translation();
-  s_->E_c1_c0 = hat(s_->t_c1_c0) * s_->R_c1_c0;
+  state_->R_c1_c0 = T_c1_c0.so3().matrix();
+  state_->t_c1_c0 = T_c1_c0.translation();
+  state_->E_c1_c0 = hat(state_->t_c1_c0) * state_->R_c1_c0;
   // Pixels per normalized unit: the Jacobian of the projection at the principal ray.
   Eigen::Matrix<double, 2, 3> J;
   Vec2 uv;
   cam0.model->project(Vec3(0, 0, 1), &uv, &J);
-  s_->f0 = std::sqrt(std::abs(J(0, 0) * J(1, 1)));
+  state_->f0 = std::sqrt(std::abs(J(0, 0) * J(1, 1)));
   cam1.model->project(Vec3(0, 0, 1), &uv, &J);
-  s_->f1 = std::sqrt(std::abs(J(0, 0) * J(1, 1)));
-  if (opt_.equalization == FrontendOptions::Equalization::kClahe) s_->clahe = cv::createCLAHE(opt_.clahe_clip, cv::Size(8, 8));
+  state_->f1 = std::sqrt(std::abs(J(0, 0) * J(1, 1)));
+  if (opt_.equalization == FrontendOptions::Equalization::kClahe) state_->clahe = cv::createCLAHE(opt_.clahe_clip, cv::Size(8, 8));
 }
 
 StereoFrontend::~StereoFrontend() = default;
@@ -272,13 +272,13 @@ StereoFrontend::StereoFrontend(StereoFrontend&&) noexcept = default;
 StereoFrontend& StereoFrontend::operator=(StereoFrontend&&) noexcept = default;
 
 void StereoFrontend::reset() {
-  s_->has_prev = false;
-  s_->tracks.clear();
-  s_->prev_pyr.clear();
+  state_->has_prev = false;
+  state_->tracks.clear();
+  state_->prev_pyr.clear();
 }
 
 FrameRecord StereoFrontend::process(int64_t t_ns, const GrayImage& image0, const GrayImage& image1, const std::optional<Mat3>& R_prev_cur) {
-  State& s = *s_;
+  State& s = *state_;
   const auto t_start = Clock::now();
   FrameRecord rec;
   rec.t_ns = t_ns;
@@ -685,7 +685,7 @@ void StereoFrontend::State::emit(const Frame& f, const FrontendOptions& o, const
 }
 
 void StereoFrontend::write_debug_image(const std::filesystem::path& png) const {
-  const State& s = *s_;
+  const State& s = *state_;
   if (s.last0.empty()) throw IoError(png, "no frame processed yet");
   cv::Mat left, right, canvas;
   cv::cvtColor(s.last0, left, cv::COLOR_GRAY2BGR);

@@ -170,8 +170,8 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   *cost = c;
   if (!ok || !std::isfinite(c)) return false;
 
-  std::vector<double>& n2 = colsq_;
-  std::vector<double>& g = grad_;
+  AlignedBuffer& n2 = colsq_;
+  AlignedBuffer& g = grad_;
   n2.assign(static_cast<std::size_t>(ncols), 0.0);
   g.assign(static_cast<std::size_t>(ncols), 0.0);
   for (int t = 0; t < nt; ++t) {
@@ -220,7 +220,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   }
   std::fill(landmark_ok_.begin(), landmark_ok_.end(), 1);
   undamped_ = inverse_radius == 0.0;
-  std::vector<double>& d_elim = d_elim_;
+  AlignedBuffer& d_elim = d_elim_;
   d_elim.resize(static_cast<std::size_t>(ne_));
   for (int i = 0; i < ne_; ++i) d_elim[static_cast<std::size_t>(i)] = diag_[static_cast<std::size_t>(nr_ + i)] * inverse_radius;
 
@@ -278,21 +278,21 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   }
   if (capture_reduced_) {  // the undamped S and g, symmetric and dense, for reduced_normal_equations()
     schur_S_.setZero(nr_, nr_);
-    for (int bcol = 0; bcol < static_cast<int>(red_var_.size()); ++bcol) {
-      const int db = red_dim_[static_cast<std::size_t>(bcol)];
+    for (int bcol = 0; bcol < static_cast<int>(reduced_var_.size()); ++bcol) {
+      const int db = reduced_dim_[static_cast<std::size_t>(bcol)];
       for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(bcol)]) {
-        const int da = red_dim_[static_cast<std::size_t>(a)];
+        const int da = reduced_dim_[static_cast<std::size_t>(a)];
         const Eigen::Map<const Eigen::MatrixXd> blk(S + off, da, db);
-        schur_S_.block(red_off_[static_cast<std::size_t>(a)], red_off_[static_cast<std::size_t>(bcol)], da, db) = blk;
-        if (a != bcol) schur_S_.block(red_off_[static_cast<std::size_t>(bcol)], red_off_[static_cast<std::size_t>(a)], db, da) = blk.transpose();
+        schur_S_.block(reduced_offset_[static_cast<std::size_t>(a)], reduced_offset_[static_cast<std::size_t>(bcol)], da, db) = blk;
+        if (a != bcol) schur_S_.block(reduced_offset_[static_cast<std::size_t>(bcol)], reduced_offset_[static_cast<std::size_t>(a)], db, da) = blk.transpose();
       }
     }
     schur_g_ = Eigen::Map<const Eigen::VectorXd>(g, nr_);
   }
-  for (int a = 0; a < static_cast<int>(red_var_.size()); ++a) {
+  for (int a = 0; a < static_cast<int>(reduced_var_.size()); ++a) {
     const BlockPos bp = block(a, a);
-    for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) {
-      S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i] += diag_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(a)] + i)] * inverse_radius;
+    for (int i = 0; i < reduced_dim_[static_cast<std::size_t>(a)]; ++i) {
+      S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i] += diag_[static_cast<std::size_t>(reduced_offset_[static_cast<std::size_t>(a)] + i)] * inverse_radius;
     }
   }
 
@@ -313,12 +313,12 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
       return;
     }
     double acc[kMaxLandmarkDim];
-    const double* b = bp_.data() + (lm.col - nr_);
+    const double* b = landmark_rhs_.data() + (lm.col - nr_);
     for (int k = 0; k < dp; ++k) acc[k] = b[k];
-    const double* Wt = w_.data() + lm.w_offset;
-    for (int a : lm.red) {
-      const int da = red_dim_[static_cast<std::size_t>(a)];
-      const double* ya = y.data() + red_off_[static_cast<std::size_t>(a)];
+    const double* Wt = landmark_w_.data() + lm.w_offset;
+    for (int a : lm.reduced_blocks) {
+      const int da = reduced_dim_[static_cast<std::size_t>(a)];
+      const double* ya = y.data() + reduced_offset_[static_cast<std::size_t>(a)];
       for (int k = 0; k < dp; ++k) {
         double sum = 0.0;
         for (int i = 0; i < da; ++i) sum += Wt[k * da + i] * ya[i];
@@ -382,9 +382,9 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
   }
   double* S = S_thread_[0].data();
   double max_diag = 0.0;
-  for (int a = 0; a < static_cast<int>(red_var_.size()); ++a) {
+  for (int a = 0; a < static_cast<int>(reduced_var_.size()); ++a) {
     const BlockPos bp = block(a, a);
-    for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) max_diag = std::max(max_diag, std::abs(S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i]));
+    for (int i = 0; i < reduced_dim_[static_cast<std::size_t>(a)]; ++i) max_diag = std::max(max_diag, std::abs(S[bp.pos + static_cast<std::int64_t>(i) * bp.stride + i]));
   }
   assemble(S);
   if (backend_ == LinearSolverType::kDense) {

@@ -79,12 +79,15 @@ class LinearSystem {
   int reduced_block_of_var(VarId v) const;
 
  private:
+  /// Storage that Eigen maps: aligned to Eigen's packets, so that where its vectorized loops start
+  /// (by address) does not depend on the heap's layout, and --deterministic holds across processes.
+  using AlignedBuffer = std::vector<double, Eigen::aligned_allocator<double>>;
   struct Slot {
     VarId var;
     int tdim;
     int col;        ///< global tangent column, -1 if constant
-    int red;        ///< reduced block index, -1 if not reduced
-    int local;      ///< index into the landmark's reduced-block list (landmark factors only)
+    int reduced_block;         ///< reduced block index, -1 if not reduced
+    int position_in_landmark;  ///< index into the landmark's reduced_blocks (landmark factors only)
     int jac;        ///< offset of the R x tdim row-major Jacobian in jac_
   };
   struct FactorInfo {
@@ -100,10 +103,10 @@ class LinearSystem {
     int dim;
     int col;                 ///< global tangent column
     std::vector<int> factors;
-    std::vector<int> red;    ///< reduced blocks seen through its factors, sorted
-    int pair_begin;          ///< positions of (red[i], red[j]), i <= j, in pair_pos_
-    int w_offset;            ///< W_p' blocks (da x dim each, column-major) in w_
-    int w_cols;              ///< sum of da over red
+    std::vector<int> reduced_blocks;  ///< reduced blocks seen through its factors, sorted
+    int pair_begin;          ///< positions of (reduced_blocks[i], reduced_blocks[j]), i <= j, in pair_pos_
+    int w_offset;            ///< W_p' blocks (da x dim each, column-major) in landmark_w_
+    int w_cols;              ///< sum of da over reduced_blocks
     int kernel;              ///< fixed-size kernel id, or 0 for the generic one
     bool use_rank_path = false;  ///< every factor touches one reduced block and the rank-R form is cheaper
     int fpair_begin = 0;     ///< positions of the blocks of factor pairs (f <= g) in pair_pos_
@@ -130,9 +133,9 @@ class LinearSystem {
   std::unique_ptr<ThreadPool> own_pool_;
   ThreadPool* pool_ = nullptr;
   int nr_ = 0, ne_ = 0;
-  std::vector<int> red_var_;   ///< reduced block -> var
-  std::vector<int> red_off_;   ///< reduced block -> column offset
-  std::vector<int> red_dim_;
+  std::vector<int> reduced_var_;   ///< reduced block -> var
+  std::vector<int> reduced_offset_;   ///< reduced block -> column offset
+  std::vector<int> reduced_dim_;
   std::vector<int> var_col_;   ///< var -> global column or -1
   std::vector<Slot> slots_;
   std::vector<FactorInfo> finfo_;
@@ -148,22 +151,23 @@ class LinearSystem {
   std::vector<int> colptr_, rowind_;
   std::vector<std::vector<std::pair<int, std::int64_t>>> col_blocks_;  ///< per block column: (row block, storage offset)
   std::vector<std::vector<int>> col_rowoff_;  ///< per block column: row offset of each block within a CSC column
-  std::vector<double> csc_values_;
+  AlignedBuffer csc_values_;
   std::vector<int> forder_;                   ///< factor order of the residual/Jacobian storage
   std::unique_ptr<CholmodBackend> cholmod_;
   std::vector<int> cholmod_colptr_, cholmod_rowind_;  ///< the pattern cholmod_ analysed
 
   // Linearization.
-  std::vector<double> res_, jac_;
-  std::vector<double> scale_;      ///< Jacobi scale per column (ones if disabled)
-  std::vector<double> diag_;       ///< clamped diag(J'J) of the scaled Jacobian
-  std::vector<std::vector<double>> colsq_thread_, grad_thread_;  ///< per-thread column statistics
-  std::vector<double> colsq_, grad_, d_elim_;
+  AlignedBuffer res_, jac_;
+  AlignedBuffer scale_;      ///< Jacobi scale per column (ones if disabled)
+  AlignedBuffer diag_;       ///< clamped diag(J'J) of the scaled Jacobian
+  std::vector<AlignedBuffer> colsq_thread_, grad_thread_;  ///< per-thread column statistics
+  AlignedBuffer colsq_, grad_, d_elim_;
   double gradient_max_norm_ = 0.0;
 
   // Work buffers of the last solve.
-  std::vector<std::vector<double>> S_thread_, g_thread_;
-  std::vector<double> vinv_, bp_, w_;
+  std::vector<AlignedBuffer> S_thread_, g_thread_;
+  /// Per landmark: V^-1, its right-hand side b_p = E'r (for the back-substitution), its W_p' blocks.
+  AlignedBuffer vinv_, landmark_rhs_, landmark_w_;
   std::vector<int> vinv_off_;
   Eigen::MatrixXd dense_S_;
   std::vector<char> landmark_ok_;

@@ -31,8 +31,8 @@ int LinearSystem::reduced_block_of_var(VarId v) const {
   if (v < 0 || v >= static_cast<VarId>(var_col_.size()) || var_col_[static_cast<std::size_t>(v)] < 0 ||
       var_elim_[static_cast<std::size_t>(v)] >= 0)
     return -1;
-  const auto it = std::lower_bound(red_var_.begin(), red_var_.end(), v);
-  return it != red_var_.end() && *it == v ? static_cast<int>(it - red_var_.begin()) : -1;
+  const auto it = std::lower_bound(reduced_var_.begin(), reduced_var_.end(), v);
+  return it != reduced_var_.end() && *it == v ? static_cast<int>(it - reduced_var_.begin()) : -1;
 }
 
 bool LinearSystem::joint_covariance_from_factorization(const std::vector<VarId>& vars, Eigen::MatrixXd* cov) {
@@ -43,13 +43,13 @@ bool LinearSystem::joint_covariance_from_factorization(const std::vector<VarId>&
     const int a = reduced_block_of_var(v);
     if (a < 0) return false;
     blocks.push_back(a);
-    n += red_dim_[static_cast<std::size_t>(a)];
+    n += reduced_dim_[static_cast<std::size_t>(a)];
   }
   Eigen::MatrixXd B = Eigen::MatrixXd::Zero(nr_, n);
   int c = 0;
   for (int a : blocks) {
-    for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) B(red_off_[static_cast<std::size_t>(a)] + i, c + i) = 1.0;
-    c += red_dim_[static_cast<std::size_t>(a)];
+    for (int i = 0; i < reduced_dim_[static_cast<std::size_t>(a)]; ++i) B(reduced_offset_[static_cast<std::size_t>(a)] + i, c + i) = 1.0;
+    c += reduced_dim_[static_cast<std::size_t>(a)];
   }
   if (!solve_reduced(&B)) return false;
   // Rows of the selected blocks, then undo the Jacobi scale on both sides.
@@ -57,7 +57,7 @@ bool LinearSystem::joint_covariance_from_factorization(const std::vector<VarId>&
   Eigen::MatrixXd C(n, n);
   int r = 0;
   for (int a : blocks) {
-    const int da = red_dim_[static_cast<std::size_t>(a)], off = red_off_[static_cast<std::size_t>(a)];
+    const int da = reduced_dim_[static_cast<std::size_t>(a)], off = reduced_offset_[static_cast<std::size_t>(a)];
     C.middleRows(r, da) = B.middleRows(off, da);
     s.segment(r, da) = Eigen::Map<const Eigen::VectorXd>(scale_.data() + off, da);
     r += da;
@@ -75,7 +75,7 @@ bool LinearSystem::reduced_normal_equations(std::vector<VarId>* order, Eigen::Ma
   capture_reduced_ = true;
   (void)solve(0.0, &delta, &mc, nullptr, /*skip_degenerate_landmarks=*/true);
   capture_reduced_ = false;
-  order->assign(red_var_.begin(), red_var_.end());
+  order->assign(reduced_var_.begin(), reduced_var_.end());
   *H = schur_S_;
   *b = schur_g_;
   const Eigen::Map<const Eigen::VectorXd> s(scale_.data(), nr_);
@@ -96,8 +96,8 @@ bool LinearSystem::covariance_from_factorization(VarId v, Eigen::MatrixXd* cov) 
   if (p < 0) {
     const int c = var_col_[static_cast<std::size_t>(v)];
     int d = 0;
-    for (std::size_t a = 0; a < red_var_.size(); ++a)
-      if (red_var_[a] == v) d = red_dim_[a];
+    for (std::size_t a = 0; a < reduced_var_.size(); ++a)
+      if (reduced_var_[a] == v) d = reduced_dim_[a];
     Eigen::MatrixXd B = Eigen::MatrixXd::Zero(nr_, d);
     for (int i = 0; i < d; ++i) B(c + i, i) = 1.0;
     if (!solve_reduced(&B)) return false;
@@ -112,10 +112,10 @@ bool LinearSystem::covariance_from_factorization(VarId v, Eigen::MatrixXd* cov) 
   const Eigen::Map<const Eigen::MatrixXd> Vi(vinv_.data() + vinv_off_[static_cast<std::size_t>(p)], dp, dp);
   Eigen::MatrixXd Zt = Eigen::MatrixXd::Zero(nr_, dp);
   int woff = 0;
-  for (int a : lm.red) {
-    const int da = red_dim_[static_cast<std::size_t>(a)];
-    Zt.middleRows(red_off_[static_cast<std::size_t>(a)], da) =
-        Eigen::Map<const Eigen::MatrixXd>(w_.data() + lm.w_offset + woff, da, dp) * Vi;
+  for (int a : lm.reduced_blocks) {
+    const int da = reduced_dim_[static_cast<std::size_t>(a)];
+    Zt.middleRows(reduced_offset_[static_cast<std::size_t>(a)], da) =
+        Eigen::Map<const Eigen::MatrixXd>(landmark_w_.data() + lm.w_offset + woff, da, dp) * Vi;
     woff += dp * da;
   }
   Eigen::MatrixXd X = Zt;

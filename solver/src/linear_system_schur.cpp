@@ -24,15 +24,15 @@ void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* 
   int pair = info.pair_begin;
   for (int i = 0; i < info.nslots; ++i) {
     const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
-    if (si.red < 0) continue;
+    if (si.reduced_block < 0) continue;
     const Map Fi(jac_.data() + si.jac, info.rdim, si.tdim);
-    Eigen::Map<Eigen::VectorXd>(g + red_off_[static_cast<std::size_t>(si.red)], si.tdim).noalias() += Fi.transpose() * r;
+    Eigen::Map<Eigen::VectorXd>(g + reduced_offset_[static_cast<std::size_t>(si.reduced_block)], si.tdim).noalias() += Fi.transpose() * r;
     for (int j = i; j < info.nslots; ++j) {
       const Slot& sj = slots_[static_cast<std::size_t>(info.slot_begin + j)];
-      if (sj.red < 0) continue;
+      if (sj.reduced_block < 0) continue;
       const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
       const Map Fj(jac_.data() + sj.jac, info.rdim, sj.tdim);
-      if (si.red <= sj.red) {
+      if (si.reduced_block <= sj.reduced_block) {
         Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, si.tdim, sj.tdim, Eigen::OuterStride<>(bp.stride)).noalias() +=
             Fi.transpose() * Fj;
       } else {
@@ -48,9 +48,9 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
   constexpr bool kFixed = R > 0;
   const Landmark& lm = elim_[static_cast<std::size_t>(p)];
   const int dp = lm.dim;
-  double* W = w_.data() + lm.w_offset;
+  double* W = landmark_w_.data() + lm.w_offset;
   std::fill(W, W + dp * lm.w_cols, 0.0);
-  double* b = bp_.data() + (lm.col - nr_);
+  double* b = landmark_rhs_.data() + (lm.col - nr_);
   double* Vinv = vinv_.data() + vinv_off_[static_cast<std::size_t>(p)];
 
   if constexpr (kFixed) {
@@ -74,17 +74,17 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
       int pair = info.pair_begin;
       for (int i = 0; i < info.nslots; ++i) {
         const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
-        if (si.red < 0) continue;
+        if (si.reduced_block < 0) continue;
         const ConstRowMap<R, DA> Fi(jac_.data() + si.jac);
-        Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * si.local).noalias() += Fi.transpose().lazyProduct(E);
-        Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(si.red)]).noalias() += Fi.transpose().lazyProduct(r);
+        Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * si.position_in_landmark).noalias() += Fi.transpose().lazyProduct(E);
+        Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + reduced_offset_[static_cast<std::size_t>(si.reduced_block)]).noalias() += Fi.transpose().lazyProduct(r);
         for (int j = i; j < info.nslots; ++j) {
           const Slot& sj = slots_[static_cast<std::size_t>(info.slot_begin + j)];
-          if (sj.red < 0) continue;
+          if (sj.reduced_block < 0) continue;
           const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
           const ConstRowMap<R, DA> Fj(jac_.data() + sj.jac);
           StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
-          if (si.red <= sj.red) {
+          if (si.reduced_block <= sj.reduced_block) {
             blk.noalias() += Fi.transpose().lazyProduct(Fj);
           } else {
             blk.noalias() += Fj.transpose().lazyProduct(Fi);
@@ -94,14 +94,14 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
     }
     // With Wt_a = W_a' (stored DA x DP, column-major so the products vectorize along columns of S):
     // S(a_i, a_j) -= Wt_i (Wt_j Vinv)' ;  g_a -= Wt_a Vinv b.
-    const int n = static_cast<int>(lm.red.size());
+    const int n = static_cast<int>(lm.reduced_blocks.size());
     thread_local std::vector<double> zbuf;
     zbuf.resize(static_cast<std::size_t>(DP * DA * n));
     const Eigen::Matrix<double, DP, 1> vb = Vi * bv;
     for (int j = 0; j < n; ++j) {
       const Eigen::Map<const Eigen::Matrix<double, DA, DP>> Wtj(W + DP * DA * j);
       Eigen::Map<Eigen::Matrix<double, DA, DP>>(zbuf.data() + DP * DA * j).noalias() = Wtj.lazyProduct(Vi);
-      Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])]).noalias() -=
+      Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + reduced_offset_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])]).noalias() -=
           Wtj.lazyProduct(vb);
     }
     int pair = lm.pair_begin;
@@ -117,9 +117,9 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
   } else {
     // Generic sizes.
     using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-    const int n = static_cast<int>(lm.red.size());
+    const int n = static_cast<int>(lm.reduced_blocks.size());
     std::vector<int> woff(static_cast<std::size_t>(n) + 1, 0);
-    for (int j = 0; j < n; ++j) woff[static_cast<std::size_t>(j) + 1] = woff[static_cast<std::size_t>(j)] + dp * red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
+    for (int j = 0; j < n; ++j) woff[static_cast<std::size_t>(j) + 1] = woff[static_cast<std::size_t>(j)] + dp * reduced_dim_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])];
     Eigen::MatrixXd V = Eigen::MatrixXd::Zero(dp, dp);
     Eigen::VectorXd bv = Eigen::VectorXd::Zero(dp);
     for (int k = 0; k < dp; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
@@ -131,9 +131,9 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
       bv.noalias() += E.transpose() * r;
       for (int i = 0; i < info.nslots; ++i) {
         const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
-        if (si.red < 0) continue;
+        if (si.reduced_block < 0) continue;
         const Eigen::Map<const RowMat> Fi(jac_.data() + si.jac, info.rdim, si.tdim);
-        Eigen::Map<Eigen::MatrixXd>(W + woff[static_cast<std::size_t>(si.local)], si.tdim, dp).noalias() += Fi.transpose() * E;
+        Eigen::Map<Eigen::MatrixXd>(W + woff[static_cast<std::size_t>(si.position_in_landmark)], si.tdim, dp).noalias() += Fi.transpose() * E;
       }
     }
     const Eigen::LLT<Eigen::MatrixXd> llt(V);
@@ -146,18 +146,18 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
     const Eigen::VectorXd vb = Vi * bv;
     std::vector<Eigen::MatrixXd> Z(static_cast<std::size_t>(n));
     for (int j = 0; j < n; ++j) {
-      const int da = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
+      const int da = reduced_dim_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])];
       const Eigen::Map<const Eigen::MatrixXd> Wtj(W + woff[static_cast<std::size_t>(j)], da, dp);
       Z[static_cast<std::size_t>(j)] = Vi * Wtj.transpose();
-      Eigen::Map<Eigen::VectorXd>(g + red_off_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])], da).noalias() -= Wtj * vb;
+      Eigen::Map<Eigen::VectorXd>(g + reduced_offset_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])], da).noalias() -= Wtj * vb;
     }
     int pair = lm.pair_begin;
     for (int i = 0; i < n; ++i) {
-      const int dai = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(i)])];
+      const int dai = reduced_dim_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(i)])];
       const Eigen::Map<const Eigen::MatrixXd> Wti(W + woff[static_cast<std::size_t>(i)], dai, dp);
       for (int j = i; j < n; ++j) {
         const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
-        const int daj = red_dim_[static_cast<std::size_t>(lm.red[static_cast<std::size_t>(j)])];
+        const int daj = reduced_dim_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])];
         Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, dai, daj, Eigen::OuterStride<>(bp.stride)).noalias() -=
             Wti * Z[static_cast<std::size_t>(j)];
       }
@@ -174,9 +174,9 @@ bool LinearSystem::eliminate_landmark(int p, double* S, double* g, const double*
 template <int R, int DP, int DA>
 bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const double* d_elim) {
   const Landmark& lm = elim_[static_cast<std::size_t>(p)];
-  double* W = w_.data() + lm.w_offset;
+  double* W = landmark_w_.data() + lm.w_offset;
   std::fill(W, W + DP * lm.w_cols, 0.0);
-  double* b = bp_.data() + (lm.col - nr_);
+  double* b = landmark_rhs_.data() + (lm.col - nr_);
   double* Vinv = vinv_.data() + vinv_off_[static_cast<std::size_t>(p)];
   const std::size_t nf = lm.factors.size();
   Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
@@ -193,7 +193,7 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
     V.noalias() += E.transpose().lazyProduct(E);
     bv.noalias() += E.transpose().lazyProduct(r);
     const Slot& s = *fslot[f];
-    Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * s.local).noalias() +=
+    Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * s.position_in_landmark).noalias() +=
         ConstRowMap<R, DA>(jac_.data() + s.jac).transpose().lazyProduct(E);
   }
   Eigen::Matrix<double, DP, DP> Vi;
@@ -211,7 +211,7 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
     const ConstRowMap<R, DA> F(jac_.data() + s.jac);
     const Eigen::Map<const Eigen::Matrix<double, R, 1>> r(res_.data() + info.res);
     const Eigen::Matrix<double, R, 1> q = r - E.lazyProduct(vb);
-    Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + red_off_[static_cast<std::size_t>(s.red)]).noalias() += F.transpose().lazyProduct(q);
+    Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + reduced_offset_[static_cast<std::size_t>(s.reduced_block)]).noalias() += F.transpose().lazyProduct(q);
   }
   int pair = lm.fpair_begin;
   for (std::size_t f = 0; f < nf; ++f) {
@@ -230,10 +230,10 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
         M = Eigen::Matrix<double, R, R>::Identity() - M;
         const Eigen::Matrix<double, R, DA> T = M.lazyProduct(Ff);
         blk.noalias() += Ff.transpose().lazyProduct(T);
-      } else if (sf.red < sh.red) {
+      } else if (sf.reduced_block < sh.reduced_block) {
         const Eigen::Matrix<double, R, DA> T = M.lazyProduct(Fh);
         blk.noalias() -= Ff.transpose().lazyProduct(T);
-      } else if (sf.red > sh.red) {
+      } else if (sf.reduced_block > sh.reduced_block) {
         const Eigen::Matrix<double, R, DA> T = M.transpose().lazyProduct(Ff);
         blk.noalias() -= Fh.transpose().lazyProduct(T);
       } else {

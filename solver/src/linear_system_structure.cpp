@@ -30,7 +30,7 @@ void LinearSystem::rebuild(const Values& values) {
   // Start from empty structure; the large numeric buffers below keep their capacity (assign), so a
   // window re-solved with a new structure does not fault in fresh pages every time.
   nr_ = ne_ = 0;
-  red_var_.clear(), red_off_.clear(), red_dim_.clear();
+  reduced_var_.clear(), reduced_offset_.clear(), reduced_dim_.clear();
   slots_.clear(), finfo_.clear(), plain_factors_.clear(), elim_.clear(), pair_pos_.clear(), vinv_off_.clear();
   col_blocks_.clear(), col_rowoff_.clear(), forder_.clear();
   factorized_ = undamped_ = false;
@@ -67,14 +67,14 @@ void LinearSystem::rebuild(const Values& values) {
   var_elim_.assign(static_cast<std::size_t>(nv), -1);
   for (VarId v = 0; v < nv; ++v) {
     if (values.is_constant(v) || values.is_removed(v) || elim[static_cast<std::size_t>(v)]) continue;
-    red_var_.push_back(v);
-    red_off_.push_back(nr_);
-    red_dim_.push_back(values.tangent_dim(v));
+    reduced_var_.push_back(v);
+    reduced_offset_.push_back(nr_);
+    reduced_dim_.push_back(values.tangent_dim(v));
     var_col_[static_cast<std::size_t>(v)] = nr_;
     nr_ += values.tangent_dim(v);
   }
-  std::vector<int> var_red(static_cast<std::size_t>(nv), -1);
-  for (std::size_t k = 0; k < red_var_.size(); ++k) var_red[static_cast<std::size_t>(red_var_[k])] = static_cast<int>(k);
+  std::vector<int> var_reduced_block(static_cast<std::size_t>(nv), -1);
+  for (std::size_t k = 0; k < reduced_var_.size(); ++k) var_reduced_block[static_cast<std::size_t>(reduced_var_[k])] = static_cast<int>(k);
   int col = nr_;
   for (VarId v = 0; v < nv; ++v) {
     if (!elim[static_cast<std::size_t>(v)]) continue;
@@ -111,8 +111,8 @@ void LinearSystem::rebuild(const Values& values) {
       s.var = v;
       s.tdim = values.tangent_dim(v);
       s.col = var_col_[static_cast<std::size_t>(v)];
-      s.red = var_red[static_cast<std::size_t>(v)];
-      s.local = -1;
+      s.reduced_block = var_reduced_block[static_cast<std::size_t>(v)];
+      s.position_in_landmark = -1;
       s.jac = static_cast<int>(jac_size);
       if (s.col >= 0) jac_size += info.rdim * s.tdim;
       if (var_elim_[static_cast<std::size_t>(v)] >= 0) {
@@ -137,16 +137,16 @@ void LinearSystem::rebuild(const Values& values) {
       const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
       for (int k = 0; k < info.nslots; ++k) {
         const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
-        if (s.red >= 0) lm.red.push_back(s.red);
+        if (s.reduced_block >= 0) lm.reduced_blocks.push_back(s.reduced_block);
       }
     }
-    std::sort(lm.red.begin(), lm.red.end());
-    lm.red.erase(std::unique(lm.red.begin(), lm.red.end()), lm.red.end());
+    std::sort(lm.reduced_blocks.begin(), lm.reduced_blocks.end());
+    lm.reduced_blocks.erase(std::unique(lm.reduced_blocks.begin(), lm.reduced_blocks.end()), lm.reduced_blocks.end());
     lm.w_cols = 0;
-    int da_common = lm.red.empty() ? 0 : red_dim_[static_cast<std::size_t>(lm.red[0])];
-    for (int a : lm.red) {
-      lm.w_cols += red_dim_[static_cast<std::size_t>(a)];
-      if (red_dim_[static_cast<std::size_t>(a)] != da_common) da_common = -1;
+    int da_common = lm.reduced_blocks.empty() ? 0 : reduced_dim_[static_cast<std::size_t>(lm.reduced_blocks[0])];
+    for (int a : lm.reduced_blocks) {
+      lm.w_cols += reduced_dim_[static_cast<std::size_t>(a)];
+      if (reduced_dim_[static_cast<std::size_t>(a)] != da_common) da_common = -1;
     }
     int r_common = lm.factors.empty() ? 0 : finfo_[static_cast<std::size_t>(lm.factors[0])].rdim;
     for (int fi : lm.factors) {
@@ -154,7 +154,7 @@ void LinearSystem::rebuild(const Values& values) {
       if (info.rdim != r_common) r_common = -1;
       for (int k = 0; k < info.nslots; ++k) {
         Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
-        if (s.red >= 0) s.local = static_cast<int>(std::lower_bound(lm.red.begin(), lm.red.end(), s.red) - lm.red.begin());
+        if (s.reduced_block >= 0) s.position_in_landmark = static_cast<int>(std::lower_bound(lm.reduced_blocks.begin(), lm.reduced_blocks.end(), s.reduced_block) - lm.reduced_blocks.begin());
       }
     }
     lm.kernel = (da_common > 0 && r_common > 0) ? kernel_for(r_common, lm.dim, da_common) : kGeneric;
@@ -162,14 +162,14 @@ void LinearSystem::rebuild(const Values& values) {
     for (int fi : lm.factors) {
       const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
       int reduced = 0;
-      for (int k = 0; k < info.nslots; ++k) reduced += slots_[static_cast<std::size_t>(info.slot_begin + k)].red >= 0;
+      for (int k = 0; k < info.nslots; ++k) reduced += slots_[static_cast<std::size_t>(info.slot_begin + k)].reduced_block >= 0;
       if (reduced != 1) lm.use_rank_path = false;
     }
     if (lm.use_rank_path && lm.kernel != kGeneric) {
       // The rank-R form pays per factor pair, the W form per block pair (plus F'F per factor): pick the
       // cheaper in multiply-adds. BAL (one factor per block) takes rank-R; tracks with several factors
       // per block (stereo: two) take W unless the blocks are large.
-      const double nf = static_cast<double>(lm.factors.size()), nb = static_cast<double>(lm.red.size());
+      const double nf = static_cast<double>(lm.factors.size()), nb = static_cast<double>(lm.reduced_blocks.size());
       const double R = r_common, P = lm.dim, A = da_common;
       const double rank_cost = nf * (nf + 1) / 2 * (R * R * P + R * R * A + R * A * A) + nf * (R * P * P + A * R + A * R * P);
       const double w_cost = nb * (nb + 1) / 2 * (A * P * A) + nf * (A * A * R + A * R * P);
@@ -198,28 +198,28 @@ void LinearSystem::rebuild(const Values& values) {
       if (sl.col >= 0) jac_size += info.rdim * sl.tdim;
     }
   }
-  w_.assign(static_cast<std::size_t>(w_size), 0.0);
+  landmark_w_.assign(static_cast<std::size_t>(w_size), 0.0);
   vinv_.assign(static_cast<std::size_t>(vinv_size), 0.0);
-  bp_.assign(static_cast<std::size_t>(ne_), 0.0);
+  landmark_rhs_.assign(static_cast<std::size_t>(ne_), 0.0);
   landmark_ok_.assign(elim_.size(), 1);
 
   // 5. Block pattern of the reduced system: pairs within factors and within landmarks.
-  const int nb = static_cast<int>(red_var_.size());
+  const int nb = static_cast<int>(reduced_var_.size());
   std::vector<std::vector<int>> col_rows(static_cast<std::size_t>(nb));
   for (int a = 0; a < nb; ++a) col_rows[static_cast<std::size_t>(a)].push_back(a);
   for (const FactorInfo& info : finfo_) {
     for (int i = 0; i < info.nslots; ++i) {
-      const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].red;
+      const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].reduced_block;
       if (a < 0) continue;
       for (int j = 0; j < info.nslots; ++j) {
-        const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].red;
+        const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].reduced_block;
         if (b >= 0 && a < b) col_rows[static_cast<std::size_t>(b)].push_back(a);
       }
     }
   }
   for (const auto& lm : elim_) {
-    for (std::size_t i = 0; i < lm.red.size(); ++i)
-      for (std::size_t j = i + 1; j < lm.red.size(); ++j) col_rows[static_cast<std::size_t>(lm.red[j])].push_back(lm.red[i]);
+    for (std::size_t i = 0; i < lm.reduced_blocks.size(); ++i)
+      for (std::size_t j = i + 1; j < lm.reduced_blocks.size(); ++j) col_rows[static_cast<std::size_t>(lm.reduced_blocks[j])].push_back(lm.reduced_blocks[i]);
   }
   for (auto& c : col_rows) {
     std::sort(c.begin(), c.end());
@@ -244,8 +244,8 @@ void LinearSystem::rebuild(const Values& values) {
     for (int a : col_rows[static_cast<std::size_t>(b)]) {
       col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, s_size_);
       col_rowoff_[static_cast<std::size_t>(b)].push_back(rowoff);
-      s_size_ += static_cast<std::int64_t>(red_dim_[static_cast<std::size_t>(a)]) * red_dim_[static_cast<std::size_t>(b)];
-      rowoff += red_dim_[static_cast<std::size_t>(a)];
+      s_size_ += static_cast<std::int64_t>(reduced_dim_[static_cast<std::size_t>(a)]) * reduced_dim_[static_cast<std::size_t>(b)];
+      rowoff += reduced_dim_[static_cast<std::size_t>(a)];
     }
   }
   if (backend_ == LinearSolverType::kCholmod) {
@@ -254,11 +254,11 @@ void LinearSystem::rebuild(const Values& values) {
     std::int64_t nnz = 0;
     for (int b = 0; b < nb; ++b) {
       int stride = 0;
-      for (int a : col_rows[static_cast<std::size_t>(b)]) stride += red_dim_[static_cast<std::size_t>(a)];
-      for (int j = 0; j < red_dim_[static_cast<std::size_t>(b)]; ++j) {
-        colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)] + j)] = static_cast<int>(nnz);
+      for (int a : col_rows[static_cast<std::size_t>(b)]) stride += reduced_dim_[static_cast<std::size_t>(a)];
+      for (int j = 0; j < reduced_dim_[static_cast<std::size_t>(b)]; ++j) {
+        colptr_[static_cast<std::size_t>(reduced_offset_[static_cast<std::size_t>(b)] + j)] = static_cast<int>(nnz);
         for (int a : col_rows[static_cast<std::size_t>(b)])
-          for (int i = 0; i < red_dim_[static_cast<std::size_t>(a)]; ++i) rowind_.push_back(red_off_[static_cast<std::size_t>(a)] + i);
+          for (int i = 0; i < reduced_dim_[static_cast<std::size_t>(a)]; ++i) rowind_.push_back(reduced_offset_[static_cast<std::size_t>(a)] + i);
         nnz += stride;
       }
     }
@@ -283,10 +283,10 @@ void LinearSystem::rebuild(const Values& values) {
   for (FactorInfo& info : finfo_) {
     info.pair_begin = static_cast<int>(pair_pos_.size());
     for (int i = 0; i < info.nslots; ++i) {
-      const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].red;
+      const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].reduced_block;
       if (a < 0) continue;
       for (int j = i; j < info.nslots; ++j) {
-        const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].red;
+        const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].reduced_block;
         if (b < 0) continue;
         pair_pos_.push_back(block(std::min(a, b), std::max(a, b)));
       }
@@ -305,8 +305,8 @@ void LinearSystem::rebuild(const Values& values) {
   }
   for (auto& lm : elim_) {
     lm.pair_begin = static_cast<int>(pair_pos_.size());
-    for (std::size_t i = 0; i < lm.red.size(); ++i)
-      for (std::size_t j = i; j < lm.red.size(); ++j) pair_pos_.push_back(block(lm.red[i], lm.red[j]));
+    for (std::size_t i = 0; i < lm.reduced_blocks.size(); ++i)
+      for (std::size_t j = i; j < lm.reduced_blocks.size(); ++j) pair_pos_.push_back(block(lm.reduced_blocks[i], lm.reduced_blocks[j]));
   }
 
   scale_.assign(static_cast<std::size_t>(nr_ + ne_), 1.0);
@@ -320,7 +320,7 @@ LinearSystem::~LinearSystem() = default;
 int LinearSystem::reduced_block_of(int fi) const {
   const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
   for (int k = 0; k < info.nslots; ++k) {
-    const int r = slots_[static_cast<std::size_t>(info.slot_begin + k)].red;
+    const int r = slots_[static_cast<std::size_t>(info.slot_begin + k)].reduced_block;
     if (r >= 0) return r;
   }
   return -1;
@@ -329,7 +329,7 @@ int LinearSystem::reduced_block_of(int fi) const {
 int LinearSystem::reduced_slot_of(int fi) const {
   const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
   for (int k = 0; k < info.nslots; ++k)
-    if (slots_[static_cast<std::size_t>(info.slot_begin + k)].red >= 0) return info.slot_begin + k;
+    if (slots_[static_cast<std::size_t>(info.slot_begin + k)].reduced_block >= 0) return info.slot_begin + k;
   return -1;
 }
 
@@ -337,32 +337,32 @@ LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
   const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
   const auto it = std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(a, std::int64_t(-1)));
   SULVIO_ASSERT(it != blocks.end() && it->first == a, "block not in the reduced pattern");
-  return {it->second, red_dim_[static_cast<std::size_t>(a)]};
+  return {it->second, reduced_dim_[static_cast<std::size_t>(a)]};
 }
 
 void LinearSystem::assemble(const double* S) {
-  const int nb = static_cast<int>(red_var_.size());
+  const int nb = static_cast<int>(reduced_var_.size());
   if (backend_ == LinearSolverType::kDense) {
     dense_S_.setZero(nr_, nr_);  // also clears the factor of the previous solve outside the pattern
     for (int b = 0; b < nb; ++b) {
-      const int db = red_dim_[static_cast<std::size_t>(b)];
+      const int db = reduced_dim_[static_cast<std::size_t>(b)];
       for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(b)]) {
-        const int da = red_dim_[static_cast<std::size_t>(a)];
-        dense_S_.block(red_off_[static_cast<std::size_t>(a)], red_off_[static_cast<std::size_t>(b)], da, db) =
+        const int da = reduced_dim_[static_cast<std::size_t>(a)];
+        dense_S_.block(reduced_offset_[static_cast<std::size_t>(a)], reduced_offset_[static_cast<std::size_t>(b)], da, db) =
             Eigen::Map<const Eigen::MatrixXd>(S + off, da, db);
       }
     }
     return;
   }
   for (int b = 0; b < nb; ++b) {
-    const int db = red_dim_[static_cast<std::size_t>(b)];
+    const int db = reduced_dim_[static_cast<std::size_t>(b)];
     const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
     for (std::size_t k = 0; k < blocks.size(); ++k) {
       const int a = blocks[k].first;
-      const int da = red_dim_[static_cast<std::size_t>(a)];
+      const int da = reduced_dim_[static_cast<std::size_t>(a)];
       const double* src = S + blocks[k].second;
       for (int j = 0; j < db; ++j) {
-        double* dst = csc_values_.data() + colptr_[static_cast<std::size_t>(red_off_[static_cast<std::size_t>(b)] + j)] +
+        double* dst = csc_values_.data() + colptr_[static_cast<std::size_t>(reduced_offset_[static_cast<std::size_t>(b)] + j)] +
                       col_rowoff_[static_cast<std::size_t>(b)][k];
         for (int i = 0; i < da; ++i) dst[i] = src[j * da + i];
       }

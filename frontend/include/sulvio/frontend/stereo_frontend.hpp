@@ -140,7 +140,7 @@ class StereoFrontend {
  private:
   struct State;
   FrontendOptions opt_;
-  std::unique_ptr<State> s_;
+  std::unique_ptr<State> state_;
 };
 
 }  // namespace sulvio
