@@ -9,6 +9,7 @@
 #include "sulvio/core/calibration.hpp"
 #include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
+#include "sulvio/solver/solver.hpp"
 
 using namespace sulvio;
 
@@ -138,6 +139,57 @@ TEST_CASE("Marginal prior equals the dense marginal to 1e-9", "[factors][margina
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(H);
   INFO("eigenvalues of H: " << eig.eigenvalues().minCoeff() << " .. " << eig.eigenvalues().maxCoeff());
   CHECK((dk - dx.tail(nk)).norm() <= 1e-7 * dx.tail(nk).norm());
+}
+
+TEST_CASE("Marginal prior in a solver Problem: solved alone, the kept variables move by the prior's own step", "[factors][marginalization][solver]") {
+  const Window w = make_window();
+  std::vector<int> kept;
+  const auto prior = marginalize(w.vars, w.factors, &kept);
+  REQUIRE(prior);
+  solver::Values values;
+  solver::Problem problem;
+  std::vector<solver::VarId> ids;
+  for (int k : kept) {
+    const MarginalizationVariable& v = w.vars[static_cast<std::size_t>(k)];
+    ids.push_back(v.kind == VarKind::kSE3 ? values.add_se3(load_se3(v.x0.data())) : values.add_vector(v.x0.data(), static_cast<int>(v.x0.size())));
+  }
+  problem.add_factor(prior, ids);
+  solver::SolverOptions so;
+  so.max_iterations = 30;
+  solver::Solver s(problem, values, so);
+  const solver::SolverSummary sum = s.solve();
+  INFO(sum.brief());
+  REQUIRE(sum.usable());
+  // The prior is linear in the tangent at x0 (r = J (x - x0) + r0): its minimum is x0 + dk, dk =
+  // -H*^-1 b*, and the minimum cost what the Gauss-Newton model predicts, r0'r0 / 2 - b*'H*^-1 b* / 2.
+  const Eigen::VectorXd dk = -prior->information().ldlt().solve(prior->information_vector());
+  double worst = 0.0;
+  int off = 0;
+  for (std::size_t i = 0; i < kept.size(); ++i) {
+    const MarginalizationVariable& v = w.vars[static_cast<std::size_t>(kept[i])];
+    const int d = v.tangent_dim();
+    Eigen::VectorXd moved(d);
+    if (v.kind == VarKind::kSE3)
+      moved = values.se3(ids[i]).minus(load_se3(v.x0.data()));
+    else
+      moved = values.vector(ids[i]) - Eigen::Map<const Eigen::VectorXd>(v.x0.data(), d);
+    worst = std::max(worst, (moved - dk.segment(off, d)).norm());
+    off += d;
+  }
+  INFO("largest difference to the prior's step " << worst << " (step norm " << dk.norm() << ")");
+  CHECK(worst <= 1e-6 * dk.norm());
+  double c0 = 0.0;
+  {
+    std::vector<const double*> p;
+    std::vector<std::vector<double>> x0;
+    for (int k : kept) x0.push_back(w.vars[static_cast<std::size_t>(k)].x0);
+    for (const auto& x : x0) p.push_back(x.data());
+    Eigen::VectorXd r0(prior->residual_dim());
+    REQUIRE(prior->evaluate(p.data(), r0.data(), nullptr));
+    c0 = 0.5 * r0.squaredNorm();
+  }
+  const double predicted = c0 - 0.5 * prior->information_vector().dot(-dk);
+  CHECK(sum.final_cost == Approx(predicted).epsilon(1e-6).margin(1e-9));
 }
 
 TEST_CASE("Marginal prior: exact linear model and Jacobians away from x0", "[factors][marginalization]") {
