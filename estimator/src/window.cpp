@@ -337,11 +337,31 @@ double SlidingWindow::learner_backward() {
   const CameraPoses poses = camera_poses();
   std::vector<Lm*> owners;
   owners.reserve(lms_.size());
+  // The views move into the window and back (no copy of the observation lists), also when something
+  // throws in between; what only the backward pass fills is reset then, as the forward pass
+  // documents it.
+  struct Restore {
+    std::vector<Lm*>& owners;
+    learning::Window& w;
+    ~Restore() {
+      for (std::size_t i = 0; i < owners.size(); ++i) {
+        learning::Landmark& v = owners[i]->view;
+        v = std::move(w.landmarks[i]);
+        v.covariance_w.setZero();
+        v.has_covariance = false;
+        for (learning::Observation& ob : v.observations) {
+          ob.keyframe = -1;
+          ob.inlier = true;
+          ob.residual_px.setConstant(std::numeric_limits<double>::quiet_NaN());
+        }
+      }
+    }
+  } restore{owners, w};
   for (auto& [id, lm] : lms_) {
     refresh_view(lm, poses, &lm.view);
-    // The view moves into the window and back after the update (no copy of the observation lists);
-    // what only the backward pass fills is reset then, as the forward pass documents it.
-    learning::Landmark v = std::move(lm.view);
+    owners.push_back(&lm);
+    w.landmarks.push_back(std::move(lm.view));
+    learning::Landmark& v = w.landmarks.back();
     for (std::size_t i = 0; i < lm.obs.size(); ++i) {
       learning::Observation& ob = v.observations[i];
       ob.keyframe = index.at(lm.obs[i].kf);
@@ -350,9 +370,7 @@ double SlidingWindow::learner_backward() {
       ob.inlier = entry_chi2(problem_.factor(lm.obs[i].factor), values_, &chi2, &r) && chi2 <= o_.mapping.chi2_threshold;
       ob.residual_px = r;
     }
-    w.landmarks.push_back(std::move(v));
     vars.push_back(lm.var);
-    owners.push_back(&lm);
   }
   if (learner_->wants_landmark_covariances()) {
     const auto t_cov = Clock::now();
@@ -365,21 +383,8 @@ double SlidingWindow::learner_backward() {
       w.landmarks[i].has_covariance = true;
     }
   }
-  {
-    std::unique_lock<std::shared_mutex> lock(*learner_mutex_);
-    learner_->update(w);
-  }
-  for (std::size_t i = 0; i < owners.size(); ++i) {
-    learning::Landmark& v = owners[i]->view;
-    v = std::move(w.landmarks[i]);
-    v.covariance_w.setZero();
-    v.has_covariance = false;
-    for (learning::Observation& ob : v.observations) {
-      ob.keyframe = -1;
-      ob.inlier = true;
-      ob.residual_px.setConstant(std::numeric_limits<double>::quiet_NaN());
-    }
-  }
+  std::unique_lock<std::shared_mutex> lock(*learner_mutex_);
+  learner_->update(w);
   return covariance_ms;
 }
 

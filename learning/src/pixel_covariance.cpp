@@ -2,8 +2,10 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
-#include <vector>
+#include <array>
 #include <cmath>
+#include <cstdint>
+#include <vector>
 
 namespace sulvio::learning {
 
@@ -45,7 +47,7 @@ Mat2 information_from_covariance(const Mat2& C, const PixelMapping& m) {
       v = half >= 0.0 ? Vec2(half + r, b) : Vec2(b, r - half);
       v.normalize();
     }
-    const double inv_small = 1.0 / std::clamp(e_small, lo, hi), inv_large = 1.0 / std::clamp(e_large, lo, hi);
+    const double inv_small = 1.0 / std::min(std::max(e_small, lo), hi), inv_large = 1.0 / std::min(std::max(e_large, lo), hi);
     omega = inv_small * Mat2::Identity() + (inv_large - inv_small) * (v * v.transpose());
   }
   omega.diagonal().array() += m.lambda;
@@ -94,32 +96,38 @@ bool triangulation_covariance(const ViewJacobians& v, double sigma_px, Mat3* sig
 }
 
 bool triangulation_covariance_cached(const Landmark& lm, const Rig& rig, double sigma_px, Mat3* sigma_w) {
+  // The key, of fixed size so that a lookup costs the same for every track length: sigma_px, the
+  // landmark's position, its observation count, the first and last views' camera and pose, and the
+  // rig's camera models. A window's BA moves every variable, so a landmark whose position is
+  // bit-identical has views that are too.
+  constexpr std::size_t kKey = 1 + 3 + 1 + 2 * 8 + 2;
+  using Key = std::array<double, kKey>;
   struct Entry {
     bool valid = false, ok = false;
     std::uint64_t id = 0;
-    std::size_t n = 0;
-    const Rig* rig = nullptr;
-    double sigma = 0.0;
-    Vec3 p = Vec3::Zero(), front = Vec3::Zero(), back = Vec3::Zero();
+    Key key{};
     Mat3 cov = Mat3::Zero();
   };
+  Key key{};
+  std::size_t k = 0;
+  key[k++] = sigma_px;
+  for (int i = 0; i < 3; ++i) key[k++] = lm.p_w[i];
+  key[k++] = static_cast<double>(lm.observations.size());
+  for (const Observation* ob : {lm.observations.empty() ? nullptr : &lm.observations.front(), lm.observations.empty() ? nullptr : &lm.observations.back()}) {
+    key[k++] = ob ? static_cast<double>(ob->camera) : -1.0;
+    for (int i = 0; i < 4; ++i) key[k++] = ob ? ob->T_w_c.quaternion().coeffs()[i] : 0.0;
+    for (int i = 0; i < 3; ++i) key[k++] = ob ? ob->T_w_c.translation()[i] : 0.0;
+  }
+  for (int c = 0; c < 2; ++c) key[k++] = static_cast<double>(reinterpret_cast<std::uintptr_t>(rig.camera[c].get()));
   // Direct-mapped by id: tracking asks for the same snapshot landmarks frame after frame until the
   // next window, so a table (fixed size, no growth) keeps them where one entry kept only the last.
   constexpr std::size_t kEntries = 1024;
   thread_local std::vector<Entry> table(kEntries);
   Entry& e = table[static_cast<std::size_t>(lm.id) % kEntries];
-  const std::size_t n = lm.observations.size();
-  const Vec3 front = n ? lm.observations.front().T_w_c.translation() : Vec3::Zero();
-  const Vec3 back = n ? lm.observations.back().T_w_c.translation() : Vec3::Zero();
-  if (!(e.valid && e.id == lm.id && e.n == n && e.rig == &rig && e.sigma == sigma_px && e.p == lm.p_w && e.front == front && e.back == back)) {
+  if (!(e.valid && e.id == lm.id && e.key == key)) {
     e.valid = true;
     e.id = lm.id;
-    e.n = n;
-    e.rig = &rig;
-    e.sigma = sigma_px;
-    e.p = lm.p_w;
-    e.front = front;
-    e.back = back;
+    e.key = key;
     e.ok = triangulation_covariance(lm, rig, sigma_px, &e.cov);
   }
   if (e.ok) *sigma_w = e.cov;

@@ -374,7 +374,8 @@ int run_vio(const RunArgs& a) {
     while (!g_stop) {
       const auto t_wait = Clock::now();
       if (!pf.next(&item)) break;
-      decode_wait_ms.push_back(ms_since(t_wait));
+      // In line (--deterministic) the decoding is not a wait.
+      decode_wait_ms.push_back(opt.deterministic ? std::max(0.0, ms_since(t_wait) - item.decode_ms) : ms_since(t_wait));
       const int64_t t = frames[item.index].t_ns;
       // The IMU up to a little past the frame.
       while (imu_next < imu.size() && imu[imu_next].t_ns <= t + 10'000'000) vio.add_imu(imu[imu_next++]);

@@ -30,7 +30,7 @@ double percentile(std::vector<double> v, double q) {
 }
 
 /// Rotation of the body from t0 to t1 by the gyro, bias removed: the preintegrated rotation; none
-/// where the IMU does not cover the interval (a gap, the stream's ends).
+/// where the IMU does not reach both ends (the stream's ends; a gap inside is bridged linearly).
 std::optional<Mat3> gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1, const Vec3& bias) {
   const std::vector<ImuSample> imu = ds.imu_between(t0, t1);
   if (t1 <= t0 || imu.empty() || imu.front().t_ns > t0 || imu.back().t_ns < t1) return std::nullopt;

@@ -55,8 +55,9 @@ bool triangulation_covariance(const Landmark& landmark, const Rig& rig, double s
 bool triangulation_covariance(const ViewJacobians& views, double sigma_px, Mat3* sigma_w);
 /// The same with a cache per thread (1024 entries, direct-mapped by landmark id): the window asks for
 /// every observation of a landmark in a row, tracking for the same snapshot landmarks on every frame,
-/// and the covariance is the same for all of them. An entry is keyed by the landmark's id, position,
-/// observation count, first and last camera positions and sigma_px.
+/// and the covariance is the same for all of them. An entry is keyed by the landmark's id, position
+/// and observation count, its first and last views' camera and pose, the rig's camera models and
+/// sigma_px, compared exactly.
 bool triangulation_covariance_cached(const Landmark& landmark, const Rig& rig, double sigma_px, Mat3* sigma_w);
 
 /// The Phase 2 covariance (Algorithm 1): observation i's normalized coordinate back-projected at its

@@ -12,7 +12,6 @@
 #include <vector>
 
 #include "sulvio/core/factor.hpp"
-#include "sulvio/core/factor.hpp"
 #include "sulvio/core/se3.hpp"
 
 namespace sulvio::solver {
