@@ -234,11 +234,11 @@ void SlidingWindow::add_observations(Kf& k) {
   }
 }
 
-const SE3& SlidingWindow::CameraPoses::of(std::uint64_t kf, int cam) const {
+int SlidingWindow::CameraPoses::index_of(std::uint64_t kf) const {
   for (std::size_t i = 0; i < seq.size(); ++i)
-    if (seq[i] == kf) return T_w_c[i][static_cast<std::size_t>(cam)];
+    if (seq[i] == kf) return static_cast<int>(i);
   SULVIO_ASSERT(false, "an observation of a keyframe that is not in the window");
-  return T_w_c.front()[0];
+  return 0;
 }
 
 SlidingWindow::CameraPoses SlidingWindow::camera_poses() const {
@@ -327,14 +327,10 @@ double SlidingWindow::learner_backward() {
   if (!learner_->wants_updates()) return covariance_ms;
   learning::Window w;
   w.rig = rig_.get();
-  std::unordered_map<std::uint64_t, int> index;
-  for (const Kf& k : kfs_) {
-    index[k.seq] = static_cast<int>(w.keyframes.size());
-    w.keyframes.push_back({k.t_ns, values_.se3(k.pose)});
-  }
+  for (const Kf& k : kfs_) w.keyframes.push_back({k.t_ns, values_.se3(k.pose)});
   std::vector<solver::VarId> vars;
   w.landmarks.reserve(lms_.size());
-  const CameraPoses poses = camera_poses();
+  const CameraPoses poses = camera_poses();  // in the order of kfs_: its index_of() is the keyframe's index in w
   std::vector<Lm*> owners;
   owners.reserve(lms_.size());
   // The views move into the window and back (no copy of the observation lists), also when something
@@ -364,7 +360,7 @@ double SlidingWindow::learner_backward() {
     learning::Landmark& v = w.landmarks.back();
     for (std::size_t i = 0; i < lm.obs.size(); ++i) {
       learning::Observation& ob = v.observations[i];
-      ob.keyframe = index.at(lm.obs[i].kf);
+      ob.keyframe = poses.index_of(lm.obs[i].kf);
       double chi2 = 0.0;
       Vec2 r = Vec2::Zero();
       ob.inlier = entry_chi2(problem_.factor(lm.obs[i].factor), values_, &chi2, &r) && chi2 <= o_.mapping.chi2_threshold;

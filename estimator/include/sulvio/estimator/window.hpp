@@ -154,7 +154,9 @@ class SlidingWindow {
   struct CameraPoses {
     std::vector<std::uint64_t> seq;
     std::vector<std::array<SE3, 2>> T_w_c;
-    const SE3& of(std::uint64_t kf, int cam) const;
+    /// Position of keyframe kf in the window (the order of kfs_, and of learning::Window::keyframes).
+    int index_of(std::uint64_t kf) const;
+    const SE3& of(std::uint64_t kf, int cam) const { return T_w_c[static_cast<std::size_t>(index_of(kf))][static_cast<std::size_t>(cam)]; }
   };
   CameraPoses camera_poses() const;
   /// A view of landmark lm (position, its observations' camera poses) from the current values.
