@@ -241,6 +241,24 @@ int SlidingWindow::CameraPoses::index_of(std::uint64_t kf) const {
   return 0;
 }
 
+template <class F>
+void SlidingWindow::for_each_landmark(F&& f) {
+  // Two ahead: its node (address only, no load); one ahead: its arrays (that node came in during
+  // the previous step).
+  auto it = lms_.begin();
+  auto ahead = it == lms_.end() ? it : std::next(it);
+  for (; it != lms_.end(); ++it) {
+    if (ahead != lms_.end()) {
+      const Lm& a = ahead->second;
+      __builtin_prefetch(a.obs.data());
+      __builtin_prefetch(a.view.observations.data());
+      ++ahead;
+      if (ahead != lms_.end()) __builtin_prefetch(&ahead->second);
+    }
+    f(it->second);
+  }
+}
+
 SlidingWindow::CameraPoses SlidingWindow::camera_poses() const {
   CameraPoses p;
   p.seq.reserve(kfs_.size());
@@ -262,12 +280,20 @@ double SlidingWindow::reweight() {
   std::shared_lock<std::shared_mutex> lock(*learner_mutex_);
   const CameraPoses poses = camera_poses();
   std::vector<learning::Mat2> info;
-  for (auto& [id, lm] : lms_) {
+  std::vector<solver::FactorId> ids;
+  std::vector<Eigen::Matrix2d> sqrt_info;
+  for_each_landmark([&](Lm& lm) {
     refresh_view(lm, poses, &lm.view);
     learner_->landmark_information(lm.view, *rig_, &info);
     SULVIO_ASSERT(info.size() == lm.obs.size(), "a learner's landmark_information() must give one information per observation");
-    for (std::size_t i = 0; i < lm.obs.size(); ++i) problem_.set_sqrt_info(lm.obs[i].factor, detail::sqrt_of_information(info[i]));
-  }
+    ids.resize(lm.obs.size());
+    sqrt_info.resize(lm.obs.size());
+    for (std::size_t i = 0; i < lm.obs.size(); ++i) {
+      ids[i] = lm.obs[i].factor;
+      sqrt_info[i] = detail::sqrt_of_information(info[i]);
+    }
+    problem_.set_sqrt_infos(ids, 2, sqrt_info.data()->data());
+  });
   return ms_since(t0);
 }
 
@@ -284,21 +310,28 @@ void SlidingWindow::remove_landmark(std::unordered_map<std::uint64_t, Lm>::itera
   lms_.erase(it);
 }
 
+bool SlidingWindow::observation_chi2(solver::FactorId f, double* chi2, Vec2* raw) const {
+  if (const solver::LinearizedResidual lr = solver_->linearized_residual(f); lr && lr.dim == 2) {
+    *chi2 = lr.squared_norm;
+    if (raw) *raw = Vec2(lr.r[0], lr.r[1]);
+    return true;  // a successful linearization has only finite residuals
+  }
+  return entry_chi2(problem_.factor(f), values_, chi2, raw);
+}
+
 int SlidingWindow::remove_outliers() {
-  int removed = 0;
-  for (auto it = lms_.begin(); it != lms_.end();) {
-    Lm& lm = it->second;
+  // Classify every observation first: the first removal changes the problem's structure, after
+  // which the solver's residuals are no longer handed out.
+  std::vector<std::pair<Lm*, std::size_t>> out;
+  for (auto& [id, lm] : lms_) {
     for (std::size_t i = lm.obs.size(); i-- > 0;) {
       double chi2 = 0.0;
-      if (!entry_chi2(problem_.factor(lm.obs[i].factor), values_, &chi2, nullptr) || chi2 > o_.mapping.chi2_threshold) {
-        remove_observation(lm, i);
-        ++removed;
-      }
+      if (!observation_chi2(lm.obs[i].factor, &chi2, nullptr) || chi2 > o_.mapping.chi2_threshold) out.emplace_back(&lm, i);
     }
-    ++it;
   }
+  for (const auto& [lm, i] : out) remove_observation(*lm, i);  // per landmark in decreasing index order
   prune_landmarks();
-  return removed;
+  return static_cast<int>(out.size());
 }
 
 void SlidingWindow::prune_landmarks() {
@@ -353,7 +386,7 @@ double SlidingWindow::learner_backward() {
       }
     }
   } restore{owners, w};
-  for (auto& [id, lm] : lms_) {
+  for_each_landmark([&](Lm& lm) {
     refresh_view(lm, poses, &lm.view);
     owners.push_back(&lm);
     w.landmarks.push_back(std::move(lm.view));
@@ -363,11 +396,11 @@ double SlidingWindow::learner_backward() {
       ob.keyframe = poses.index_of(lm.obs[i].kf);
       double chi2 = 0.0;
       Vec2 r = Vec2::Zero();
-      ob.inlier = entry_chi2(problem_.factor(lm.obs[i].factor), values_, &chi2, &r) && chi2 <= o_.mapping.chi2_threshold;
+      ob.inlier = observation_chi2(lm.obs[i].factor, &chi2, &r) && chi2 <= o_.mapping.chi2_threshold;
       ob.residual_px = r;
     }
     vars.push_back(lm.var);
-  }
+  });
   if (learner_->wants_landmark_covariances()) {
     const auto t_cov = Clock::now();
     std::vector<Eigen::MatrixXd> covs;

@@ -29,7 +29,8 @@ inline void whiten2(const Eigen::MatrixXd& L, double* x, int cols) {
   }
 }
 
-double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* const* J, const int* tdims, int nslots) {
+double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* const* J, const int* tdims, int nslots,
+                            double* squared_norm = nullptr) {
   if (f.sqrt_info.size() > 0 && rdim == 2) {
     whiten2(f.sqrt_info, r, 1);
     if (J)
@@ -57,6 +58,7 @@ double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* c
   }
   double sq = 0.0;
   for (int i = 0; i < rdim; ++i) sq += r[i] * r[i];
+  if (squared_norm) *squared_norm = sq;
   if (!f.loss) return 0.5 * sq;
   double rho[3];
   f.loss->evaluate(sq, rho);
@@ -113,8 +115,18 @@ bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
   return ok && std::isfinite(c);
 }
 
+const double* LinearSystem::linearized_residual(int factor, int* rdim, double* squared_norm) const {
+  if (!linearized_ || linearized_weights_ != problem_.weights_version() || factor < 0 || static_cast<std::size_t>(factor) >= finfo_.size()) return nullptr;
+  const FactorInfo& info = finfo_[static_cast<std::size_t>(factor)];
+  if (info.nslots == 0) return nullptr;
+  *rdim = info.rdim;
+  *squared_norm = factor_sq_[static_cast<std::size_t>(factor)];
+  return raw_res_.data() + info.res;
+}
+
 bool LinearSystem::linearize(const Values& values, double* cost, bool compute_scaling) {
   const auto& factors = problem_.factors();
+  linearized_ = false;
   const int ncols = nr_ + ne_;
   const int nt = pool_->size();
   // Per-thread column statistics: squared column norms and J^T r of the stored Jacobian.
@@ -146,7 +158,8 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
       ok = false;
       return;
     }
-    partial[static_cast<std::size_t>(t)].v += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots);
+    std::copy(r, r + info.rdim, raw_res_.data() + info.res);
+    partial[static_cast<std::size_t>(t)].v += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots, &factor_sq_[fi]);
     for (int k = 0; k < info.nslots; ++k) {
       const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
       if (s.col < 0) continue;
@@ -169,6 +182,8 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   for (const PaddedSum& p : partial) c += p.v;
   *cost = c;
   if (!ok || !std::isfinite(c)) return false;
+  linearized_ = true;
+  linearized_weights_ = problem_.weights_version();
 
   AlignedBuffer& n2 = colsq_;
   AlignedBuffer& g = grad_;

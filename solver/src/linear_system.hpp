@@ -49,6 +49,11 @@ class LinearSystem {
   bool linearize(const Values& values, double* cost, bool compute_scaling);
   /// max |J^T r| over unscaled tangent coordinates at the last linearization.
   double gradient_max_norm() const { return gradient_max_norm_; }
+  /// A factor at the last successful linearization: its unwhitened residual (rdim entries, owned by
+  /// this system) and its whitened squared norm |L r|^2 before the loss. Null if the factor is
+  /// inactive, nothing has been linearized since the structure was (re)built, or the problem's
+  /// weights changed since.
+  const double* linearized_residual(int factor, int* rdim, double* squared_norm) const;
 
   /// Solve (J'J + D/radius) y = -J'r in scaled coordinates (D = clamped diag(J'J); damping = 0 gives
   /// Gauss-Newton) and return the unscaled tangent step delta = s .* y and the model decrease
@@ -158,6 +163,10 @@ class LinearSystem {
 
   // Linearization.
   AlignedBuffer res_, jac_;
+  AlignedBuffer raw_res_;    ///< unwhitened residuals at the last linearization (offsets of res_)
+  AlignedBuffer factor_sq_;  ///< per factor id: |L r|^2 at the last linearization
+  bool linearized_ = false;  ///< raw_res_ and factor_sq_ hold a successful linearization
+  std::uint64_t linearized_weights_ = 0;  ///< the problem's weights_version() then
   AlignedBuffer scale_;      ///< Jacobi scale per column (ones if disabled)
   AlignedBuffer diag_;       ///< clamped diag(J'J) of the scaled Jacobian
   std::vector<AlignedBuffer> colsq_thread_, grad_thread_;  ///< per-thread column statistics

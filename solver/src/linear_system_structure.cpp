@@ -127,6 +127,9 @@ void LinearSystem::rebuild(const Values& values) {
   }
   SULVIO_ASSERT(jac_size < (std::int64_t(1) << 31), "problem too large for 32-bit Jacobian offsets");
   res_.assign(static_cast<std::size_t>(res_size), 0.0);
+  raw_res_.assign(static_cast<std::size_t>(res_size), 0.0);
+  factor_sq_.assign(finfo_.size(), 0.0);
+  linearized_ = false;
   jac_.assign(static_cast<std::size_t>(jac_size), 0.0);
 
   // 4. Landmarks: reduced blocks they see, local indices, W storage, kernel choice.

@@ -49,9 +49,33 @@ void Problem::set_sqrt_info(FactorId id, const Eigen::Ref<const Eigen::MatrixXd>
   if (sqrt_info.size() == 0 || sqrt_info.rows() != e.sqrt_info.rows() || sqrt_info.cols() != e.sqrt_info.cols()) check_sqrt_info(*e.factor, sqrt_info);
   SULVIO_ASSERT(sqrt_info.allFinite(), "sqrt_info must be finite");
   e.sqrt_info = sqrt_info;
+  ++weights_version_;
 }
 
-void Problem::set_loss(FactorId id, std::shared_ptr<const Loss> loss) { entry(id).loss = std::move(loss); }
+void Problem::set_sqrt_infos(std::span<const FactorId> ids, int dim, const double* blocks) {
+  // Factor ids of one landmark's observations are scattered over the entry table: touch all entries
+  // first, so that their cache misses overlap instead of coming one after another, then their
+  // matrices, then write.
+  for (const FactorId id : ids) {
+    SULVIO_ASSERT(id >= 0 && id < static_cast<FactorId>(factors_.size()), "unknown factor id");
+    __builtin_prefetch(&factors_[static_cast<std::size_t>(id)]);
+  }
+  for (const FactorId id : ids) __builtin_prefetch(factors_[static_cast<std::size_t>(id)].sqrt_info.data(), 1);
+  const std::size_t block = static_cast<std::size_t>(dim) * static_cast<std::size_t>(dim);
+  for (std::size_t k = 0; k < ids.size(); ++k) {
+    FactorEntry& e = entry(ids[k]);
+    const Eigen::Map<const Eigen::MatrixXd> L(blocks + k * block, dim, dim);
+    if (e.sqrt_info.rows() != dim || e.sqrt_info.cols() != dim) check_sqrt_info(*e.factor, L);
+    SULVIO_ASSERT(L.allFinite(), "sqrt_info must be finite");
+    e.sqrt_info = L;
+  }
+  ++weights_version_;
+}
+
+void Problem::set_loss(FactorId id, std::shared_ptr<const Loss> loss) {
+  entry(id).loss = std::move(loss);
+  ++weights_version_;
+}
 
 void Problem::set_eliminate(VarId v, bool eliminate) {
   SULVIO_ASSERT(v >= 0, "unknown variable id");

@@ -251,6 +251,13 @@ SolverSummary Solver::solve() {
   }
 }
 
+LinearizedResidual Solver::linearized_residual(FactorId id) const {
+  LinearizedResidual out;
+  if (!system_ || problem_version_ != problem_.structure_version() || values_version_ != values_.structure_version()) return out;
+  out.r = system_->linearized_residual(id, &out.dim, &out.squared_norm);
+  return out;
+}
+
 bool Solver::marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs) {
   covs->assign(vars.size(), Eigen::MatrixXd());
   ensure_system();

@@ -768,3 +768,70 @@ TEST_CASE("Schur kernels for 4-dimensional residuals and 1-dimensional landmarks
     check_step_against_dense(problem, values, 1e-9);
   }
 }
+
+TEST_CASE("The residuals a solve hands out equal the factors evaluated at its final values", "[solver][residuals]") {
+  auto ba = gauge_fixed_problem(9);
+  const auto huber = std::make_shared<HuberLoss>(0.5);
+  for (FactorId f = 2; f < 40; f += 3) ba.problem.set_loss(f, huber);  // a loss scales the whitened residual; the raw one must not be
+  ba.problem.set_sqrt_info(4, Eigen::Matrix2d{{2.0, 0.0}, {0.7, 1.5}});
+  Solver solver(ba.problem, ba.values, {});
+  CHECK_FALSE(solver.linearized_residual(0));  // nothing linearized yet
+
+  auto check_all = [&](const char* when) {
+    INFO(when);
+    int checked = 0;
+    double worst = 0.0;
+    for (FactorId f = 0; f < static_cast<FactorId>(ba.problem.num_factors()); ++f) {
+      const FactorEntry& e = ba.problem.factors()[static_cast<std::size_t>(f)];
+      if (!e.active()) continue;
+      const LinearizedResidual lr = solver.linearized_residual(f);
+      REQUIRE(lr);
+      const int rd = e.factor->residual_dim();
+      REQUIRE(lr.dim == rd);
+      std::vector<const double*> params;
+      for (VarId v : e.vars) params.push_back(ba.values.data(v));
+      Eigen::VectorXd r(rd);
+      REQUIRE(e.factor->evaluate(params.data(), r.data(), nullptr));
+      const Eigen::MatrixXd L = e.sqrt_info.size() ? e.sqrt_info : Eigen::MatrixXd::Identity(rd, rd);
+      const Eigen::Map<const Eigen::VectorXd> got(lr.r, rd);
+      worst = std::max(worst, (got - r).norm() / (1.0 + r.norm()));
+      worst = std::max(worst, std::abs(lr.squared_norm - (L * r).squaredNorm()) / (1.0 + (L * r).squaredNorm()));
+      ++checked;
+    }
+    CHECK(checked == static_cast<int>(ba.problem.num_active()));
+    CHECK(worst < 1e-12);
+  };
+
+  // Ended by the function tolerance: the last candidate was discarded, the values are the last
+  // linearized point.
+  SolverSummary s = solver.solve();
+  REQUIRE(s.termination == Termination::kConvergence);
+  check_all("converged");
+  // Ended by the iteration limit, from a perturbed start (steps accepted and rejected).
+  for (VarId p : {ba.points[3], ba.points[8]}) ba.values.vector(p) += Vec3(0.3, -0.2, 0.1);
+  SolverOptions o;
+  o.max_iterations = 2;
+  o.initial_trust_region_radius = 1e-2;  // small: the first steps are short
+  solver.set_options(o);
+  s = solver.solve();
+  REQUIRE(s.termination == Termination::kNoConvergence);
+  check_all("iteration limit");
+
+  // A covariance call linearizes again, at the same values: still valid.
+  Eigen::MatrixXd cov;
+  REQUIRE(solver.marginal_covariance(ba.points[0], &cov));
+  check_all("after a covariance");
+
+  // New weights or a new structure: nothing is handed out until the next linearization.
+  ba.problem.set_sqrt_info(4, Eigen::Matrix2d::Identity());
+  CHECK_FALSE(solver.linearized_residual(4));
+  CHECK_FALSE(solver.linearized_residual(5));
+  solver.set_options({});
+  REQUIRE(solver.solve().usable());
+  check_all("re-weighted and solved");
+  ba.problem.remove_factor(6);
+  CHECK_FALSE(solver.linearized_residual(5));
+  REQUIRE(solver.solve().usable());
+  CHECK_FALSE(solver.linearized_residual(6));
+  check_all("edited and solved");
+}

@@ -159,10 +159,18 @@ class SlidingWindow {
     const SE3& of(std::uint64_t kf, int cam) const { return T_w_c[static_cast<std::size_t>(index_of(kf))][static_cast<std::size_t>(cam)]; }
   };
   CameraPoses camera_poses() const;
+  /// f(Lm&) for every landmark, in the order of lms_, with the landmarks ahead fetched early: a
+  /// pass over the window is bound by cache misses on the map's nodes and observation arrays.
+  template <class F>
+  void for_each_landmark(F&& f);
   /// A view of landmark lm (position, its observations' camera poses) from the current values.
   void refresh_view(const Lm& lm, const CameraPoses& poses, learning::Landmark* view) const;
-  /// Observations beyond the chi^2 gate removed, then prune_landmarks(); returns how many.
+  /// Observations beyond the chi^2 gate removed, then prune_landmarks(); returns how many. All are
+  /// classified before the first removal, so that they read the solve's residuals.
   int remove_outliers();
+  /// An observation's whitened squared residual and unwhitened residual at the current values: the
+  /// solver's from its last linearization while that is valid (right after a solve), else evaluated.
+  bool observation_chi2(solver::FactorId f, double* chi2, Vec2* raw) const;
   /// Landmarks no longer fixed (fewer than two keyframes and no stereo pair) removed.
   void prune_landmarks();
   void remove_observation(Lm& lm, std::size_t i);

@@ -14,6 +14,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "sulvio/core/factor.hpp"
@@ -43,6 +44,9 @@ class Problem {
   /// New whitening (and loss) for an existing factor; the structure is unchanged.
   /// Copies into the factor's storage (no allocation when the size is the same as before).
   void set_sqrt_info(FactorId id, const Eigen::Ref<const Eigen::MatrixXd>& sqrt_info);
+  /// The same for many factors with residuals of one dimension: blocks holds ids.size() dim x dim
+  /// matrices, column-major, one after another. Faster than one call each on a large problem.
+  void set_sqrt_infos(std::span<const FactorId> ids, int dim, const double* blocks);
   void set_loss(FactorId id, std::shared_ptr<const Loss> loss);
 
   /// Mark a variable for elimination by the Schur complement (landmarks: points, inverse depths).
@@ -58,6 +62,8 @@ class Problem {
   std::size_t num_factors() const { return factors_.size(); }
   std::size_t num_active() const { return factors_.size() - free_.size(); }
   std::uint64_t structure_version() const { return version_; }
+  /// Changes with every set_sqrt_info() and set_loss().
+  std::uint64_t weights_version() const { return weights_version_; }
 
  private:
   FactorEntry& entry(FactorId id);
@@ -65,6 +71,7 @@ class Problem {
   std::vector<FactorId> free_;
   std::vector<bool> eliminate_;
   std::uint64_t version_ = 0;
+  std::uint64_t weights_version_ = 0;
 };
 
 }  // namespace sulvio::solver

@@ -119,6 +119,14 @@ struct SolverSummary {
   std::string brief() const;
 };
 
+/// A factor's residual at the solver's last linearization (see Solver::linearized_residual).
+struct LinearizedResidual {
+  const double* r = nullptr;  ///< unwhitened residual, dim entries; valid until the next solve or covariance call
+  int dim = 0;
+  double squared_norm = 0.0;  ///< |L r|^2, whitened, before the loss
+  explicit operator bool() const { return r != nullptr; }
+};
+
 class LinearSystem;
 class ThreadPool;
 
@@ -157,6 +165,15 @@ class Solver {
   /// complemented out: H dx = -b over the reduced variables (listed in column order in `order`),
   /// unscaled tangent coordinates, robust weights applied. Degenerate landmarks are left out.
   bool reduced_normal_equations(std::vector<VarId>* order, Eigen::MatrixXd* H, Eigen::VectorXd* b);
+
+  /// A factor's unwhitened residual and whitened squared norm at the last linearization, which is at
+  /// the values solve() ended with (every termination leaves the last linearized point), or at those
+  /// a covariance call used. A caller that classifies inliers or reads residuals after a solve need
+  /// not evaluate every factor again. Empty if the factor is inactive, if the problem's structure or
+  /// weights changed since (a removed or added factor, set_sqrt_info, set_loss), if the values'
+  /// structure changed, or if the last linearization failed. The solver cannot see edits of values
+  /// in place: after those, evaluate the factor instead.
+  LinearizedResidual linearized_residual(FactorId id) const;
 
  private:
   /// Build or rebuild the linear system if the structure changed; true if it did.
