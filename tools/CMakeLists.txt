@@ -1,6 +1,7 @@
 # tools: executables only. spdlog sinks, CLI11 and configuration live here, nowhere below.
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)  # the --json outputs and summary.json
 find_package(Ceres REQUIRED)
 
 find_package(yaml-cpp REQUIRED)
@@ -44,4 +45,4 @@ add_executable(sulvio
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_config sulvio_sim sulvio_bench spdlog::spdlog
-                                     CLI11::CLI11 Threads::Threads sulvio_warnings)
+                                     CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads sulvio_warnings)

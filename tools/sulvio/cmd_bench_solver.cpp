@@ -6,12 +6,14 @@
 #include <memory>
 
 #include "bench/bal_runs.hpp"
-#include "common/json.hpp"
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 
 namespace sulvio::tools {
 namespace {
+
+using nlohmann::ordered_json;
 
 struct BenchArgs {
   std::string bal, json, linear = "auto", loss = "none";
@@ -74,32 +76,26 @@ int run_bench(const BenchArgs& a) {
   }
 
   if (!a.json.empty()) {
-    JsonWriter j;
-    j.begin_object().value("bal", a.bal);
-    j.begin_object("problem")
-        .value("cameras", p.num_cameras)
-        .value("points", p.num_points)
-        .value("observations", p.observations.size())
-        .end_object();
-    j.value("fixed_iterations", a.iterations).value("loss", a.loss).value("loss_scale", a.loss_scale);
-    j.begin_array("runs");
+    ordered_json j;
+    j["bal"] = a.bal;
+    j["problem"] = {{"cameras", p.num_cameras}, {"points", p.num_points}, {"observations", p.observations.size()}};
+    j["fixed_iterations"] = a.iterations;
+    j["loss"] = a.loss;
+    j["loss_scale"] = a.loss_scale;
+    j["runs"] = ordered_json::array();
     for (const BalRun& r : runs) {
-      j.begin_object()
-          .value("solver", r.solver)
-          .value("threads", r.threads)
-          .value("iterations", r.iterations)
-          .value("successful_iterations", r.successful)
-          .value("initial_cost", r.initial_cost)
-          .value("final_cost", r.final_cost)
-          .value("total_s", r.total_s)
-          .value("per_iteration_s", r.per_iteration_s)
-          .value("us_per_observation_iteration", 1e6 * r.per_iteration_s / nobs)
-          .value("termination", r.termination);
-      j.begin_object("phases");
-      for (const auto& [k, v] : r.phases) j.value(k.c_str(), v);
-      j.end_object().end_object();
+      j["runs"].push_back({{"solver", r.solver},
+                           {"threads", r.threads},
+                           {"iterations", r.iterations},
+                           {"successful_iterations", r.successful},
+                           {"initial_cost", r.initial_cost},
+                           {"final_cost", r.final_cost},
+                           {"total_s", r.total_s},
+                           {"per_iteration_s", r.per_iteration_s},
+                           {"us_per_observation_iteration", 1e6 * r.per_iteration_s / nobs},
+                           {"termination", r.termination},
+                           {"phases", ordered_json(r.phases)}});
     }
-    j.end_array().end_object();
     write_json_file(a.json, j);
     spdlog::info("wrote {}", a.json);
   }

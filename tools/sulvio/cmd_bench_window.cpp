@@ -7,12 +7,14 @@
 #include <memory>
 
 #include "bench/vio_window.hpp"
-#include "common/json.hpp"
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 
 namespace sulvio::tools {
 namespace {
+
+using nlohmann::ordered_json;
 
 struct WindowArgs {
   VioWindowOptions window;
@@ -25,9 +27,7 @@ int run_bench_window(const WindowArgs& a) {
   std::printf("bench-window: %d keyframes every %.2f s, %d landmarks requested, pixel sigma %.2f px\n\n", a.window.keyframes,
               a.window.keyframe_dt_s, a.window.landmarks, a.window.pixel_sigma);
   std::printf("  %-15s %3s %5s %17s %17s %10s %9s\n", "solver", "thr", "iter", "initial cost", "final cost", "ms/iter", "vs ceres");
-  JsonWriter j;
-  j.begin_object();
-  j.begin_array("runs");
+  ordered_json runs = ordered_json::array();
   for (int t : a.threads) {
     BalRunOptions o;
     o.threads = t;
@@ -40,20 +40,17 @@ int run_bench_window(const WindowArgs& a) {
       std::printf("  %-15s %3d %5d %17.10e %17.10e %10.3f %9.3f  %s\n", run->solver.c_str(), t, run->iterations,
                   run->initial_cost, run->final_cost, 1e3 * run->per_iteration_s, run->per_iteration_s / r.ceres.per_iteration_s,
                   run->termination.c_str());
-      j.begin_object()
-          .value("solver", run->solver)
-          .value("threads", t)
-          .value("keyframes", r.keyframes)
-          .value("landmarks", r.landmarks)
-          .value("observations", r.observations)
-          .value("iterations", run->iterations)
-          .value("initial_cost", run->initial_cost)
-          .value("final_cost", run->final_cost)
-          .value("total_s", run->total_s)
-          .value("per_iteration_s", run->per_iteration_s);
-      j.begin_object("phases");
-      for (const auto& [k, v] : run->phases) j.value(k.c_str(), v);
-      j.end_object().end_object();
+      runs.push_back({{"solver", run->solver},
+                      {"threads", t},
+                      {"keyframes", r.keyframes},
+                      {"landmarks", r.landmarks},
+                      {"observations", r.observations},
+                      {"iterations", run->iterations},
+                      {"initial_cost", run->initial_cost},
+                      {"final_cost", run->final_cost},
+                      {"total_s", run->total_s},
+                      {"per_iteration_s", run->per_iteration_s},
+                      {"phases", ordered_json(run->phases)}});
     }
     std::printf("  final cost relative difference (%d thr): %.3e\n", t,
                 std::abs(r.sulvio.final_cost - r.ceres.final_cost) / r.ceres.final_cost);
@@ -62,21 +59,20 @@ int run_bench_window(const WindowArgs& a) {
     std::printf("  after removing one factor (new structure): set-up %.3f ms\n", 1e3 * r.new_structure_setup_s);
     std::printf("  pose-only tracking problem (%d reprojections, Huber, build + solve): %.3f ms, of which set-up %.3f ms\n",
                 r.pose_only_factors, 1e3 * r.pose_only_s, 1e3 * r.pose_only_setup_s);
-    j.begin_object()
-        .value("solver", "sulvio_resolve")
-        .value("threads", t)
-        .value("setup_first_s", r.sulvio.phases.at("setup"))
-        .value("setup_s", r.resolve_setup_s)
-        .value("total_s", r.resolve_total_s)
-        .value("iterations", r.resolve_iterations)
-        .value("new_structure_setup_s", r.new_structure_setup_s)
-        .value("pose_only_solve_s", r.pose_only_s)
-        .value("pose_only_setup_s", r.pose_only_setup_s)
-        .value("pose_only_factors", r.pose_only_factors)
-        .end_object();
+    runs.push_back({{"solver", "sulvio_resolve"},
+                    {"threads", t},
+                    {"setup_first_s", r.sulvio.phases.at("setup")},
+                    {"setup_s", r.resolve_setup_s},
+                    {"total_s", r.resolve_total_s},
+                    {"iterations", r.resolve_iterations},
+                    {"new_structure_setup_s", r.new_structure_setup_s},
+                    {"pose_only_solve_s", r.pose_only_s},
+                    {"pose_only_setup_s", r.pose_only_setup_s},
+                    {"pose_only_factors", r.pose_only_factors}});
   }
-  j.end_array().end_object();
   if (!a.json.empty()) {
+    ordered_json j;
+    j["runs"] = runs;
     write_json_file(a.json, j);
     spdlog::info("wrote {}", a.json);
   }

@@ -5,7 +5,7 @@
 #include <fstream>
 #include <memory>
 
-#include "common/json.hpp"
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 #include "sulvio/core/metrics.hpp"
@@ -20,16 +20,16 @@ struct EvalArgs {
   std::vector<double> rpe_m = {1.0, 2.0, 5.0, 10.0};
 };
 
-void stats_json(JsonWriter& j, const char* key, const ErrorStats& s, double unit = 1.0) {
-  j.begin_object(key)
-      .value("count", s.count)
-      .value("rmse", s.rmse * unit)
-      .value("mean", s.mean * unit)
-      .value("median", s.median * unit)
-      .value("std", s.std * unit)
-      .value("min", s.min * unit)
-      .value("max", s.max * unit)
-      .end_object();
+using nlohmann::ordered_json;
+
+ordered_json stats_json(const ErrorStats& s, double unit = 1.0) {
+  return {{"count", s.count},
+          {"rmse", s.rmse * unit},
+          {"mean", s.mean * unit},
+          {"median", s.median * unit},
+          {"std", s.std * unit},
+          {"min", s.min * unit},
+          {"max", s.max * unit}};
 }
 
 void print_row(const char* name, const ErrorStats& s, double unit = 1.0) {
@@ -79,40 +79,36 @@ int run_eval(const EvalArgs& a) {
   }
 
   if (!a.json.empty()) {
-    JsonWriter j;
-    j.begin_object()
-        .value("gt", a.gt)
-        .value("est", a.est)
-        .value("align", a.align)
-        .value("max_diff_s", a.max_diff_s)
-        .value("pairs", r.pairs)
-        .value("gt_length_m", r.gt_length_m);
-    j.begin_object("alignment").value("scale", r.alignment.scale);
-    j.begin_array("t");
-    for (int k = 0; k < 3; ++k) j.value(nullptr, r.alignment.t[k]);
-    j.end_array();
+    const Vec3& t = r.alignment.t;
     const Eigen::Quaterniond& q = r.alignment.R.quaternion();
-    j.begin_array("q_wxyz").value(nullptr, q.w()).value(nullptr, q.x()).value(nullptr, q.y()).value(nullptr, q.z());
-    j.end_array().end_object();
-    j.value("ate_rmse_m", r.ate_m.rmse)
-        .value("ate_mean_m", r.ate_m.mean)
-        .value("ate_median_m", r.ate_m.median)
-        .value("ate_std_m", r.ate_m.std)
-        .value("ate_min_m", r.ate_m.min)
-        .value("ate_max_m", r.ate_m.max)
-        .value("ate_rot_rmse_deg", r.ate_rot_deg.rmse)
-        .value("f2f_trans_rmse_cm", r.f2f_trans_m.rmse * 100.0)
-        .value("f2f_rot_rmse_deg", r.f2f_rot_deg.rmse);
-    stats_json(j, "f2f_trans_cm", r.f2f_trans_m, 100.0);
-    stats_json(j, "f2f_rot_deg", r.f2f_rot_deg);
-    j.begin_array("rpe");
+    ordered_json j;
+    j["gt"] = a.gt;
+    j["est"] = a.est;
+    j["align"] = a.align;
+    j["max_diff_s"] = a.max_diff_s;
+    j["pairs"] = r.pairs;
+    j["gt_length_m"] = r.gt_length_m;
+    j["alignment"] = {{"scale", r.alignment.scale},
+                      {"t", ordered_json::array({t.x(), t.y(), t.z()})},
+                      {"q_wxyz", ordered_json::array({q.w(), q.x(), q.y(), q.z()})}};
+    j["ate_rmse_m"] = r.ate_m.rmse;
+    j["ate_mean_m"] = r.ate_m.mean;
+    j["ate_median_m"] = r.ate_m.median;
+    j["ate_std_m"] = r.ate_m.std;
+    j["ate_min_m"] = r.ate_m.min;
+    j["ate_max_m"] = r.ate_m.max;
+    j["ate_rot_rmse_deg"] = r.ate_rot_deg.rmse;
+    j["f2f_trans_rmse_cm"] = r.f2f_trans_m.rmse * 100.0;
+    j["f2f_rot_rmse_deg"] = r.f2f_rot_deg.rmse;
+    j["f2f_trans_cm"] = stats_json(r.f2f_trans_m, 100.0);
+    j["f2f_rot_deg"] = stats_json(r.f2f_rot_deg);
+    j["rpe"] = ordered_json::array();
     for (const RpeResult& p : r.rpe) {
-      j.begin_object().value("distance_m", p.distance_m).value("trans_percent", p.trans_percent);
-      stats_json(j, "trans_m", p.trans_m);
-      stats_json(j, "rot_deg", p.rot_deg);
-      j.end_object();
+      j["rpe"].push_back({{"distance_m", p.distance_m},
+                          {"trans_percent", p.trans_percent},
+                          {"trans_m", stats_json(p.trans_m)},
+                          {"rot_deg", stats_json(p.rot_deg)}});
     }
-    j.end_array().end_object();
     write_json_file(a.json, j);
     spdlog::info("wrote {}", a.json);
   }

@@ -11,7 +11,7 @@
 #include <filesystem>
 #include <memory>
 
-#include "common/json.hpp"
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/camera.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -35,23 +35,22 @@ struct ImuCheckArgs {
 constexpr unsigned kRefTerms = ImuErrorModel::kRefAttitude | ImuErrorModel::kRefVelocity | ImuErrorModel::kRefPosition;
 constexpr unsigned kImuTerms = ImuErrorModel::kGyroRate | ImuErrorModel::kAccelRate | ImuErrorModel::kAccelWalk;  // the gyro walk is not identifiable over ~1 s
 
-void summary_json(JsonWriter& j, const char* key, const ImuChi2Summary& s) {
-  j.begin_object(key)
-      .value("count", s.count)
-      .value("mean", s.mean)
-      .value("sem", s.sem)
-      .value("median", s.median)
-      .value("p95", s.p95)
-      .value("above_chi2_p95", s.above_p95);
-  j.begin_array("block_mean_R_v_p");
-  for (int k = 0; k < 3; ++k) j.value(nullptr, s.block_mean[k]);
-  j.end_array().end_object();
+using nlohmann::ordered_json;
+
+ordered_json summary_json(const ImuChi2Summary& s) {
+  return {{"count", s.count},
+          {"mean", s.mean},
+          {"sem", s.sem},
+          {"median", s.median},
+          {"p95", s.p95},
+          {"above_chi2_p95", s.above_p95},
+          {"block_mean_R_v_p", ordered_json::array({s.block_mean[0], s.block_mean[1], s.block_mean[2]})}};
 }
 
-void model_json(JsonWriter& j, const char* key, const ImuErrorModel& m) {
-  j.begin_object(key);
-  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) j.value(ImuErrorModel::term_name(k), m.term(k));
-  j.end_object();
+ordered_json model_json(const ImuErrorModel& m) {
+  ordered_json j = ordered_json::object();
+  for (int k = 0; k < ImuErrorModel::kNumTerms; ++k) j[ImuErrorModel::term_name(k)] = m.term(k);
+  return j;
 }
 
 void print_fit(const char* what, const ImuErrorFit& f) {
@@ -167,40 +166,38 @@ int run_imu_check(ImuCheckArgs a) {
                 block_s);
 
   if (!a.json.empty()) {
-    JsonWriter j;
-    j.begin_object()
-        .value("imu", a.imu)
-        .value("gt", a.gt)
-        .value("imu_yaml", a.imu_yaml)
-        .value("gravity", a.gravity)
-        .value("imu_shift_ms", a.imu_shift_ms)
-        .value("fit", a.fit)
-        .value("fold_block_s", block_s);
-    j.begin_object("noise")
-        .value("gyro_noise_density", noise.gyro_noise_density)
-        .value("accel_noise_density", noise.accel_noise_density)
-        .value("gyro_random_walk", noise.gyro_random_walk)
-        .value("accel_random_walk", noise.accel_random_walk)
-        .end_object();
-    model_json(j, "model", model);
+    ordered_json j;
+    j["imu"] = a.imu;
+    j["gt"] = a.gt;
+    j["imu_yaml"] = a.imu_yaml;
+    j["gravity"] = a.gravity;
+    j["imu_shift_ms"] = a.imu_shift_ms;
+    j["fit"] = a.fit;
+    j["fold_block_s"] = block_s;
+    j["noise"] = {{"gyro_noise_density", noise.gyro_noise_density},
+                  {"accel_noise_density", noise.accel_noise_density},
+                  {"gyro_random_walk", noise.gyro_random_walk},
+                  {"accel_random_walk", noise.accel_random_walk}};
+    j["model"] = model_json(model);
     if (free_terms) {
-      j.value("converged", fit.converged ? 1 : 0);
-      if (fold_fitted[0]) model_json(j, "fold_a_model", folds[0].model);
-      if (fold_fitted[1]) model_json(j, "fold_b_model", folds[1].model);
+      j["converged"] = fit.converged ? 1 : 0;
+      if (fold_fitted[0]) j["fold_a_model"] = model_json(folds[0].model);
+      if (fold_fitted[1]) j["fold_b_model"] = model_json(folds[1].model);
     }
-    j.begin_array("intervals");
+    j["intervals"] = ordered_json::array();
     for (std::size_t k = 0; k < n; ++k) {
-      j.begin_object().value("length_s", a.intervals[k]).value("mean_dt_s", mean_dt[k]);
-      summary_json(j, "yaml", white[k]);
-      summary_json(j, "yaml_walk", walked[k]);
-      summary_json(j, "model", fitted[k]);
+      ordered_json iv;
+      iv["length_s"] = a.intervals[k];
+      iv["mean_dt_s"] = mean_dt[k];
+      iv["yaml"] = summary_json(white[k]);
+      iv["yaml_walk"] = summary_json(walked[k]);
+      iv["model"] = summary_json(fitted[k]);
       if (free_terms) {
-        summary_json(j, "held_out_b", held_b[k]);
-        summary_json(j, "held_out_a", held_a[k]);
+        iv["held_out_b"] = summary_json(held_b[k]);
+        iv["held_out_a"] = summary_json(held_a[k]);
       }
-      j.end_object();
+      j["intervals"].push_back(iv);
     }
-    j.end_array().end_object();
     write_json_file(a.json, j);
     spdlog::info("wrote {}", a.json);
   }

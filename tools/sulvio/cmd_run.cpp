@@ -21,7 +21,8 @@
 #include <numeric>
 #include <thread>
 
-#include "common/json.hpp"
+#include <nlohmann/json.hpp>
+
 #include "sulvio/commands.hpp"
 #include "sulvio/config.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -37,6 +38,8 @@
 
 namespace sulvio::tools {
 namespace {
+
+using nlohmann::ordered_json;
 
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
@@ -198,22 +201,28 @@ std::string sequence_name(const std::filesystem::path& dataset) {
   return p.filename().string();
 }
 
-void stats_json(JsonWriter& j, const char* key, const std::vector<double>& v) {
-  j.begin_object(key).value("count", v.size()).value("mean", mean(v)).value("median", percentile(v, 0.5)).value("p99", percentile(v, 0.99));
-  j.value("max", v.empty() ? std::nan("") : *std::max_element(v.begin(), v.end())).end_object();
+ordered_json stats_json(const std::vector<double>& v) {
+  return {{"count", v.size()},
+          {"mean", mean(v)},
+          {"median", percentile(v, 0.5)},
+          {"p99", percentile(v, 0.99)},
+          {"max", v.empty() ? std::nan("") : *std::max_element(v.begin(), v.end())}};
 }
 
-void calibration_json(JsonWriter& j, const char* key, const CalibrationStats& s, double ideal) {
+ordered_json calibration_json(const CalibrationStats& s, double ideal) {
   const double n = static_cast<double>(s.count);
-  j.begin_object(key).value("count", s.count);
-  j.value("mean_nees", s.count ? s.nees_sum / n : std::nan("")).value("ideal", ideal).value("median_nees", s.median_nees());
-  j.value("median_ideal", ideal == 2.0 ? 1.386 : 2.366);
-  j.value("within_95", s.count ? static_cast<double>(s.within95) / n : std::nan(""));
-  j.value("true_variance", s.count ? s.true_var_sum / n : std::nan("")).value("claimed_variance", s.count ? s.claimed_var_sum / n : std::nan(""));
-  j.end_object();
+  return {{"count", s.count},
+          {"mean_nees", s.count ? s.nees_sum / n : std::nan("")},
+          {"ideal", ideal},
+          {"median_nees", s.median_nees()},
+          {"median_ideal", ideal == 2.0 ? 1.386 : 2.366},
+          {"within_95", s.count ? static_cast<double>(s.within95) / n : std::nan("")},
+          {"true_variance", s.count ? s.true_var_sum / n : std::nan("")},
+          {"claimed_variance", s.count ? s.claimed_var_sum / n : std::nan("")}};
 }
 
-void write_calibration(JsonWriter& j, const CalibrationRecorder::Result& r) {
+/// Prints the calibration and returns it for the summary.
+ordered_json write_calibration(const CalibrationRecorder::Result& r) {
   auto line = [](const char* what, const CalibrationStats& s, double ideal) {
     if (!s.count) return;
     const double n = static_cast<double>(s.count);
@@ -225,23 +234,26 @@ void write_calibration(JsonWriter& j, const CalibrationRecorder::Result& r) {
   line("observations, window BA (px)", r.window, 2);
   line("observations, tracking (px)", r.tracking, 2);
   line("landmarks, solver covariance (m)", r.landmarks, 3);
-  j.begin_object("calibration");
-  calibration_json(j, "window_observations", r.window, 2.0);
-  calibration_json(j, "tracking_observations", r.tracking, 2.0);
-  calibration_json(j, "landmarks", r.landmarks, 3.0);
-  j.value("queries_without_truth", r.no_truth);
-  j.begin_array("window_by_claimed_sigma");
+  ordered_json j;
+  j["window_observations"] = calibration_json(r.window, 2.0);
+  j["tracking_observations"] = calibration_json(r.tracking, 2.0);
+  j["landmarks"] = calibration_json(r.landmarks, 3.0);
+  j["queries_without_truth"] = r.no_truth;
+  j["window_by_claimed_sigma"] = ordered_json::array();
   for (std::size_t b = 0; b < r.window_by_sigma.size(); ++b) {
     const CalibrationStats& s = r.window_by_sigma[b];
     if (!s.count) continue;
     const double n = static_cast<double>(s.count);
-    j.begin_object().value("sigma_upper_px", b + 1 < r.window_by_sigma.size() ? CalibrationRecorder::kSigmaEdges[b] : std::nan(""));
-    j.value("count", s.count).value("mean_nees", s.nees_sum / n).value("median_nees", s.median_nees());
-    j.value("within_95", static_cast<double>(s.within95) / n).value("rms_true_sigma_px", std::sqrt(s.true_var_sum / n));
-    j.value("claimed_sigma_px", std::sqrt(s.claimed_var_sum / n)).end_object();
+    j["window_by_claimed_sigma"].push_back(
+        {{"sigma_upper_px", b + 1 < r.window_by_sigma.size() ? CalibrationRecorder::kSigmaEdges[b] : std::nan("")},
+         {"count", s.count},
+         {"mean_nees", s.nees_sum / n},
+         {"median_nees", s.median_nees()},
+         {"within_95", static_cast<double>(s.within95) / n},
+         {"rms_true_sigma_px", std::sqrt(s.true_var_sum / n)},
+         {"claimed_sigma_px", std::sqrt(s.claimed_var_sum / n)}});
   }
-  j.end_array();
-  j.end_object();
+  return j;
 }
 
 int run_vio(const RunArgs& a) {
@@ -462,51 +474,48 @@ int run_vio(const RunArgs& a) {
   std::printf("  learner %s: %.2f%% of the processing (forward in tracking %.1f ms, forward and backward in the window %.1f ms)\n",
               opt.learner.name.c_str(), 100 * learner_share, learner_tracking_ms, learner_window_ms);
 
-  JsonWriter j;
-  j.begin_object()
-      .value("dataset", a.dataset)
-      .value("sequence", sequence_name(a.dataset))
-      .value("learner", opt.learner.name)
-      .value("deterministic", opt.deterministic)
-      .value("frames", processed)
-      .value("frames_tracked", tracked)
-      .value("frames_imu_only", imu_only)
-      .value("frames_initializing", initializing)
-      .value("frames_skipped", skipped + unreadable)
-      .value("interrupted", g_stop.load())
-      .value("wall_s", wall_s)
-      .value("frames_per_s", fps)
-      .value("keyframes", keyframes)
-      .value("restarts", vio.restarts());
-  if (vio.initialized_at_ns()) j.value("initialized_at_ns", static_cast<long long>(*vio.initialized_at_ns()));
-  else j.value("initialized_at_ns", nullptr);
-  j.begin_object("timing_ms");
-  stats_json(j, "decode", decode_ms);
-  stats_json(j, "frontend", frontend_ms);
-  stats_json(j, "tracking", tracking_ms);
-  stats_json(j, "latency", latency_ms);
-  stats_json(j, "ba_per_keyframe", ba_ms);
-  stats_json(j, "marginalization", marg_ms);
-  stats_json(j, "wait_for_images", decode_wait_ms);
-  stats_json(j, "wait_for_mapping", mapping_wait_ms);
-  j.begin_object("share")
-      .value("decode", sum_dec / sum_all)
-      .value("frontend", sum_fe / sum_all)
-      .value("tracking", sum_tr / sum_all)
-      .value("window_ba", sum_ba / sum_all)
-      .value("marginalization", sum_mg / sum_all)
-      .value("learner", learner_share)
-      .end_object();
-  j.value("learner_tracking_total", learner_tracking_ms).value("learner_window_total", learner_window_ms);
-  j.end_object();
-  if (recorder) write_calibration(j, recorder->result());
+  ordered_json j;
+  j["dataset"] = a.dataset;
+  j["sequence"] = sequence_name(a.dataset);
+  j["learner"] = opt.learner.name;
+  j["deterministic"] = opt.deterministic;
+  j["frames"] = processed;
+  j["frames_tracked"] = tracked;
+  j["frames_imu_only"] = imu_only;
+  j["frames_initializing"] = initializing;
+  j["frames_skipped"] = skipped + unreadable;
+  j["interrupted"] = g_stop.load();
+  j["wall_s"] = wall_s;
+  j["frames_per_s"] = fps;
+  j["keyframes"] = keyframes;
+  j["restarts"] = vio.restarts();
+  j["initialized_at_ns"] = vio.initialized_at_ns() ? ordered_json(*vio.initialized_at_ns()) : ordered_json(nullptr);
+  ordered_json timing;
+  timing["decode"] = stats_json(decode_ms);
+  timing["frontend"] = stats_json(frontend_ms);
+  timing["tracking"] = stats_json(tracking_ms);
+  timing["latency"] = stats_json(latency_ms);
+  timing["ba_per_keyframe"] = stats_json(ba_ms);
+  timing["marginalization"] = stats_json(marg_ms);
+  timing["wait_for_images"] = stats_json(decode_wait_ms);
+  timing["wait_for_mapping"] = stats_json(mapping_wait_ms);
+  timing["share"] = {{"decode", sum_dec / sum_all},
+                     {"frontend", sum_fe / sum_all},
+                     {"tracking", sum_tr / sum_all},
+                     {"window_ba", sum_ba / sum_all},
+                     {"marginalization", sum_mg / sum_all},
+                     {"learner", learner_share}};
+  timing["learner_tracking_total"] = learner_tracking_ms;
+  timing["learner_window_total"] = learner_window_ms;
+  j["timing_ms"] = timing;
+  if (recorder) j["calibration"] = write_calibration(recorder->result());
 
   if (has_gt && est.size() >= 2) {
     Trajectory gt;
     for (const auto& g : ds.groundtruth()) gt.push_back({g.t_ns, g.T_w_b});
     std::printf("\n  evaluation against %s (%zu poses):\n", (ds.mav0() / "state_groundtruth_estimate0/data.csv").c_str(), gt.size());
     std::printf("  %-24s %10s %10s %10s %7s\n", "metric", "rmse", "median", "max", "n");
-    j.begin_object("eval");
+    ordered_json ev = ordered_json::object();
     for (AlignmentMode mode : {AlignmentMode::kSE3, AlignmentMode::kPosYaw}) {
       EvalOptions eo2;
       eo2.align = mode;
@@ -515,39 +524,41 @@ int run_vio(const RunArgs& a) {
         const EvalResult r = evaluate(gt, est, eo2);
         const std::string m = to_string(mode);
         std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", ("ATE " + m + " [m]").c_str(), r.ate_m.rmse, r.ate_m.median, r.ate_m.max, r.ate_m.count);
-        j.value(("ate_" + m + "_rmse_m").c_str(), r.ate_m.rmse);
-        j.value(("ate_" + m + "_max_m").c_str(), r.ate_m.max);
+        ev["ate_" + m + "_rmse_m"] = r.ate_m.rmse;
+        ev["ate_" + m + "_max_m"] = r.ate_m.max;
         if (mode == AlignmentMode::kSE3) {
           std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", "f2f trans [cm]", 100 * r.f2f_trans_m.rmse, 100 * r.f2f_trans_m.median,
                       100 * r.f2f_trans_m.max, r.f2f_trans_m.count);
           std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", "f2f rot [deg]", r.f2f_rot_deg.rmse, r.f2f_rot_deg.median, r.f2f_rot_deg.max,
                       r.f2f_rot_deg.count);
-          j.value("f2f_trans_rmse_cm", 100 * r.f2f_trans_m.rmse).value("f2f_rot_rmse_deg", r.f2f_rot_deg.rmse);
-          j.value("ate_rot_se3_rmse_deg", r.ate_rot_deg.rmse).value("gt_length_m", r.gt_length_m).value("pairs", r.pairs);
+          ev["f2f_trans_rmse_cm"] = 100 * r.f2f_trans_m.rmse;
+          ev["f2f_rot_rmse_deg"] = r.f2f_rot_deg.rmse;
+          ev["ate_rot_se3_rmse_deg"] = r.ate_rot_deg.rmse;
+          ev["gt_length_m"] = r.gt_length_m;
+          ev["pairs"] = r.pairs;
           for (const RpeResult& p : r.rpe) {
             char name[64];
             std::snprintf(name, sizeof name, "RPE %g m trans [m]", p.distance_m);
             std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", name, p.trans_m.rmse, p.trans_m.median, p.trans_m.max, p.trans_m.count);
             std::snprintf(name, sizeof name, "RPE %g m rot [deg]", p.distance_m);
             std::printf("  %-24s %10.4f %10.4f %10.4f %7zu\n", name, p.rot_deg.rmse, p.rot_deg.median, p.rot_deg.max, p.rot_deg.count);
-            j.value(("rpe_" + std::to_string(static_cast<int>(p.distance_m)) + "m_trans_rmse_m").c_str(), p.trans_m.rmse);
-            j.value(("rpe_" + std::to_string(static_cast<int>(p.distance_m)) + "m_rot_rmse_deg").c_str(), p.rot_deg.rmse);
+            const std::string rpe = "rpe_" + std::to_string(static_cast<int>(p.distance_m)) + "m_";
+            ev[rpe + "trans_rmse_m"] = p.trans_m.rmse;
+            ev[rpe + "rot_rmse_deg"] = p.rot_deg.rmse;
           }
         }
       } catch (const std::invalid_argument& e) {
         spdlog::warn("evaluation ({}): {}", to_string(mode), e.what());
       }
     }
-    j.end_object();
+    j["eval"] = ev;
     if (!nees.empty()) {
       std::printf("  window consistency: relative pose oldest -> newest keyframe, mean NEES %.2f over %zu windows (ideal 6), median %.2f\n", mean(nees),
                   nees.size(), percentile(nees, 0.5));
-      j.begin_object("window_nees").value("mean", mean(nees)).value("median", percentile(nees, 0.5)).value("count", nees.size()).value("ideal", 6.0);
-      j.end_object();
+      j["window_nees"] = {{"mean", mean(nees)}, {"median", percentile(nees, 0.5)}, {"count", nees.size()}, {"ideal", 6.0}};
     }
   }
-  j.end_object();
-  write_atomic(out / a.json_name, j.str() + "\n");
+  write_atomic(out / a.json_name, j.dump(2) + "\n");
   spdlog::info("wrote {}", (out / a.json_name).string());
   return g_stop ? 130 : 0;
 }

@@ -5,7 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 
-#include "common/json.hpp"
+#include "common/json_io.hpp"
 #include "sim/simulation.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -67,21 +67,19 @@ Action register_simulate(CLI::App& app) {
     auto q = [&](double f) { return depth.empty() ? 0.0 : static_cast<double>(depth[static_cast<std::size_t>(f * static_cast<double>(depth.size() - 1))]); };
     std::printf("scene range along cam0 rays (m): min %.2f, 5%% %.2f, median %.2f, 95%% %.2f, max %.2f\n", q(0.0), q(0.05), q(0.5), q(0.95), q(1.0));
     if (!o->json.empty()) {
-      JsonWriter j;
-      j.begin_object();
-      j.value("frames", st.frames);
-      j.value("imu_samples", st.imu_samples);
-      j.value("stereo_fps", n / st.seconds_total);
-      j.value("seconds_wall", st.seconds_total);
-      j.value("ms_raycast", st.render.raycast_ms / n);
-      j.value("ms_blur", st.render.blur_ms / n);
-      j.value("ms_photometric", st.render.photometric_ms / n);
-      j.value("ms_encode", st.encode_ms / n);
-      j.value("ms_write", st.write_ms / n);
-      j.value("range_min_m", q(0.0));
-      j.value("range_median_m", q(0.5));
-      j.value("range_max_m", q(1.0));
-      j.end_object();
+      nlohmann::ordered_json j;
+      j["frames"] = st.frames;
+      j["imu_samples"] = st.imu_samples;
+      j["stereo_fps"] = n / st.seconds_total;
+      j["seconds_wall"] = st.seconds_total;
+      j["ms_raycast"] = st.render.raycast_ms / n;
+      j["ms_blur"] = st.render.blur_ms / n;
+      j["ms_photometric"] = st.render.photometric_ms / n;
+      j["ms_encode"] = st.encode_ms / n;
+      j["ms_write"] = st.write_ms / n;
+      j["range_min_m"] = q(0.0);
+      j["range_median_m"] = q(0.5);
+      j["range_max_m"] = q(1.0);
       write_json_file(o->json, j);
     }
     return 0;

@@ -8,7 +8,7 @@
 #include <map>
 #include <numeric>
 
-#include "common/json.hpp"
+#include "common/json_io.hpp"
 #include "sim/simulation.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -251,32 +251,28 @@ Action register_track(CLI::App& app) {
                   percentile(disp_err, 0.95), stereo_obs, stereo_obs ? 100.0 * static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0);
     }
     if (!o->json.empty()) {
-      JsonWriter j;
-      j.begin_object();
-      j.value("frames", processed);
-      j.value("unreadable_frames", failures);
-      j.value("mean_features", mean(feature_counts));
-      j.value("mean_stereo_matches", mean(stereo_counts));
-      j.value("ms_per_frame_median", median(ms));
-      j.value("ms_per_frame_mean", mean(ms));
-      j.value("ms_pyramid", sum.pyramid_ms / n);
-      j.value("ms_temporal", sum.temporal_ms / n);
-      j.value("ms_ransac", sum.ransac_ms / n);
-      j.value("ms_detect", sum.detect_ms / n);
-      j.value("ms_stereo", sum.stereo_ms / n);
-      j.value("ms_records", sum.signals_ms / n);
-      j.begin_array("track_length_histogram");
-      for (std::size_t b = 0; b < 7; ++b) j.value(nullptr, hist[b]);
-      j.end_array();
+      nlohmann::ordered_json j;
+      j["frames"] = processed;
+      j["unreadable_frames"] = failures;
+      j["mean_features"] = mean(feature_counts);
+      j["mean_stereo_matches"] = mean(stereo_counts);
+      j["ms_per_frame_median"] = median(ms);
+      j["ms_per_frame_mean"] = mean(ms);
+      j["ms_pyramid"] = sum.pyramid_ms / n;
+      j["ms_temporal"] = sum.temporal_ms / n;
+      j["ms_ransac"] = sum.ransac_ms / n;
+      j["ms_detect"] = sum.detect_ms / n;
+      j["ms_stereo"] = sum.stereo_ms / n;
+      j["ms_records"] = sum.signals_ms / n;
+      j["track_length_histogram"] = hist;
       if (truth) {
-        j.value("median_track_error_px", median(track_err));
-        j.value("outlier_fraction", outlier_fraction);
-        j.value("median_disparity_error_px", median(disp_err));
-        j.value("median_step_error_px", median(step_err));
-        j.value("step_outlier_fraction", steps ? static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0);
-        j.value("stereo_outlier_fraction", stereo_obs ? static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0);
+        j["median_track_error_px"] = median(track_err);
+        j["outlier_fraction"] = outlier_fraction;
+        j["median_disparity_error_px"] = median(disp_err);
+        j["median_step_error_px"] = median(step_err);
+        j["step_outlier_fraction"] = steps ? static_cast<double>(bad_steps) / static_cast<double>(steps) : 0.0;
+        j["stereo_outlier_fraction"] = stereo_obs ? static_cast<double>(stereo_outliers) / static_cast<double>(stereo_obs) : 0.0;
       }
-      j.end_object();
       write_json_file(o->json, j);
     }
     return 0;
