@@ -65,6 +65,10 @@ target_link_libraries(test_config PRIVATE sulvio_config sulvio_test_main sulvio_
 target_compile_definitions(test_config PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data")
 catch_discover_tests(test_config)
 
+add_executable(test_report tools/test_report.cpp)
+target_link_libraries(test_report PRIVATE sulvio_report sulvio_test_main sulvio_warnings)
+catch_discover_tests(test_report)
+
 add_executable(test_estimator estimator/test_estimator.cpp estimator/test_vio.cpp)
 # The simulator gives the estimator's tests sequences with known truth.
 target_link_libraries(test_estimator PRIVATE sulvio::estimator sulvio_sim sulvio_test_main sulvio_warnings)

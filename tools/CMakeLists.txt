@@ -31,8 +31,16 @@ add_library(sulvio_config STATIC sulvio/config.cpp)
 target_include_directories(sulvio_config PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio_config PUBLIC sulvio::estimator PRIVATE yaml-cpp sulvio_warnings)
 
+# `sulvio report`'s tables (grouping, means over seeds, changes against a baseline, Markdown), shared
+# by the CLI and its tests.
+add_library(sulvio_report STATIC sulvio/report_table.cpp)
+target_include_directories(sulvio_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sulvio)
+target_link_libraries(sulvio_report PRIVATE sulvio_warnings)
+
 add_executable(sulvio
   sulvio/main.cpp
+  sulvio/cmd_batch.cpp
+  sulvio/cmd_report.cpp
   sulvio/cmd_eval.cpp
   sulvio/cmd_bench_solver.cpp
   sulvio/cmd_bench_linear.cpp
@@ -44,5 +52,7 @@ add_executable(sulvio
   sulvio/learner_truth.cpp
 )
 target_include_directories(sulvio PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sulvio PRIVATE sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_config sulvio_sim sulvio_bench spdlog::spdlog
+# Where `sulvio batch` finds the bundled calibration and git, and `sulvio report` its plotting script.
+target_compile_definitions(sulvio PRIVATE SULVIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SULVIO_TOOLS_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+target_link_libraries(sulvio PRIVATE sulvio_report sulvio::core sulvio::factors sulvio::frontend sulvio::estimator sulvio_config sulvio_sim sulvio_bench spdlog::spdlog
                                      CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads sulvio_warnings)

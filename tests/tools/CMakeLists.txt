@@ -99,3 +99,10 @@ set_tests_properties(cli.run.bad_config PROPERTIES PASS_REGULAR_EXPRESSION "bad_
 add_test(NAME cli.run.unknown_learner
          COMMAND sulvio run ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz --learner nosuch --out ${CMAKE_CURRENT_BINARY_DIR}/run_bad)
 set_tests_properties(cli.run.unknown_learner PROPERTIES PASS_REGULAR_EXPRESSION "unknown learner 'nosuch' \\(registered: uniform")
+
+# sulvio batch (local pool, resume, a failing job), the same sweep as job lines through GNU parallel,
+# and sulvio report over both (Table 1, csv, json, plots).
+add_test(NAME cli.batch_parallel_report
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_batch.py $<TARGET_FILE:sulvio> ${V101}/groundtruth_official.txt
+                 ${PROJECT_SOURCE_DIR}/data/euroc/calibration)
+set_tests_properties(cli.batch_parallel_report PROPERTIES TIMEOUT 900)

@@ -478,6 +478,16 @@ int run_vio(const RunArgs& a) {
   j["dataset"] = a.dataset;
   j["sequence"] = sequence_name(a.dataset);
   j["learner"] = opt.learner.name;
+  {
+    // NAME, or NAME:KEY=VALUE,... with the options of the command line, by key (what `sulvio
+    // report` groups by; the config's options are common to a sweep, and in config.yaml).
+    std::map<std::string, std::string> given;
+    for (const std::string& kv : a.learner_options) given[kv.substr(0, kv.find('='))] = kv.substr(kv.find('=') + 1);
+    std::string label = opt.learner.name;
+    for (const auto& [k, v] : given) label += (label == opt.learner.name ? ":" : ",") + k + "=" + v;
+    j["learner_label"] = label;
+  }
+  if (truth) j["simulation"] = {{"preset", truth->simulation().preset().name}, {"seed", truth->simulation().seed()}};
   j["deterministic"] = opt.deterministic;
   j["frames"] = processed;
   j["frames_tracked"] = tracked;
@@ -536,6 +546,10 @@ int run_vio(const RunArgs& a) {
           ev["ate_rot_se3_rmse_deg"] = r.ate_rot_deg.rmse;
           ev["gt_length_m"] = r.gt_length_m;
           ev["pairs"] = r.pairs;
+          // gt <- est, so that plots (tools/report/plots.py) draw the estimate where it was scored.
+          const Mat3 R = r.alignment.R.matrix();
+          ev["alignment_se3"] = {{"R", {R(0, 0), R(0, 1), R(0, 2), R(1, 0), R(1, 1), R(1, 2), R(2, 0), R(2, 1), R(2, 2)}},
+                                 {"t", {r.alignment.t.x(), r.alignment.t.y(), r.alignment.t.z()}}};
           for (const RpeResult& p : r.rpe) {
             char name[64];
             std::snprintf(name, sizeof name, "RPE %g m trans [m]", p.distance_m);

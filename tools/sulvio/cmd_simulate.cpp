@@ -1,6 +1,7 @@
 // sulvio simulate: render an EuRoC-format stereo-inertial sequence from a real trajectory and
 // calibration (tools/sim/simulation.hpp), print progress and the time per stage.
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -18,7 +19,7 @@ Action register_simulate(CLI::App& app) {
     std::string trajectory, calib, out, preset = "easy", json;
     double start = 0.0, seconds = 0.0;
     std::uint64_t seed = 1;
-    bool overwrite = false;
+    bool overwrite = false, if_missing = false;
   };
   auto o = std::make_shared<Opts>();
   app.add_option("--trajectory", o->trajectory, "Body (IMU) trajectory: TUM .txt (seconds) or EuRoC .csv (ns)")->required();
@@ -29,8 +30,22 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
   app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
+  app.add_flag("--if-missing", o->if_missing,
+               "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
+               "killed runs never leave a half-written OUT (what `sulvio batch` uses)")
+      ->excludes("--overwrite");
   app.add_option("--json", o->json, "Write the statistics as JSON");
   return [o] {
+    const std::filesystem::path final_out = o->out;
+    if (o->if_missing) {
+      if (std::filesystem::exists(final_out / "mav0")) {
+        std::printf("%s/mav0 exists: kept (--if-missing)\n", o->out.c_str());
+        return 0;
+      }
+      if (!final_out.parent_path().empty()) std::filesystem::create_directories(final_out.parent_path());
+      o->out = o->out + ".partial." + std::to_string(::getpid());
+      std::filesystem::remove_all(o->out);
+    }
     std::vector<std::size_t> lines;
     const Trajectory traj = read_trajectory(o->trajectory, &lines);
     sim::SimulationOptions so;
@@ -53,6 +68,18 @@ Action register_simulate(CLI::App& app) {
     });
     // Round trip: the project's own EuRoC reader must open what was written.
     const EurocDataset ds = EurocDataset::open(o->out, EurocOptions{.require_groundtruth = true});
+    if (o->if_missing) {
+      // Complete: into place. rename() replaces an empty OUT; if another process has put a complete
+      // one there meanwhile, that one stays (the same seed gives the same bytes) and ours goes.
+      std::error_code ec;
+      std::filesystem::rename(o->out, final_out, ec);
+      if (ec) {
+        if (!std::filesystem::exists(final_out / "mav0")) throw IoError(final_out, "cannot move the rendered sequence into place: " + ec.message());
+        spdlog::info("{} was rendered meanwhile by another process: kept, this copy removed", final_out.string());
+        std::filesystem::remove_all(o->out);
+      }
+      o->out = final_out.string();
+    }
     const double n = static_cast<double>(st.frames);
     std::printf("wrote %s/mav0: %zu stereo frames, %zu IMU samples, %zu ground-truth rows (EuRoC reader: %zu pairs, %zu warnings)\n",
                 o->out.c_str(), st.frames, st.imu_samples, ds.groundtruth().size(), ds.stereo_frames().size(), ds.warnings().size());

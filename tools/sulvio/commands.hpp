@@ -3,6 +3,8 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <string>
+#include <vector>
 
 namespace sulvio::tools {
 
@@ -17,5 +19,10 @@ Action register_simulate(CLI::App& app);
 Action register_track(CLI::App& app);
 Action register_imu_check(CLI::App& app);
 Action register_run(CLI::App& app);
+Action register_batch(CLI::App& app);
+Action register_report(CLI::App& app);
+
+/// The process's command line as given (set by main before any action runs), for records.
+const std::vector<std::string>& command_line();
 
 }  // namespace sulvio::tools

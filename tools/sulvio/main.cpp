@@ -8,12 +8,17 @@
 #include <cstdint>
 #include <exception>
 #include <map>
+#include <string>
+#include <vector>
 
 #include "sulvio/commands.hpp"
 
 namespace {
 [[gnu::noinline]] int sulvio_main(int argc, char** argv);
-}
+std::vector<std::string> g_command_line;
+}  // namespace
+
+const std::vector<std::string>& sulvio::tools::command_line() { return g_command_line; }
 
 // --deterministic promises the same bytes from the same input in every process. ASLR starts the
 // stack at a random multiple of 16 bytes, and Eigen peels its vectorized loops (AVX: 32 bytes) by
@@ -59,6 +64,12 @@ int sulvio_main(int argc, char** argv) {
   add("bench-window", "Benchmark the solver against Ceres on a VIO window (IMU, stereo reprojection, priors)",
       sulvio::tools::register_bench_window);
 
+  add("batch", "Run sequences x learners x seeds as separate `sulvio run` processes, J at a time (resumable; --emit-jobs for GNU parallel or Slurm)",
+      sulvio::tools::register_batch);
+  add("report", "Merge `sulvio run` results into report.md, results.csv, results.json and plots (the paper's Table 1, ATE, RPE, timing)",
+      sulvio::tools::register_report);
+
+  g_command_line.assign(argv, argv + argc);
   CLI11_PARSE(app, argc, argv);
 
   // Logs go to stderr so that tables on stdout stay machine-readable.

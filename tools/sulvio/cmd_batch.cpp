@@ -1,0 +1,478 @@
+// sulvio batch: every (sequence, learner, seed) as one `sulvio run` process, J at a time, with its
+// summary.json as the result. Simulated sequences are rendered once (`sulvio simulate --if-missing`)
+// and shared by every learner. Resumable: a run whose summary.json exists (written atomically by
+// `sulvio run`) and is not marked interrupted is finished and skipped. --emit-jobs writes the same
+// work as one self-contained shell command per line, for GNU parallel or a Slurm job array.
+//
+// Layout of --out DIR:
+//   batch.json            the command line, the git commit, the config, every job (appended runs)
+//   sim/SEQ_PRESET_seedN  rendered sequences
+//   runs/NAME/            one `sulvio run --out` per job; runs/NAME.log its stdout and stderr
+#include <spdlog/spdlog.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "sulvio/commands.hpp"
+#include "sulvio/core/io_error.hpp"
+
+namespace sulvio::tools {
+namespace {
+
+namespace fs = std::filesystem;
+using Json = nlohmann::ordered_json;
+using Clock = std::chrono::steady_clock;
+
+std::atomic<bool> g_batch_stop{false};
+void on_batch_sigint(int) { g_batch_stop = true; }
+
+struct BatchArgs {
+  std::vector<std::string> datasets, simulate_from, learners_raw, run_args;
+  std::string calib = SULVIO_SOURCE_DIR "/data/euroc/calibration", preset = "medium", config, out, emit_jobs;
+  int seeds = 1, first_seed = 1, jobs = 2, debug_every = 0;
+  double start = 0.0, seconds = 0.0;
+  bool deterministic = false, truth_calibration = false, report = false;
+};
+
+struct Learner {
+  std::string name;
+  std::vector<std::string> options;  ///< KEY=VALUE
+  std::string label() const {
+    std::string s = name;
+    for (std::size_t i = 0; i < options.size(); ++i) s += (i ? "," : ":") + options[i];
+    return s;
+  }
+  /// A file-name-safe tag of the label.
+  std::string tag() const {
+    std::string s;
+    for (char c : label()) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '-') ? c : '_';
+    return s;
+  }
+};
+
+/// "uniform,multiview:lambda=1,min_observations=3" -> uniform; multiview with two options (a token
+/// with '=' and no ':' is another option of the learner before it).
+std::vector<Learner> parse_learners(const std::vector<std::string>& raw) {
+  std::vector<Learner> out;
+  for (const std::string& r : raw) {
+    std::stringstream ss(r);
+    std::string tok;
+    while (std::getline(ss, tok, ',')) {
+      if (tok.empty()) continue;
+      const auto colon = tok.find(':');
+      if (colon == std::string::npos && tok.find('=') != std::string::npos) {
+        if (out.empty()) throw std::invalid_argument("--learners: option '" + tok + "' before any learner name");
+        out.back().options.push_back(tok);
+        continue;
+      }
+      Learner l;
+      l.name = tok.substr(0, colon);
+      if (colon != std::string::npos && colon + 1 < tok.size()) l.options.push_back(tok.substr(colon + 1));
+      out.push_back(l);
+    }
+  }
+  for (const Learner& l : out)
+    for (const std::string& o : l.options)
+      if (o.find('=') == std::string::npos || o.front() == '=') throw std::invalid_argument("--learners: '" + o + "' of " + l.name + " is not KEY=VALUE");
+  std::set<std::string> seen;
+  for (const Learner& l : out)
+    if (!seen.insert(l.label()).second) throw std::invalid_argument("--learners: " + l.label() + " is given twice");
+  if (out.empty()) throw std::invalid_argument("--learners: no learner");
+  return out;
+}
+
+/// Sequence name of a ground-truth file: NAME=PATH, else the file's stem, or the folder's name for
+/// generic stems (groundtruth*.txt, ASL's mav0/state_groundtruth_estimate0/data.csv).
+std::pair<std::string, std::string> sequence_of(const std::string& spec) {
+  const auto eq = spec.find('=');
+  if (eq != std::string::npos && eq > 0) return {spec.substr(0, eq), spec.substr(eq + 1)};
+  fs::path p(spec);
+  std::string stem = p.stem().string();
+  if (stem == "data" && p.parent_path().filename() == "state_groundtruth_estimate0") {
+    fs::path up = p.parent_path().parent_path();
+    if (up.filename() == "mav0") up = up.parent_path();
+    return {up.filename().string(), spec};
+  }
+  if (stem.rfind("groundtruth", 0) == 0 && !p.parent_path().filename().empty()) return {p.parent_path().filename().string(), spec};
+  return {stem, spec};
+}
+
+std::string quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+std::string shell_line(const std::vector<std::string>& argv) {
+  std::string s;
+  for (const std::string& a : argv) {
+    if (!s.empty()) s += ' ';
+    s += quote(a);
+  }
+  return s;
+}
+
+std::string self_exe() {
+  std::error_code ec;
+  const fs::path p = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string("sulvio") : p.string();
+}
+
+std::string git_commit() {
+  const std::string cmd = "git -C " + quote(SULVIO_SOURCE_DIR) + " rev-parse HEAD 2>/dev/null";
+  std::string out;
+  if (FILE* f = popen(cmd.c_str(), "r")) {
+    char b[128];
+    while (std::fgets(b, sizeof b, f)) out += b;
+    pclose(f);
+  }
+  while (!out.empty() && std::isspace(static_cast<unsigned char>(out.back()))) out.pop_back();
+  if (out.empty()) return "unknown";
+  const std::string dirty_cmd = "git -C " + quote(SULVIO_SOURCE_DIR) + " status --porcelain --untracked-files=no 2>/dev/null";
+  std::string dirty;
+  if (FILE* f = popen(dirty_cmd.c_str(), "r")) {
+    char b[256];
+    while (std::fgets(b, sizeof b, f)) dirty += b;
+    pclose(f);
+  }
+  return dirty.empty() ? out : out + "-dirty";
+}
+
+struct Job {
+  std::string name;                 ///< runs/NAME
+  std::vector<std::string> argv;    ///< the command (argv[0] is the executable)
+  fs::path log, result;             ///< result: the file whose presence means done
+  std::string sequence, learner;
+  int seed = 0;
+  bool simulation = false;
+  std::size_t depends_on = SIZE_MAX;  ///< index of a simulation job that must have finished
+};
+
+bool run_finished(const fs::path& summary) {
+  std::ifstream in(summary);
+  if (!in) return false;
+  try {
+    const Json j = Json::parse(in);
+    return !j.value("interrupted", false);
+  } catch (const nlohmann::json::exception&) {
+    return false;
+  }
+}
+
+std::string last_lines(const fs::path& p, int n) {
+  std::ifstream in(p);
+  std::vector<std::string> lines;
+  std::string l;
+  while (std::getline(in, l)) lines.push_back(l);
+  std::string out;
+  for (std::size_t i = lines.size() > static_cast<std::size_t>(n) ? lines.size() - static_cast<std::size_t>(n) : 0; i < lines.size(); ++i)
+    out += "    " + lines[i] + "\n";
+  return out;
+}
+
+std::string duration_text(double s) {
+  char b[32];
+  if (s >= 3600) std::snprintf(b, sizeof b, "%dh%02dm", static_cast<int>(s / 3600), static_cast<int>(s / 60) % 60);
+  else if (s >= 60) std::snprintf(b, sizeof b, "%dm%02ds", static_cast<int>(s / 60), static_cast<int>(s) % 60);
+  else std::snprintf(b, sizeof b, "%ds", static_cast<int>(s));
+  return b;
+}
+
+/// Runs the jobs J at a time, each as its own process with its output in its log. A job whose
+/// dependency failed is not started. Returns the number of failed (or not started) jobs.
+int run_pool(std::vector<Job>& jobs, int parallel, std::vector<int>* status) {
+  status->assign(jobs.size(), -1);  // -1 pending, 0 ok, >0 failed, -2 skipped (dependency failed)
+  std::map<pid_t, std::size_t> running;
+  std::size_t next = 0, done = 0;
+  int failed = 0;
+  const auto t0 = Clock::now();
+  const bool tty = isatty(STDERR_FILENO);
+  auto progress = [&] {
+    const double el = std::chrono::duration<double>(Clock::now() - t0).count();
+    const std::size_t n = jobs.size();
+    const int width = 30;
+    const int filled = n ? static_cast<int>(width * done / n) : width;
+    std::string bar(static_cast<std::size_t>(filled), '#');
+    bar.append(static_cast<std::size_t>(width - filled), '.');
+    const std::string eta = done ? duration_text(el / static_cast<double>(done) * static_cast<double>(n - done)) : "?";
+    std::fprintf(stderr, "%s[%s] %zu/%zu jobs, %zu running, %d failed, %s elapsed, ETA %s%s", tty ? "\r" : "", bar.c_str(), done, n, running.size(), failed,
+                 duration_text(el).c_str(), eta.c_str(), tty ? "   " : "\n");
+    std::fflush(stderr);
+  };
+  bool changed = true;
+  while (done < jobs.size()) {
+    // Start what may start.
+    while (!g_batch_stop && static_cast<int>(running.size()) < parallel && next < jobs.size()) {
+      Job& j = jobs[next];
+      if (j.depends_on != SIZE_MAX && (*status)[j.depends_on] == -1) break;  // its sequence is still rendering
+      const std::size_t idx = next++;
+      if (j.depends_on != SIZE_MAX && (*status)[j.depends_on] != 0) {
+        (*status)[idx] = -2;
+        ++done, ++failed;
+        std::fprintf(stderr, "%sskipped %s: its simulation failed\n", tty ? "\n" : "", j.name.c_str());
+        continue;
+      }
+      fs::create_directories(j.log.parent_path());
+      const pid_t pid = fork();
+      if (pid < 0) throw std::runtime_error("fork failed");
+      if (pid == 0) {
+        std::FILE* log = std::fopen(j.log.c_str(), "w");
+        if (log) {
+          dup2(fileno(log), STDOUT_FILENO);
+          dup2(fileno(log), STDERR_FILENO);
+        }
+        std::vector<char*> args;
+        for (std::string& s : j.argv) args.push_back(s.data());
+        args.push_back(nullptr);
+        execv(args[0], args.data());
+        std::perror("execv");
+        _exit(127);
+      }
+      running[pid] = idx;
+    }
+    if (changed) progress();
+    changed = false;
+    if (running.empty()) {
+      if (g_batch_stop || next >= jobs.size()) break;
+      continue;
+    }
+    int ws = 0;
+    const pid_t pid = waitpid(-1, &ws, 0);
+    if (pid < 0) {
+      if (errno == EINTR) continue;
+      break;
+    }
+    const auto it = running.find(pid);
+    if (it == running.end()) continue;
+    const std::size_t idx = it->second;
+    running.erase(it);
+    ++done;
+    const int rc = WIFEXITED(ws) ? WEXITSTATUS(ws) : 128 + (WIFSIGNALED(ws) ? WTERMSIG(ws) : 0);
+    const bool ok = rc == 0 && (jobs[idx].simulation ? fs::exists(jobs[idx].result) : run_finished(jobs[idx].result));
+    (*status)[idx] = ok ? 0 : std::max(rc, 1);
+    if (!ok) {
+      ++failed;
+      std::fprintf(stderr, "%sFAILED %s (exit %d); its log %s ends:\n%s", tty ? "\n" : "", jobs[idx].name.c_str(), rc, jobs[idx].log.c_str(),
+                   last_lines(jobs[idx].log, 12).c_str());
+    }
+    changed = true;
+  }
+  progress();
+  std::fprintf(stderr, "\n");
+  for (int s : *status) failed += s == -1 ? 1 : 0;  // not started (interrupted)
+  return failed;
+}
+
+int run_batch(const BatchArgs& a) {
+  if (a.datasets.empty() == a.simulate_from.empty()) throw std::invalid_argument("give either --datasets or --simulate-from");
+  const std::vector<Learner> learners = parse_learners(a.learners_raw);
+  const fs::path out(a.out);
+  const std::string exe = self_exe();
+  std::vector<Job> jobs;
+
+  struct Source {
+    std::string sequence;
+    fs::path folder;
+    int seed = 0;
+    std::size_t sim_job = SIZE_MAX;
+  };
+  std::vector<Source> sources;
+  if (!a.datasets.empty()) {
+    for (const std::string& d : a.datasets) {
+      if (!fs::is_directory(d)) throw IoError(d, "not a folder (an EuRoC dataset, holding mav0/)");
+      fs::path p = fs::weakly_canonical(d);
+      if (p.filename() == "mav0") p = p.parent_path();
+      sources.push_back({p.filename().string(), p, 0, SIZE_MAX});
+    }
+  } else {
+    for (const std::string& spec : a.simulate_from) {
+      const auto [seq, path] = sequence_of(spec);
+      if (!fs::exists(path)) throw IoError(path, "ground-truth trajectory not found");
+      for (int s = a.first_seed; s < a.first_seed + a.seeds; ++s) {
+        Job j;
+        j.simulation = true;
+        j.sequence = seq;
+        j.seed = s;
+        j.name = seq + "_" + a.preset + "_seed" + std::to_string(s);
+        const fs::path folder = out / "sim" / j.name;
+        j.result = folder / "mav0";
+        j.log = out / "sim" / (j.name + ".log");
+        j.argv = {exe, "simulate", "--if-missing", "--trajectory", path, "--calib", a.calib, "--out", folder.string(), "--preset", a.preset, "--seed",
+                  std::to_string(s)};
+        if (a.start > 0) j.argv.insert(j.argv.end(), {"--start", std::to_string(a.start)});
+        if (a.seconds > 0) j.argv.insert(j.argv.end(), {"--seconds", std::to_string(a.seconds)});
+        sources.push_back({seq, folder, s, jobs.size()});
+        jobs.push_back(std::move(j));
+      }
+    }
+  }
+  for (const Source& src : sources) {
+    for (const Learner& l : learners) {
+      Job j;
+      j.sequence = src.sequence;
+      j.seed = src.seed;
+      j.learner = l.label();
+      j.name = src.folder.filename().string() + "__" + l.tag();
+      const fs::path run_dir = out / "runs" / j.name;
+      j.result = run_dir / "summary.json";
+      j.log = out / "runs" / (j.name + ".log");
+      j.depends_on = src.sim_job;
+      j.argv = {exe, "run", src.folder.string(), "--learner", l.name, "--out", run_dir.string(), "--no-progress"};
+      for (const std::string& o : l.options) j.argv.insert(j.argv.end(), {"--learner-option", o});
+      if (!a.config.empty()) j.argv.insert(j.argv.end(), {"--config", a.config});
+      if (a.deterministic) j.argv.push_back("--deterministic");
+      if (a.truth_calibration) j.argv.push_back("--truth-calibration");
+      if (a.debug_every > 0) j.argv.insert(j.argv.end(), {"--debug-images", (run_dir / "debug").string(), "--debug-every", std::to_string(a.debug_every)});
+      j.argv.insert(j.argv.end(), a.run_args.begin(), a.run_args.end());
+      jobs.push_back(std::move(j));
+    }
+  }
+
+  if (!a.emit_jobs.empty()) {
+    // One self-contained line per run: its simulation (once, whichever job gets there first; the
+    // others find it), then the run, skipped if its result is there already.
+    std::ofstream f(a.emit_jobs);
+    if (!f) throw IoError(a.emit_jobs, "cannot write");
+    std::size_t n = 0;
+    for (const Job& j : jobs) {
+      if (j.simulation) continue;
+      std::string line = "mkdir -p " + quote(j.log.parent_path().string()) + " && { [ -f " + quote(j.result.string()) + " ] && ! grep -q '\"interrupted\": true' " +
+                         quote(j.result.string()) + " || { ";
+      if (j.depends_on != SIZE_MAX) {
+        // flock: the learners of one sequence render it once; the first renders, the others wait and
+        // find it (and --if-missing renders into a temporary folder renamed at the end, so a killed
+        // job leaves nothing half-written).
+        const Job& s = jobs[j.depends_on];
+        line += "mkdir -p " + quote(s.log.parent_path().string()) + " && flock " + quote(s.log.string() + ".lock") + " " + shell_line(s.argv) + " >> " +
+                quote(s.log.string()) + " 2>&1 && ";
+      }
+      line += shell_line(j.argv) + " > " + quote(j.log.string()) + " 2>&1; }; }";
+      f << line << "\n";
+      ++n;
+    }
+    if (!f) throw IoError(a.emit_jobs, "cannot write");
+    std::printf("sulvio batch: %zu run commands written to %s (GNU parallel: parallel --jobs N < %s)\n", n, a.emit_jobs.c_str(), a.emit_jobs.c_str());
+    return 0;
+  }
+
+  fs::create_directories(out);
+  // The record of this batch: appended to when resumed (a new entry per invocation).
+  Json record;
+  const fs::path record_path = out / "batch.json";
+  if (std::ifstream in(record_path); in) {
+    try {
+      record = Json::parse(in);
+    } catch (const nlohmann::json::exception& e) {
+      throw IoError(record_path, std::string("not valid JSON (a batch record): ") + e.what());
+    }
+  }
+  Json inv;
+  inv["command_line"] = command_line();
+  inv["git_commit"] = git_commit();
+  inv["started_utc"] = [] {
+    char b[32];
+    const std::time_t t = std::time(nullptr);
+    std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+    return std::string(b);
+  }();
+  if (!a.config.empty()) {
+    std::ifstream c(a.config);
+    if (!c) throw IoError(a.config, "cannot open the config");
+    std::stringstream ss;
+    ss << c.rdbuf();
+    inv["config_file"] = a.config;
+    inv["config"] = ss.str();
+  }
+  std::vector<Job> todo;
+  std::size_t kept = 0;
+  std::map<std::size_t, std::size_t> new_index;  // simulation job index -> index in todo
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    Job j = jobs[i];
+    const bool finished = j.simulation ? fs::exists(j.result) : run_finished(j.result);
+    if (finished) {
+      ++kept;
+      continue;
+    }
+    if (j.depends_on != SIZE_MAX) {
+      const auto it = new_index.find(j.depends_on);
+      j.depends_on = it == new_index.end() ? SIZE_MAX : it->second;
+    }
+    if (j.simulation) new_index[i] = todo.size();
+    todo.push_back(std::move(j));
+  }
+  Json& jj = inv["jobs"] = Json::array();
+  for (const Job& j : jobs) {
+    Json e;
+    e["name"] = j.name;
+    e["kind"] = j.simulation ? "simulate" : "run";
+    e["command"] = shell_line(j.argv);
+    jj.push_back(std::move(e));
+  }
+  record["invocations"].push_back(inv);
+  {
+    const fs::path tmp = record_path.string() + ".tmp";
+    std::ofstream o(tmp);
+    o << record.dump(2) << "\n";
+    if (!o) throw IoError(tmp, "cannot write");
+    o.close();
+    fs::rename(tmp, record_path);
+  }
+  spdlog::info("sulvio batch: {} jobs ({} sequences x {} learners{}), {} finished already, {} to do, {} at a time; record {}", jobs.size(),
+               sources.size(), learners.size(), a.simulate_from.empty() ? "" : " + simulations", kept, todo.size(), a.jobs, record_path.string());
+
+  g_batch_stop = false;
+  auto old = std::signal(SIGINT, on_batch_sigint);
+  std::vector<int> status;
+  const auto t0 = Clock::now();
+  const int failed = run_pool(todo, a.jobs, &status);
+  std::signal(SIGINT, old);
+  const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
+  int ok = 0;
+  for (int s : status) ok += s == 0;
+  std::printf("sulvio batch: %d of %zu jobs done in %s, %d failed%s; results in %s\n", ok, todo.size(), duration_text(wall).c_str(), failed,
+              g_batch_stop ? " (interrupted: run it again to resume)" : "", (out / "runs").c_str());
+  if (a.report) {
+    const std::vector<std::string> rep = {exe, "report", (out / "runs").string(), "--out", (out / "report").string()};
+    const int rc = std::system(shell_line(rep).c_str());
+    if (rc != 0) spdlog::warn("the report failed ({})", shell_line(rep));
+  }
+  return failed ? 1 : 0;
+}
+
+}  // namespace
+
+Action register_batch(CLI::App& app) {
+  auto a = std::make_shared<BatchArgs>();
+  app.add_option("--datasets", a->datasets, "EuRoC folders to run (real or simulated)");
+  app.add_option("--simulate-from", a->simulate_from,
+                 "Ground-truth trajectories to simulate sequences from (TUM .txt or EuRoC .csv; NAME=PATH names the sequence)");
+  app.add_option("--calib", a->calib, "With --simulate-from: the calibration folder")->capture_default_str();
+  app.add_option("--preset", a->preset, "With --simulate-from: the simulator's preset")->check(CLI::IsMember({"easy", "medium", "hard"}))->capture_default_str();
+  app.add_option("--seeds", a->seeds, "With --simulate-from: how many seeds")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--first-seed", a->first_seed, "With --simulate-from: the first seed")->capture_default_str();
+  app.add_option("--start", a->start, "With --simulate-from: seconds skipped at the start of each trajectory")->check(CLI::NonNegativeNumber);
+  app.add_option("--seconds", a->seconds, "With --simulate-from: length of each sequence (0: whole)")->check(CLI::NonNegativeNumber);
+  app.add_option("--learners", a->learners_raw, "Learners, comma-separated; NAME or NAME:KEY=VALUE,KEY=VALUE (e.g. uniform,multiview:lambda=1)")->required();
+  app.add_option("-j,--jobs", a->jobs, "Runs at a time")->check(CLI::PositiveNumber)->capture_default_str();
+  app.add_option("--config", a->config, "Estimator config (YAML) for every run");
+  app.add_flag("--deterministic", a->deterministic, "Pass --deterministic to every run");
+  app.add_flag("--truth-calibration", a->truth_calibration, "Pass --truth-calibration to every run (simulated folders)");
+  app.add_option("--debug-images-every", a->debug_every, "Draw uncertainty ellipses on every N-th frame of each run (0: none)");
+  app.add_option("--run-arg", a->run_args, "Extra argument for every `sulvio run` (repeatable)")->allow_extra_args(false);
+  app.add_option("--out", a->out, "Batch folder (sim/, runs/, batch.json)")->required();
+  app.add_option("--emit-jobs", a->emit_jobs, "Write one self-contained shell command per run to this file instead of running them");
+  app.add_flag("--report", a->report, "Run `sulvio report` on the results at the end (into OUT/report)");
+  return [a] { return run_batch(*a); };
+}
+
+}  // namespace sulvio::tools
