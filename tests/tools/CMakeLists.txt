@@ -106,3 +106,10 @@ add_test(NAME cli.batch_parallel_report
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_batch.py $<TARGET_FILE:sulvio> ${V101}/groundtruth_official.txt
                  ${PROJECT_SOURCE_DIR}/data/euroc/calibration)
 set_tests_properties(cli.batch_parallel_report PROPERTIES TIMEOUT 900)
+
+# A run killed with SIGKILL at random moments keeps complete, finite files up to its last frame; SIGINT
+# ends it with everything written and the summary marked interrupted.
+add_test(NAME cli.run_killed_keeps_files
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_run_kill.py $<TARGET_FILE:sulvio> ${V101}/groundtruth_official.txt
+                 ${PROJECT_SOURCE_DIR}/data/euroc/calibration)
+set_tests_properties(cli.run_killed_keeps_files PROPERTIES TIMEOUT 600)
