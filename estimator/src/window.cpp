@@ -283,6 +283,7 @@ double SlidingWindow::reweight() {
   std::vector<solver::FactorId> ids;
   std::vector<Eigen::Matrix2d> sqrt_info;
   for_each_landmark([&](Lm& lm) {
+    if (lm.obs.empty()) return;
     refresh_view(lm, poses, &lm.view);
     learner_->landmark_information(lm.view, *rig_, &info);
     SULVIO_ASSERT(info.size() == lm.obs.size(), "a learner's landmark_information() must give one information per observation");

@@ -119,6 +119,12 @@ SolverSummary Solver::solve() {
     sum.times.linearize_s += since(t0);
     return finish(Termination::kFailure, "residual or Jacobian evaluation failed at the initial point");
   }
+  linearized_data_ = values_.data_version();
+  // Back to the last linearized point (a rejected or discarded candidate): its residuals hold again.
+  auto restore = [&](const std::vector<double>& point) {
+    values_.set_raw(point);
+    linearized_data_ = values_.data_version();
+  };
   sum.times.linearize_s += since(t0);
   sum.initial_cost = sum.final_cost = cost;
   {
@@ -185,7 +191,7 @@ SolverSummary Solver::solve() {
     it.step_norm = std::sqrt(step2);
     sum.times.update_s += since(t0);
     if (it.step_norm <= options_.parameter_tolerance * (x_norm + options_.parameter_tolerance)) {
-      values_.set_raw(saved);
+      restore(saved);
       it.cost = cost;
       sum.per_iteration.push_back(it);
       return finish(Termination::kConvergence, "parameter tolerance reached");
@@ -197,7 +203,7 @@ SolverSummary Solver::solve() {
     it.cost_change = cost - candidate_cost;
     if (std::abs(it.cost_change) <= options_.function_tolerance * cost) {
       // As Ceres: stop at the current (last accepted) point; the candidate is discarded.
-      values_.set_raw(saved);
+      restore(saved);
       it.cost = cost;
       it.trust_region_radius = radius;
       it.gradient_max_norm = sum.per_iteration.back().gradient_max_norm;
@@ -206,7 +212,7 @@ SolverSummary Solver::solve() {
       return finish(Termination::kConvergence, "function tolerance reached");
     }
     if (!lm && !std::isfinite(candidate_cost)) {
-      values_.set_raw(saved);
+      restore(saved);
       return finish(Termination::kFailure, "residual evaluation failed at the Gauss-Newton step");
     }
     it.relative_decrease = it.cost_change / model_change;
@@ -218,8 +224,9 @@ SolverSummary Solver::solve() {
       x_norm = values_.ambient_norm();
       const bool ok = system_->linearize(values_, &cost, /*compute_scaling=*/false);
       sum.times.linearize_s += since(t0);
+      linearized_data_ = values_.data_version();
       if (!ok) {
-        values_.set_raw(saved);
+        values_.set_raw(saved);  // the linearization failed: nothing to hand out (the system knows)
         return finish(Termination::kFailure, "Jacobian evaluation failed at an accepted point");
       }
       ++sum.successful_steps;
@@ -231,7 +238,7 @@ SolverSummary Solver::solve() {
       it.step_is_successful = true;
       it.gradient_max_norm = system_->gradient_max_norm();
     } else {
-      values_.set_raw(saved);
+      restore(saved);
       radius /= decrease_factor;
       decrease_factor *= 2.0;
       ++sum.unsuccessful_steps;
@@ -251,9 +258,20 @@ SolverSummary Solver::solve() {
   }
 }
 
+bool Solver::relinearize() {
+  double cost;
+  // Jacobi scale from this linearization: the scale only conditions the solve; covariances and
+  // reduced systems are unscaled at the end.
+  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true)) return false;
+  linearized_data_ = values_.data_version();
+  return true;
+}
+
 LinearizedResidual Solver::linearized_residual(FactorId id) const {
   LinearizedResidual out;
-  if (!system_ || problem_version_ != problem_.structure_version() || values_version_ != values_.structure_version()) return out;
+  if (!system_ || problem_version_ != problem_.structure_version() || values_version_ != values_.structure_version() ||
+      linearized_data_ != values_.data_version())
+    return out;
   out.r = system_->linearized_residual(id, &out.dim, &out.squared_norm);
   return out;
 }
@@ -261,10 +279,8 @@ LinearizedResidual Solver::linearized_residual(FactorId id) const {
 bool Solver::marginal_covariances(const std::vector<VarId>& vars, std::vector<Eigen::MatrixXd>* covs) {
   covs->assign(vars.size(), Eigen::MatrixXd());
   ensure_system();
-  double cost;
-  // Jacobi scale from this linearization: the scale only conditions the solve, the covariance is
-  // unscaled at the end.
-  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true) || !system_->factorize_undamped()) return false;
+  if (!relinearize()) return false;
+  if (!system_->factorize_undamped()) return false;
   bool all = true;
   for (std::size_t k = 0; k < vars.size(); ++k) all &= system_->covariance_from_factorization(vars[k], &(*covs)[k]);
   return all;
@@ -272,8 +288,8 @@ bool Solver::marginal_covariances(const std::vector<VarId>& vars, std::vector<Ei
 
 bool Solver::joint_marginal_covariance(const std::vector<VarId>& vars, Eigen::MatrixXd* cov) {
   ensure_system();
-  double cost;
-  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true) || !system_->factorize_undamped()) return false;
+  if (!relinearize()) return false;
+  if (!system_->factorize_undamped()) return false;
   return system_->joint_covariance_from_factorization(vars, cov);
 }
 
@@ -281,8 +297,7 @@ int Solver::degenerate_landmarks() const { return system_ ? system_->degenerate_
 
 bool Solver::reduced_normal_equations(std::vector<VarId>* order, Eigen::MatrixXd* H, Eigen::VectorXd* b) {
   ensure_system();
-  double cost;
-  if (!system_->linearize(values_, &cost, /*compute_scaling=*/true)) return false;
+  if (!relinearize()) return false;
   return system_->reduced_normal_equations(order, H, b);
 }
 

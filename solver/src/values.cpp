@@ -98,6 +98,7 @@ double Values::ambient_norm() const {
 void Values::set_raw(const std::vector<double>& d) {
   SULVIO_ASSERT(d.size() == data_.size(), "raw buffer size mismatch");
   data_ = d;
+  ++data_version_;
 }
 
 }  // namespace sulvio::solver

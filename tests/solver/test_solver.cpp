@@ -789,7 +789,8 @@ TEST_CASE("The residuals a solve hands out equal the factors evaluated at its fi
       const int rd = e.factor->residual_dim();
       REQUIRE(lr.dim == rd);
       std::vector<const double*> params;
-      for (VarId v : e.vars) params.push_back(ba.values.data(v));
+      const Values& read_only = ba.values;  // a write access would invalidate what the solver hands out
+      for (VarId v : e.vars) params.push_back(read_only.data(v));
       Eigen::VectorXd r(rd);
       REQUIRE(e.factor->evaluate(params.data(), r.data(), nullptr));
       const Eigen::MatrixXd L = e.sqrt_info.size() ? e.sqrt_info : Eigen::MatrixXd::Identity(rd, rd);
@@ -802,11 +803,33 @@ TEST_CASE("The residuals a solve hands out equal the factors evaluated at its fi
     CHECK(worst < 1e-12);
   };
 
-  // Ended by the function tolerance: the last candidate was discarded, the values are the last
-  // linearized point.
+  // Ended by the parameter tolerance, then (looser) by the function tolerance: both discard the last
+  // candidate, the values are back at the last linearized point.
   SolverSummary s = solver.solve();
-  REQUIRE(s.termination == Termination::kConvergence);
-  check_all("converged");
+  REQUIRE(s.message == "parameter tolerance reached");
+  check_all("converged (parameter tolerance)");
+  for (VarId p : {ba.points[4], ba.points[9]}) ba.values.vector(p) += Vec3(0.2, 0.1, -0.1);
+  SolverOptions loose;
+  loose.function_tolerance = 1e-2;
+  loose.parameter_tolerance = 0.0;
+  solver.set_options(loose);
+  s = solver.solve();
+  REQUIRE(s.message == "function tolerance reached");
+  check_all("converged (function tolerance)");
+  solver.set_options({});
+  // Values written since (a caller restoring an earlier state): nothing handed out.
+  const std::vector<double> solved = ba.values.raw();
+  ba.values.set_raw(solved);
+  CHECK_FALSE(solver.linearized_residual(0));
+  ba.values.vector(ba.points[2]);  // write access, even without a write
+  CHECK_FALSE(solver.linearized_residual(0));
+  REQUIRE(solver.solve().usable());
+  check_all("solved again");
+  // A variable made constant changes the structure.
+  ba.values.set_constant(ba.points[7]);
+  CHECK_FALSE(solver.linearized_residual(0));
+  ba.values.set_constant(ba.points[7], false);
+  REQUIRE(solver.solve().usable());
   // Ended by the iteration limit, from a perturbed start (steps accepted and rejected).
   for (VarId p : {ba.points[3], ba.points[8]}) ba.values.vector(p) += Vec3(0.3, -0.2, 0.1);
   SolverOptions o;

@@ -170,20 +170,24 @@ class Solver {
   /// the values solve() ended with (every termination leaves the last linearized point), or at those
   /// a covariance call used. A caller that classifies inliers or reads residuals after a solve need
   /// not evaluate every factor again. Empty if the factor is inactive, if the problem's structure or
-  /// weights changed since (a removed or added factor, set_sqrt_info, set_loss), if the values'
-  /// structure changed, or if the last linearization failed. The solver cannot see edits of values
-  /// in place: after those, evaluate the factor instead.
+  /// weights changed since (a removed or added factor, set_sqrt_info, set_loss), if the values were
+  /// written since (Values::data_version(), e.g. a caller restoring an earlier state), or if the
+  /// last linearization failed.
   LinearizedResidual linearized_residual(FactorId id) const;
 
  private:
   /// Build or rebuild the linear system if the structure changed; true if it did.
   bool ensure_system();
+  /// Linearize at the current values (Jacobi scale recomputed) for a covariance or reduced system.
+  bool relinearize();
   const Problem& problem_;
   Values& values_;
   SolverOptions options_;
   std::unique_ptr<ThreadPool> pool_;
   std::unique_ptr<LinearSystem> system_;
   std::uint64_t problem_version_ = 0, values_version_ = 0;  ///< structure system_ was built for
+  /// values_.data_version() when the values were last at the system's linearization point.
+  std::uint64_t linearized_data_ = 0;
 };
 
 }  // namespace sulvio::solver

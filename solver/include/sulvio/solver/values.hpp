@@ -49,7 +49,15 @@ class Values {
   bool is_constant(VarId v) const { return vars_[check(v)].constant; }
 
   const double* data(VarId v) const { return data_.data() + vars_[check(v)].offset; }
-  double* data(VarId v) { return data_.data() + vars_[check(v)].offset; }
+  /// Write access (set_se3, retract and the mutable vector() go through it): counts as a change of
+  /// the values, whether or not it writes.
+  double* data(VarId v) {
+    ++data_version_;
+    return data_.data() + vars_[check(v)].offset;
+  }
+  /// Changes with every write access to the values (and every set_raw): a Solver hands out its last
+  /// linearization only while this is what it was at that linearization.
+  std::uint64_t data_version() const { return data_version_; }
 
   SE3 se3(VarId v) const;
   void set_se3(VarId v, const SE3& T);
@@ -79,6 +87,7 @@ class Values {
   std::vector<double> data_;
   std::vector<VarId> free_;
   std::uint64_t version_ = 0;
+  std::uint64_t data_version_ = 0;
 };
 
 }  // namespace sulvio::solver
