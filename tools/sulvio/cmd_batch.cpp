@@ -9,13 +9,17 @@
 //   sim/SEQ_PRESET_seedN  rendered sequences
 //   runs/NAME/            one `sulvio run --out` per job; runs/NAME.log its stdout and stderr
 #include <spdlog/spdlog.h>
+#include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -25,6 +29,7 @@
 
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
+#include "sulvio/learning/registry.hpp"
 
 namespace sulvio::tools {
 namespace {
@@ -34,7 +39,7 @@ using Json = nlohmann::ordered_json;
 using Clock = std::chrono::steady_clock;
 
 std::atomic<bool> g_batch_stop{false};
-void on_batch_sigint(int) { g_batch_stop = true; }
+void on_batch_stop(int) { g_batch_stop = true; }
 
 struct BatchArgs {
   std::vector<std::string> datasets, simulate_from, learners_raw, run_args;
@@ -81,9 +86,22 @@ std::vector<Learner> parse_learners(const std::vector<std::string>& raw) {
       out.push_back(l);
     }
   }
-  for (const Learner& l : out)
+  std::set<std::string> known;
+  for (const auto& info : learning::registered_learners()) known.insert(info.name);
+  for (Learner& l : out) {
+    if (!known.count(l.name)) {
+      std::string names;
+      for (const std::string& k : known) names += (names.empty() ? "" : ", ") + k;
+      throw std::invalid_argument("--learners: unknown learner '" + l.name + "' (known: " + names + ")");
+    }
     for (const std::string& o : l.options)
       if (o.find('=') == std::string::npos || o.front() == '=') throw std::invalid_argument("--learners: '" + o + "' of " + l.name + " is not KEY=VALUE");
+    // The label `sulvio run` writes: options by key (each key once).
+    std::sort(l.options.begin(), l.options.end(), [](const std::string& a, const std::string& b) { return a.substr(0, a.find('=')) < b.substr(0, b.find('=')); });
+    for (std::size_t i = 1; i < l.options.size(); ++i)
+      if (l.options[i].substr(0, l.options[i].find('=')) == l.options[i - 1].substr(0, l.options[i - 1].find('=')))
+        throw std::invalid_argument("--learners: option " + l.options[i].substr(0, l.options[i].find('=')) + " of " + l.name + " given twice");
+  }
   std::set<std::string> seen;
   for (const Learner& l : out)
     if (!seen.insert(l.label()).second) throw std::invalid_argument("--learners: " + l.label() + " is given twice");
@@ -156,7 +174,18 @@ struct Job {
   int seed = 0;
   bool simulation = false;
   std::size_t depends_on = SIZE_MAX;  ///< index of a simulation job that must have finished
+  /// What made the result: the command without the executable, and the config's text. Kept beside
+  /// the log (NAME.job); a finished result made by another command is not reused.
+  std::string fingerprint;
+  fs::path fingerprint_file;
 };
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
 
 bool run_finished(const fs::path& summary) {
   std::ifstream in(summary);
@@ -188,13 +217,18 @@ std::string duration_text(double s) {
   return b;
 }
 
-/// Runs the jobs J at a time, each as its own process with its output in its log. A job whose
-/// dependency failed is not started. Returns the number of failed (or not started) jobs.
+/// Runs the jobs J at a time, each as its own process with its output in its log; a job starts once
+/// the simulation it needs is done (the first ready job first). A job whose simulation failed is not
+/// started. On SIGINT or SIGTERM no new job starts and the running ones are told (SIGINT: they end
+/// cleanly with what they computed). Returns the number of failed or not started jobs; *status per
+/// job: 0 done, 130 interrupted, -1 not started, -2 skipped, else the exit code.
 int run_pool(std::vector<Job>& jobs, int parallel, std::vector<int>* status) {
-  status->assign(jobs.size(), -1);  // -1 pending, 0 ok, >0 failed, -2 skipped (dependency failed)
+  status->assign(jobs.size(), -1);
   std::map<pid_t, std::size_t> running;
-  std::size_t next = 0, done = 0;
+  std::vector<bool> started(jobs.size(), false);
+  std::size_t done = 0;
   int failed = 0;
+  bool told = false;
   const auto t0 = Clock::now();
   const bool tty = isatty(STDERR_FILENO);
   auto progress = [&] {
@@ -211,72 +245,91 @@ int run_pool(std::vector<Job>& jobs, int parallel, std::vector<int>* status) {
   };
   bool changed = true;
   while (done < jobs.size()) {
-    // Start what may start.
-    while (!g_batch_stop && static_cast<int>(running.size()) < parallel && next < jobs.size()) {
-      Job& j = jobs[next];
-      if (j.depends_on != SIZE_MAX && (*status)[j.depends_on] == -1) break;  // its sequence is still rendering
-      const std::size_t idx = next++;
+    // Start what may start: the first jobs (in order) whose simulation is done.
+    for (std::size_t i = 0; !g_batch_stop && static_cast<int>(running.size()) < parallel && i < jobs.size(); ++i) {
+      if (started[i]) continue;
+      Job& j = jobs[i];
+      if (j.depends_on != SIZE_MAX && (!started[j.depends_on] || (*status)[j.depends_on] == -1)) continue;  // still rendering
+      started[i] = true;
       if (j.depends_on != SIZE_MAX && (*status)[j.depends_on] != 0) {
-        (*status)[idx] = -2;
-        ++done, ++failed;
-        std::fprintf(stderr, "%sskipped %s: its simulation failed\n", tty ? "\n" : "", j.name.c_str());
+        (*status)[i] = -2;
+        ++done, ++failed, changed = true;
+        std::fprintf(stderr, "%sskipped %s: its simulation did not finish\n", tty ? "\n" : "", j.name.c_str());
         continue;
       }
       fs::create_directories(j.log.parent_path());
       const pid_t pid = fork();
-      if (pid < 0) throw std::runtime_error("fork failed");
+      if (pid < 0) throw std::runtime_error(std::string("fork failed: ") + std::strerror(errno));
       if (pid == 0) {
-        std::FILE* log = std::fopen(j.log.c_str(), "w");
-        if (log) {
-          dup2(fileno(log), STDOUT_FILENO);
-          dup2(fileno(log), STDERR_FILENO);
+        const int fd = ::open(j.log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+        if (fd < 0) {
+          std::fprintf(stderr, "sulvio batch: cannot write the log %s: %s\n", j.log.c_str(), std::strerror(errno));
+          _exit(126);
         }
+        dup2(fd, STDOUT_FILENO);
+        dup2(fd, STDERR_FILENO);
         std::vector<char*> args;
-        for (std::string& s : j.argv) args.push_back(s.data());
+        for (std::string& x : j.argv) args.push_back(x.data());
         args.push_back(nullptr);
-        execv(args[0], args.data());
-        std::perror("execv");
+        // This very binary (not whatever the path holds now: a rebuild during a sweep must not mix binaries).
+        execv("/proc/self/exe", args.data());
+        std::fprintf(stderr, "sulvio batch: cannot start %s: %s\n", args[0], std::strerror(errno));
         _exit(127);
       }
-      running[pid] = idx;
+      running[pid] = i;
+      changed = true;
+    }
+    if (g_batch_stop && !told) {
+      told = true;
+      for (const auto& [pid, i] : running) ::kill(pid, SIGINT);
+      std::fprintf(stderr, "\nsulvio batch: stopping; %zu running jobs asked to finish what they computed\n", running.size());
     }
     if (changed) progress();
     changed = false;
-    if (running.empty()) {
-      if (g_batch_stop || next >= jobs.size()) break;
-      continue;
-    }
+    if (running.empty()) break;
     int ws = 0;
     const pid_t pid = waitpid(-1, &ws, 0);
     if (pid < 0) {
-      if (errno == EINTR) continue;
-      break;
+      if (errno == EINTR) continue;  // a stop signal: told above
+      throw std::runtime_error(std::string("waitpid failed: ") + std::strerror(errno));
     }
     const auto it = running.find(pid);
     if (it == running.end()) continue;
     const std::size_t idx = it->second;
     running.erase(it);
     ++done;
+    changed = true;
     const int rc = WIFEXITED(ws) ? WEXITSTATUS(ws) : 128 + (WIFSIGNALED(ws) ? WTERMSIG(ws) : 0);
     const bool ok = rc == 0 && (jobs[idx].simulation ? fs::exists(jobs[idx].result) : run_finished(jobs[idx].result));
-    (*status)[idx] = ok ? 0 : std::max(rc, 1);
-    if (!ok) {
+    if (ok) {
+      (*status)[idx] = 0;
+    } else if (g_batch_stop && rc == 130) {
+      (*status)[idx] = 130;
+      ++failed;
+      std::fprintf(stderr, "%sinterrupted %s (its files so far are kept; run the batch again to redo it)\n", tty ? "\n" : "", jobs[idx].name.c_str());
+    } else {
+      (*status)[idx] = std::max(rc, 1);
       ++failed;
       std::fprintf(stderr, "%sFAILED %s (exit %d); its log %s ends:\n%s", tty ? "\n" : "", jobs[idx].name.c_str(), rc, jobs[idx].log.c_str(),
                    last_lines(jobs[idx].log, 12).c_str());
     }
-    changed = true;
   }
   progress();
   std::fprintf(stderr, "\n");
-  for (int s : *status) failed += s == -1 ? 1 : 0;  // not started (interrupted)
+  for (int st : *status) failed += st == -1 ? 1 : 0;  // never started (stopped)
   return failed;
 }
 
 int run_batch(const BatchArgs& a) {
   if (a.datasets.empty() == a.simulate_from.empty()) throw std::invalid_argument("give either --datasets or --simulate-from");
   const std::vector<Learner> learners = parse_learners(a.learners_raw);
-  const fs::path out(a.out);
+  // Absolute paths: the job lines must run from any folder and host (GNU parallel over ssh starts in
+  // $HOME, Slurm where the job was submitted), and summaries then name their data absolutely.
+  auto absolute = [](const std::string& p) { return p.empty() ? p : fs::absolute(p).lexically_normal().string(); };
+  const fs::path out = absolute(a.out);
+  const std::string calib = absolute(a.calib), config = absolute(a.config);
+  const std::string config_text = config.empty() ? std::string() : read_text(config);
+  if (!config.empty() && !fs::exists(config)) throw IoError(config, "config not found");
   const std::string exe = self_exe();
   std::vector<Job> jobs;
 
@@ -290,14 +343,15 @@ int run_batch(const BatchArgs& a) {
   if (!a.datasets.empty()) {
     for (const std::string& d : a.datasets) {
       if (!fs::is_directory(d)) throw IoError(d, "not a folder (an EuRoC dataset, holding mav0/)");
-      fs::path p = fs::weakly_canonical(d);
+      fs::path p = fs::weakly_canonical(fs::absolute(d));
       if (p.filename() == "mav0") p = p.parent_path();
       sources.push_back({p.filename().string(), p, 0, SIZE_MAX});
     }
   } else {
     for (const std::string& spec : a.simulate_from) {
-      const auto [seq, path] = sequence_of(spec);
-      if (!fs::exists(path)) throw IoError(path, "ground-truth trajectory not found");
+      const auto [seq, rel_path] = sequence_of(spec);
+      if (!fs::exists(rel_path)) throw IoError(rel_path, "ground-truth trajectory not found");
+      const std::string path = absolute(rel_path);
       for (int s = a.first_seed; s < a.first_seed + a.seeds; ++s) {
         Job j;
         j.simulation = true;
@@ -307,7 +361,7 @@ int run_batch(const BatchArgs& a) {
         const fs::path folder = out / "sim" / j.name;
         j.result = folder / "mav0";
         j.log = out / "sim" / (j.name + ".log");
-        j.argv = {exe, "simulate", "--if-missing", "--trajectory", path, "--calib", a.calib, "--out", folder.string(), "--preset", a.preset, "--seed",
+        j.argv = {exe, "simulate", "--if-missing", "--trajectory", path, "--calib", calib, "--out", folder.string(), "--preset", a.preset, "--seed",
                   std::to_string(s)};
         if (a.start > 0) j.argv.insert(j.argv.end(), {"--start", std::to_string(a.start)});
         if (a.seconds > 0) j.argv.insert(j.argv.end(), {"--seconds", std::to_string(a.seconds)});
@@ -329,13 +383,23 @@ int run_batch(const BatchArgs& a) {
       j.depends_on = src.sim_job;
       j.argv = {exe, "run", src.folder.string(), "--learner", l.name, "--out", run_dir.string(), "--no-progress"};
       for (const std::string& o : l.options) j.argv.insert(j.argv.end(), {"--learner-option", o});
-      if (!a.config.empty()) j.argv.insert(j.argv.end(), {"--config", a.config});
+      if (!config.empty()) j.argv.insert(j.argv.end(), {"--config", config});
       if (a.deterministic) j.argv.push_back("--deterministic");
       if (a.truth_calibration) j.argv.push_back("--truth-calibration");
       if (a.debug_every > 0) j.argv.insert(j.argv.end(), {"--debug-images", (run_dir / "debug").string(), "--debug-every", std::to_string(a.debug_every)});
       j.argv.insert(j.argv.end(), a.run_args.begin(), a.run_args.end());
       jobs.push_back(std::move(j));
     }
+  }
+
+  std::map<std::string, std::size_t> names;
+  for (std::size_t i = 0; i < jobs.size(); ++i) {
+    Job& j = jobs[i];
+    if (const auto [it, fresh] = names.emplace(j.log.string(), i); !fresh)
+      throw std::invalid_argument("two jobs would write " + j.log.parent_path().string() + "/" + j.name + ": `" + shell_line(jobs[it->second].argv) +
+                                  "` and `" + shell_line(j.argv) + "` (name the sequences apart, e.g. --simulate-from NAME=PATH)");
+    j.fingerprint = shell_line(std::vector<std::string>(j.argv.begin() + 1, j.argv.end())) + "\n" + (j.simulation ? std::string() : config_text);
+    j.fingerprint_file = j.log.string().substr(0, j.log.string().size() - 4) + ".job";
   }
 
   if (!a.emit_jobs.empty()) {
@@ -375,6 +439,8 @@ int run_batch(const BatchArgs& a) {
     } catch (const nlohmann::json::exception& e) {
       throw IoError(record_path, std::string("not valid JSON (a batch record): ") + e.what());
     }
+    if (!record.is_object() || (record.contains("invocations") && !record["invocations"].is_array()))
+      throw IoError(record_path, "not a batch record (an object with an \"invocations\" array)");
   }
   Json inv;
   inv["command_line"] = command_line();
@@ -385,12 +451,12 @@ int run_batch(const BatchArgs& a) {
     std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
     return std::string(b);
   }();
-  if (!a.config.empty()) {
-    std::ifstream c(a.config);
-    if (!c) throw IoError(a.config, "cannot open the config");
+  if (!config.empty()) {
+    std::ifstream c(config);
+    if (!c) throw IoError(config, "cannot open the config");
     std::stringstream ss;
     ss << c.rdbuf();
-    inv["config_file"] = a.config;
+    inv["config_file"] = config;
     inv["config"] = ss.str();
   }
   std::vector<Job> todo;
@@ -400,6 +466,11 @@ int run_batch(const BatchArgs& a) {
     Job j = jobs[i];
     const bool finished = j.simulation ? fs::exists(j.result) : run_finished(j.result);
     if (finished) {
+      // Made by another command (other options, config, segment): refused rather than reused.
+      // Results without a record (from job lines, or copied in) count as finished.
+      if (fs::exists(j.fingerprint_file) && read_text(j.fingerprint_file) != j.fingerprint)
+        throw std::invalid_argument(j.result.parent_path().string() + " was made by another command (" + j.fingerprint_file.string() +
+                                    "); use another --out, or remove it to redo it");
       ++kept;
       continue;
     }
@@ -408,6 +479,8 @@ int run_batch(const BatchArgs& a) {
       j.depends_on = it == new_index.end() ? SIZE_MAX : it->second;
     }
     if (j.simulation) new_index[i] = todo.size();
+    fs::create_directories(j.fingerprint_file.parent_path());
+    std::ofstream(j.fingerprint_file) << j.fingerprint;
     todo.push_back(std::move(j));
   }
   Json& jj = inv["jobs"] = Json::array();
@@ -431,11 +504,17 @@ int run_batch(const BatchArgs& a) {
                sources.size(), learners.size(), a.simulate_from.empty() ? "" : " + simulations", kept, todo.size(), a.jobs, record_path.string());
 
   g_batch_stop = false;
-  auto old = std::signal(SIGINT, on_batch_sigint);
+  struct sigaction sa {}, old_int{}, old_term{};
+  sa.sa_handler = on_batch_stop;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = 0;  // no SA_RESTART: waitpid returns, and the running jobs are told
+  sigaction(SIGINT, &sa, &old_int);
+  sigaction(SIGTERM, &sa, &old_term);
   std::vector<int> status;
   const auto t0 = Clock::now();
   const int failed = run_pool(todo, a.jobs, &status);
-  std::signal(SIGINT, old);
+  sigaction(SIGINT, &old_int, nullptr);
+  sigaction(SIGTERM, &old_term, nullptr);
   const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
   int ok = 0;
   for (int s : status) ok += s == 0;

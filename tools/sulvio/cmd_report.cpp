@@ -88,7 +88,8 @@ Run read_run(const fs::path& summary_path) {
   return r;
 }
 
-std::vector<Run> collect(const std::vector<std::string>& dirs) {
+/// Every summary found; skipped: what was left out and why (for the report's notes).
+std::vector<Run> collect(const std::vector<std::string>& dirs, std::vector<std::string>* skipped) {
   std::map<std::tuple<std::string, std::string, int, std::string>, Run> by_id;
   int files = 0, bad = 0;
   for (const std::string& d : dirs) {
@@ -99,7 +100,8 @@ std::vector<Run> collect(const std::vector<std::string>& dirs) {
       try {
         Run r = read_run(e.path());
         if (r.interrupted) {
-          spdlog::warn("{}: the run was interrupted; left out", e.path().string());
+          skipped->push_back(e.path().string() + ": the run was interrupted; left out");
+          spdlog::warn("{}", skipped->back());
           continue;
         }
         auto key = std::make_tuple(r.sequence, r.preset, r.seed, r.learner);
@@ -111,7 +113,8 @@ std::vector<Run> collect(const std::vector<std::string>& dirs) {
         }
       } catch (const std::exception& ex) {
         ++bad;
-        spdlog::warn("{}", ex.what());
+        skipped->push_back(std::string(ex.what()) + "; left out");
+        spdlog::warn("{}", skipped->back());
       }
     }
   }
@@ -131,6 +134,18 @@ void write_text(const fs::path& p, const std::string& text) {
   fs::rename(tmp, p);
 }
 
+std::string csv_text(const std::string& v) {
+  std::string q = "\"";
+  for (char c : v) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
+}
+
+std::string sh_quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
 std::string csv_number(double v) {
   if (!std::isfinite(v)) return "";
   char b[32];
@@ -144,9 +159,9 @@ std::string results_csv(const std::vector<Run>& runs) {
   for (int k = 0; k < kNumMetrics; ++k) o << ',' << metric_key(static_cast<Metric>(k));
   o << ",dir\n";
   for (const Run& r : runs) {
-    o << r.sequence << ',' << r.preset << ',' << r.seed << ",\"" << r.learner << '"';
+    o << csv_text(r.sequence) << ',' << csv_text(r.preset) << ',' << r.seed << ',' << csv_text(r.learner);
     for (double v : r.m) o << ',' << csv_number(v);
-    o << ",\"" << r.dir << "\"\n";
+    o << ',' << csv_text(r.dir) << '\n';
   }
   return o.str();
 }
@@ -200,8 +215,13 @@ Json results_json(const std::vector<Run>& runs, const std::vector<PresetTables>&
 }
 
 int run_report(const ReportArgs& a) {
-  const std::vector<Run> runs = collect(a.dirs);
-  if (runs.empty()) throw std::runtime_error("no `sulvio run` results (summary.json) under the given folders");
+  std::vector<std::string> skipped;
+  const std::vector<Run> runs = collect(a.dirs, &skipped);
+  if (runs.empty()) {
+    std::string d;
+    for (const std::string& x : a.dirs) d += (d.empty() ? "" : ", ") + x;
+    throw std::runtime_error("no usable `sulvio run` results (summary.json) under " + d);
+  }
   const std::vector<PresetTables> tables = build_tables(runs, a.baseline);
   fs::create_directories(a.out);
   write_text(fs::path(a.out) / "results.csv", results_csv(runs));
@@ -210,10 +230,12 @@ int run_report(const ReportArgs& a) {
 
   // Plots last: without python3 or matplotlib the tables are still written, and the report says so.
   std::vector<std::string> plot_notes;
+  for (const std::string& k : skipped) plot_notes.push_back("Left out: " + k);
+  const fs::path plot_dir = fs::path(a.out) / "plots";
+  fs::remove_all(plot_dir);  // no image of an earlier report may be taken for one of this one
   if (a.plots) {
-    const fs::path plot_dir = fs::path(a.out) / "plots";
     fs::create_directories(plot_dir);
-    const std::string cmd = a.python + " '" + a.plots_script + "' --results '" + results.string() + "' --out '" + plot_dir.string() + "'";
+    const std::string cmd = sh_quote(a.python) + " " + sh_quote(a.plots_script) + " --results " + sh_quote(results.string()) + " --out " + sh_quote(plot_dir.string());
     spdlog::info("plots: {}", cmd);
     const int rc = std::system(cmd.c_str());
     if (rc != 0) {

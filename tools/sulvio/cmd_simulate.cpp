@@ -36,14 +36,19 @@ Action register_simulate(CLI::App& app) {
       ->excludes("--overwrite");
   app.add_option("--json", o->json, "Write the statistics as JSON");
   return [o] {
-    const std::filesystem::path final_out = o->out;
+    std::filesystem::path final_out = std::filesystem::absolute(o->out).lexically_normal();
+    if (final_out.filename().empty()) final_out = final_out.parent_path();  // "OUT/" is OUT
     if (o->if_missing) {
       if (std::filesystem::exists(final_out / "mav0")) {
         std::printf("%s/mav0 exists: kept (--if-missing)\n", o->out.c_str());
         return 0;
       }
       if (!final_out.parent_path().empty()) std::filesystem::create_directories(final_out.parent_path());
-      o->out = o->out + ".partial." + std::to_string(::getpid());
+      // Unique across processes and hosts sharing the folder (a partial of a killed render stays for
+      // inspection; it never counts as the sequence).
+      char host[64] = "host";
+      ::gethostname(host, sizeof host - 1);
+      o->out = final_out.string() + ".partial." + host + "." + std::to_string(::getpid());
       std::filesystem::remove_all(o->out);
     }
     std::vector<std::size_t> lines;

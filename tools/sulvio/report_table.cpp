@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <numeric>
 #include <set>
 #include <sstream>
 
@@ -60,8 +61,11 @@ std::string cell_text(const PresetTables& t, const std::string& seq, const std::
   if (it == t.cells.at(seq).end()) return "-";
   const double v = it->second.mean[m];
   std::string s = fmt(v, decimals);
+  const bool incomplete = std::isfinite(v) && it->second.n[m] < static_cast<int>(it->second.seeds.size());
   // Bold where the value is the row's best as printed (ties in the printed digits are all bold).
   if (markdown && std::isfinite(v) && !is_ceiling(learner) && fmt(best_of_row(t, seq, m), decimals) == s) s = "**" + s + "**";
+  // A mean over fewer seeds than the learner ran (some runs have no value) says so.
+  if (incomplete) s += " (" + std::to_string(it->second.n[m]) + "/" + std::to_string(it->second.seeds.size()) + ")";
   return s;
 }
 
@@ -137,7 +141,16 @@ std::vector<PresetTables> build_tables(const std::vector<Run>& runs, const std::
       idx[r->sequence][r->learner][r->seed] = r;
     }
     t.sequences.assign(seqs.begin(), seqs.end());
-    t.baseline = learners.count(baseline) ? baseline : *learners.begin();
+    t.baseline = *learners.begin();
+    if (learners.count(baseline)) {
+      t.baseline = baseline;
+    } else {
+      for (const std::string& l : learners)
+        if (!is_ceiling(l)) {
+          t.baseline = l;
+          break;
+        }
+    }
     t.learners.push_back(t.baseline);
     for (const std::string& l : learners)
       if (l != t.baseline) t.learners.push_back(l);
@@ -149,12 +162,16 @@ std::vector<PresetTables> build_tables(const std::vector<Run>& runs, const std::
           std::vector<double> v;
           for (const auto& [seed, r] : per_seed) v.push_back(r->m[static_cast<std::size_t>(k)]);
           c.mean[static_cast<std::size_t>(k)] = mean_of(v);
+          c.n[static_cast<std::size_t>(k)] = static_cast<int>(std::count_if(v.begin(), v.end(), [](double x) { return std::isfinite(x); }));
         }
         for (const auto& [seed, r] : per_seed) c.seeds.push_back(seed);
         t.cells[s][l] = c;
       }
     }
     if (!t.baseline.empty()) {
+      // Paired by seed: a learner's run is compared with the baseline's run of the same sequence and
+      // seed. Per sequence, the mean of those per-seed changes; the headline, their mean over
+      // sequences; the spread, the same mean over sequences taken seed by seed (lowest..highest).
       for (const std::string& l : t.learners) {
         if (l == t.baseline) continue;
         Change ch;
@@ -163,18 +180,19 @@ std::vector<PresetTables> build_tables(const std::vector<Run>& runs, const std::
           std::vector<double> per_seq;
           std::map<int, std::vector<double>> per_seed;
           for (const std::string& s : t.sequences) {
-            const auto& cs = t.cells[s];
-            if (!cs.count(l) || !cs.count(t.baseline)) continue;
-            const double a = cs.at(l).mean[m], b = cs.at(t.baseline).mean[m];
-            const double pct = std::isfinite(a) && std::isfinite(b) && b != 0.0 ? 100.0 * (a / b - 1.0) : kNaN;
-            ch.per_sequence[s][m] = pct;
-            if (std::isfinite(pct)) per_seq.push_back(pct);
+            std::vector<double> paired;
             for (const auto& [seed, r] : idx[s][l]) {
               const auto it = idx[s][t.baseline].find(seed);
               if (it == idx[s][t.baseline].end()) continue;
               const double bs = it->second->m[m], as = r->m[m];
-              if (std::isfinite(as) && std::isfinite(bs) && bs != 0.0) per_seed[seed].push_back(100.0 * (as / bs - 1.0));
+              if (!std::isfinite(as) || !std::isfinite(bs) || bs == 0.0) continue;
+              const double pct = 100.0 * (as / bs - 1.0);
+              paired.push_back(pct);
+              per_seed[seed].push_back(pct);
             }
+            if (paired.empty()) continue;
+            ch.per_sequence[s][m] = mean_of(paired);
+            per_seq.push_back(mean_of(paired));
           }
           ch.mean[m] = mean_of(per_seq);
           ch.sequences[m] = static_cast<int>(per_seq.size());
@@ -226,8 +244,9 @@ std::string report_markdown(const std::vector<PresetTables>& tables, const std::
     metric_table(o, t, kRpe1Trans, 4, "RPE over 1 m, translation rmse (m).");
     metric_table(o, t, kRpe1Rot, 3, "RPE over 1 m, rotation rmse (deg).");
     if (!t.baseline.empty()) {
-      o << "Change against `" << t.baseline << "` (negative is better): the mean over sequences of the per-sequence change, and in brackets";
-      o << " the same mean taken seed by seed, lowest..highest.\n\n| learner | f2f translation | f2f rotation | ATE | sequences |\n|---|---|---|---|---|\n";
+      o << "Change against `" << t.baseline << "` (negative is better), paired by seed: per sequence the mean of the per-seed changes, the";
+      o << " mean of those over sequences, and in brackets the same mean taken seed by seed, lowest..highest.\n\n";
+      o << "| learner | f2f translation | f2f rotation | ATE | sequences paired |\n|---|---|---|---|---|\n";
       for (const auto& [l, c] : t.change) {
         o << "| " << l << " |";
         for (Metric m : {kF2fTrans, kF2fRot, kAte})

@@ -39,13 +39,15 @@ struct Run {
 
 struct Cell {
   std::array<double, kNumMetrics> mean{};  ///< over the seeds with a value (NaN if none)
-  std::vector<int> seeds;
+  std::array<int, kNumMetrics> n{};        ///< how many seeds have a value
+  std::vector<int> seeds;                  ///< the seeds run
 };
 
 struct Change {
-  /// Per metric: the mean over sequences of (learner / baseline - 1) in %, per sequence on the
-  /// means over seeds; and the lowest and highest of the same mean taken seed by seed (the
-  /// sequences where both have that seed).
+  /// Per metric, paired by seed (a learner's run against the baseline's of the same sequence and
+  /// seed, (learner / baseline - 1) in %): per sequence the mean over its seeds; mean, the mean of
+  /// those over sequences; seed_min..seed_max, the lowest and highest of the mean over sequences
+  /// taken seed by seed.
   std::array<double, kNumMetrics> mean{}, seed_min{}, seed_max{};
   std::array<int, kNumMetrics> sequences{};  ///< how many sequences the mean is over
   std::map<std::string, std::array<double, kNumMetrics>> per_sequence;
@@ -61,7 +63,7 @@ struct PresetTables {
 };
 
 /// Groups the runs by preset. baseline: the label to compare against; if no run has it, the first
-/// learner (by the order above) is the baseline.
+/// learner by name that is not a ceiling.
 std::vector<PresetTables> build_tables(const std::vector<Run>& runs, const std::string& baseline);
 
 /// Learners that are ceilings, not contenders (their label starts with "oracle"): never bold.
