@@ -14,10 +14,11 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(SULVIO_BUILD_TESTS "Build the Catch2 test suite" ON)
 option(SULVIO_WERROR "Treat warnings as errors" OFF)
 option(SULVIO_NATIVE "Optimize for the build machine's CPU (-march=native)" ON)
+option(SULVIO_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; scripts/fuzz)" OFF)
 
 # One warning set for every target of the project (not for third-party headers, which come in as SYSTEM).
 add_library(sulvio_warnings INTERFACE)
-target_compile_options(sulvio_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow=local)
+target_compile_options(sulvio_warnings INTERFACE -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local>)
 if(SULVIO_NATIVE)
   # Eigen's fixed-size kernels (Schur complement, Jacobians) vectorize with AVX2/FMA only when told.
   # AVX-512 is left out: GCC 12 warns inside its own intrinsics headers, and 256-bit is not slower here.
@@ -43,4 +44,7 @@ add_subdirectory(tools)
 if(SULVIO_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(SULVIO_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
