@@ -25,11 +25,30 @@ sulvio_install_deps() {
   fi
 }
 
+# SULVIO_SANITIZE=address (ASan + UBSan) or thread (TSan) builds into build-asan/ or build-tsan/
+# instead, with debug info and frame pointers; a sanitizer report fails the test that triggers it.
+SULVIO_CMAKE_ARGS=(-DCMAKE_BUILD_TYPE=Release)
+case "${SULVIO_SANITIZE:-}" in
+  "") ;;
+  address)
+    SULVIO_BUILD="$SULVIO_ROOT/build-asan"
+    SULVIO_CMAKE_ARGS=(-DCMAKE_BUILD_TYPE=RelWithDebInfo
+      "-DCMAKE_CXX_FLAGS=-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
+      "-DCMAKE_EXE_LINKER_FLAGS=-fsanitize=address,undefined")
+    export ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}" UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}" ;;
+  thread)
+    SULVIO_BUILD="$SULVIO_ROOT/build-tsan"
+    SULVIO_CMAKE_ARGS=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS=-fsanitize=thread -fno-omit-frame-pointer"
+      "-DCMAKE_EXE_LINKER_FLAGS=-fsanitize=thread")
+    export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1}" ;;
+  *) echo "SULVIO_SANITIZE must be address or thread, not '$SULVIO_SANITIZE'" >&2; exit 2 ;;
+esac
+
 sulvio_build() {
   local jobs
   jobs="$(nproc 2>/dev/null || echo 2)"
   if [ ! -f "$SULVIO_BUILD/CMakeCache.txt" ]; then
-    cmake -S "$SULVIO_ROOT" -B "$SULVIO_BUILD" -DCMAKE_BUILD_TYPE=Release
+    cmake -S "$SULVIO_ROOT" -B "$SULVIO_BUILD" "${SULVIO_CMAKE_ARGS[@]}"
   fi
   cmake --build "$SULVIO_BUILD" -j "$jobs"
 }
