@@ -78,4 +78,11 @@ with tempfile.TemporaryDirectory() as tmp:
     print(f"SIGINT: exit {p.returncode}, {n} frames, summary frames {s['frames']}, interrupted {s['interrupted']}")
     assert s["interrupted"] is True and s["frames"] == n and 0 < n < all_frames, (s["interrupted"], s["frames"], n)
     assert "interrupted after" in se, se[-800:]
-    print("killed and interrupted runs keep complete files: ok")
+    # A dataset path that is not UTF-8 (a file name in another encoding): the summary is still written.
+    odd = os.path.join(os.fsencode(tmp), b"data\xff")
+    os.symlink(os.fsencode(data), odd)
+    out = os.path.join(tmp, "odd")
+    subprocess.run([sulvio, "-q", "run", odd, "--out", out, "--no-progress", "--frames", "30"], check=True, capture_output=True)
+    s = json.load(open(os.path.join(out, "summary.json")))
+    assert s["dataset"].endswith("data\ufffd") and s["frames"] == 30, s["dataset"]
+    print("killed and interrupted runs keep complete files; a non-UTF-8 path keeps its summary: ok")

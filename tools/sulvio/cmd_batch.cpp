@@ -27,6 +27,7 @@
 #include <set>
 #include <sstream>
 
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 #include "sulvio/learning/registry.hpp"
@@ -495,7 +496,7 @@ int run_batch(const BatchArgs& a) {
   {
     const fs::path tmp = record_path.string() + ".tmp";
     std::ofstream o(tmp);
-    o << record.dump(2) << "\n";
+    o << json_text(record);
     if (!o) throw IoError(tmp, "cannot write");
     o.close();
     fs::rename(tmp, record_path);

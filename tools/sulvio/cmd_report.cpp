@@ -17,6 +17,7 @@
 #include <sstream>
 
 #include "report_table.hpp"
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 
@@ -226,7 +227,7 @@ int run_report(const ReportArgs& a) {
   fs::create_directories(a.out);
   write_text(fs::path(a.out) / "results.csv", results_csv(runs));
   const fs::path results = fs::path(a.out) / "results.json";
-  write_text(results, results_json(runs, tables).dump(2) + "\n");
+  write_text(results, json_text(results_json(runs, tables)));
 
   // Plots last: without python3 or matplotlib the tables are still written, and the report says so.
   std::vector<std::string> plot_notes;

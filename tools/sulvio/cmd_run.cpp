@@ -23,6 +23,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/config.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -572,7 +573,7 @@ int run_vio(const RunArgs& a) {
       j["window_nees"] = {{"mean", mean(nees)}, {"median", percentile(nees, 0.5)}, {"count", nees.size()}, {"ideal", 6.0}};
     }
   }
-  write_atomic(out / a.json_name, j.dump(2) + "\n");
+  write_atomic(out / a.json_name, json_text(j));
   spdlog::info("wrote {}", (out / a.json_name).string());
   return g_stop ? 130 : 0;
 }
