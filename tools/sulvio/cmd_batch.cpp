@@ -147,23 +147,22 @@ std::string self_exe() {
   return ec ? std::string("sulvio") : p.string();
 }
 
-std::string git_commit() {
-  const std::string cmd = "git -C " + quote(SULVIO_SOURCE_DIR) + " rev-parse HEAD 2>/dev/null";
+/// What a shell command prints on stdout (empty if it cannot run).
+std::string command_output(const std::string& cmd) {
   std::string out;
   if (FILE* f = popen(cmd.c_str(), "r")) {
-    char b[128];
+    char b[256];
     while (std::fgets(b, sizeof b, f)) out += b;
     pclose(f);
   }
+  return out;
+}
+
+std::string git_commit() {
+  std::string out = command_output("git -C " + quote(SULVIO_SOURCE_DIR) + " rev-parse HEAD 2>/dev/null");
   while (!out.empty() && std::isspace(static_cast<unsigned char>(out.back()))) out.pop_back();
   if (out.empty()) return "unknown";
-  const std::string dirty_cmd = "git -C " + quote(SULVIO_SOURCE_DIR) + " status --porcelain --untracked-files=no 2>/dev/null";
-  std::string dirty;
-  if (FILE* f = popen(dirty_cmd.c_str(), "r")) {
-    char b[256];
-    while (std::fgets(b, sizeof b, f)) dirty += b;
-    pclose(f);
-  }
+  const std::string dirty = command_output("git -C " + quote(SULVIO_SOURCE_DIR) + " status --porcelain --untracked-files=no 2>/dev/null");
   return dirty.empty() ? out : out + "-dirty";
 }
 

@@ -69,13 +69,19 @@ std::string cell_text(const PresetTables& t, const std::string& seq, const std::
   return s;
 }
 
-/// A Markdown table: rows = sequences (and their mean), columns = learners.
-void metric_table(std::ostringstream& o, const PresetTables& t, Metric m, int decimals, const char* caption) {
-  o << caption << "\n\n| sequence |";
+/// The header of a Markdown table with a column per learner.
+void table_header(std::ostringstream& o, const PresetTables& t) {
+  o << "| sequence |";
   for (const std::string& l : t.learners) o << ' ' << l << " |";
   o << "\n|---|";
   for (std::size_t i = 0; i < t.learners.size(); ++i) o << "---|";
   o << '\n';
+}
+
+/// A Markdown table: rows = sequences (and their mean), columns = learners.
+void metric_table(std::ostringstream& o, const PresetTables& t, Metric m, int decimals, const char* caption) {
+  o << caption << "\n\n";
+  table_header(o, t);
   for (const std::string& s : t.sequences) {
     o << "| " << s << " |";
     for (const std::string& l : t.learners) o << ' ' << cell_text(t, s, l, m, decimals, true) << " |";
@@ -219,11 +225,8 @@ std::string report_markdown(const std::vector<PresetTables>& tables, const std::
   for (const std::string& n : notes) o << "> " << n << "\n\n";
   for (const PresetTables& t : tables) {
     o << "## Preset `" << t.preset << "` (seeds " << seeds_text(t) << ")\n\n";
-    o << "Frame-to-frame RPE, the paper's Table 1: translation (cm) / rotation (deg).\n\n| sequence |";
-    for (const std::string& l : t.learners) o << ' ' << l << " |";
-    o << "\n|---|";
-    for (std::size_t i = 0; i < t.learners.size(); ++i) o << "---|";
-    o << '\n';
+    o << "Frame-to-frame RPE, the paper's Table 1: translation (cm) / rotation (deg).\n\n";
+    table_header(o, t);
     for (const std::string& s : t.sequences) {
       o << "| " << s << " |";
       for (const std::string& l : t.learners) o << ' ' << cell_text(t, s, l, kF2fTrans, 3, true) << " / " << cell_text(t, s, l, kF2fRot, 4, true) << " |";
