@@ -28,6 +28,7 @@
 #include <sstream>
 
 #include "common/json_io.hpp"
+#include "common/files.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 #include "sulvio/learning/registry.hpp"
@@ -126,17 +127,11 @@ std::pair<std::string, std::string> sequence_of(const std::string& spec) {
   return {stem, spec};
 }
 
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
 std::string shell_line(const std::vector<std::string>& argv) {
   std::string s;
   for (const std::string& a : argv) {
     if (!s.empty()) s += ' ';
-    s += quote(a);
+    s += shell_quote(a);
   }
   return s;
 }
@@ -159,10 +154,10 @@ std::string command_output(const std::string& cmd) {
 }
 
 std::string git_commit() {
-  std::string out = command_output("git -C " + quote(SULVIO_SOURCE_DIR) + " rev-parse HEAD 2>/dev/null");
+  std::string out = command_output("git -C " + shell_quote(SULVIO_SOURCE_DIR) + " rev-parse HEAD 2>/dev/null");
   while (!out.empty() && std::isspace(static_cast<unsigned char>(out.back()))) out.pop_back();
   if (out.empty()) return "unknown";
-  const std::string dirty = command_output("git -C " + quote(SULVIO_SOURCE_DIR) + " status --porcelain --untracked-files=no 2>/dev/null");
+  const std::string dirty = command_output("git -C " + shell_quote(SULVIO_SOURCE_DIR) + " status --porcelain --untracked-files=no 2>/dev/null");
   return dirty.empty() ? out : out + "-dirty";
 }
 
@@ -410,17 +405,17 @@ int run_batch(const BatchArgs& a) {
     std::size_t n = 0;
     for (const Job& j : jobs) {
       if (j.simulation) continue;
-      std::string line = "mkdir -p " + quote(j.log.parent_path().string()) + " && { [ -f " + quote(j.result.string()) + " ] && ! grep -q '\"interrupted\": true' " +
-                         quote(j.result.string()) + " || { ";
+      std::string line = "mkdir -p " + shell_quote(j.log.parent_path().string()) + " && { [ -f " + shell_quote(j.result.string()) + " ] && ! grep -q '\"interrupted\": true' " +
+                         shell_quote(j.result.string()) + " || { ";
       if (j.depends_on != SIZE_MAX) {
         // flock: the learners of one sequence render it once; the first renders, the others wait and
         // find it (and --if-missing renders into a temporary folder renamed at the end, so a killed
         // job leaves nothing half-written).
         const Job& s = jobs[j.depends_on];
-        line += "mkdir -p " + quote(s.log.parent_path().string()) + " && flock " + quote(s.log.string() + ".lock") + " " + shell_line(s.argv) + " >> " +
-                quote(s.log.string()) + " 2>&1 && ";
+        line += "mkdir -p " + shell_quote(s.log.parent_path().string()) + " && flock " + shell_quote(s.log.string() + ".lock") + " " + shell_line(s.argv) + " >> " +
+                shell_quote(s.log.string()) + " 2>&1 && ";
       }
-      line += shell_line(j.argv) + " > " + quote(j.log.string()) + " 2>&1; }; }";
+      line += shell_line(j.argv) + " > " + shell_quote(j.log.string()) + " 2>&1; }; }";
       f << line << "\n";
       ++n;
     }
@@ -492,14 +487,7 @@ int run_batch(const BatchArgs& a) {
     jj.push_back(std::move(e));
   }
   record["invocations"].push_back(inv);
-  {
-    const fs::path tmp = record_path.string() + ".tmp";
-    std::ofstream o(tmp);
-    o << json_text(record);
-    if (!o) throw IoError(tmp, "cannot write");
-    o.close();
-    fs::rename(tmp, record_path);
-  }
+  write_atomic(record_path, json_text(record));
   spdlog::info("sulvio batch: {} jobs ({} sequences x {} learners{}), {} finished already, {} to do, {} at a time; record {}", jobs.size(),
                sources.size(), learners.size(), a.simulate_from.empty() ? "" : " + simulations", kept, todo.size(), a.jobs, record_path.string());
 

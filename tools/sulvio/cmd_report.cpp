@@ -18,6 +18,7 @@
 
 #include "report_table.hpp"
 #include "common/json_io.hpp"
+#include "common/files.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
 
@@ -125,26 +126,10 @@ std::vector<Run> collect(const std::vector<std::string>& dirs, std::vector<std::
   return runs;
 }
 
-void write_text(const fs::path& p, const std::string& text) {
-  const fs::path tmp = p.string() + ".tmp";
-  {
-    std::ofstream o(tmp);
-    o << text;
-    if (!o) throw IoError(tmp, "cannot write");
-  }
-  fs::rename(tmp, p);
-}
-
 std::string csv_text(const std::string& v) {
   std::string q = "\"";
   for (char c : v) q += c == '"' ? std::string("\"\"") : std::string(1, c);
   return q + "\"";
-}
-
-std::string sh_quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
 }
 
 std::string csv_number(double v) {
@@ -225,9 +210,9 @@ int run_report(const ReportArgs& a) {
   }
   const std::vector<PresetTables> tables = build_tables(runs, a.baseline);
   fs::create_directories(a.out);
-  write_text(fs::path(a.out) / "results.csv", results_csv(runs));
+  write_atomic(fs::path(a.out) / "results.csv", results_csv(runs));
   const fs::path results = fs::path(a.out) / "results.json";
-  write_text(results, json_text(results_json(runs, tables)));
+  write_atomic(results, json_text(results_json(runs, tables)));
 
   // Plots last: without python3 or matplotlib the tables are still written, and the report says so.
   std::vector<std::string> plot_notes;
@@ -236,7 +221,7 @@ int run_report(const ReportArgs& a) {
   fs::remove_all(plot_dir);  // no image of an earlier report may be taken for one of this one
   if (a.plots) {
     fs::create_directories(plot_dir);
-    const std::string cmd = sh_quote(a.python) + " " + sh_quote(a.plots_script) + " --results " + sh_quote(results.string()) + " --out " + sh_quote(plot_dir.string());
+    const std::string cmd = shell_quote(a.python) + " " + shell_quote(a.plots_script) + " --results " + shell_quote(results.string()) + " --out " + shell_quote(plot_dir.string());
     spdlog::info("plots: {}", cmd);
     const int rc = std::system(cmd.c_str());
     if (rc != 0) {
@@ -245,7 +230,7 @@ int run_report(const ReportArgs& a) {
     }
   }
   const std::string md = report_markdown(tables, runs, fs::path(a.out), plot_notes);
-  write_text(fs::path(a.out) / "report.md", md);
+  write_atomic(fs::path(a.out) / "report.md", md);
   std::printf("%s", console_tables(tables).c_str());
   std::printf("\nsulvio report: %zu runs -> %s (report.md, results.csv, results.json%s)\n", runs.size(), a.out.c_str(), a.plots ? ", plots/" : "");
   return 0;

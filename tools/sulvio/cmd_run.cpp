@@ -24,6 +24,7 @@
 #include <nlohmann/json.hpp>
 
 #include "common/json_io.hpp"
+#include "common/files.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/config.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -85,17 +86,6 @@ class LineFile {
   std::filesystem::path path_;
   std::FILE* f_;
 };
-
-/// Write a file atomically: into NAME.tmp, then renamed.
-void write_atomic(const std::filesystem::path& p, const std::string& text) {
-  const std::filesystem::path tmp = p.string() + ".tmp";
-  {
-    std::ofstream out(tmp);
-    out << text;
-    if (!out) throw IoError(tmp, "cannot write");
-  }
-  std::filesystem::rename(tmp, p);
-}
 
 /// Images decoded ahead on their own thread (PNG decoding is a third of a frame's work), or in line.
 class Prefetcher {
