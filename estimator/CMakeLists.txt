@@ -8,6 +8,7 @@ add_library(sulvio_estimator
   src/window.cpp
   src/tracker.cpp
   src/vio.cpp
+  src/window_record.cpp
 )
 add_library(sulvio::estimator ALIAS sulvio_estimator)
 target_include_directories(sulvio_estimator PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

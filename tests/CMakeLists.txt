@@ -69,7 +69,7 @@ add_executable(test_report tools/test_report.cpp)
 target_link_libraries(test_report PRIVATE sulvio_report sulvio_test_main sulvio_warnings)
 catch_discover_tests(test_report)
 
-add_executable(test_estimator estimator/test_estimator.cpp estimator/test_vio.cpp)
+add_executable(test_estimator estimator/test_estimator.cpp estimator/test_vio.cpp estimator/test_window_record.cpp)
 # The simulator gives the estimator's tests sequences with known truth.
 target_link_libraries(test_estimator PRIVATE sulvio::estimator sulvio_sim sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_estimator PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data" SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")

@@ -22,7 +22,7 @@ target_link_libraries(sulvio_sim PUBLIC sulvio::core sulvio::factors PRIVATE sul
 target_compile_options(sulvio_sim PRIVATE -ffp-contract=off)
 
 # Ceres is for the benchmark comparison only: it is linked here and nowhere else.
-add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp)
+add_library(sulvio_bench STATIC bench/bal_runs.cpp bench/vio_window.cpp bench/problem_runs.cpp)
 target_include_directories(sulvio_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sulvio_bench PUBLIC sulvio::core PRIVATE sulvio::solver sulvio::factors Ceres::ceres sulvio_warnings)
 

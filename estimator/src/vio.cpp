@@ -210,6 +210,7 @@ void VioSystem::restart(int64_t t_ns, const std::string& why) {
 void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   window_ = std::make_unique<SlidingWindow>(o_, rig_, noise_, learner_.get(), &learner_mutex_);
   window_->set_drop_marginal_prior(drop_prior_);
+  window_->set_recorder(recorder_);
   std::vector<Initializer::Keyframe> kfs = init.keyframes;
   if (last_good_) {
     // Continue the trajectory: the new world frame placed (position and yaw; gravity fixes the rest)

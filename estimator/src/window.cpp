@@ -631,6 +631,15 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
     res.events.push_back({t, EstimatorEvent::Level::kWarning, why});
     return res;
   };
+  if (recorder_) {
+    WindowRecordInfo info;
+    info.keyframe_seq = kfs_.back().seq;
+    info.t_ns = kfs_.back().t_ns;
+    info.keyframes = static_cast<int>(kfs_.size());
+    info.max_iterations = so.max_iterations;
+    info.function_tolerance = so.function_tolerance;
+    recorder_(info, problem_, values_);
+  }
   solver::SolverSummary sum = solver_->solve();
   res.diagnostics.iterations = sum.iterations;
   if (!sum.usable()) return fail("window BA failed: " + sum.brief(), kfs_.back().t_ns);

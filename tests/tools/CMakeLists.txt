@@ -88,6 +88,10 @@ add_test(NAME cli.run.learners
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_run_learners.py $<TARGET_FILE:sulvio> ${RUN_SIM}
                  ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz)
 set_tests_properties(cli.run.learners PROPERTIES FIXTURES_REQUIRED run_cli)
+# Windows recorded by a run, solved again by sulvio and Ceres' two Schur solvers: the same iterates.
+add_test(NAME cli.run.record_windows
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_record_windows.py $<TARGET_FILE:sulvio> ${RUN_SIM})
+set_tests_properties(cli.run.record_windows PROPERTIES FIXTURES_REQUIRED run_cli)
 add_test(NAME cli.run.real
          COMMAND sulvio run ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz --deterministic --out ${CMAKE_CURRENT_BINARY_DIR}/run_real)
 set_tests_properties(cli.run.real PROPERTIES PASS_REGULAR_EXPRESSION "initialized: static start")

@@ -1,8 +1,7 @@
 #include "bench/vio_window.hpp"
 
+#include "bench/problem_runs.hpp"
 #include "bench/run_common.hpp"
-
-#include <ceres/ceres.h>
 
 #include <chrono>
 #include <random>
@@ -27,76 +26,6 @@ struct Motion {
     return (R(t - h).inverse() * R(t + h)).log() / (2.0 * h);
   }
   Vec3 accel(double t) const { return R(t).inverse() * (a(t) - default_gravity()); }
-};
-
-/// Ceres SE3 manifold on sulvio's storage [qx qy qz qw tx ty tz] with sulvio's right retraction.
-/// The Plus Jacobian is the "lift" [I6; 0]: the adapter below hands Ceres tangent Jacobians padded
-/// with a zero column, so that Ceres' product J_ambient * PlusJacobian is the tangent Jacobian.
-class Se3Lift final : public ceres::Manifold {
- public:
-  int AmbientSize() const override { return 7; }
-  int TangentSize() const override { return 6; }
-  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
-    store_se3(load_se3(x).plus(Eigen::Map<const Vec6>(delta)), x_plus_delta);
-    return true;
-  }
-  bool PlusJacobian(const double*, double* jacobian) const override {
-    Eigen::Map<Eigen::Matrix<double, 7, 6, Eigen::RowMajor>> J(jacobian);
-    J.setZero();
-    J.topRows<6>().setIdentity();
-    return true;
-  }
-  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
-    Eigen::Map<Vec6> d(y_minus_x);
-    d = load_se3(y).minus(load_se3(x));
-    return true;
-  }
-  bool MinusJacobian(const double*, double* jacobian) const override {
-    Eigen::Map<Eigen::Matrix<double, 6, 7, Eigen::RowMajor>> J(jacobian);
-    J.setZero();
-    J.leftCols<6>().setIdentity();
-    return true;
-  }
-};
-
-/// Any sulvio factor as a Ceres cost function, whitened by its square-root information.
-class FactorCost final : public ceres::CostFunction {
- public:
-  FactorCost(std::shared_ptr<const Factor> f, std::vector<bool> se3, Eigen::MatrixXd L)
-      : f_(std::move(f)), se3_(std::move(se3)), L_(std::move(L)) {
-    set_num_residuals(f_->residual_dim());
-    for (std::size_t i = 0; i < se3_.size(); ++i) mutable_parameter_block_sizes()->push_back(se3_[i] ? 7 : f_->tangent_dim(static_cast<int>(i)));
-  }
-  bool Evaluate(const double* const* params, double* residuals, double** jacobians) const override {
-    const int rd = f_->residual_dim();
-    std::vector<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> jt(se3_.size());
-    std::vector<double*> jp(se3_.size(), nullptr);
-    if (jacobians) {
-      for (std::size_t i = 0; i < se3_.size(); ++i) {
-        if (!jacobians[i]) continue;
-        jt[i].resize(rd, f_->tangent_dim(static_cast<int>(i)));
-        jp[i] = jt[i].data();
-      }
-    }
-    Eigen::VectorXd r(rd);
-    if (!f_->evaluate(params, r.data(), jacobians ? jp.data() : nullptr)) return false;
-    Eigen::Map<Eigen::VectorXd>(residuals, rd) = L_ * r;
-    if (jacobians) {
-      for (std::size_t i = 0; i < se3_.size(); ++i) {
-        if (!jacobians[i]) continue;
-        const int amb = se3_[i] ? 7 : static_cast<int>(jt[i].cols());
-        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> J(jacobians[i], rd, amb);
-        J.setZero();
-        J.leftCols(jt[i].cols()) = L_ * jt[i];
-      }
-    }
-    return true;
-  }
-
- private:
-  std::shared_ptr<const Factor> f_;
-  std::vector<bool> se3_;
-  Eigen::MatrixXd L_;
 };
 
 struct WindowProblem {
@@ -195,14 +124,17 @@ VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions
   out.observations = w.observations;
   for (bool lm : w.is_landmark) out.landmarks += lm;
 
+  // The window as a sulvio problem; each solver starts from a copy of these values.
+  solver::Values values0;
+  solver::Problem problem;
+  for (std::size_t i = 0; i < w.vars.size(); ++i) {
+    const int id = w.is_se3[i] ? values0.add_se3(load_se3(w.vars[i].data())) : values0.add_vector(w.vars[i].data(), static_cast<int>(w.vars[i].size()));
+    if (w.is_landmark[i]) problem.set_eliminate(id);
+  }
+  for (const auto& f : w.factors) problem.add_factor(f.factor, f.vars, f.L);
+  const solver::Problem pristine = problem;
   {  // sulvio
-    solver::Values values;
-    solver::Problem problem;
-    for (std::size_t i = 0; i < w.vars.size(); ++i) {
-      const int id = w.is_se3[i] ? values.add_se3(load_se3(w.vars[i].data())) : values.add_vector(w.vars[i].data(), static_cast<int>(w.vars[i].size()));
-      if (w.is_landmark[i]) problem.set_eliminate(id);
-    }
-    for (const auto& f : w.factors) problem.add_factor(f.factor, f.vars, f.L);
+    solver::Values values = values0;
     solver::Solver s(problem, values, sulvio_options(o));
     out.sulvio = sulvio_run(s.solve(), o.threads);
     const solver::SolverSummary again = s.solve();
@@ -237,39 +169,18 @@ VioWindowRuns run_vio_window(const VioWindowOptions& window, const BalRunOptions
     const auto t0 = std::chrono::steady_clock::now();
     double setup = 0.0;
     for (int r = 0; r < reps; ++r) {
-      solver::Values values;
-      solver::Problem problem;
-      const int id = values.add_se3(T.plus(0.01 * Vec6::Ones()));
-      for (const auto& [f, L] : obs) problem.add_factor(f, {id}, L, loss);
-      setup += solver::Solver(problem, values, so).solve().times.setup_s;
+      solver::Values pose_values;
+      solver::Problem pose_problem;
+      const int id = pose_values.add_se3(T.plus(0.01 * Vec6::Ones()));
+      for (const auto& [f, L] : obs) pose_problem.add_factor(f, {id}, L, loss);
+      setup += solver::Solver(pose_problem, pose_values, so).solve().times.setup_s;
     }
     out.pose_only_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps;
     out.pose_only_setup_s = setup / reps;
   }
-  {  // Ceres, same factors through the adapter
-    std::vector<std::vector<double>> vars = w.vars;
-    ceres::Problem problem;
-    auto* ordering = new ceres::ParameterBlockOrdering;
-    for (std::size_t i = 0; i < vars.size(); ++i) {
-      problem.AddParameterBlock(vars[i].data(), static_cast<int>(vars[i].size()));
-      if (w.is_se3[i]) problem.SetManifold(vars[i].data(), new Se3Lift);
-      ordering->AddElementToGroup(vars[i].data(), w.is_landmark[i] ? 0 : 1);
-    }
-    for (const auto& f : w.factors) {
-      std::vector<bool> se3;
-      std::vector<double*> blocks;
-      for (int v : f.vars) {
-        se3.push_back(w.is_se3[static_cast<std::size_t>(v)]);
-        blocks.push_back(vars[static_cast<std::size_t>(v)].data());
-      }
-      problem.AddResidualBlock(new FactorCost(f.factor, se3, f.L), nullptr, blocks);
-    }
-    ceres::Solver::Options opt;
-    set_ceres_options(o, ordering, &opt);
-    ceres::Solver::Summary s;
-    ceres::Solve(opt, &problem, &s);
-    out.ceres = ceres_run(s, "ceres_analytic", o.threads);
-  }
+  // Ceres on the same factors (the problem before the removal above).
+  out.ceres = run_ceres_problem(pristine, values0, o, "sparse_schur");
+  out.ceres.solver = "ceres_analytic";
   return out;
 }
 

@@ -60,6 +60,8 @@ struct RunArgs {
   bool truth_calibration = false;
   std::string debug_dir;
   std::size_t debug_every = 20;
+  std::string record_dir;       ///< --record-windows
+  std::size_t record_every = 20;
 };
 
 double percentile(std::vector<double> v, double q) {
@@ -297,6 +299,30 @@ int run_vio(const RunArgs& a) {
     learner = std::move(r);
   }
   estimator::VioSystem vio(opt, ds.cam0(), ds.cam1(), ds.imu_calibration(), std::move(learner));
+  auto recorded = std::make_shared<std::atomic<int>>(0);
+  if (!a.record_dir.empty()) {
+    const std::filesystem::path dir = std::filesystem::absolute(a.record_dir);
+    std::filesystem::create_directories(dir);
+    // Full windows only (the ones a sliding window solves in steady state), every record_every-th.
+    auto full = std::make_shared<std::size_t>(0);
+    const int window_keyframes = opt.mapping.window_keyframes;
+    const std::size_t every = a.record_every;
+    const std::string source = a.dataset;
+    vio.set_window_recorder([dir, full, window_keyframes, every, source, recorded](const estimator::WindowRecordInfo& info,
+                                                                                  const solver::Problem& problem, const solver::Values& values) {
+      if (info.keyframes <= window_keyframes || (*full)++ % every != 0) return;
+      estimator::WindowRecordInfo i = info;
+      i.source = source;
+      char name[64];
+      std::snprintf(name, sizeof name, "window_%06llu.txt", static_cast<unsigned long long>(info.keyframe_seq));
+      try {
+        estimator::write_window_record(dir / name, i, problem, values);
+        ++*recorded;
+      } catch (const std::exception& e) {
+        spdlog::warn("could not record window {}: {}", name, e.what());
+      }
+    });
+  }
   write_atomic(out / "config.yaml", config_to_yaml(opt, &learner_effective));
   spdlog::info("sulvio run: {} ({} stereo frames), learner {}, {} mode, output in {}", a.dataset, ds.stereo_frames().size(),
                opt.learner.name, opt.deterministic ? "deterministic (one thread)" : "two-thread", out.string());
@@ -490,6 +516,7 @@ int run_vio(const RunArgs& a) {
   j["frames_per_s"] = fps;
   j["keyframes"] = keyframes;
   j["restarts"] = vio.restarts();
+  if (!a.record_dir.empty()) j["recorded_windows"] = {{"dir", std::filesystem::absolute(a.record_dir).string()}, {"count", recorded->load()}};
   j["initialized_at_ns"] = vio.initialized_at_ns() ? ordered_json(*vio.initialized_at_ns()) : ordered_json(nullptr);
   ordered_json timing;
   timing["decode"] = stats_json(decode_ms);
@@ -582,6 +609,11 @@ Action register_run(CLI::App& app) {
   app.add_flag("--truth-calibration", a->truth_calibration,
                "Simulated folders: compare every information the learner returns, and the window's landmark covariances, with the truth");
   app.add_option("--out", a->out, "Output folder (default out/run/<sequence>)");
+  app.add_option("--record-windows", a->record_dir,
+                 "Save window BA problems as they go to the solver (docs/estimator.md, 'Recorded windows'), for bench-solver --window");
+  app.add_option("--record-every", a->record_every, "With --record-windows: every N-th full window")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   app.add_flag("--deterministic", a->deterministic, "One thread in a fixed order: the same input gives byte-identical output");
   app.add_option("--frames", a->frames, "Process at most N frames (0: all)");
   app.add_option("--start", a->start_s, "Start this many seconds after the first frame")->check(CLI::NonNegativeNumber);

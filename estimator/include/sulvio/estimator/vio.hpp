@@ -73,6 +73,9 @@ class VioSystem {
   const std::map<std::string, std::string>& learner_options() const { return learner_options_; }
   /// For tests: drop the marginal prior at every marginalization (mutation check of the end-to-end bounds).
   void set_drop_marginal_prior(bool drop) { drop_prior_ = drop; }
+  /// Every window problem before its first solve of a keyframe, on the mapping thread (set before
+  /// the first frame).
+  void set_window_recorder(WindowRecorder recorder) { recorder_ = std::move(recorder); }
 
  private:
   struct MadeLearner {
@@ -125,6 +128,7 @@ class VioSystem {
   int lost_frames_ = 0;
   int restarts_ = 0;
   bool drop_prior_ = false;
+  WindowRecorder recorder_;
 
   std::vector<FinishedKeyframe> finished_;
   std::vector<WindowDiagnostics> diagnostics_;

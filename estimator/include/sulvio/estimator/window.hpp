@@ -31,6 +31,7 @@
 #include <array>
 #include <cstdint>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <shared_mutex>
 #include <unordered_map>
@@ -38,6 +39,7 @@
 
 #include "sulvio/estimator/options.hpp"
 #include "sulvio/estimator/types.hpp"
+#include "sulvio/estimator/window_record.hpp"
 #include "sulvio/factors/imu_preintegration.hpp"
 #include "sulvio/factors/marginalization.hpp"
 #include "sulvio/frontend/stereo_frontend.hpp"
@@ -84,6 +86,10 @@ std::shared_ptr<MarginalPrior> marginalize_factors(const solver::Problem& proble
                                                    const std::vector<solver::FactorId>& fold, const std::vector<solver::VarId>& marginalize,
                                                    const std::vector<solver::VarId>& landmarks, std::vector<solver::VarId>* kept);
 
+/// Called with every window problem right before its first solve of a keyframe (values at the
+/// linearization point, weights from the learner): what `sulvio run --record-windows` saves.
+using WindowRecorder = std::function<void(const WindowRecordInfo&, const solver::Problem&, const solver::Values&)>;
+
 class SlidingWindow {
  public:
   /// learner and learner_mutex must outlive the window; update() is called under an exclusive lock,
@@ -109,6 +115,7 @@ class SlidingWindow {
   /// Test hook: skip the marginal prior (drop the oldest keyframe's information) to check that the
   /// end-to-end bounds notice.
   void set_drop_marginal_prior(bool drop) { drop_prior_ = drop; }
+  void set_recorder(WindowRecorder recorder) { recorder_ = std::move(recorder); }
 
  private:
   struct Obs {
@@ -197,6 +204,7 @@ class SlidingWindow {
   std::unordered_map<std::uint64_t, Candidate> candidates_;
   solver::FactorId prior_ = -1;
   bool drop_prior_ = false;
+  WindowRecorder recorder_;
 };
 
 }  // namespace sulvio::estimator

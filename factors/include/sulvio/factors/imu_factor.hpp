@@ -34,6 +34,7 @@ class ImuFactor final : public SizedFactor<9, 6, 3, 6, 6, 3> {
       : pre_(std::move(pre)), g_(gravity_w) {}
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
   const ImuPreintegration& preintegration() const { return *pre_; }
+  const Vec3& gravity() const { return g_; }
 
  private:
   std::shared_ptr<const ImuPreintegration> pre_;

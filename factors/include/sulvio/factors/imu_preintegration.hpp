@@ -73,11 +73,16 @@ class ImuPreintegration {
   Vec3 corrected_v(const Vec3& b_g, const Vec3& b_a) const { return dv_ + dv_dbg_ * (b_g - bg_) + dv_dba_ * (b_a - ba_); }
   Vec3 corrected_p(const Vec3& b_g, const Vec3& b_a) const { return dp_ + dp_dbg_ * (b_g - bg_) + dp_dba_ * (b_a - ba_); }
 
- private:
+  /// One integrated step: its duration and the raw samples at both ends. Integrating the same steps
+  /// from the same biases and noise reproduces the preintegration bit for bit.
   struct Step {
     double dt;
     Vec3 w0, a0, w1, a1;
   };
+  const std::vector<Step>& steps() const { return steps_; }
+  const ImuNoise& noise() const { return noise_; }
+
+ private:
   void reset();
   void propagate(const Step& s);
 

@@ -48,6 +48,8 @@ class MarginalPrior final : public Factor {
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
 
   const Eigen::MatrixXd& jacobian() const { return J_; }
+  /// The variables it is over, with their linearization point x0.
+  const std::vector<MarginalizationVariable>& variables() const { return kept_; }
   const Eigen::VectorXd& r0() const { return r0_; }
   /// H* = J*'J* and b* = J*'r0, the information form.
   Eigen::MatrixXd information() const { return J_.transpose() * J_; }

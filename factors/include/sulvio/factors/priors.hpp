@@ -12,6 +12,7 @@ class Se3PriorFactor final : public SizedFactor<6, 6> {
  public:
   explicit Se3PriorFactor(const SE3& T0) : T0_(T0) {}
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
+  const SE3& mean() const { return T0_; }
 
  private:
   SE3 T0_;
@@ -31,6 +32,7 @@ class VectorPriorFactor final : public SizedFactor<N, N> {
     }
     return true;
   }
+  const Eigen::Matrix<double, N, 1>& mean() const { return x0_; }
 
  private:
   Eigen::Matrix<double, N, 1> x0_;

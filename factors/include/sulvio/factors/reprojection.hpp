@@ -30,6 +30,11 @@ class ReprojectionFactor final : public SizedFactor<2, 6, 3> {
       : camera_(std::move(camera)), T_c_b_(T_b_c.inverse()), uv_(uv) {}
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
 
+  /// The measurement and the camera, for whoever saves the problem (a recorded window).
+  const std::shared_ptr<const CameraModel>& camera() const { return camera_; }
+  const SE3& T_c_b() const { return T_c_b_; }
+  const Vec2& uv() const { return uv_; }
+
  private:
   std::shared_ptr<const CameraModel> camera_;
   SE3 T_c_b_;

@@ -25,6 +25,7 @@ class Loss {
 class HuberLoss final : public Loss {
  public:
   explicit HuberLoss(double a) : a_(a), b_(a * a) {}
+  double scale() const { return a_; }
   void evaluate(double s, double rho[3]) const override {
     if (s > b_) {
       const double r = std::sqrt(s);
@@ -43,7 +44,8 @@ class HuberLoss final : public Loss {
 /// rho(s) = a^2 log(1 + s / a^2).
 class CauchyLoss final : public Loss {
  public:
-  explicit CauchyLoss(double a) : b_(a * a), c_(1.0 / (a * a)) {}
+  explicit CauchyLoss(double a) : a_(a), b_(a * a), c_(1.0 / (a * a)) {}
+  double scale() const { return a_; }
   void evaluate(double s, double rho[3]) const override {
     const double sum = 1.0 + s * c_;
     const double inv = 1.0 / sum;
@@ -53,13 +55,14 @@ class CauchyLoss final : public Loss {
   }
 
  private:
-  double b_, c_;
+  double a_, b_, c_;
 };
 
 /// Tukey's biweight: rho(s) = a^2/3 (1 - (1 - s/a^2)^3) for s <= a^2, a^2/3 beyond.
 class TukeyLoss final : public Loss {
  public:
-  explicit TukeyLoss(double a) : b_(a * a) {}
+  explicit TukeyLoss(double a) : a_(a), b_(a * a) {}
+  double scale() const { return a_; }
   void evaluate(double s, double rho[3]) const override {
     if (s <= b_) {
       const double v = 1.0 - s / b_;
@@ -72,7 +75,7 @@ class TukeyLoss final : public Loss {
   }
 
  private:
-  double b_;
+  double a_, b_;
 };
 
 }  // namespace sulvio::solver
