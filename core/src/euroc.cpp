@@ -17,23 +17,31 @@ void require_dir(const fs::path& p) {
   if (!fs::is_directory(p, ec)) throw IoError(p, "folder not found");
 }
 
+/// Rows out of time order listed one by one (then only counted).
+constexpr std::size_t kListedRows = 10;
+
 /// cam*/data.csv: "t_ns,filename". Images are checked for existence, not decoded.
-std::vector<ImageRecord> read_image_list(const fs::path& cam_dir, bool allow_missing, std::vector<DatasetWarning>* warnings) {
+std::vector<ImageRecord> read_image_list(const fs::path& cam_dir, bool allow_missing, bool drop_unsorted, std::vector<DatasetWarning>* warnings) {
   const fs::path csv_path = cam_dir / "data.csv";
   const fs::path data_dir = cam_dir / "data";
   require_dir(data_dir);
   csv::LineReader r(csv_path);
   csv::MonotonicCheck mono;
   std::vector<ImageRecord> out;
-  std::size_t missing = 0;
+  std::size_t missing = 0, unsorted = 0;
   std::string_view line;
   while (r.next(&line)) {
     const auto f = r.split(line, ",", false);
     if (f.size() != 2) r.fail("expected 2 fields 't_ns,filename', found " + std::to_string(f.size()));
     ImageRecord rec;
     rec.t_ns = r.to_int64(f[0], "timestamp [ns]");
-    mono(rec.t_ns, r);
     if (f[1].empty()) r.fail("empty image file name");
+    if (std::string why; drop_unsorted && !mono.accept(rec.t_ns, r, &why)) {
+      if (++unsorted <= kListedRows) warnings->push_back({csv_path, r.line_number(), why + ", image " + std::string(f[1]) + " dropped"});
+      continue;
+    } else if (!drop_unsorted) {
+      mono(rec.t_ns, r);
+    }
     rec.path = data_dir / std::string(f[1]);
     rec.csv_line = r.line_number();
     std::error_code ec;
@@ -45,6 +53,7 @@ std::vector<ImageRecord> read_image_list(const fs::path& cam_dir, bool allow_mis
     }
     out.push_back(std::move(rec));
   }
+  if (unsorted > kListedRows) warnings->push_back({csv_path, 0, std::to_string(unsorted) + " rows out of time order dropped in all"});
   if (out.empty()) throw IoError(csv_path, "no images listed");
   return out;
 }
@@ -53,10 +62,11 @@ std::vector<ImageRecord> read_image_list(const fs::path& cam_dir, bool allow_mis
 
 std::string DatasetWarning::str() const { return IoError::format(file, line, message); }
 
-std::vector<ImuSample> read_euroc_imu(const fs::path& csv_path) {
+std::vector<ImuSample> read_euroc_imu(const fs::path& csv_path, std::vector<DatasetWarning>* dropped) {
   csv::LineReader r(csv_path);
   csv::MonotonicCheck mono;
   std::vector<ImuSample> out;
+  std::size_t unsorted = 0;
   std::string_view line;
   static const char* names[] = {"w_x", "w_y", "w_z", "a_x", "a_y", "a_z"};
   while (r.next(&line)) {
@@ -64,13 +74,19 @@ std::vector<ImuSample> read_euroc_imu(const fs::path& csv_path) {
     if (f.size() != 7) r.fail("expected 7 fields 't_ns, w_xyz [rad/s], a_xyz [m/s^2]', found " + std::to_string(f.size()));
     ImuSample s;
     s.t_ns = r.to_int64(f[0], "timestamp [ns]");
-    mono(s.t_ns, r);
+    if (std::string why; dropped && !mono.accept(s.t_ns, r, &why)) {
+      if (++unsorted <= kListedRows) dropped->push_back({csv_path, r.line_number(), why + ", sample dropped"});
+      continue;
+    } else if (!dropped) {
+      mono(s.t_ns, r);
+    }
     double v[6];
     for (int i = 0; i < 6; ++i) v[i] = r.to_double(f[static_cast<std::size_t>(i + 1)], names[i]);
     s.gyro_rad_s = Vec3(v[0], v[1], v[2]);
     s.accel_m_s2 = Vec3(v[3], v[4], v[5]);
     out.push_back(s);
   }
+  if (unsorted > kListedRows) dropped->push_back({csv_path, 0, std::to_string(unsorted) + " samples out of time order dropped in all"});
   if (out.empty()) throw IoError(csv_path, "no IMU samples");
   return out;
 }
@@ -90,8 +106,8 @@ EurocDataset EurocDataset::open(const fs::path& root, const EurocOptions& option
   ds.imu_calib_ = load_euroc_imu(ds.mav0_ / "imu0" / "sensor.yaml");
 
   // Images, then stereo association by a two-pointer merge on the sorted stamps.
-  const auto list0 = read_image_list(ds.mav0_ / "cam0", options.allow_missing_images, &ds.warnings_);
-  const auto list1 = read_image_list(ds.mav0_ / "cam1", options.allow_missing_images, &ds.warnings_);
+  const auto list0 = read_image_list(ds.mav0_ / "cam0", options.allow_missing_images, options.drop_unsorted_rows, &ds.warnings_);
+  const auto list1 = read_image_list(ds.mav0_ / "cam1", options.allow_missing_images, options.drop_unsorted_rows, &ds.warnings_);
   std::size_t i = 0, j = 0;
   while (i < list0.size() || j < list1.size()) {
     if (i < list0.size() && j < list1.size() && std::llabs(list0[i].t_ns - list1[j].t_ns) <= options.stereo_tolerance_ns) {
@@ -114,7 +130,7 @@ EurocDataset EurocDataset::open(const fs::path& root, const EurocOptions& option
 
   // IMU, with gaps reported.
   const fs::path imu_csv = ds.mav0_ / "imu0" / "data.csv";
-  ds.imu_ = read_euroc_imu(imu_csv);
+  ds.imu_ = read_euroc_imu(imu_csv, options.drop_unsorted_rows ? &ds.warnings_ : nullptr);
   const double period_ns = 1e9 / ds.imu_calib_.rate_hz;
   std::size_t listed = 0;
   for (std::size_t k = 1; k < ds.imu_.size(); ++k) {

@@ -143,6 +143,26 @@ TEST_CASE("EuRoC reader: bad input names the file and line", "[core][euroc]") {
     f.write_imu({}, 7, std::to_string(FakeEuroc::t0) + ",0,0,0,0,0,9.81");
     CHECK_THROWS_WITH(EurocDataset::open(f.root), Catch::Contains("imu0/data.csv:9") && Catch::Contains("goes backwards"));
   }
+  SECTION("duplicate and backwards timestamps dropped with a warning when asked") {
+    FakeEuroc f("euroc_dup_dropped");
+    // cam0: frame 2 listed twice, frames 3 and 4 swapped; the IMU's row 7 goes back to t0.
+    std::string rows = "#t,f\n";
+    for (int i : {0, 1, 2, 2, 4, 3}) rows += stamp(i) + "," + stamp(i) + ".png\n";
+    f.rewrite_cam_csv("cam0", rows);
+    f.write_imu({}, 7, std::to_string(FakeEuroc::t0) + ",0,0,0,0,0,9.81");
+    EurocOptions o;
+    o.drop_unsorted_rows = true;
+    const EurocDataset ds = EurocDataset::open(f.root, o);
+    CHECK(ds.stereo_frames().size() == 4);  // frame 3 (after 4) is dropped, its cam1 image left alone
+    CHECK(ds.imu().size() == 59);
+    std::string all;
+    for (const auto& w : ds.warnings()) all += w.str() + "\n";
+    INFO(all);
+    CHECK_THAT(all, Catch::Contains("cam0/data.csv:5: duplicate timestamp " + stamp(2) + " (also on line 4)"));
+    CHECK_THAT(all, Catch::Contains("cam0/data.csv:7: timestamp " + stamp(3) + " goes backwards"));
+    CHECK_THAT(all, Catch::Contains("imu0/data.csv:9: timestamp"));
+    CHECK_THAT(all, Catch::Contains("sample dropped"));
+  }
   SECTION("NaN and inf") {
     FakeEuroc f("euroc_nan");
     f.write_imu({}, 4, std::to_string(FakeEuroc::t0 + 4 * 5'000'000LL) + ",0,nan,0,0,0,9.81");

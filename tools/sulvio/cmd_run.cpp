@@ -252,6 +252,7 @@ ordered_json write_calibration(const CalibrationRecorder::Result& r) {
 int run_vio(const RunArgs& a) {
   EurocOptions eo;
   eo.allow_missing_images = true;
+  eo.drop_unsorted_rows = true;
   const EurocDataset ds = EurocDataset::open(a.dataset, eo);
   for (const auto& w : ds.warnings()) spdlog::warn("{}", w.str());
   if (ds.stereo_frames().empty()) throw IoError(a.dataset, "no stereo frames");

@@ -25,6 +25,9 @@ struct EurocOptions {
   /// A row of cam*/data.csv whose image file is absent is an error; with true it is dropped with a
   /// warning instead (Kimera's 95-frame V1_01 excerpt lists 4 cam1 rows without images).
   bool allow_missing_images = false;
+  /// A row of cam*/data.csv or imu0/data.csv whose stamp is not after the previous row's (a duplicate,
+  /// or out of order) is an error; with true it is dropped with a warning naming both lines.
+  bool drop_unsorted_rows = false;
   /// Warn about IMU gaps longer than this many nominal periods.
   double imu_gap_periods = 3.0;
   /// cam0 and cam1 stamps closer than this are one stereo pair (EuRoC's are identical).
@@ -94,7 +97,8 @@ class EurocDataset {
   std::vector<DatasetWarning> warnings_;
 };
 
-/// Read an EuRoC imu0/data.csv (t_ns, w_xyz, a_xyz). Timestamps must strictly increase.
-std::vector<ImuSample> read_euroc_imu(const std::filesystem::path& csv);
+/// Read an EuRoC imu0/data.csv (t_ns, w_xyz, a_xyz). Timestamps must strictly increase; with
+/// `dropped` given, a row that does not is left out and reported there instead.
+std::vector<ImuSample> read_euroc_imu(const std::filesystem::path& csv, std::vector<DatasetWarning>* dropped = nullptr);
 
 }  // namespace sulvio
