@@ -46,7 +46,7 @@ imu:
   noise_scale: 1.0  # white-noise densities x this
   walk_scale: 1.0  # random-walk densities x this
   warn_gap_s: 0.02  # IMU gaps longer than this are bridged with a warning
-  max_gap_s: 0.5  # longer ones restart the estimator
+  max_gap_s: 0.1  # longer ones restart the estimator
 
 # Initialization: rest test, moving-start alignment, priors of the first state.
 init:

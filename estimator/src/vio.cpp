@@ -87,6 +87,27 @@ VioSystem::~VioSystem() { stop_mapping(); }
 
 void VioSystem::event(int64_t t, EstimatorEvent::Level l, std::string m) { events_.push_back({t, l, std::move(m)}); }
 
+void VioSystem::check_stereo(const FrameRecord& rec) {
+  // A stereo pair that often fails the epipolar check means a wrong cam0-cam1 calibration (a rotation
+  // about the baseline or the optical axis moves the epipolar lines); on good data it is a few
+  // percent (simulated 1-3%, real V1_01 about 4% of the tried matches).
+  StereoWatch& w = stereo_watch_;
+  w.tried += rec.stereo_matches + rec.stereo_lost + rec.stereo_lr + rec.stereo_epipolar + rec.stereo_depth;
+  w.epipolar += rec.stereo_epipolar;
+  if (++w.frames < StereoWatch::kFrames) return;
+  const double share = w.tried ? static_cast<double>(w.epipolar) / static_cast<double>(w.tried) : 0.0;
+  if (share > StereoWatch::kWarnShare && !w.warned) {
+    char buf[256];
+    std::snprintf(buf, sizeof buf,
+                  "stereo: %.0f%% of the cam0-cam1 matches of the last %d frames fail the epipolar check (normal: a few %%); "
+                  "cam1's calibration (T_BS in cam1/sensor.yaml) may be wrong",
+                  100.0 * share, StereoWatch::kFrames);
+    event(rec.t_ns, EstimatorEvent::Level::kWarning, buf);
+    w.warned = true;
+  }
+  w.frames = 0, w.tried = 0, w.epipolar = 0;
+}
+
 bool VioSystem::add_imu(const ImuSample& s) { return imu_.add(s); }
 
 std::optional<Mat3> VioSystem::gyro_rotation_c0(int64_t t0_ns, int64_t t1_ns, const Vec3& b_g) const {
@@ -220,6 +241,26 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
     const NavState* x = &kfs.back().state;
     SE3 target = last_good_->T_w_b;
     std::string how = "at the last good pose";
+    // Without the old map, at the last good state carried to the new keyframe by the IMU (the time
+    // between, tracking lost and initializing, is seconds of motion), where the IMU is whole and
+    // for at most kMaxCarryS: dead reckoning grows with the cube of the time, and a bias estimate
+    // that a bad calibration spoiled carried 6 s put a segment 50 m off (scripts/faults).
+    // Carried to the oldest new keyframe, the nearest in time.
+    constexpr double kMaxCarryS = 3.0;
+    const NavState* oldest = &kfs.front().state;
+    if (last_good_->t_ns < oldest->t_ns && static_cast<double>(oldest->t_ns - last_good_->t_ns) * 1e-9 <= kMaxCarryS &&
+        imu_.covers(last_good_->t_ns, oldest->t_ns) && imu_.longest_gap_s(last_good_->t_ns, oldest->t_ns) <= o_.imu.max_gap_s) {
+      x = oldest;
+      ImuPreintegration pre(last_good_->b_g, last_good_->b_a, noise_);
+      imu_.integrate(last_good_->t_ns, x->t_ns, &pre);
+      const Vec3 g(0.0, 0.0, -o_.imu.gravity_m_s2);
+      const double dt = pre.dt_s();
+      const SE3& T0 = last_good_->T_w_b;
+      target = SE3(T0.so3() * pre.delta_R(), T0.translation() + last_good_->v_w * dt + 0.5 * g * dt * dt + T0.so3() * pre.delta_p());
+      char buf[96];
+      std::snprintf(buf, sizeof buf, "at the last good state carried %.2f s by the IMU", dt);
+      how = buf;
+    }
     bool relocalized = false;
     for (std::size_t k = 0; last_map_ && k < kfs.size() && !relocalized; ++k) {
       std::vector<Vec3> pw, bc;
@@ -319,14 +360,21 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     // No pose without the IMU, but the frontend keeps tracking, so that its tracks (and the
     // landmarks they are) are still there when the IMU comes back.
     const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, std::nullopt);
+    check_stereo(rec);
     prev_frame_ns_ = last_frame_ns_ = t_ns;
     res.features = static_cast<int>(rec.features.size());
     res.stereo = static_cast<int>(rec.stereo_matches);
     res.timings.frontend_ms = rec.timings.total_ms;
     res.status = FrameStatus::kSkipped;
-    event(t_ns, EstimatorEvent::Level::kWarning, "no IMU samples around this frame: no pose (the images are still tracked)");
+    // Said once for a run of such frames, and again when the IMU is back.
+    if (no_imu_frames_++ == 0)
+      event(t_ns, EstimatorEvent::Level::kWarning, "no IMU samples around this frame: no pose until they come (the images are still tracked)");
     res.timings.total_ms = ms_since(t_start);
     return res;
+  }
+  if (no_imu_frames_ > 0) {
+    event(t_ns, EstimatorEvent::Level::kWarning, "IMU samples again after " + std::to_string(no_imu_frames_) + " frame(s) without them");
+    no_imu_frames_ = 0;
   }
   if (last_frame_ns_) {
     // From the last frame seen, also across a skipped (unreadable) one: the IMU between must be whole.
@@ -349,6 +397,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   const Vec3 bg = state_ == State::kRunning ? tracker_->reference().b_g : initializer_.gyro_bias();
   const std::optional<Mat3> R = prev_frame_ns_ ? gyro_rotation_c0(*prev_frame_ns_, t_ns, bg) : std::nullopt;
   const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, R);
+  check_stereo(rec);
   prev_frame_ns_ = last_frame_ns_ = t_ns;
   res.features = static_cast<int>(rec.features.size());
   res.stereo = static_cast<int>(rec.stereo_matches);

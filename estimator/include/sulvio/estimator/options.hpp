@@ -18,7 +18,9 @@ struct ImuOptions {
   /// A gap between IMU samples longer than this is bridged by linear interpolation, with a warning.
   double warn_gap_s = 0.02;
   /// A gap longer than this cannot be bridged: the estimator restarts (reinitializes) after it.
-  double max_gap_s = 0.5;
+  /// Measured by scripts/faults (docs/benchmarks/faults.md): interpolating across 200 ms costs 3.9 mm
+  /// of ATE and across 500 ms 100 mm, a restart placed against the last map 1.8 and 1.5 mm.
+  double max_gap_s = 0.1;
 };
 
 struct InitOptions {

@@ -101,6 +101,15 @@ class VioSystem {
   void stop_mapping();
   std::optional<Mat3> gyro_rotation_c0(int64_t t0_ns, int64_t t1_ns, const Vec3& b_g) const;
   void event(int64_t t, EstimatorEvent::Level l, std::string m);
+  /// Warns (once) when the stereo matches fail the epipolar check far more often than on good data.
+  void check_stereo(const FrameRecord& rec);
+  struct StereoWatch {
+    static constexpr int kFrames = 40;
+    static constexpr double kWarnShare = 0.25;
+    int frames = 0;
+    std::size_t tried = 0, epipolar = 0;
+    bool warned = false;
+  } stereo_watch_;
 
   EstimatorOptions o_;
   std::shared_ptr<learning::Rig> rig_;
@@ -126,6 +135,7 @@ class VioSystem {
   int tracked_at_kf_ = 0;
   NavState last_kf_state_;
   int lost_frames_ = 0;
+  int no_imu_frames_ = 0;  ///< frames in a row without IMU samples around them
   int restarts_ = 0;
   bool drop_prior_ = false;
   WindowRecorder recorder_;
