@@ -117,3 +117,14 @@ add_test(NAME cli.run_killed_keeps_files
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_run_kill.py $<TARGET_FILE:sulvio> ${V101}/groundtruth_official.txt
                  ${PROJECT_SOURCE_DIR}/data/euroc/calibration)
 set_tests_properties(cli.run_killed_keeps_files PROPERTIES TIMEOUT 600)
+
+# Fault scenarios on an 18 s simulated sequence (scripts/faults runs all of them on 30 s): unsorted
+# stamps, a corrupt image, a 500 ms IMU gap, 2 s of black frames, a wrong cam1 extrinsic; each run
+# must survive (exit 0, a summary, a finite trajectory), say what happened, and keep its ATE under
+# 20 mm (measured 1.8-4.5 mm; placing black_2s's new segment at the last good pose instead of
+# carrying it by the IMU gave 495 mm on 30 s).
+add_test(NAME cli.faults_subset
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${PROJECT_SOURCE_DIR}/tools/faults/faults.py $<TARGET_FILE:sulvio> --gt ${V101}/groundtruth_official.txt
+                 --calib ${PROJECT_SOURCE_DIR}/data/euroc/calibration --out ${CMAKE_CURRENT_BINARY_DIR}/faults --seconds 18
+                 --only duplicate_stamps out_of_order truncated_png imu_gap_500ms black_2s cam1_extrinsic_2deg --ate-bound-mm 20)
+set_tests_properties(cli.faults_subset PROPERTIES TIMEOUT 900)
