@@ -20,6 +20,29 @@ void require_dir(const fs::path& p) {
 /// Rows out of time order listed one by one (then only counted).
 constexpr std::size_t kListedRows = 10;
 
+/// A stream meant to be strictly increasing, with the rows to drop marked (why[i] non-empty): a row
+/// not after the last kept one (a duplicate, or going backwards); and a row after its successor when
+/// that successor fits after the last kept row (one stamp too far ahead, a typo, say), so that one
+/// bad row never takes the rows after it along.
+std::vector<std::string> unsorted_rows(const std::vector<int64_t>& t, const std::vector<std::size_t>& line) {
+  std::vector<std::string> why(t.size());
+  std::ptrdiff_t last = -1;
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    if (last >= 0 && t[i] == t[static_cast<std::size_t>(last)]) {
+      why[i] = "duplicate timestamp " + std::to_string(t[i]) + " (also on line " + std::to_string(line[static_cast<std::size_t>(last)]) + ")";
+    } else if (last >= 0 && t[i] < t[static_cast<std::size_t>(last)]) {
+      why[i] = "timestamp " + std::to_string(t[i]) + " goes backwards (line " + std::to_string(line[static_cast<std::size_t>(last)]) + " has " +
+               std::to_string(t[static_cast<std::size_t>(last)]) + ")";
+    } else if (i + 1 < t.size() && t[i] > t[i + 1] && (last < 0 || t[i + 1] > t[static_cast<std::size_t>(last)])) {
+      why[i] = "timestamp " + std::to_string(t[i]) + " is after the next row's (line " + std::to_string(line[i + 1]) + " has " +
+               std::to_string(t[i + 1]) + ")";
+    } else {
+      last = static_cast<std::ptrdiff_t>(i);
+    }
+  }
+  return why;
+}
+
 /// cam*/data.csv: "t_ns,filename". Images are checked for existence, not decoded.
 std::vector<ImageRecord> read_image_list(const fs::path& cam_dir, bool allow_missing, bool drop_unsorted, std::vector<DatasetWarning>* warnings) {
   const fs::path csv_path = cam_dir / "data.csv";
@@ -30,25 +53,41 @@ std::vector<ImageRecord> read_image_list(const fs::path& cam_dir, bool allow_mis
   std::vector<ImageRecord> out;
   std::size_t missing = 0, unsorted = 0;
   std::string_view line;
+  struct Row {
+    int64_t t;
+    std::string name;
+    std::size_t line;
+  };
+  std::vector<Row> rows;
   while (r.next(&line)) {
     const auto f = r.split(line, ",", false);
     if (f.size() != 2) r.fail("expected 2 fields 't_ns,filename', found " + std::to_string(f.size()));
-    ImageRecord rec;
-    rec.t_ns = r.to_int64(f[0], "timestamp [ns]");
+    const int64_t t = r.to_int64(f[0], "timestamp [ns]");
     if (f[1].empty()) r.fail("empty image file name");
-    if (std::string why; drop_unsorted && !mono.accept(rec.t_ns, r, &why)) {
-      if (++unsorted <= kListedRows) warnings->push_back({csv_path, r.line_number(), why + ", image " + std::string(f[1]) + " dropped"});
+    if (!drop_unsorted) mono(t, r);
+    rows.push_back({t, std::string(f[1]), r.line_number()});
+  }
+  std::vector<std::string> why(rows.size());
+  if (drop_unsorted) {
+    std::vector<int64_t> ts;
+    std::vector<std::size_t> ls;
+    for (const Row& w : rows) ts.push_back(w.t), ls.push_back(w.line);
+    why = unsorted_rows(ts, ls);
+  }
+  for (std::size_t i = 0; i < rows.size(); ++i) {
+    if (!why[i].empty()) {
+      if (++unsorted <= kListedRows) warnings->push_back({csv_path, rows[i].line, why[i] + ", image " + rows[i].name + " dropped"});
       continue;
-    } else if (!drop_unsorted) {
-      mono(rec.t_ns, r);
     }
-    rec.path = data_dir / std::string(f[1]);
-    rec.csv_line = r.line_number();
+    ImageRecord rec;
+    rec.t_ns = rows[i].t;
+    rec.path = data_dir / rows[i].name;
+    rec.csv_line = rows[i].line;
     std::error_code ec;
     if (!fs::is_regular_file(rec.path, ec)) {
-      if (!allow_missing) r.fail("listed image " + rec.path.string() + " not found");
+      if (!allow_missing) throw IoError(csv_path, rows[i].line, "listed image " + rec.path.string() + " not found");
       ++missing;
-      warnings->push_back({csv_path, r.line_number(), "listed image " + rec.path.filename().string() + " not found, frame dropped"});
+      warnings->push_back({csv_path, rows[i].line, "listed image " + rec.path.filename().string() + " not found, frame dropped"});
       continue;
     }
     out.push_back(std::move(rec));
@@ -66,7 +105,7 @@ std::vector<ImuSample> read_euroc_imu(const fs::path& csv_path, std::vector<Data
   csv::LineReader r(csv_path);
   csv::MonotonicCheck mono;
   std::vector<ImuSample> out;
-  std::size_t unsorted = 0;
+  std::vector<std::size_t> lines;
   std::string_view line;
   static const char* names[] = {"w_x", "w_y", "w_z", "a_x", "a_y", "a_z"};
   while (r.next(&line)) {
@@ -74,19 +113,30 @@ std::vector<ImuSample> read_euroc_imu(const fs::path& csv_path, std::vector<Data
     if (f.size() != 7) r.fail("expected 7 fields 't_ns, w_xyz [rad/s], a_xyz [m/s^2]', found " + std::to_string(f.size()));
     ImuSample s;
     s.t_ns = r.to_int64(f[0], "timestamp [ns]");
-    if (std::string why; dropped && !mono.accept(s.t_ns, r, &why)) {
-      if (++unsorted <= kListedRows) dropped->push_back({csv_path, r.line_number(), why + ", sample dropped"});
-      continue;
-    } else if (!dropped) {
-      mono(s.t_ns, r);
-    }
+    if (!dropped) mono(s.t_ns, r);
     double v[6];
     for (int i = 0; i < 6; ++i) v[i] = r.to_double(f[static_cast<std::size_t>(i + 1)], names[i]);
     s.gyro_rad_s = Vec3(v[0], v[1], v[2]);
     s.accel_m_s2 = Vec3(v[3], v[4], v[5]);
     out.push_back(s);
+    lines.push_back(r.line_number());
   }
-  if (unsorted > kListedRows) dropped->push_back({csv_path, 0, std::to_string(unsorted) + " samples out of time order dropped in all"});
+  if (dropped) {
+    std::vector<int64_t> ts;
+    for (const ImuSample& s : out) ts.push_back(s.t_ns);
+    const std::vector<std::string> why = unsorted_rows(ts, lines);
+    std::vector<ImuSample> kept;
+    std::size_t unsorted = 0;
+    for (std::size_t i = 0; i < out.size(); ++i) {
+      if (why[i].empty()) {
+        kept.push_back(out[i]);
+      } else if (++unsorted <= kListedRows) {
+        dropped->push_back({csv_path, lines[i], why[i] + ", sample dropped"});
+      }
+    }
+    if (unsorted > kListedRows) dropped->push_back({csv_path, 0, std::to_string(unsorted) + " samples out of time order dropped in all"});
+    out = std::move(kept);
+  }
   if (out.empty()) throw IoError(csv_path, "no IMU samples");
   return out;
 }

@@ -373,7 +373,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     return res;
   }
   if (no_imu_frames_ > 0) {
-    event(t_ns, EstimatorEvent::Level::kWarning, "IMU samples again after " + std::to_string(no_imu_frames_) + " frame(s) without them");
+    event(t_ns, EstimatorEvent::Level::kInfo, "IMU samples again after " + std::to_string(no_imu_frames_) + " frame(s) without them");
     no_imu_frames_ = 0;
   }
   if (last_frame_ns_) {

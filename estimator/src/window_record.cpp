@@ -372,7 +372,7 @@ RecordedWindow parse_window_record(std::string_view text, const std::filesystem:
       if (t.integer(0, kMaxCount, "loss index") != static_cast<long long>(losses.size())) t.fail("losses must be numbered 0, 1, ... in order");
       const std::string_view type = t.word();
       const double a = t.num("loss scale");
-      if (!(a > 0.0)) t.fail("loss scale must be positive");
+      if (!(a >= 1e-6 && a <= 1e6)) t.fail("loss scale must be in [1e-6, 1e6]");
       t.finish();
       if (type == "huber") {
         losses.push_back(std::make_shared<solver::HuberLoss>(a));
@@ -397,6 +397,7 @@ RecordedWindow parse_window_record(std::string_view text, const std::filesystem:
         vars.push_back({VarKind::kSE3, 7});
       } else if (type == "vector") {
         const int n = static_cast<int>(t.integer(1, 1024, "vector size"));
+        if (elim && n > 16) t.fail("an eliminated variable has at most 16 entries (the solver's Schur kernels), this one " + std::to_string(n));
         const Eigen::MatrixXd x = t.matrix(n, 1, "vector variable");
         id = w.values.add_vector(x.data(), n);
         raw.insert(raw.end(), x.data(), x.data() + n);

@@ -153,15 +153,22 @@ TEST_CASE("EuRoC reader: bad input names the file and line", "[core][euroc]") {
     EurocOptions o;
     o.drop_unsorted_rows = true;
     const EurocDataset ds = EurocDataset::open(f.root, o);
-    CHECK(ds.stereo_frames().size() == 4);  // frame 3 (after 4) is dropped, its cam1 image left alone
+    CHECK(ds.stereo_frames().size() == 4);  // frame 4 (before 3) is dropped, its cam1 image left alone
+    CHECK(ds.unmatched_cam1().size() == 1);
     CHECK(ds.imu().size() == 59);
     std::string all;
     for (const auto& w : ds.warnings()) all += w.str() + "\n";
     INFO(all);
     CHECK_THAT(all, Catch::Contains("cam0/data.csv:5: duplicate timestamp " + stamp(2) + " (also on line 4)"));
-    CHECK_THAT(all, Catch::Contains("cam0/data.csv:7: timestamp " + stamp(3) + " goes backwards"));
-    CHECK_THAT(all, Catch::Contains("imu0/data.csv:9: timestamp"));
+    CHECK_THAT(all, Catch::Contains("cam0/data.csv:6: timestamp " + stamp(4) + " is after the next row's (line 7 has " + stamp(3) + ")"));
+    CHECK_THAT(all, Catch::Contains("imu0/data.csv:9: timestamp " + std::to_string(FakeEuroc::t0) + " goes backwards"));
     CHECK_THAT(all, Catch::Contains("sample dropped"));
+    // One stamp far ahead (a typo) costs that row only, not the rows after it.
+    rows = "#t,f\n";
+    for (int i : {0, 1, 900, 2, 3, 4}) rows += stamp(i) + "," + stamp(i < 900 ? i : 2) + ".png\n";
+    f.rewrite_cam_csv("cam0", rows);
+    const EurocDataset typo = EurocDataset::open(f.root, o);
+    CHECK(typo.stereo_frames().size() == 5);
   }
   SECTION("NaN and inf") {
     FakeEuroc f("euroc_nan");

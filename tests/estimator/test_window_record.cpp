@@ -142,7 +142,8 @@ TEST_CASE("Recorded windows read back as the same problems, damaged files are re
   const fs::path file = fs::path(SULVIO_TEST_TMP) / "window_record_test.txt";
   write_window_record(file, {}, parse_window_record(recs.back().text, "w").problem, parse_window_record(recs.back().text, "w").values);
   CHECK(read_window_record(file).observations == parse_window_record(recs.back().text, "w").observations);
-  CHECK(!fs::exists(file.string() + ".partial"));
+  for (const auto& e : fs::directory_iterator(file.parent_path()))  // no temporary left behind
+    CHECK(e.path().filename().string().find("window_record_test.txt.partial") == std::string::npos);
 
   // Damage: each must be an IoError naming the line.
   const std::string good = recs.back().text;
@@ -187,6 +188,9 @@ TEST_CASE("Recorded windows read back as the same problems, damaged files are re
   CHECK_THAT(error_of("sulvio-window 2\nend factors 0\n"), Catch::Contains("w.txt:1: format version 2"));
   CHECK_THAT(error_of("sulvio-window 1\nvar 0 se3 0 0 0 0 0 0 1 2 3\nend factors 0\n"), Catch::Contains("w.txt:2: SE3 variable: quaternion of norm 0"));
   CHECK_THAT(error_of("sulvio-window 1\nlandmark 0 1 2 3\n"), Catch::Contains("w.txt:2: unknown record 'landmark'"));
+  CHECK_THAT(error_of("sulvio-window 1\nvar 0 vector 1 0 17 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17\nend factors 0\n"),
+             Catch::Contains("w.txt:2: an eliminated variable has at most 16 entries"));
+  CHECK_THAT(error_of("sulvio-window 1\nloss 0 cauchy 1e-200\n"), Catch::Contains("w.txt:2: loss scale"));
   CHECK_THAT(error_of(""), Catch::Contains("empty"));
   CHECK_THROWS_AS(read_window_record(fs::path(SULVIO_TEST_TMP) / "no_such_window.txt"), IoError);
 }

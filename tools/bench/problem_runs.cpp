@@ -151,6 +151,15 @@ BalRun run_ceres_problem(const solver::Problem& problem, const solver::Values& v
     auto& x = vars[static_cast<std::size_t>(v)];
     x.assign(values.data(v), values.data(v) + values.ambient_dim(v));
   }
+  // Eliminated as sulvio eliminates: not a variable that shares a factor with another eliminated one.
+  std::vector<bool> blocked(vars.size(), false);
+  for (const solver::FactorEntry& e : problem.factors()) {
+    if (!e.active()) continue;
+    int n = 0;
+    for (solver::VarId v : e.vars) n += problem.eliminate(v);
+    if (n > 1)
+      for (solver::VarId v : e.vars) blocked[static_cast<std::size_t>(v)] = blocked[static_cast<std::size_t>(v)] || problem.eliminate(v);
+  }
   std::vector<bool> used(vars.size(), false);
   for (const solver::FactorEntry& e : problem.factors()) {
     if (!e.active()) continue;
@@ -164,7 +173,8 @@ BalRun run_ceres_problem(const solver::Problem& problem, const solver::Values& v
         cp.AddParameterBlock(blocks.back(), values.ambient_dim(v));
         if (se3.back()) cp.SetManifold(blocks.back(), new Se3Lift);
         if (values.is_constant(v)) cp.SetParameterBlockConstant(blocks.back());
-        ordering->AddElementToGroup(blocks.back(), problem.eliminate(v) && !values.is_constant(v) ? 0 : 1);
+        const bool elim = problem.eliminate(v) && !blocked[static_cast<std::size_t>(v)] && !values.is_constant(v);
+        ordering->AddElementToGroup(blocks.back(), elim ? 0 : 1);
       }
     }
     ceres::CostFunction* cost = nullptr;

@@ -4,7 +4,7 @@
 against the clean run's, the poses lost, the restarts, and the warning that says what happened.
 
 Each scenario's folder is the clean one with every file a symbolic link, except the files the
-scenario changes (so 15 scenarios cost a few MB, not 15 copies of the images).
+scenario changes (so 18 scenarios cost a few MB, not 18 copies of the images).
 
     faults.py SULVIO --gt GT --calib CALIB --out DIR [--seconds S] [--only NAME...] [--markdown FILE]
 """
@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import os
+import random
 import re
 import shutil
 import struct
@@ -117,9 +118,15 @@ def cam_rows_edit(seq, d, edit):
         write_rows(p, header, edit(rows))
 
 
+def imu_index(seq, rows):
+    """The first IMU row at or after frame k."""
+    tk = stamp(seq.cam0[seq.k])
+    return next(i for i, r in enumerate(rows) if stamp(r) >= tk)
+
+
 def duplicate(seq, d):
     cam_rows_edit(seq, d, lambda rows: rows[:seq.k + 1] + [rows[seq.k]] + rows[seq.k + 1:])
-    imu_edit(seq, d, lambda rows: rows[:1000] + [rows[999]] + rows[1000:])
+    imu_edit(seq, d, lambda rows: (lambda j: rows[:j + 1] + [rows[j]] + rows[j + 1:])(imu_index(seq, rows)))
 
 
 def out_of_order(seq, d):
@@ -128,7 +135,7 @@ def out_of_order(seq, d):
         rows[i], rows[i + 1] = rows[i + 1], rows[i]
         return rows
     cam_rows_edit(seq, d, lambda rows: swap(rows, seq.k))
-    imu_edit(seq, d, lambda rows: swap(rows, 1000))
+    imu_edit(seq, d, lambda rows: swap(rows, imu_index(seq, rows)))
 
 
 def time_jump(seq, d):
@@ -152,8 +159,8 @@ def time_jump(seq, d):
 def corrupt_png(seq, d):
     p = seq.image(d, 0, seq.k)
     n = os.path.getsize(os.path.realpath(p))
-    rnd = bytearray(os.urandom(n))
-    replace(p, bytes(rnd))
+    rnd = random.Random(7)  # the same bytes every run
+    replace(p, bytes(rnd.getrandbits(8) for _ in range(n)))
 
 
 def truncated_png(seq, d):
@@ -208,15 +215,15 @@ SCENARIOS = [
     ("imu_gap_500ms", "IMU samples missing for 500 ms", imu_gap(0.5), r"IMU gap of 0\.5"),
     ("imu_starts_late", "IMU starts 2 s after the first image", imu_late, r"no IMU samples around this frame"),
     ("duplicate_stamps", "a cam0/cam1 row and an IMU row repeated", duplicate, r"data\.csv:\d+: duplicate timestamp"),
-    ("out_of_order", "two cam rows and two IMU rows swapped", out_of_order, r"data\.csv:\d+: timestamp \d+ goes backwards"),
+    ("out_of_order", "two cam rows and two IMU rows swapped", out_of_order, r"data\.csv:\d+: timestamp \d+ (goes backwards|is after the next row's)"),
     ("time_jump_3s", "every stamp after 12 s moved 3 s later (a recording pause)", time_jump, r"IMU gap of 3\.0"),
-    ("corrupt_png", "one cam0 image replaced by random bytes", corrupt_png, r"\.png"),
-    ("truncated_png", "one cam0 image cut to 40%", truncated_png, r"\.png"),
-    ("wrong_size", "one cam0 image 640x480 instead of 752x480", wrong_size, r"640x480|size"),
-    ("black_2s", "2 s of black frames in both cameras", black(2.0), r"lost|restart|IMU-only|no features|bridg"),
+    ("corrupt_png", "one cam0 image replaced by random bytes", corrupt_png, r"data\.csv:\d+: \d+\.png: cannot decode image"),
+    ("truncated_png", "one cam0 image cut to 40%", truncated_png, r"data\.csv:\d+: \d+\.png: cannot decode image"),
+    ("wrong_size", "one cam0 image 640x480 instead of 752x480", wrong_size, r"\.png is 640x480"),
+    ("black_2s", "2 s of black frames in both cameras", black(2.0), r"bridging by the IMU"),
     ("fast_2x", "the trajectory replayed at twice its speed", "fast", None),
     ("cam1_extrinsic_2deg", "cam1/sensor.yaml rotated 2 deg about the baseline (x)", wrong_extrinsic("x"), r"epipolar check"),
-    ("cam1_extrinsic_2deg_y", "cam1/sensor.yaml rotated 2 deg about its y axis", wrong_extrinsic("y"), r"epipolar check|calibration"),
+    ("cam1_extrinsic_2deg_y", "cam1/sensor.yaml rotated 2 deg about its y axis", wrong_extrinsic("y"), r"epipolar check"),
 ]
 
 
@@ -275,8 +282,14 @@ def main():
     ap.add_argument("--config", help="estimator config for every run")
     ap.add_argument("--ate-bound-mm", type=float, help="fail a scenario whose ATE exceeds this (or has none); not the wrong-extrinsic ones")
     a = ap.parse_args()
+    names = [n for n, _, _, _ in SCENARIOS]
+    unknown = [n for n in (a.only or []) if n not in names]
+    if unknown:
+        ap.error("unknown scenario(s) %s; known: %s" % (", ".join(unknown), ", ".join(names)))
     os.makedirs(a.out, exist_ok=True)
-    base = os.path.join(a.out, "clean")
+    # The rendered sequences are reused (--if-missing) only under the very parameters they were made with.
+    tag = "%s_%gs_from_%gs_%s_seed%d" % (os.path.splitext(os.path.basename(a.gt))[0], a.seconds, a.start, a.preset, a.seed)
+    base = os.path.join(a.out, "clean_" + tag)
     sim = [a.sulvio, "-q", "simulate", "--calib", a.calib, "--seed", str(a.seed), "--preset", a.preset, "--if-missing"]
     subprocess.run(sim + ["--trajectory", a.gt, "--out", base, "--start", str(a.start), "--seconds", str(a.seconds)], check=True,
                    stdout=subprocess.DEVNULL)
@@ -286,7 +299,7 @@ def main():
     for name, what, how, expect in SCENARIOS:
         if a.only and name != "clean" and name not in a.only:
             continue
-        folder = os.path.join(a.out, "data_" + name) if how else base
+        folder = (os.path.join(a.out, "data_" + name) if how != "fast" else os.path.join(a.out, "data_fast_2x_" + tag)) if how else base
         if how == "fast":
             # Time compressed by 2 about the trajectory's first stamp, then rendered like the clean one.
             fast_gt = os.path.join(a.out, "gt_2x.txt")

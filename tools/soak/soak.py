@@ -60,7 +60,7 @@ def main():
     seconds = 60.0 * a.minutes
     gt = os.path.join(a.out, "gt_pingpong.txt")
     ping_pong(a.gt, gt, seconds)
-    seq = os.path.join(a.out, "seq")
+    seq = os.path.join(a.out, "seq_%gmin" % a.minutes)  # reused (--if-missing) only at this length
     t0 = time.time()
     subprocess.run([a.sulvio, "-q", "simulate", "--trajectory", gt, "--calib", a.calib, "--out", seq, "--seconds", str(seconds),
                     "--preset", "medium", "--seed", "1", "--if-missing"], check=True, stdout=subprocess.DEVNULL)
@@ -82,12 +82,15 @@ def main():
             samples.append((time.time() - start, frames, r))
         time.sleep(0.5)
     rc = p.returncode
+    if not samples:
+        print("the run ended (exit code %s) before its memory could be sampled; see %s" % (rc, log.name))
+        return 1
     summary = json.load(open(os.path.join(run, "summary.json"))) if os.path.exists(os.path.join(run, "summary.json")) else {}
     lines = ["| wall [s] | frames | RSS [MB] |", "|---|---|---|"]
     for k in range(11):
         s = samples[min(len(samples) - 1, k * (len(samples) - 1) // 10)]
         lines.append("| %.0f | %d | %.1f |" % s)
-    half = [s for s in samples if s[1] >= samples[-1][1] / 2]
+    half = [s for s in samples if s[1] >= samples[-1][1] / 2] or samples
     n = len(half)
     mx = sum(s[1] for s in half) / n
     my = sum(s[2] for s in half) / n

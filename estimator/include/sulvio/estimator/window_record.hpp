@@ -4,8 +4,9 @@
 // problems outside the VIO (`sulvio run --record-windows`, `sulvio bench-solver --window`).
 //
 // The format is text, one record per line, every number in shortest round-trip form, so that a file
-// read back rebuilds the very same problem: the same residuals and Jacobians bit for bit (the IMU
-// factors are re-integrated from their recorded samples). docs/estimator.md, "Recorded windows",
+// read back rebuilds the same problem: the values bit for bit, every factor's residual and Jacobians
+// to rounding (1e-12 relative; the IMU factors are re-integrated from their recorded samples, a
+// camera pose is inverted twice). docs/estimator.md, "Recorded windows",
 // describes every line; the first is "sulvio-window <version>".
 #pragma once
 
