@@ -136,26 +136,19 @@ int64_t LineReader::seconds_to_ns(std::string_view field, const char* what) cons
   return neg ? -ns : ns;
 }
 
-bool MonotonicCheck::accept(int64_t t_ns, const LineReader& reader, std::string* why) {
+void MonotonicCheck::operator()(int64_t t_ns, const LineReader& reader) {
   if (!first_) {
     if (t_ns == last_) {
-      *why = "duplicate timestamp " + std::to_string(t_ns) + " (also on line " + std::to_string(last_line_) + ")";
-      return false;
+      reader.fail("duplicate timestamp " + std::to_string(t_ns) + " (also on line " + std::to_string(last_line_) + ")");
     }
     if (t_ns < last_) {
-      *why = "timestamp " + std::to_string(t_ns) + " goes backwards (line " + std::to_string(last_line_) + " has " + std::to_string(last_) + ")";
-      return false;
+      reader.fail("timestamp " + std::to_string(t_ns) + " goes backwards (line " + std::to_string(last_line_) +
+                  " has " + std::to_string(last_) + ")");
     }
   }
   first_ = false;
   last_ = t_ns;
   last_line_ = reader.line_number();
-  return true;
-}
-
-void MonotonicCheck::operator()(int64_t t_ns, const LineReader& reader) {
-  std::string why;
-  if (!accept(t_ns, reader, &why)) reader.fail(why);
 }
 
 }  // namespace sulvio::csv

@@ -52,11 +52,7 @@ class LineReader {
 /// backwards". Call once per row, in file order.
 class MonotonicCheck {
  public:
-  /// Fails the reader (file:line) unless t_ns is after the previous stamp.
   void operator()(int64_t t_ns, const LineReader& reader);
-  /// The same as a test: false with the reason (a duplicate, or a stamp going backwards) and the
-  /// previous stamp kept, so that the caller can drop the line and go on.
-  bool accept(int64_t t_ns, const LineReader& reader, std::string* why);
 
  private:
   bool first_ = true;

@@ -8,9 +8,7 @@
 #include <map>
 #include <sstream>
 #include <stdexcept>
-#include <system_error>
 #include <typeinfo>
-#include <unistd.h>
 
 #include "sulvio/core/camera.hpp"
 #include "sulvio/core/io_error.hpp"
@@ -147,32 +145,28 @@ std::string window_record_text(const WindowRecordInfo& info, const solver::Probl
   for (const solver::FactorEntry& e : problem.factors()) {
     if (!e.active()) continue;
     const Factor* f = e.factor.get();
-    const char* type = dynamic_cast<const ReprojectionFactor*>(f)      ? "reprojection"
-                       : dynamic_cast<const ImuFactor*>(f)             ? "imu"
-                       : dynamic_cast<const BiasRandomWalkFactor*>(f)  ? "bias_walk"
-                       : dynamic_cast<const Se3PriorFactor*>(f)        ? "prior_se3"
-                       : dynamic_cast<const VectorPriorFactor<3>*>(f)  ? "prior_vector"
-                       : dynamic_cast<const VectorPriorFactor<6>*>(f)  ? "prior_vector"
-                       : dynamic_cast<const MarginalPrior*>(f)         ? "marginal"
-                                                                       : nullptr;
-    if (!type) throw std::invalid_argument(std::string("window record: no record for factor type ") + typeid(*f).name());
     Line l(&out);
-    l.word("factor").word(type).word("loss");
-    if (e.loss) {
-      l.integer(losses.at(e.loss.get()));
-    } else {
-      l.word("-");
-    }
-    l.word("vars").integer(static_cast<long long>(e.vars.size()));
-    for (solver::VarId v : e.vars) {
-      const int i = v >= 0 && v < values.size() ? index[static_cast<std::size_t>(v)] : -1;
-      if (i < 0) throw std::invalid_argument("window record: a factor refers to a removed or unknown variable");
-      l.integer(i);
-    }
-    l.word("sqrt_info").integer(e.sqrt_info.size() == 0 ? 0 : e.sqrt_info.rows()).nums(e.sqrt_info);
+    // What every factor line starts with; the type's payload follows.
+    auto head = [&](const char* type) {
+      l.word("factor").word(type).word("loss");
+      if (e.loss) {
+        l.integer(losses.at(e.loss.get()));
+      } else {
+        l.word("-");
+      }
+      l.word("vars").integer(static_cast<long long>(e.vars.size()));
+      for (solver::VarId v : e.vars) {
+        const int i = v >= 0 && v < values.size() ? index[static_cast<std::size_t>(v)] : -1;
+        if (i < 0) throw std::invalid_argument("window record: a factor refers to a removed or unknown variable");
+        l.integer(i);
+      }
+      l.word("sqrt_info").integer(e.sqrt_info.size() == 0 ? 0 : e.sqrt_info.rows()).nums(e.sqrt_info);
+    };
     if (const auto* r = dynamic_cast<const ReprojectionFactor*>(f)) {
+      head("reprojection");
       l.word("camera").integer(cameras.at(r->camera().get())).word("T_c_b").se3(r->T_c_b()).word("uv").nums(r->uv().transpose());
     } else if (const auto* imu = dynamic_cast<const ImuFactor*>(f)) {
+      head("imu");
       const ImuPreintegration& p = imu->preintegration();
       const ImuNoise& q = p.noise();
       l.word("gravity").nums(imu->gravity().transpose()).word("bias").nums(p.bias_gyro().transpose()).nums(p.bias_accel().transpose());
@@ -181,39 +175,30 @@ std::string window_record_text(const WindowRecordInfo& info, const solver::Probl
       for (const ImuPreintegration::Step& s : p.steps()) {
         l.num(s.dt).nums(s.w0.transpose()).nums(s.a0.transpose()).nums(s.w1.transpose()).nums(s.a1.transpose());
       }
+    } else if (dynamic_cast<const BiasRandomWalkFactor*>(f)) {
+      head("bias_walk");
     } else if (const auto* ps = dynamic_cast<const Se3PriorFactor*>(f)) {
+      head("prior_se3");
       l.word("mean").se3(ps->mean());
     } else if (const auto* p3 = dynamic_cast<const VectorPriorFactor<3>*>(f)) {
+      head("prior_vector");
       l.word("mean").integer(3).nums(p3->mean().transpose());
     } else if (const auto* p6 = dynamic_cast<const VectorPriorFactor<6>*>(f)) {
+      head("prior_vector");
       l.word("mean").integer(6).nums(p6->mean().transpose());
     } else if (const auto* m = dynamic_cast<const MarginalPrior*>(f)) {
+      head("marginal");
       l.word("rows").integer(m->residual_dim()).word("x0");
       for (const MarginalizationVariable& v : m->variables())
         for (double x : v.x0) l.num(x);
       l.word("r0").nums(m->r0().transpose()).word("J").nums(m->jacobian());
+    } else {
+      throw std::invalid_argument(std::string("window record: no record for factor type ") + typeid(*f).name());
     }
     ++written;
   }
   Line(&out).word("end").word("factors").integer(written);
   return out;
-}
-
-void write_window_record(const std::filesystem::path& file, const WindowRecordInfo& info, const solver::Problem& problem,
-                         const solver::Values& values) {
-  const std::string text = window_record_text(info, problem, values);
-  std::filesystem::path tmp = file;
-  tmp += ".partial." + std::to_string(::getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary);
-    if (!f) throw IoError(tmp, "cannot write");
-    f.write(text.data(), static_cast<std::streamsize>(text.size()));
-    f.flush();
-    if (!f) throw IoError(tmp, "write failed (disk full?)");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, file, ec);
-  if (ec) throw IoError(file, "cannot rename " + tmp.string() + ": " + ec.message());
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -138,12 +138,12 @@ TEST_CASE("Recorded windows read back as the same problems, damaged files are re
     CHECK(std::abs(cost - rec.cost) <= 1e-9 * rec.cost);
   }
 
-  // Through a file.
+  // Written again from what was read, through a file (`sulvio run` writes it atomically, checked by
+  // cli.run.record_windows).
   const fs::path file = fs::path(SULVIO_TEST_TMP) / "window_record_test.txt";
-  write_window_record(file, {}, parse_window_record(recs.back().text, "w").problem, parse_window_record(recs.back().text, "w").values);
-  CHECK(read_window_record(file).observations == parse_window_record(recs.back().text, "w").observations);
-  for (const auto& e : fs::directory_iterator(file.parent_path()))  // no temporary left behind
-    CHECK(e.path().filename().string().find("window_record_test.txt.partial") == std::string::npos);
+  const RecordedWindow back = parse_window_record(recs.back().text, "w");
+  std::ofstream(file) << window_record_text({}, back.problem, back.values);
+  CHECK(read_window_record(file).observations == back.observations);
 
   // Damage: each must be an IoError naming the line.
   const std::string good = recs.back().text;

@@ -19,8 +19,8 @@ with tempfile.TemporaryDirectory() as tmp:
     summary = json.load(open(os.path.join(tmp, "run", "summary.json")))
     if summary["recorded_windows"]["count"] != len(files) or len(files) < 2:
         errors.append("summary says %d windows, %d files" % (summary["recorded_windows"]["count"], len(files)))
-    if glob.glob(os.path.join(rec, "*.partial*")):
-        errors.append("partial files left")
+    if [f for f in os.listdir(rec) if not (f.startswith("window_") and f.endswith(".txt"))]:
+        errors.append("files other than the windows left (temporaries?): %r" % os.listdir(rec))
     for f in files:
         if open(f).readline() != "sulvio-window 1\n":
             errors.append("%s: bad first line" % f)

@@ -14,6 +14,7 @@
 #include "common/json_io.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/io_error.hpp"
+#include "sulvio/core/metrics.hpp"
 #include "sulvio/estimator/window_record.hpp"
 
 namespace sulvio::tools {
@@ -45,13 +46,6 @@ ordered_json run_json(const BalRun& r, double observations) {
           {"us_per_observation_iteration", 1e6 * r.per_iteration_s / observations},
           {"termination", r.termination},
           {"phases", ordered_json(r.phases)}};
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 /// Recorded windows: sulvio, Ceres SPARSE_SCHUR and DENSE_SCHUR on each, the same start, losses, LM
@@ -108,21 +102,22 @@ int run_windows(const BenchArgs& a) {
         continue;
       }
       const BalRun& sv = best["sulvio"];
-      jw["sulvio_total_vs_ceres_best"] = sv.total_s / ceres_best;
-      jw["final_cost_relative_difference"] = std::abs(sv.final_cost - ref.final_cost) / ref.final_cost;
+      const double speed = sv.total_s / ceres_best, cost = std::abs(sv.final_cost - ref.final_cost) / ref.final_cost;
+      jw["sulvio_total_vs_ceres_best"] = speed;
+      jw["final_cost_relative_difference"] = cost;
       if (t == 1) {
-        total_ratio.push_back(sv.total_s / ceres_best);
+        total_ratio.push_back(speed);
         iter_ms.push_back(1e3 * sv.per_iteration_s);
-        cost_diff.push_back(std::abs(sv.final_cost - ref.final_cost) / ref.final_cost);
+        cost_diff.push_back(cost);
       }
       windows.push_back(jw);
     }
   }
+  const ErrorStats ratio = compute_stats(total_ratio), ms = compute_stats(iter_ms), diff = compute_stats(cost_diff);
   if (!total_ratio.empty()) {
     std::printf("\n  1 thread, over %zu window(s): sulvio whole solve / Ceres' best setting median %.3f (max %.3f); sulvio ms per LM "
                 "iteration median %.3f (max %.3f); final cost relative difference max %.2e\n",
-                total_ratio.size(), median(total_ratio), *std::max_element(total_ratio.begin(), total_ratio.end()), median(iter_ms),
-                *std::max_element(iter_ms.begin(), iter_ms.end()), *std::max_element(cost_diff.begin(), cost_diff.end()));
+                total_ratio.size(), ratio.median, ratio.max, ms.median, ms.max, diff.max);
   }
   std::printf("  'total ms' is the whole solve, set-up included (Ceres: Solve() with its preprocessing; building its Problem from the\n"
               "  factors is the phase 'build', not counted); 'vs best' against the faster of Ceres' two settings.\n");
@@ -132,11 +127,11 @@ int run_windows(const BenchArgs& a) {
     j["fixed_iterations"] = a.iterations;
     j["repeat"] = a.repeat;
     if (!total_ratio.empty()) {
-      j["summary"] = {{"sulvio_total_vs_ceres_best_median", median(total_ratio)},
-                      {"sulvio_total_vs_ceres_best_max", *std::max_element(total_ratio.begin(), total_ratio.end())},
-                      {"sulvio_ms_per_iteration_median", median(iter_ms)},
-                      {"sulvio_ms_per_iteration_max", *std::max_element(iter_ms.begin(), iter_ms.end())},
-                      {"final_cost_relative_difference_max", *std::max_element(cost_diff.begin(), cost_diff.end())}};
+      j["summary"] = {{"sulvio_total_vs_ceres_best_median", ratio.median},
+                      {"sulvio_total_vs_ceres_best_max", ratio.max},
+                      {"sulvio_ms_per_iteration_median", ms.median},
+                      {"sulvio_ms_per_iteration_max", ms.max},
+                      {"final_cost_relative_difference_max", diff.max}};
     }
     write_json_file(a.json, j);
     spdlog::info("wrote {}", a.json);

@@ -317,7 +317,7 @@ int run_vio(const RunArgs& a) {
       char name[64];
       std::snprintf(name, sizeof name, "window_%06llu.txt", static_cast<unsigned long long>(info.keyframe_seq));
       try {
-        estimator::write_window_record(dir / name, i, problem, values);
+        write_atomic(dir / name, estimator::window_record_text(i, problem, values));
         ++*recorded;
       } catch (const std::exception& e) {
         spdlog::warn("could not record window {}: {}", name, e.what());

@@ -44,9 +44,6 @@ struct RecordedWindow {
 /// only active factors are written. Throws std::invalid_argument for a factor, loss or camera type
 /// this format has no record for (it names the type).
 std::string window_record_text(const WindowRecordInfo& info, const solver::Problem& problem, const solver::Values& values);
-/// The same into a file, written to a temporary name first and renamed (never half a file).
-void write_window_record(const std::filesystem::path& file, const WindowRecordInfo& info, const solver::Problem& problem,
-                         const solver::Values& values);
 
 /// Parse a window; every error is an IoError naming `name` and the line. Everything that would be a
 /// contract violation of the factors or the solver (a zero quaternion, a variable of the wrong kind
