@@ -16,6 +16,9 @@ namespace sulvio::solver {
 using namespace detail;
 
 namespace {
+/// Factors ahead in the linearization whose objects are prefetched.
+constexpr std::size_t kPrefetchAhead = 8;
+
 /// Whitening and Triggs' robust correction of one residual (and optionally its Jacobian blocks),
 /// in place. Returns the factor's cost contribution 1/2 rho(|L r|^2).
 /// y = L x for a 2x2 L without Eigen's dynamic-size machinery (the reprojection factors, the most
@@ -87,34 +90,6 @@ double whiten_and_robustify(const FactorEntry& f, int rdim, double* r, double* c
 }  // namespace
 
 
-bool LinearSystem::evaluate_cost(const Values& values, double* cost) {
-  const auto& factors = problem_.factors();
-  std::vector<PaddedSum> partial(static_cast<std::size_t>(pool_->size()));
-  std::atomic<bool> ok{true};
-  pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
-    const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
-    const FactorInfo& info = finfo_[fi];
-    const double* params[kMaxSlots];
-    for (int k = 0; k < info.nslots; ++k) params[k] = values.data(slots_[static_cast<std::size_t>(info.slot_begin + k)].var);
-    alignas(64) double r[64];  // aligned: Eigen peels a dynamic Map by its address, which ASLR moves
-    double* rp = info.rdim <= 64 ? r : nullptr;
-    std::vector<double> big;
-    if (!rp) {
-      big.resize(static_cast<std::size_t>(info.rdim));
-      rp = big.data();
-    }
-    if (!factors[fi].factor->evaluate(params, rp, nullptr)) {
-      ok = false;
-      return;
-    }
-    partial[static_cast<std::size_t>(t)].v += whiten_and_robustify(factors[fi], info.rdim, rp, nullptr, nullptr, 0);
-  });
-  double c = 0.0;
-  for (const PaddedSum& p : partial) c += p.v;
-  *cost = c;
-  return ok && std::isfinite(c);
-}
-
 const double* LinearSystem::linearized_residual(int factor, int* rdim, double* squared_norm) const {
   if (!linearized_ || linearized_weights_ != problem_.weights_version() || factor < 0 || static_cast<std::size_t>(factor) >= finfo_.size()) return nullptr;
   const FactorInfo& info = finfo_[static_cast<std::size_t>(factor)];
@@ -122,6 +97,95 @@ const double* LinearSystem::linearized_residual(int factor, int* rdim, double* s
   *rdim = info.rdim;
   *squared_norm = factor_sq_[static_cast<std::size_t>(factor)];
   return raw_res_.data() + info.res;
+}
+
+void LinearSystem::refresh_weight_cache() {
+  const auto& factors = problem_.factors();
+  sqrt2_.resize(4 * forder_.size());
+  loss_of_.assign(forder_.size(), nullptr);
+  for (std::size_t k = 0; k < forder_.size(); ++k) {
+    if (fixed_lin_[k].shape == kLinGeneric) continue;
+    const FactorEntry& f = factors[static_cast<std::size_t>(fixed_lin_[k].fi)];
+    double* L = sqrt2_.data() + 4 * k;
+    if (f.sqrt_info.size() > 0) {
+      L[0] = f.sqrt_info(0, 0), L[1] = f.sqrt_info(1, 0), L[2] = f.sqrt_info(0, 1), L[3] = f.sqrt_info(1, 1);
+    } else {
+      L[0] = 1.0, L[1] = 0.0, L[2] = 0.0, L[3] = 1.0;
+    }
+    loss_of_[k] = f.loss.get();
+  }
+  weight_cache_version_ = problem_.weights_version();
+  weight_cache_valid_ = true;
+}
+
+// The generic path (whiten_and_robustify and the column loop below) with the sizes known and the
+// weights read from the cache: the same operations in the same order.
+template <int R, int D0, int D1>
+bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool scale_now, double* cs, double* gr, double* cost) {
+  static_assert(R == 2, "the cached whitening is 2x2");
+  const FixedLin& x = fixed_lin_[k];
+  const double* params[2] = {values.data(x.v0), values.data(x.v1)};
+  double* J0 = jac_.data() + x.jac0;
+  double* J1 = jac_.data() + x.jac1;
+  double* J[2] = {J0, J1};
+  double* r = res_.data() + x.res;
+  if (!x.factor->evaluate(params, r, J)) return false;
+  raw_res_[static_cast<std::size_t>(x.res)] = r[0];
+  raw_res_[static_cast<std::size_t>(x.res) + 1] = r[1];
+  const double* L = sqrt2_.data() + 4 * k;
+  const double a = L[0], c = L[1], b = L[2], d = L[3];
+  auto whiten = [&](double* v, int cols) {
+    for (int j = 0; j < cols; ++j) {
+      const double x0 = v[j], x1 = v[cols + j];
+      v[j] = a * x0 + b * x1;
+      v[cols + j] = c * x0 + d * x1;
+    }
+  };
+  whiten(r, 1);
+  whiten(J0, D0);
+  whiten(J1, D1);
+  const double sq = r[0] * r[0] + r[1] * r[1];
+  factor_sq_[static_cast<std::size_t>(x.fi)] = sq;
+  const Loss* loss = loss_of_[k];
+  if (!loss) {
+    *cost += 0.5 * sq;
+  } else {
+    double rho[3];
+    loss->evaluate(sq, rho);
+    const double sqrt_rho1 = std::sqrt(rho[1]);
+    double alpha = 0.0;
+    if (sq > 0.0 && rho[2] > 0.0) alpha = 1.0 - std::sqrt(1.0 + 2.0 * sq * rho[2] / rho[1]);
+    auto correct = [&](double* Jk, int cols) {
+      if (alpha != 0.0) {
+        const double f = alpha / sq;
+        for (int j = 0; j < cols; ++j) {
+          const double rtj = r[0] * Jk[j] + r[1] * Jk[cols + j];
+          Jk[j] -= f * r[0] * rtj;
+          Jk[cols + j] -= f * r[1] * rtj;
+        }
+      }
+      for (int j = 0; j < 2 * cols; ++j) Jk[j] *= sqrt_rho1;
+    };
+    correct(J0, D0);
+    correct(J1, D1);
+    const double rs = sqrt_rho1 / (1.0 - alpha);
+    r[0] *= rs;
+    r[1] *= rs;
+    *cost += 0.5 * rho[0];
+  }
+  auto stats = [&](double* Jk, int col, int cols) {
+    const double* sc = scale_.data() + col;
+    for (int j = 0; j < cols; ++j) {
+      const double f = scale_now ? sc[j] : 1.0;
+      const double v0 = Jk[j] * f, v1 = Jk[cols + j] * f;
+      Jk[j] = v0, Jk[cols + j] = v1;
+      cs[col + j] += v0 * v0 + v1 * v1;
+      gr[col + j] += v0 * r[0] + v1 * r[1];
+    }
+  };
+  stats(J0, x.col0, D0);
+  stats(J1, x.col1, D1);
+  return true;
 }
 
 bool LinearSystem::linearize(const Values& values, double* cost, bool compute_scaling) {
@@ -138,11 +202,26 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
   std::atomic<bool> ok{true};
   const bool scale_now = !compute_scaling;
+  if (!weight_cache_valid_ || weight_cache_version_ != problem_.weights_version()) refresh_weight_cache();
   pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
     const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
     auto& cs = colsq[static_cast<std::size_t>(t)];
     auto& gr = grad[static_cast<std::size_t>(t)];
     if (cs.empty()) cs.assign(static_cast<std::size_t>(ncols), 0.0), gr.assign(static_cast<std::size_t>(ncols), 0.0);
+    // The factors are separate heap objects in no useful order: fetch a few ahead of their turn.
+    if (k0 + kPrefetchAhead < forder_.size()) {
+      const char* ahead = reinterpret_cast<const char*>(fixed_lin_[k0 + kPrefetchAhead].factor);
+      __builtin_prefetch(ahead);
+      __builtin_prefetch(ahead + 64);
+    }
+    const int shape = fixed_lin_[k0].shape;
+    if (shape != kLinGeneric) {
+      double* c = &partial[static_cast<std::size_t>(t)].v;
+      const bool done = shape == kLinR2D6D3 ? linearize_fixed<2, 6, 3>(k0, values, scale_now, cs.data(), gr.data(), c)
+                                            : linearize_fixed<2, 9, 3>(k0, values, scale_now, cs.data(), gr.data(), c);
+      if (!done) ok = false;
+      return;
+    }
     const FactorInfo& info = finfo_[fi];
     const double* params[kMaxSlots];
     double* J[kMaxSlots];
@@ -224,6 +303,31 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   return true;
 }
 
+void LinearSystem::swap_linearization() {
+  res_.swap(spare_.res);
+  jac_.swap(spare_.jac);
+  raw_res_.swap(spare_.raw_res);
+  factor_sq_.swap(spare_.factor_sq);
+  diag_.swap(spare_.diag);
+  grad_.swap(spare_.grad);
+  std::swap(gradient_max_norm_, spare_.gradient_max_norm);
+  std::swap(linearized_, spare_.linearized);
+  std::swap(linearized_weights_, spare_.weights);
+}
+
+bool LinearSystem::linearize_candidate(const Values& values, double* cost) {
+  // Sizes follow the current structure (a rebuild resizes only the current buffers).
+  spare_.res.resize(res_.size());
+  spare_.jac.resize(jac_.size());
+  spare_.raw_res.resize(raw_res_.size());
+  spare_.factor_sq.resize(factor_sq_.size());
+  spare_.diag.resize(diag_.size());
+  spare_.grad.resize(grad_.size());
+  swap_linearization();
+  const bool ok = linearize(values, cost, /*compute_scaling=*/false);
+  swap_linearization();
+  return ok;
+}
 
 LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change,
                                               PhaseTimes* times, bool skip_degenerate_landmarks) {
@@ -244,6 +348,10 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
     double* g = g_thread_[static_cast<std::size_t>(t)].data();
     const double* de = d_elim.data() + (elim_[p].col - nr_);
     bool ok;
+    if (elim_[p].streamed) {
+      landmark_ok_[p] = eliminate_landmark_streamed(static_cast<int>(p), S, g, de);
+      return;
+    }
     if (elim_[p].use_rank_path && elim_[p].kernel != kGeneric) {
       switch (elim_[p].kernel) {
         case kR2P3A9: ok = eliminate_landmark_rank<2, 3, 9>(static_cast<int>(p), S, g, de); break;
@@ -351,37 +459,13 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
   });
   if (!y.allFinite()) return SolveStatus::kNotPositiveDefinite;
 
-  // Model decrease -(J y)'(r + J y / 2) with the stored (scaled) Jacobian.
-  std::vector<PaddedSum> partial(static_cast<std::size_t>(nt));
-  pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
-    const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
-    double jy_small[16];
-    thread_local std::vector<double> jy_large;
-    double* jy = jy_small;
-    if (info.rdim > 16) {
-      jy_large.resize(static_cast<std::size_t>(info.rdim));
-      jy = jy_large.data();
-    }
-    const int rd = info.rdim;
-    std::fill(jy, jy + rd, 0.0);
-    for (int k = 0; k < info.nslots; ++k) {
-      const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
-      if (s.col < 0) continue;
-      const double* J = jac_.data() + s.jac;
-      for (int i = 0; i < rd; ++i) {
-        double acc = 0.0;
-        for (int c = 0; c < s.tdim; ++c) acc += J[i * s.tdim + c] * y[s.col + c];
-        jy[i] += acc;
-      }
-    }
-    const double* r = res_.data() + info.res;
-    double m = 0.0;
-    for (int i = 0; i < rd; ++i) m += jy[i] * (r[i] + 0.5 * jy[i]);
-    partial[static_cast<std::size_t>(t)].v -= m;
-  });
-  double mc = 0.0;
-  for (const PaddedSum& p : partial) mc += p.v;
-  *model_cost_change = mc;
+  // Model decrease (-g'y + y'Dy/radius) / 2 (see the header).
+  double gy = 0.0, ydy = 0.0;
+  for (int i = 0; i < nr_ + ne_; ++i) {
+    gy += grad_[static_cast<std::size_t>(i)] * y[i];
+    ydy += diag_[static_cast<std::size_t>(i)] * y[i] * y[i];
+  }
+  *model_cost_change = 0.5 * (ydy * inverse_radius - gy);
   delta->resize(nr_ + ne_);
   for (int i = 0; i < nr_ + ne_; ++i) (*delta)[i] = y[i] * scale_[static_cast<std::size_t>(i)];
   if (times) times->backsub_s += since(t0);

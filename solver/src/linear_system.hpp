@@ -42,11 +42,15 @@ class LinearSystem {
   double sparse_flop_ratio() const { return sparse_flop_ratio_; }
   int num_threads() const { return pool_->size(); }
 
-  /// Cost at values, without Jacobians and without touching the stored linearization.
-  bool evaluate_cost(const Values& values, double* cost);
   /// Residuals and Jacobians at values (whitened, robust-corrected), then column statistics. With
   /// compute_scaling the Jacobi scale is (re)computed from these Jacobians (Ceres: iteration 0 only).
   bool linearize(const Values& values, double* cost, bool compute_scaling);
+  /// Linearize at a candidate point (the Jacobi scale kept) into a spare set of buffers, leaving the
+  /// current linearization as it is; its cost is the candidate's. If the step is accepted,
+  /// accept_candidate() makes this linearization the current one (buffers swapped, nothing copied),
+  /// so an accepted step costs one evaluation of every factor instead of two (cost, then Jacobians).
+  bool linearize_candidate(const Values& values, double* cost);
+  void accept_candidate() { swap_linearization(); }
   /// max |J^T r| over unscaled tangent coordinates at the last linearization.
   double gradient_max_norm() const { return gradient_max_norm_; }
   /// A factor at the last successful linearization: its unwhitened residual (rdim entries, owned by
@@ -57,7 +61,10 @@ class LinearSystem {
 
   /// Solve (J'J + D/radius) y = -J'r in scaled coordinates (D = clamped diag(J'J); damping = 0 gives
   /// Gauss-Newton) and return the unscaled tangent step delta = s .* y and the model decrease
-  /// -(J y)'(r + J y / 2).
+  /// -(J y)'(r + J y / 2) = -(g'y + y'J'Jy / 2), g = J'r. Since y solves the damped system,
+  /// y'J'Jy = -g'y - y'Dy/radius, so the decrease is (-g'y + y'Dy/radius) / 2: two dot products over
+  /// the columns instead of a pass over the Jacobian, and a sum of two positive terms (-g'y > 0 for a
+  /// descent step) where the Jacobian form cancels.
   /// skip_degenerate_landmarks: a landmark whose block is singular is left out of S (and gets no
   /// step) instead of failing the solve; covariances and reduced systems use this.
   SolveStatus solve(double inverse_radius, Eigen::VectorXd* delta, double* model_cost_change, PhaseTimes* times,
@@ -102,7 +109,11 @@ class LinearSystem {
     int nslots;
     int elim_slot;   ///< slot of the eliminated variable, -1 if none
     int pair_begin;  ///< S positions of its reduced slot pairs (s <= t) in pair_pos_
+    int shape = 0;   ///< fixed-size linearization kernel (LinShape), 0 for the generic loop
   };
+  /// Factors the linearization handles with fixed sizes: 2 residuals, two free variables of these
+  /// tangent dimensions (the VIO's reprojections: pose 6, point 3; BAL: camera 9, point 3).
+  enum LinShape { kLinGeneric = 0, kLinR2D6D3 = 1, kLinR2D9D3 = 2 };
   struct Landmark {
     VarId var;
     int dim;
@@ -115,6 +126,8 @@ class LinearSystem {
     int kernel;              ///< fixed-size kernel id, or 0 for the generic one
     bool use_rank_path = false;  ///< every factor touches one reduced block and the rank-R form is cheaper
     int fpair_begin = 0;     ///< positions of the blocks of factor pairs (f <= g) in pair_pos_
+    int first_pos = 0;       ///< storage position of its first factor (its factors are contiguous in forder_)
+    bool streamed = false;   ///< every factor is a (pose 6, this point 3) reprojection: eliminate_landmark_streamed()
   };
   struct BlockPos {
     std::int64_t pos;
@@ -129,9 +142,35 @@ class LinearSystem {
   int reduced_slot_of(int fi) const;
   template <int R, int DP, int DA>
   bool eliminate_landmark_rank(int p, double* S, double* g, const double* d_elim);
+  /// eliminate_landmark<2, 3, 6> for a streamed landmark: its factors read in storage order from
+  /// fixed_lin_, each pose block's F'F and F'r summed locally and written into S once with the Schur
+  /// term (one read-modify-write of the block per landmark, not one per factor).
+  bool eliminate_landmark_streamed(int p, double* S, double* g, const double* d_elim);
   bool factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, SolveStatus* status);
   void assemble(const double* S);
   bool solve_reduced(Eigen::MatrixXd* B);
+  void swap_linearization();
+  /// What the linearization of a fixed-shape factor reads, per position of the storage order forder_
+  /// (rebuild()): one sequential stream instead of the factor's FactorInfo, Slots and FactorEntry,
+  /// which lie in factor-id order.
+  struct FixedLin {
+    const Factor* factor = nullptr;
+    int fi = -1;  ///< factor id
+    int shape = 0;  ///< LinShape, kLinGeneric: not a fixed-shape factor
+    VarId v0 = -1, v1 = -1;
+    int col0 = 0, col1 = 0, jac0 = 0, jac1 = 0, res = 0;
+    int block0 = -1;  ///< slot 0's reduced block, -1 if it is not reduced
+    int local0 = -1;  ///< slot 0's index among its landmark's reduced blocks (landmark factors)
+  };
+  /// Landmarks with more reduced blocks than this take the general kernels.
+  static constexpr int kMaxStreamedBlocks = 32;
+  /// One factor of a fixed shape at storage position k: evaluate, whiten, robustify, scale, column
+  /// statistics.
+  template <int R, int D0, int D1>
+  bool linearize_fixed(std::size_t k, const Values& values, bool scale_now, double* colsq, double* grad, double* cost);
+  /// The problem's whitening and losses of the fixed-shape factors, copied where the linearization
+  /// streams through them (the problem's own are one heap block per factor).
+  void refresh_weight_cache();
 
   const Problem& problem_;
   SolverOptions options_;
@@ -170,8 +209,21 @@ class LinearSystem {
   AlignedBuffer scale_;      ///< Jacobi scale per column (ones if disabled)
   AlignedBuffer diag_;       ///< clamped diag(J'J) of the scaled Jacobian
   std::vector<AlignedBuffer> colsq_thread_, grad_thread_;  ///< per-thread column statistics
-  AlignedBuffer colsq_, grad_, d_elim_;
+  AlignedBuffer colsq_, d_elim_;
+  AlignedBuffer grad_;       ///< J'r of the scaled Jacobian
   double gradient_max_norm_ = 0.0;
+  std::vector<FixedLin> fixed_lin_;     ///< per storage position
+  AlignedBuffer sqrt2_;                 ///< per storage position: the 2x2 sqrt-information, column-major (identity if none)
+  std::vector<const Loss*> loss_of_;    ///< per storage position: the loss or null
+  bool weight_cache_valid_ = false;
+  std::uint64_t weight_cache_version_ = 0;
+  /// The spare linearization of linearize_candidate(), the same fields as above.
+  struct SpareLinearization {
+    AlignedBuffer res, jac, raw_res, factor_sq, diag, grad;
+    double gradient_max_norm = 0.0;
+    bool linearized = false;
+    std::uint64_t weights = 0;
+  } spare_;
 
   // Work buffers of the last solve.
   std::vector<AlignedBuffer> S_thread_, g_thread_;

@@ -247,6 +247,60 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
   return true;
 }
 
+bool LinearSystem::eliminate_landmark_streamed(int p, double* S, double* g, const double* d_elim) {
+  constexpr int DP = 3, DA = 6;
+  using Mat66 = Eigen::Matrix<double, DA, DA>;
+  using Mat63 = Eigen::Matrix<double, DA, DP>;
+  using Vec6d = Eigen::Matrix<double, DA, 1>;
+  const Landmark& lm = elim_[static_cast<std::size_t>(p)];
+  const int nb = static_cast<int>(lm.reduced_blocks.size());
+  double* W = landmark_w_.data() + lm.w_offset;
+  std::fill(W, W + DP * lm.w_cols, 0.0);
+  Mat66 H[kMaxStreamedBlocks];
+  Vec6d gl[kMaxStreamedBlocks];
+  for (int j = 0; j < nb; ++j) H[j].setZero(), gl[j].setZero();
+  Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
+  Eigen::Matrix<double, DP, 1> bv = Eigen::Matrix<double, DP, 1>::Zero();
+  for (int k = 0; k < DP; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
+  const std::size_t kb = static_cast<std::size_t>(lm.first_pos), ke = kb + lm.factors.size();
+  for (std::size_t k = kb; k < ke; ++k) {
+    const FixedLin& x = fixed_lin_[k];
+    const ConstRowMap<2, DP> E(jac_.data() + x.jac1);
+    const ConstRowMap<2, DA> F(jac_.data() + x.jac0);
+    const Eigen::Map<const Eigen::Matrix<double, 2, 1>> r(res_.data() + x.res);
+    V.noalias() += E.transpose().lazyProduct(E);
+    bv.noalias() += E.transpose().lazyProduct(r);
+    Eigen::Map<Mat63>(W + DP * DA * x.local0).noalias() += F.transpose().lazyProduct(E);
+    H[x.local0].noalias() += F.transpose().lazyProduct(F);
+    gl[x.local0].noalias() += F.transpose().lazyProduct(r);
+  }
+  // Nothing is written into S or g before V is known to be positive definite.
+  Eigen::Matrix<double, DP, DP> Vi;
+  if (!invert_landmark_block<DP>(V, bv, vinv_.data() + vinv_off_[static_cast<std::size_t>(p)], landmark_rhs_.data() + (lm.col - nr_), &Vi))
+    return false;
+  const Eigen::Matrix<double, DP, 1> vb = Vi * bv;
+  Mat63 Z[kMaxStreamedBlocks];
+  for (int j = 0; j < nb; ++j) {
+    const Eigen::Map<const Mat63> Wtj(W + DP * DA * j);
+    Z[j].noalias() = Wtj.lazyProduct(Vi);
+    Eigen::Map<Vec6d>(g + reduced_offset_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])]).noalias() +=
+        gl[j] - Wtj.lazyProduct(vb);
+  }
+  int pair = lm.pair_begin;
+  for (int i = 0; i < nb; ++i) {
+    const Eigen::Map<const Mat63> Wti(W + DP * DA * i);
+    for (int j = i; j < nb; ++j) {
+      const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
+      StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
+      if (i == j) {
+        blk.noalias() += H[i] - Wti.lazyProduct(Z[j].transpose());
+      } else {
+        blk.noalias() -= Wti.lazyProduct(Z[j].transpose());
+      }
+    }
+  }
+  return true;
+}
 
 // The kernels solve() dispatches to (kernel_for()).
 template bool LinearSystem::eliminate_landmark<2, 3, 9>(int, double*, double*, const double*);

@@ -130,6 +130,7 @@ void LinearSystem::rebuild(const Values& values) {
   raw_res_.assign(static_cast<std::size_t>(res_size), 0.0);
   factor_sq_.assign(finfo_.size(), 0.0);
   linearized_ = false;
+  spare_.linearized = false;
   jac_.assign(static_cast<std::size_t>(jac_size), 0.0);
 
   // 4. Landmarks: reduced blocks they see, local indices, W storage, kernel choice.
@@ -310,6 +311,48 @@ void LinearSystem::rebuild(const Values& values) {
     lm.pair_begin = static_cast<int>(pair_pos_.size());
     for (std::size_t i = 0; i < lm.reduced_blocks.size(); ++i)
       for (std::size_t j = i; j < lm.reduced_blocks.size(); ++j) pair_pos_.push_back(block(lm.reduced_blocks[i], lm.reduced_blocks[j]));
+  }
+
+  for (FactorInfo& info : finfo_) {
+    info.shape = kLinGeneric;
+    if (info.rdim != 2 || info.nslots != 2) continue;
+    const Slot& s0 = slots_[static_cast<std::size_t>(info.slot_begin)];
+    const Slot& s1 = slots_[static_cast<std::size_t>(info.slot_begin + 1)];
+    if (s0.col < 0 || s1.col < 0 || s1.tdim != 3) continue;
+    if (s0.tdim == 6) info.shape = kLinR2D6D3;
+    if (s0.tdim == 9) info.shape = kLinR2D9D3;
+  }
+  weight_cache_valid_ = false;
+  fixed_lin_.assign(forder_.size(), FixedLin{});
+  for (std::size_t k = 0; k < forder_.size(); ++k) {
+    const int fi = forder_[k];
+    const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
+    FixedLin& x = fixed_lin_[k];
+    x.factor = problem_.factors()[static_cast<std::size_t>(fi)].factor.get();
+    x.fi = fi;
+    x.shape = info.shape;
+    if (info.shape == kLinGeneric) continue;
+    const Slot& s0 = slots_[static_cast<std::size_t>(info.slot_begin)];
+    const Slot& s1 = slots_[static_cast<std::size_t>(info.slot_begin + 1)];
+    x.v0 = s0.var, x.v1 = s1.var;
+    x.col0 = s0.col, x.col1 = s1.col, x.jac0 = s0.jac, x.jac1 = s1.jac;
+    x.res = info.res;
+    x.block0 = s0.reduced_block;
+    x.local0 = s0.position_in_landmark;
+  }
+  {
+    std::size_t pos = 0;
+    for (Landmark& lm : elim_) {
+      lm.first_pos = static_cast<int>(pos);
+      lm.streamed = lm.kernel == kR2P3A6 && !lm.use_rank_path && !lm.reduced_blocks.empty() &&
+                    static_cast<int>(lm.reduced_blocks.size()) <= kMaxStreamedBlocks;
+      for (std::size_t f = 0; f < lm.factors.size() && lm.streamed; ++f) {
+        const FixedLin& x = fixed_lin_[pos + f];
+        const FactorInfo& info = finfo_[static_cast<std::size_t>(x.fi)];
+        lm.streamed = x.shape == kLinR2D6D3 && info.elim_slot == info.slot_begin + 1 && x.block0 >= 0;
+      }
+      pos += lm.factors.size();
+    }
   }
 
   scale_.assign(static_cast<std::size_t>(nr_ + ne_), 1.0);

@@ -196,10 +196,13 @@ SolverSummary Solver::solve() {
       sum.per_iteration.push_back(it);
       return finish(Termination::kConvergence, "parameter tolerance reached");
     }
+    // The candidate is linearized, not only evaluated: most steps are accepted, and then its
+    // linearization is the next one (a rejected step wastes the Jacobians, about one cost
+    // evaluation's time).
     t0 = Clock::now();
     double candidate_cost = 0.0;
-    if (!system_->evaluate_cost(values_, &candidate_cost)) candidate_cost = std::numeric_limits<double>::infinity();
-    sum.times.residual_s += since(t0);
+    if (!system_->linearize_candidate(values_, &candidate_cost)) candidate_cost = std::numeric_limits<double>::infinity();
+    sum.times.linearize_s += since(t0);
     it.cost_change = cost - candidate_cost;
     if (std::abs(it.cost_change) <= options_.function_tolerance * cost) {
       // As Ceres: stop at the current (last accepted) point; the candidate is discarded.
@@ -219,16 +222,10 @@ SolverSummary Solver::solve() {
     // Gauss-Newton takes every step, uphill ones included (there is no trust region to shrink).
     const bool accept = lm ? it.relative_decrease > options_.min_relative_decrease : true;
     if (accept) {
-      t0 = Clock::now();
       cost = candidate_cost;
       x_norm = values_.ambient_norm();
-      const bool ok = system_->linearize(values_, &cost, /*compute_scaling=*/false);
-      sum.times.linearize_s += since(t0);
+      system_->accept_candidate();  // accepted means finite, so its linearization succeeded
       linearized_data_ = values_.data_version();
-      if (!ok) {
-        values_.set_raw(saved);  // the linearization failed: nothing to hand out (the system knows)
-        return finish(Termination::kFailure, "Jacobian evaluation failed at an accepted point");
-      }
       ++sum.successful_steps;
       if (lm) {
         const double q = 2.0 * it.relative_decrease - 1.0;

@@ -89,7 +89,7 @@ BalRun sulvio_run(const solver::SolverSummary& s, int threads) {
   r.termination = solver::to_string(s.termination) + " (" + solver::to_string(s.linear_solver_used) + ")";
   r.reduced_dim = s.reduced_dim;
   r.sparse_flop_ratio = s.sparse_flop_ratio;
-  r.phases = {{"setup", s.times.setup_s},         {"linearize", s.times.linearize_s}, {"residual", s.times.residual_s},
+  r.phases = {{"setup", s.times.setup_s},         {"linearize", s.times.linearize_s},
               {"schur", s.times.schur_s},         {"factorize", s.times.factorize_s}, {"backsub", s.times.backsub_s},
               {"update", s.times.update_s}};
   return r;

@@ -91,8 +91,7 @@ struct IterationSummary {
 
 struct PhaseTimes {
   double setup_s = 0.0;        ///< structure, symbolic analysis
-  double linearize_s = 0.0;    ///< residuals + Jacobians at accepted points
-  double residual_s = 0.0;     ///< cost-only evaluations at candidate points
+  double linearize_s = 0.0;    ///< residuals + Jacobians at the start and at every candidate point
   double schur_s = 0.0;        ///< building the reduced system
   double factorize_s = 0.0;    ///< numeric Cholesky + triangular solves
   double backsub_s = 0.0;      ///< landmark back-substitution and model cost
