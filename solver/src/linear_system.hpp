@@ -37,6 +37,8 @@ class LinearSystem {
   int reduced_dim() const { return nr_; }
   int eliminated_dim() const { return ne_; }
   int eliminated_blocks() const { return static_cast<int>(elim_.size()); }
+  /// Landmarks eliminated by the streamed kernel (every factor a pose-6, point-3 reprojection).
+  int streamed_landmarks() const;
   LinearSolverType backend() const { return backend_; }
   /// CHOLMOD's factorization flops over dense Cholesky's n^3/3, when the pattern was analysed (else 0).
   double sparse_flop_ratio() const { return sparse_flop_ratio_; }

@@ -22,6 +22,10 @@ LinearSystem::LinearSystem(const Problem& problem, const Values& values, const S
   rebuild(values);
 }
 
+int LinearSystem::streamed_landmarks() const {
+  return static_cast<int>(std::count_if(elim_.begin(), elim_.end(), [](const Landmark& lm) { return lm.streamed; }));
+}
+
 void LinearSystem::rebuild(const Values& values) {
   const Problem& problem = problem_;
   const SolverOptions& options = options_;

@@ -463,6 +463,78 @@ TEST_CASE("Schur step with the rank-R kernel: any factor order, repeated observa
   }
 }
 
+TEST_CASE("Stereo-like landmarks (the streamed kernel, the fixed-size linearization): steps equal the dense solve",
+          "[solver][schur]") {
+  // Every observation twice, as a stereo rig's two cameras see a point from one body pose: two
+  // factors per (pose, point) block, so the W form and its streamed kernel run. Full 2x2 whitening,
+  // Huber on some factors, a pose prior (a plain factor) and a point prior (a landmark with another
+  // factor, which takes the general kernel), then new weights (the cached whitening must follow).
+  auto ba = make_synthetic_ba(6, 40, 0.02, 0.05, 5);
+  std::mt19937 g(7);
+  std::normal_distribution<double> n(0.0, 1.0);
+  const std::size_t mono = ba.problem.num_factors();
+  std::vector<FactorId> ids;
+  for (std::size_t fi = 0; fi < mono; ++fi) {
+    const FactorEntry f = ba.problem.factor(static_cast<FactorId>(fi));
+    Eigen::Matrix2d L;
+    L << 1.0 + 0.3 * std::abs(n(g)), 0.0, 0.2 * n(g), 1.0 + 0.3 * std::abs(n(g));
+    const auto loss = fi % 3 == 0 ? std::make_shared<HuberLoss>(0.5) : nullptr;
+    ba.problem.set_sqrt_info(static_cast<FactorId>(fi), L);
+    ids.push_back(static_cast<FactorId>(fi));
+    ids.push_back(ba.problem.add_factor(f.factor, f.vars, L.transpose(), loss));
+  }
+  ba.problem.add_factor(std::make_shared<test::PointPriorFactor>(ba.true_points[7]), {ba.points[7]},
+                        Eigen::MatrixXd::Identity(3, 3) * 2.0);
+  ba.problem.add_factor(std::make_shared<test::PosePriorFactor>(ba.true_poses[0]), {ba.poses[0]},
+                        Eigen::MatrixXd::Identity(6, 6) * 30.0);
+  // Pull the observations off their noise-free values so that the Huber factors are outliers.
+  for (VarId p : ba.points) Eigen::Map<Vec3>(ba.values.data(p)) += 0.2 * Vec3(n(g), n(g), n(g));
+  for (int reweight = 0; reweight < 2; ++reweight) {
+    if (reweight == 1) {
+      for (FactorId id : ids) ba.problem.set_sqrt_info(id, Eigen::Matrix2d::Identity() * (1.0 + 0.5 * std::abs(n(g))));
+    }
+    for (double inv_radius : {0.0, 1e-3, 1e-1}) {
+      CAPTURE(reweight, inv_radius);
+      SolverOptions opt;
+      LinearSystem sys(ba.problem, ba.values, opt);
+      CHECK(sys.streamed_landmarks() > 30);
+      CHECK(sys.streamed_landmarks() < sys.eliminated_blocks());  // the prior's point takes the general kernel
+      double cost;
+      REQUIRE(sys.linearize(ba.values, &cost, true));
+      Eigen::VectorXd delta;
+      double model_change;
+      REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+      // The dense reference, with Huber applied as Triggs' correction does where rho'' <= 0 (all of
+      // Huber): residual and Jacobian rows scaled by sqrt(rho').
+      Eigen::MatrixXd J;
+      Eigen::VectorXd r;
+      dense_jacobian(ba.problem, ba.values, &J, &r);
+      double robust = 0.0;
+      int row = 0;
+      for (const auto& f : ba.problem.factors()) {
+        const int rd = f.factor->residual_dim();
+        const double sq = r.segment(row, rd).squaredNorm();
+        if (f.loss) {
+          double rho[3];
+          f.loss->evaluate(sq, rho);
+          robust += 0.5 * rho[0];
+          // Huber outliers (rho'' = 0): residual and Jacobian scaled by sqrt(rho').
+          r.segment(row, rd) *= std::sqrt(rho[1]);
+          J.middleRows(row, rd) *= std::sqrt(rho[1]);
+        } else {
+          robust += 0.5 * sq;
+        }
+        row += rd;
+      }
+      CHECK(cost == Approx(robust).epsilon(1e-12));
+      const Eigen::VectorXd ref = dense_step(J, r, inv_radius);
+      REQUIRE(delta.size() == ref.size());
+      CHECK((delta - ref).norm() <= 1e-8 * ref.norm());
+      CHECK(model_change == Approx(0.5 * r.squaredNorm() - 0.5 * (r + J * delta).squaredNorm()).epsilon(1e-8));
+    }
+  }
+}
+
 TEST_CASE("Batch marginal covariances equal the single ones", "[solver][covariance]") {
   auto ba = gauge_fixed_problem(4);
   Solver solver(ba.problem, ba.values, {});

@@ -27,7 +27,7 @@ class ReprojectionFactor final : public SizedFactor<2, 6, 3> {
  public:
   /// camera and T_b_c are shared by all observations of that camera; uv in pixels.
   ReprojectionFactor(std::shared_ptr<const CameraModel> camera, const SE3& T_b_c, const Vec2& uv)
-      : camera_(std::move(camera)), T_c_b_(T_b_c.inverse()), uv_(uv) {}
+      : camera_(std::move(camera)), T_c_b_(T_b_c.inverse()), R_c_b_(T_c_b_.rotation_matrix()), uv_(uv) {}
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
 
   /// The measurement and the camera, for whoever saves the problem (a recorded window).
@@ -38,6 +38,7 @@ class ReprojectionFactor final : public SizedFactor<2, 6, 3> {
  private:
   std::shared_ptr<const CameraModel> camera_;
   SE3 T_c_b_;
+  Mat3 R_c_b_;  ///< T_c_b_'s rotation as a matrix, once (evaluate() is the solver's innermost call)
   Vec2 uv_;
 };
 
@@ -45,12 +46,13 @@ class ReprojectionFactor final : public SizedFactor<2, 6, 3> {
 class PoseOnlyReprojectionFactor final : public SizedFactor<2, 6> {
  public:
   PoseOnlyReprojectionFactor(std::shared_ptr<const CameraModel> camera, const SE3& T_b_c, const Vec3& X_w, const Vec2& uv)
-      : camera_(std::move(camera)), T_c_b_(T_b_c.inverse()), X_w_(X_w), uv_(uv) {}
+      : camera_(std::move(camera)), T_c_b_(T_b_c.inverse()), R_c_b_(T_c_b_.rotation_matrix()), X_w_(X_w), uv_(uv) {}
   bool evaluate(const double* const* params, double* residual, double* const* jacobians) const override;
 
  private:
   std::shared_ptr<const CameraModel> camera_;
   SE3 T_c_b_;
+  Mat3 R_c_b_;
   Vec3 X_w_;
   Vec2 uv_;
 };
