@@ -7,16 +7,28 @@
 namespace sulvio {
 namespace {
 
+/// The rotation of the stored quaternion q = [x y z w] after normalization, without normalizing:
+/// with s = 2 / |q|^2 the usual entries (1 - s(y^2 + z^2), s(xy - zw), ...) are those of q / |q|.
+/// One division instead of a square root and four divisions (both sit on the critical path).
+Mat3 rotation_of_stored_quaternion(const double* q) {
+  const double x = q[0], y = q[1], z = q[2], w = q[3];
+  const double n2 = x * x + y * y + z * z + w * w;
+  SULVIO_ASSERT(std::isfinite(n2) && n2 > 1e-24, "reprojection: a zero or non-finite pose quaternion");
+  const double s = 2.0 / n2;
+  const double xs = x * s, ys = y * s, zs = z * s;
+  const double wx = w * xs, wy = w * ys, wz = w * zs, xx = x * xs, xy = x * ys, xz = x * zs, yy = y * ys, yz = y * zs, zz = z * zs;
+  Mat3 R;
+  R << 1.0 - (yy + zz), xy - wz, xz + wy,  //
+      xy + wz, 1.0 - (xx + zz), yz - wx,   //
+      xz - wy, yz + wx, 1.0 - (xx + yy);
+  return R;
+}
+
 /// Shared core: residual and the Jacobians w.r.t. the body pose (stored [qx qy qz qw tx ty tz]) and
-/// the world point. The body rotation is built once as a matrix from the stored quaternion,
-/// normalized as SO3 normalizes it; T_c_b's rotation comes as a matrix from the factor.
+/// the world point. T_c_b's rotation comes as a matrix from the factor.
 bool reproject(const CameraModel& cam, const Mat3& R_c_b, const Vec3& t_c_b, const double* T_w_b, const Vec3& X_w, const Vec2& uv,
                double* residual, double* d_r_d_T, double* d_r_d_X) {
-  Eigen::Quaterniond q(T_w_b[3], T_w_b[0], T_w_b[1], T_w_b[2]);
-  const double n = q.norm();
-  SULVIO_ASSERT(std::isfinite(n) && n > 1e-12, "reprojection: a zero or non-finite pose quaternion");
-  q.coeffs() /= n;
-  const Mat3 R_w_b = q.toRotationMatrix();
+  const Mat3 R_w_b = rotation_of_stored_quaternion(T_w_b);
   const Vec3 p_b = R_w_b.transpose() * (X_w - Vec3(T_w_b[4], T_w_b[5], T_w_b[6]));
   const Vec3 p_c = R_c_b * p_b + t_c_b;
   Vec2 px;

@@ -435,6 +435,17 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
       for (int i = 0; i < dp; ++i) y[lm.col + i] = 0.0;
       return;
     }
+    if (lm.streamed) {  // the same with the sizes known (point 3, pose blocks 6)
+      Eigen::Vector3d acc = Eigen::Map<const Eigen::Vector3d>(landmark_rhs_.data() + (lm.col - nr_));
+      const double* Wt = landmark_w_.data() + lm.w_offset;
+      for (int a : lm.reduced_blocks) {
+        acc.noalias() += Eigen::Map<const Eigen::Matrix<double, 6, 3>>(Wt).transpose() *
+                         Eigen::Map<const Eigen::Matrix<double, 6, 1>>(y.data() + reduced_offset_[static_cast<std::size_t>(a)]);
+        Wt += 18;
+      }
+      Eigen::Map<Eigen::Vector3d>(y.data() + lm.col).noalias() = -(Eigen::Map<const Eigen::Matrix3d>(vinv_.data() + vinv_off_[p]) * acc);
+      return;
+    }
     double acc[kMaxLandmarkDim];
     const double* b = landmark_rhs_.data() + (lm.col - nr_);
     for (int k = 0; k < dp; ++k) acc[k] = b[k];
@@ -487,7 +498,9 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
   }
   assemble(S);
   if (backend_ == LinearSolverType::kDense) {
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Upper> llt(dense_S_);
+    // Lower: Eigen's blocked LLT is about 1.2x faster on the lower triangle than on the upper one
+    // (n = 165, 2026-12-16: 77 against 90 us).
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(dense_S_);
     if (llt.info() != Eigen::Success) {
       *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
       if (times) times->factorize_s += since(t0);
@@ -536,9 +549,9 @@ bool LinearSystem::solve_reduced(Eigen::MatrixXd* B) {
   if (!factorized_) return false;
   if (nr_ == 0) return true;
   if (backend_ == LinearSolverType::kDense) {
-    // dense_S_ holds the factor in its upper triangle: S = U'U.
-    dense_S_.transpose().triangularView<Eigen::Lower>().solveInPlace(*B);
-    dense_S_.triangularView<Eigen::Upper>().solveInPlace(*B);
+    // dense_S_ holds the factor in its lower triangle: S = LL'.
+    dense_S_.triangularView<Eigen::Lower>().solveInPlace(*B);
+    dense_S_.transpose().triangularView<Eigen::Upper>().solveInPlace(*B);
     return B->allFinite();
   }
   return cholmod_->solve(B) && B->allFinite();

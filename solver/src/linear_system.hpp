@@ -233,6 +233,7 @@ class LinearSystem {
   AlignedBuffer vinv_, landmark_rhs_, landmark_w_;
   std::vector<int> vinv_off_;
   Eigen::MatrixXd dense_S_;
+  bool dense_pattern_full_ = false;  ///< every block (a, b) is in the pattern: assemble() need not zero dense_S_
   std::vector<char> landmark_ok_;
   bool factorized_ = false;
   bool undamped_ = false;

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
 #include <Eigen/Core>
 #include <chrono>
 
@@ -48,13 +50,44 @@ bool pivots_ok(const L& llt_matrix, const M& V) {
 
 /// V^-1 of a landmark's (damped) block by Cholesky, stored with E'r for the back-substitution.
 /// False if V is not positive definite.
+/// A point's 3x3 block in closed form, V = L D L' (L unit lower triangular): the squared Cholesky
+/// pivots are D's entries, so the test is pivots_ok()'s, and V^-1 = N' D^-1 N with N = L^-1, exactly
+/// symmetric. Three divisions and no square root, where Eigen's LLT and its solve against the identity
+/// took 7% of a VIO window's solve.
+inline bool invert_spd3(const Eigen::Matrix3d& V, Eigen::Matrix3d* Vi) {
+  const double max_diag = std::max({std::abs(V(0, 0)), std::abs(V(1, 1)), std::abs(V(2, 2))});
+  const double tiny = 1e-12 * max_diag;
+  const double d0 = V(0, 0);
+  if (!(d0 > tiny)) return false;
+  const double l10 = V(1, 0) / d0, l20 = V(2, 0) / d0;
+  const double d1 = V(1, 1) - l10 * V(1, 0);
+  if (!(d1 > tiny)) return false;
+  const double l21 = (V(2, 1) - l20 * V(1, 0)) / d1;
+  const double d2 = V(2, 2) - l20 * V(2, 0) - l21 * l21 * d1;
+  if (!(d2 > tiny)) return false;
+  const double e0 = 1.0 / d0, e1 = 1.0 / d1, e2 = 1.0 / d2;
+  const double n10 = -l10, n21 = -l21, n20 = l10 * l21 - l20;
+  Eigen::Matrix3d& X = *Vi;
+  X(0, 0) = e0 + n10 * n10 * e1 + n20 * n20 * e2;
+  X(1, 0) = X(0, 1) = n10 * e1 + n20 * n21 * e2;
+  X(2, 0) = X(0, 2) = n20 * e2;
+  X(1, 1) = e1 + n21 * n21 * e2;
+  X(2, 1) = X(1, 2) = n21 * e2;
+  X(2, 2) = e2;
+  return X.allFinite();
+}
+
 template <int DP>
 bool invert_landmark_block(const Eigen::Matrix<double, DP, DP>& V, const Eigen::Matrix<double, DP, 1>& bv, double* vinv,
                            double* b, Eigen::Matrix<double, DP, DP>* Vi) {
-  const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
-  if (llt.info() != Eigen::Success || !pivots_ok(llt.matrixLLT(), V)) return false;
-  *Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
-  if (!Vi->allFinite()) return false;
+  if constexpr (DP == 3) {
+    if (!invert_spd3(V, Vi)) return false;
+  } else {
+    const Eigen::LLT<Eigen::Matrix<double, DP, DP>> llt(V);
+    if (llt.info() != Eigen::Success || !pivots_ok(llt.matrixLLT(), V)) return false;
+    *Vi = llt.solve(Eigen::Matrix<double, DP, DP>::Identity());
+    if (!Vi->allFinite()) return false;
+  }
   Eigen::Map<Eigen::Matrix<double, DP, DP>> vinv_map(vinv);
   vinv_map = *Vi;
   Eigen::Map<Eigen::Matrix<double, DP, 1>> b_map(b);

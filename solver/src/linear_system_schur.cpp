@@ -18,28 +18,53 @@ using namespace detail;
 // --- reduced system -----------------------------------------------------------------------------
 
 void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* g) const {
+  // The factor's reduced Jacobian blocks side by side, Jc = [F_1 ... F_k], then Jc'Jc and Jc'r in one
+  // product each, scattered into S's blocks: one product instead of one per slot pair (a marginal
+  // prior over 11 variables has 66 pairs, each too small for Eigen's blocked product to pay off and
+  // too large for its coefficient-wise one).
   using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   using Map = Eigen::Map<const RowMat>;
   const Eigen::Map<const Eigen::VectorXd> r(res_.data() + info.res, info.rdim);
-  int pair = info.pair_begin;
+  int cols = 0;
+  for (int i = 0; i < info.nslots; ++i) {
+    const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
+    if (si.reduced_block >= 0) cols += si.tdim;
+  }
+  thread_local Eigen::MatrixXd Jc, H;
+  thread_local Eigen::VectorXd gc;
+  Jc.resize(info.rdim, cols);
+  int c = 0;
   for (int i = 0; i < info.nslots; ++i) {
     const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
     if (si.reduced_block < 0) continue;
-    const Map Fi(jac_.data() + si.jac, info.rdim, si.tdim);
-    Eigen::Map<Eigen::VectorXd>(g + reduced_offset_[static_cast<std::size_t>(si.reduced_block)], si.tdim).noalias() += Fi.transpose() * r;
+    Jc.middleCols(c, si.tdim) = Map(jac_.data() + si.jac, info.rdim, si.tdim);
+    c += si.tdim;
+  }
+  H.resize(cols, cols);
+  H.noalias() = Jc.transpose() * Jc;
+  gc.resize(cols);
+  gc.noalias() = Jc.transpose() * r;
+  int pair = info.pair_begin;
+  int ci = 0;
+  for (int i = 0; i < info.nslots; ++i) {
+    const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
+    if (si.reduced_block < 0) continue;
+    Eigen::Map<Eigen::VectorXd>(g + reduced_offset_[static_cast<std::size_t>(si.reduced_block)], si.tdim) += gc.segment(ci, si.tdim);
+    int cj = ci;
     for (int j = i; j < info.nslots; ++j) {
       const Slot& sj = slots_[static_cast<std::size_t>(info.slot_begin + j)];
       if (sj.reduced_block < 0) continue;
       const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
-      const Map Fj(jac_.data() + sj.jac, info.rdim, sj.tdim);
       if (si.reduced_block <= sj.reduced_block) {
-        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, si.tdim, sj.tdim, Eigen::OuterStride<>(bp.stride)).noalias() +=
-            Fi.transpose() * Fj;
+        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, si.tdim, sj.tdim, Eigen::OuterStride<>(bp.stride)) +=
+            H.block(ci, cj, si.tdim, sj.tdim);
       } else {
-        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, sj.tdim, si.tdim, Eigen::OuterStride<>(bp.stride)).noalias() +=
-            Fj.transpose() * Fi;
+        Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, sj.tdim, si.tdim, Eigen::OuterStride<>(bp.stride)) +=
+            H.block(cj, ci, sj.tdim, si.tdim);
       }
+      cj += sj.tdim;
     }
+    ci += si.tdim;
   }
 }
 

@@ -256,6 +256,9 @@ void LinearSystem::rebuild(const Values& values) {
       rowoff += reduced_dim_[static_cast<std::size_t>(a)];
     }
   }
+  std::size_t pattern_blocks = 0;
+  for (const auto& c : col_blocks_) pattern_blocks += c.size();
+  dense_pattern_full_ = pattern_blocks == static_cast<std::size_t>(nb) * static_cast<std::size_t>(nb + 1) / 2;
   if (backend_ == LinearSolverType::kCholmod) {
     rowind_.clear();
     colptr_.assign(static_cast<std::size_t>(nr_) + 1, 0);
@@ -393,13 +396,16 @@ LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
 void LinearSystem::assemble(const double* S) {
   const int nb = static_cast<int>(reduced_var_.size());
   if (backend_ == LinearSolverType::kDense) {
-    dense_S_.setZero(nr_, nr_);  // also clears the factor of the previous solve outside the pattern
+    // The lower triangle, block (a, b) transposed into (b, a). Where the block pattern leaves blocks
+    // out, zeros first (they also clear the fill of the previous factor); the upper triangle is never
+    // read.
+    if (dense_S_.rows() != nr_ || !dense_pattern_full_) dense_S_.setZero(nr_, nr_);
     for (int b = 0; b < nb; ++b) {
       const int db = reduced_dim_[static_cast<std::size_t>(b)];
       for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(b)]) {
         const int da = reduced_dim_[static_cast<std::size_t>(a)];
-        dense_S_.block(reduced_offset_[static_cast<std::size_t>(a)], reduced_offset_[static_cast<std::size_t>(b)], da, db) =
-            Eigen::Map<const Eigen::MatrixXd>(S + off, da, db);
+        dense_S_.block(reduced_offset_[static_cast<std::size_t>(b)], reduced_offset_[static_cast<std::size_t>(a)], db, da) =
+            Eigen::Map<const Eigen::MatrixXd>(S + off, da, db).transpose();
       }
     }
     return;
