@@ -170,17 +170,31 @@ bool PinholeCamera::project(const Vec3& p_c, Vec2* uv, Eigen::Matrix<double, 2, 
   if (!p_c.allFinite()) return false;
   if (model_ == DistortionModel::kEquidistant) return p_c.norm() > kMinDepth && project_equidistant(p_c, uv, d_uv_d_p);
   if (!(p_c.z() > kMinDepth)) return false;
+  // distort() written out for radtan and none (this is the solver's innermost call through the
+  // reprojection factor): the same formulas, the Jacobian composed entry by entry,
+  //   d uv / d p = diag(fx, fy) Jd [iz 0 -a iz; 0 iz -b iz].
   const double iz = 1.0 / p_c.z();
-  const Vec2 x(p_c.x() * iz, p_c.y() * iz);
-  Vec2 xd;
-  Eigen::Matrix2d Jd;
-  if (!distort(x, &xd, d_uv_d_p ? &Jd : nullptr)) return false;
+  const double a = p_c.x() * iz, b = p_c.y() * iz;
+  const double r2 = a * a + b * b;
+  if (!(r2 < max_radius_ * max_radius_)) return false;
+  double xa = a, xb = b, j00 = 1.0, j01 = 0.0, j10 = 0.0, j11 = 1.0;
+  if (model_ == DistortionModel::kRadTan) {
+    const double k1 = coeffs_[0], k2 = coeffs_[1], p1 = coeffs_[2], p2 = coeffs_[3];
+    const double radial = 1.0 + r2 * (k1 + k2 * r2);
+    xa = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a);
+    xb = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b;
+    const double dr = 2.0 * (k1 + 2.0 * k2 * r2);
+    j00 = radial + a * a * dr + 2.0 * p1 * b + 6.0 * p2 * a;
+    j01 = j10 = a * b * dr + 2.0 * p1 * a + 2.0 * p2 * b;
+    j11 = radial + b * b * dr + 6.0 * p1 * b + 2.0 * p2 * a;
+  }
   const double fx = intrinsics_[0], fy = intrinsics_[1];
-  *uv = Vec2(fx * xd.x() + intrinsics_[2], fy * xd.y() + intrinsics_[3]);
+  *uv = Vec2(fx * xa + intrinsics_[2], fy * xb + intrinsics_[3]);
   if (d_uv_d_p) {
-    Eigen::Matrix<double, 2, 3> dx_dp;
-    dx_dp << iz, 0.0, -x.x() * iz, 0.0, iz, -x.y() * iz;
-    *d_uv_d_p = Eigen::DiagonalMatrix<double, 2>(fx, fy) * Jd * dx_dp;
+    const double fxz = fx * iz, fyz = fy * iz;
+    Eigen::Matrix<double, 2, 3>& J = *d_uv_d_p;
+    J(0, 0) = fxz * j00, J(0, 1) = fxz * j01, J(0, 2) = -fxz * (j00 * a + j01 * b);
+    J(1, 0) = fyz * j10, J(1, 1) = fyz * j11, J(1, 2) = -fyz * (j10 * a + j11 * b);
   }
   return true;
 }

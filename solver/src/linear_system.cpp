@@ -118,8 +118,9 @@ void LinearSystem::refresh_weight_cache() {
   weight_cache_valid_ = true;
 }
 
-// The generic path (whiten_and_robustify and the column loop below) with the sizes known and the
-// weights read from the cache: the same operations in the same order.
+// What the generic path (whiten_and_robustify and the column loop below) does, with the sizes known,
+// the weights read from the cache, and the Jacobian touched once: per column, whitening, Triggs'
+// correction, the factor sqrt(rho') times the column's Jacobi scale, and the column statistics.
 template <int R, int D0, int D1>
 bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool scale_now, double* cs, double* gr, double* cost) {
   static_assert(R == 2, "the cached whitening is 2x2");
@@ -134,57 +135,43 @@ bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool sca
   raw_res_[static_cast<std::size_t>(x.res) + 1] = r[1];
   const double* L = sqrt2_.data() + 4 * k;
   const double a = L[0], c = L[1], b = L[2], d = L[3];
-  auto whiten = [&](double* v, int cols) {
-    for (int j = 0; j < cols; ++j) {
-      const double x0 = v[j], x1 = v[cols + j];
-      v[j] = a * x0 + b * x1;
-      v[cols + j] = c * x0 + d * x1;
-    }
-  };
-  whiten(r, 1);
-  whiten(J0, D0);
-  whiten(J1, D1);
-  const double sq = r[0] * r[0] + r[1] * r[1];
+  const double w0 = a * r[0] + b * r[1], w1 = c * r[0] + d * r[1];  // whitened residual
+  const double sq = w0 * w0 + w1 * w1;
   factor_sq_[static_cast<std::size_t>(x.fi)] = sq;
+  double jf = 1.0, ck = 0.0, rs = 1.0;  // Jacobian factor, correction alpha / sq, residual factor
   const Loss* loss = loss_of_[k];
   if (!loss) {
     *cost += 0.5 * sq;
   } else {
     double rho[3];
     loss->evaluate(sq, rho);
-    const double sqrt_rho1 = std::sqrt(rho[1]);
+    jf = std::sqrt(rho[1]);
     double alpha = 0.0;
     if (sq > 0.0 && rho[2] > 0.0) alpha = 1.0 - std::sqrt(1.0 + 2.0 * sq * rho[2] / rho[1]);
-    auto correct = [&](double* Jk, int cols) {
-      if (alpha != 0.0) {
-        const double f = alpha / sq;
-        for (int j = 0; j < cols; ++j) {
-          const double rtj = r[0] * Jk[j] + r[1] * Jk[cols + j];
-          Jk[j] -= f * r[0] * rtj;
-          Jk[cols + j] -= f * r[1] * rtj;
-        }
-      }
-      for (int j = 0; j < 2 * cols; ++j) Jk[j] *= sqrt_rho1;
-    };
-    correct(J0, D0);
-    correct(J1, D1);
-    const double rs = sqrt_rho1 / (1.0 - alpha);
-    r[0] *= rs;
-    r[1] *= rs;
+    ck = alpha != 0.0 ? alpha / sq : 0.0;
+    rs = jf / (1.0 - alpha);
     *cost += 0.5 * rho[0];
   }
-  auto stats = [&](double* Jk, int col, int cols) {
+  r[0] = w0 * rs;
+  r[1] = w1 * rs;
+  auto columns = [&](double* Jk, int col, int cols) {
     const double* sc = scale_.data() + col;
     for (int j = 0; j < cols; ++j) {
-      const double f = scale_now ? sc[j] : 1.0;
-      const double v0 = Jk[j] * f, v1 = Jk[cols + j] * f;
+      const double x0 = Jk[j], x1 = Jk[cols + j];
+      double v0 = a * x0 + b * x1, v1 = c * x0 + d * x1;
+      const double rtj = w0 * v0 + w1 * v1;
+      v0 -= ck * w0 * rtj;
+      v1 -= ck * w1 * rtj;
+      const double f = scale_now ? jf * sc[j] : jf;
+      v0 *= f;
+      v1 *= f;
       Jk[j] = v0, Jk[cols + j] = v1;
       cs[col + j] += v0 * v0 + v1 * v1;
       gr[col + j] += v0 * r[0] + v1 * r[1];
     }
   };
-  stats(J0, x.col0, D0);
-  stats(J1, x.col1, D1);
+  columns(J0, x.col0, D0);
+  columns(J1, x.col1, D1);
   return true;
 }
 
@@ -203,59 +190,65 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
   std::atomic<bool> ok{true};
   const bool scale_now = !compute_scaling;
   if (!weight_cache_valid_ || weight_cache_version_ != problem_.weights_version()) refresh_weight_cache();
-  pool_->parallel_for(forder_.size(), [&](int t, std::size_t k0) {
-    const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
+  pool_->parallel_range(forder_.size(), [&](int t, std::size_t kb, std::size_t ke) {
     auto& cs = colsq[static_cast<std::size_t>(t)];
     auto& gr = grad[static_cast<std::size_t>(t)];
-    if (cs.empty()) cs.assign(static_cast<std::size_t>(ncols), 0.0), gr.assign(static_cast<std::size_t>(ncols), 0.0);
-    // The factors are separate heap objects in no useful order: fetch a few ahead of their turn.
-    if (k0 + kPrefetchAhead < forder_.size()) {
-      const char* ahead = reinterpret_cast<const char*>(fixed_lin_[k0 + kPrefetchAhead].factor);
-      __builtin_prefetch(ahead);
-      __builtin_prefetch(ahead + 64);
-    }
-    const int shape = fixed_lin_[k0].shape;
-    if (shape != kLinGeneric) {
-      double* c = &partial[static_cast<std::size_t>(t)].v;
-      const bool done = shape == kLinR2D6D3 ? linearize_fixed<2, 6, 3>(k0, values, scale_now, cs.data(), gr.data(), c)
-                                            : linearize_fixed<2, 9, 3>(k0, values, scale_now, cs.data(), gr.data(), c);
-      if (!done) ok = false;
-      return;
-    }
-    const FactorInfo& info = finfo_[fi];
-    const double* params[kMaxSlots];
-    double* J[kMaxSlots];
-    int tdims[kMaxSlots];
-    for (int k = 0; k < info.nslots; ++k) {
-      const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
-      params[k] = values.data(s.var);
-      J[k] = s.col >= 0 ? jac_.data() + s.jac : nullptr;
-      tdims[k] = s.tdim;
-    }
-    double* r = res_.data() + info.res;
-    if (!factors[fi].factor->evaluate(params, r, J)) {
-      ok = false;
-      return;
-    }
-    std::copy(r, r + info.rdim, raw_res_.data() + info.res);
-    partial[static_cast<std::size_t>(t)].v += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots, &factor_sq_[fi]);
-    for (int k = 0; k < info.nslots; ++k) {
-      const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
-      if (s.col < 0) continue;
-      double* Jk = J[k];
-      for (int c = 0; c < s.tdim; ++c) {
-        const double sc = scale_now ? scale_[static_cast<std::size_t>(s.col + c)] : 1.0;
-        double n2 = 0.0, g = 0.0;
-        for (int i = 0; i < info.rdim; ++i) {
-          double& v = Jk[i * s.tdim + c];
-          v *= sc;
-          n2 += v * v;
-          g += v * r[i];
+    cs.assign(static_cast<std::size_t>(ncols), 0.0), gr.assign(static_cast<std::size_t>(ncols), 0.0);
+    double sum = 0.0;  // this thread's cost, published once
+    for (std::size_t k0 = kb; k0 < ke; ++k0) {
+      // The factors are separate heap objects in no useful order: fetch a few ahead of their turn.
+      if (k0 + kPrefetchAhead < ke) {
+        const char* ahead = reinterpret_cast<const char*>(fixed_lin_[k0 + kPrefetchAhead].factor);
+        __builtin_prefetch(ahead);
+        __builtin_prefetch(ahead + 64);
+      }
+      const int shape = fixed_lin_[k0].shape;
+      if (shape != kLinGeneric) {
+        const bool done = shape == kLinR2D6D3 ? linearize_fixed<2, 6, 3>(k0, values, scale_now, cs.data(), gr.data(), &sum)
+                                              : linearize_fixed<2, 9, 3>(k0, values, scale_now, cs.data(), gr.data(), &sum);
+        if (!done) {
+          ok = false;
+          return;
         }
-        cs[static_cast<std::size_t>(s.col + c)] += n2;
-        gr[static_cast<std::size_t>(s.col + c)] += g;
+        continue;
+      }
+      const std::size_t fi = static_cast<std::size_t>(forder_[k0]);
+      const FactorInfo& info = finfo_[fi];
+      const double* params[kMaxSlots];
+      double* J[kMaxSlots];
+      int tdims[kMaxSlots];
+      for (int k = 0; k < info.nslots; ++k) {
+        const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+        params[k] = values.data(s.var);
+        J[k] = s.col >= 0 ? jac_.data() + s.jac : nullptr;
+        tdims[k] = s.tdim;
+      }
+      double* r = res_.data() + info.res;
+      if (!factors[fi].factor->evaluate(params, r, J)) {
+        ok = false;
+        return;
+      }
+      std::copy(r, r + info.rdim, raw_res_.data() + info.res);
+      sum += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots, &factor_sq_[fi]);
+      for (int k = 0; k < info.nslots; ++k) {
+        const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
+        if (s.col < 0) continue;
+        double* Jk = J[k];
+        for (int c = 0; c < s.tdim; ++c) {
+          const double sc = scale_now ? scale_[static_cast<std::size_t>(s.col + c)] : 1.0;
+          double n2 = 0.0, g = 0.0;
+          for (int i = 0; i < info.rdim; ++i) {
+            double& v = Jk[i * s.tdim + c];
+            v *= sc;
+            n2 += v * v;
+            g += v * r[i];
+          }
+          cs[static_cast<std::size_t>(s.col + c)] += n2;
+          gr[static_cast<std::size_t>(s.col + c)] += g;
+        }
       }
     }
+    partial[static_cast<std::size_t>(t)].v = sum;
   });
   double c = 0.0;
   for (const PaddedSum& p : partial) c += p.v;
