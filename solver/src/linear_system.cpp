@@ -159,9 +159,11 @@ bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool sca
     for (int j = 0; j < cols; ++j) {
       const double x0 = Jk[j], x1 = Jk[cols + j];
       double v0 = a * x0 + b * x1, v1 = c * x0 + d * x1;
-      const double rtj = w0 * v0 + w1 * v1;
-      v0 -= ck * w0 * rtj;
-      v1 -= ck * w1 * rtj;
+      if (ck != 0.0) {  // only where rho'' > 0 (not Huber, not least squares)
+        const double rtj = w0 * v0 + w1 * v1;
+        v0 -= ck * w0 * rtj;
+        v1 -= ck * w1 * rtj;
+      }
       const double f = scale_now ? jf * sc[j] : jf;
       v0 *= f;
       v1 *= f;
@@ -399,8 +401,13 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
       for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(bcol)]) {
         const int da = reduced_dim_[static_cast<std::size_t>(a)];
         const Eigen::Map<const Eigen::MatrixXd> blk(S + off, da, db);
-        schur_S_.block(reduced_offset_[static_cast<std::size_t>(a)], reduced_offset_[static_cast<std::size_t>(bcol)], da, db) = blk;
-        if (a != bcol) schur_S_.block(reduced_offset_[static_cast<std::size_t>(bcol)], reduced_offset_[static_cast<std::size_t>(a)], db, da) = blk.transpose();
+        auto dst = schur_S_.block(reduced_offset_[static_cast<std::size_t>(a)], reduced_offset_[static_cast<std::size_t>(bcol)], da, db);
+        if (a != bcol) {
+          dst = blk;
+          schur_S_.block(reduced_offset_[static_cast<std::size_t>(bcol)], reduced_offset_[static_cast<std::size_t>(a)], db, da) = blk.transpose();
+        } else {
+          dst = blk.selfadjointView<Eigen::Upper>();  // diagonal blocks hold their upper triangle only (accumulate_factor)
+        }
       }
     }
     schur_g_ = Eigen::Map<const Eigen::VectorXd>(g, nr_);
@@ -491,10 +498,7 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
   }
   assemble(S);
   if (backend_ == LinearSolverType::kDense) {
-    // Lower: Eigen's blocked LLT is about 1.2x faster on the lower triangle than on the upper one
-    // (n = 165, 2026-12-16: 77 against 90 us).
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(dense_S_);
-    if (llt.info() != Eigen::Success) {
+    if (!cholesky_lower_in_place(dense_S_)) {
       *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;
       if (times) times->factorize_s += since(t0);
       return false;
@@ -506,7 +510,8 @@ bool LinearSystem::factorize_and_solve(Eigen::VectorXd* rhs, PhaseTimes* times, 
       if (times) times->factorize_s += since(t0);
       return false;
     }
-    llt.solveInPlace(*rhs);
+    dense_S_.triangularView<Eigen::Lower>().solveInPlace(*rhs);
+    dense_S_.transpose().triangularView<Eigen::Upper>().solveInPlace(*rhs);
   } else {
     if (!cholmod_->factorize(csc_values_.data())) {
       *status = undamped_ ? SolveStatus::kRankDeficient : SolveStatus::kNotPositiveDefinite;

@@ -95,6 +95,25 @@ bool invert_landmark_block(const Eigen::Matrix<double, DP, DP>& V, const Eigen::
   return true;
 }
 
+/// S = LL' in place on the lower triangle (the upper one is not read). Eigen's LLT, with a block of 64
+/// columns instead of its size / 8 rounded to 16: at n = 165 (a VIO window) 62 against 75 us, the
+/// upper-triangle LLT 90 us (2026-12-16, this machine). False if S is not positive definite.
+inline bool cholesky_lower_in_place(Eigen::MatrixXd& m) {
+  constexpr Eigen::Index kBlock = 64;
+  const Eigen::Index n = m.rows();
+  for (Eigen::Index k = 0; k < n; k += kBlock) {
+    const Eigen::Index b = std::min(kBlock, n - k), rest = n - k - b;
+    auto A11 = m.block(k, k, b, b);
+    if (Eigen::internal::llt_inplace<double, Eigen::Lower>::unblocked(A11) >= 0) return false;
+    if (rest > 0) {
+      auto A21 = m.block(k + b, k, rest, b);
+      A11.adjoint().triangularView<Eigen::Upper>().solveInPlace<Eigen::OnTheRight>(A21);
+      m.block(k + b, k + b, rest, rest).selfadjointView<Eigen::Lower>().rankUpdate(A21, -1.0);
+    }
+  }
+  return true;
+}
+
 /// A per-thread running sum on its own cache line (adjacent doubles written by two threads in a hot
 /// loop would bounce the line between the cores).
 struct alignas(64) PaddedSum {

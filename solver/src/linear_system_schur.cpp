@@ -40,8 +40,8 @@ void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* 
     Jc.middleCols(c, si.tdim) = Map(jac_.data() + si.jac, info.rdim, si.tdim);
     c += si.tdim;
   }
-  H.resize(cols, cols);
-  H.noalias() = Jc.transpose() * Jc;
+  H.setZero(cols, cols);  // the upper triangle only: S's diagonal blocks are read on and above the diagonal
+  H.selfadjointView<Eigen::Upper>().rankUpdate(Jc.transpose());
   gc.resize(cols);
   gc.noalias() = Jc.transpose() * r;
   int pair = info.pair_begin;
@@ -60,7 +60,7 @@ void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* 
             H.block(ci, cj, si.tdim, sj.tdim);
       } else {
         Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, sj.tdim, si.tdim, Eigen::OuterStride<>(bp.stride)) +=
-            H.block(cj, ci, sj.tdim, si.tdim);
+            H.block(ci, cj, si.tdim, sj.tdim).transpose();
       }
       cj += sj.tdim;
     }
