@@ -13,6 +13,7 @@
 
 #include <Eigen/Core>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "sulvio/solver/solver.hpp"
@@ -122,8 +123,8 @@ class LinearSystem {
     VarId var;
     int dim;
     int col;                 ///< global tangent column
-    std::vector<int> factors;
-    std::vector<int> reduced_blocks;  ///< reduced blocks seen through its factors, sorted
+    std::span<int> factors;           ///< its factor ids (in lm_factor_store_)
+    std::span<int> reduced_blocks;    ///< reduced blocks seen through its factors, sorted (in lm_block_store_)
     int pair_begin;          ///< positions of (reduced_blocks[i], reduced_blocks[j]), i <= j, in pair_pos_
     int w_offset;            ///< W_p' blocks (da x dim each, column-major) in landmark_w_
     int w_cols;              ///< sum of da over reduced_blocks
@@ -189,6 +190,11 @@ class LinearSystem {
   std::vector<FactorInfo> finfo_;
   std::vector<int> plain_factors_;  ///< factors without an eliminated variable
   std::vector<Landmark> elim_;
+  /// What the landmarks' spans point into: one allocation each per rebuild, not two per landmark.
+  std::vector<int> lm_factor_store_, lm_block_store_;
+  /// pos(a, b) of block (a, b) at a * nb + b, -1 outside the pattern, when nb <= kMaxBlockTable.
+  std::vector<std::int64_t> block_table_;
+  static constexpr int kMaxBlockTable = 128;
   std::vector<int> var_elim_;  ///< var -> landmark index or -1
   std::vector<BlockPos> pair_pos_;
 

@@ -94,7 +94,22 @@ void LinearSystem::rebuild(const Values& values) {
   }
   ne_ = col - nr_;
 
-  // 3. Slots, residual and Jacobian storage.
+  // 3. Slots, residual and Jacobian storage. Each landmark's factor ids and the reduced slots they
+  // have are counted first, so that they go into two flat arrays.
+  std::vector<int> lm_begin(elim_.size() + 1, 0), lm_slot_begin(elim_.size() + 1, 0);
+  for (const auto& f : factors) {
+    if (!f.active()) continue;
+    int l = -1, reduced = 0;
+    for (VarId v : f.vars) {
+      if (var_elim_[static_cast<std::size_t>(v)] >= 0) l = var_elim_[static_cast<std::size_t>(v)];
+      reduced += var_reduced_block[static_cast<std::size_t>(v)] >= 0;
+    }
+    if (l >= 0) ++lm_begin[static_cast<std::size_t>(l) + 1], lm_slot_begin[static_cast<std::size_t>(l) + 1] += reduced;
+  }
+  for (std::size_t l = 0; l < elim_.size(); ++l) lm_begin[l + 1] += lm_begin[l], lm_slot_begin[l + 1] += lm_slot_begin[l];
+  lm_factor_store_.assign(static_cast<std::size_t>(lm_begin.back()), 0);
+  lm_block_store_.assign(static_cast<std::size_t>(lm_slot_begin.back()), 0);
+  std::vector<int> lm_fill(lm_begin.begin(), lm_begin.end() - 1);
   std::int64_t res_size = 0, jac_size = 0;
   for (std::size_t fi = 0; fi < factors.size(); ++fi) {
     const auto& f = factors[fi];
@@ -121,7 +136,7 @@ void LinearSystem::rebuild(const Values& values) {
       if (s.col >= 0) jac_size += info.rdim * s.tdim;
       if (var_elim_[static_cast<std::size_t>(v)] >= 0) {
         info.elim_slot = static_cast<int>(slots_.size());
-        elim_[static_cast<std::size_t>(var_elim_[static_cast<std::size_t>(v)])].factors.push_back(static_cast<int>(fi));
+        lm_factor_store_[static_cast<std::size_t>(lm_fill[static_cast<std::size_t>(var_elim_[static_cast<std::size_t>(v)])]++)] = static_cast<int>(fi);
       }
       slots_.push_back(s);
     }
@@ -137,19 +152,35 @@ void LinearSystem::rebuild(const Values& values) {
   spare_.linearized = false;
   jac_.assign(static_cast<std::size_t>(jac_size), 0.0);
 
+  for (std::size_t l = 0; l < elim_.size(); ++l)
+    elim_[l].factors = std::span<int>(lm_factor_store_.data() + lm_begin[l], static_cast<std::size_t>(lm_begin[l + 1] - lm_begin[l]));
+  // Fixed-size linearization shapes (FactorInfo::shape).
+  for (FactorInfo& info : finfo_) {
+    info.shape = kLinGeneric;
+    if (info.rdim != 2 || info.nslots != 2) continue;
+    const Slot& s0 = slots_[static_cast<std::size_t>(info.slot_begin)];
+    const Slot& s1 = slots_[static_cast<std::size_t>(info.slot_begin + 1)];
+    if (s0.col < 0 || s1.col < 0 || s1.tdim != 3) continue;
+    if (s0.tdim == 6) info.shape = kLinR2D6D3;
+    if (s0.tdim == 9) info.shape = kLinR2D9D3;
+  }
+
   // 4. Landmarks: reduced blocks they see, local indices, W storage, kernel choice.
   std::int64_t w_size = 0;
   int vinv_size = 0;
-  for (auto& lm : elim_) {
+  for (std::size_t l = 0; l < elim_.size(); ++l) {
+    Landmark& lm = elim_[l];
+    int* blocks = lm_block_store_.data() + lm_slot_begin[l];
+    int nblocks = 0;
     for (int fi : lm.factors) {
       const FactorInfo& info = finfo_[static_cast<std::size_t>(fi)];
       for (int k = 0; k < info.nslots; ++k) {
         const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
-        if (s.reduced_block >= 0) lm.reduced_blocks.push_back(s.reduced_block);
+        if (s.reduced_block >= 0) blocks[nblocks++] = s.reduced_block;
       }
     }
-    std::sort(lm.reduced_blocks.begin(), lm.reduced_blocks.end());
-    lm.reduced_blocks.erase(std::unique(lm.reduced_blocks.begin(), lm.reduced_blocks.end()), lm.reduced_blocks.end());
+    std::sort(blocks, blocks + nblocks);
+    lm.reduced_blocks = std::span<int>(blocks, static_cast<std::size_t>(std::unique(blocks, blocks + nblocks) - blocks));
     lm.w_cols = 0;
     int da_common = lm.reduced_blocks.empty() ? 0 : reduced_dim_[static_cast<std::size_t>(lm.reduced_blocks[0])];
     for (int a : lm.reduced_blocks) {
@@ -182,6 +213,14 @@ void LinearSystem::rebuild(const Values& values) {
       const double rank_cost = nf * (nf + 1) / 2 * (R * R * P + R * R * A + R * A * A) + nf * (R * P * P + A * R + A * R * P);
       const double w_cost = nb * (nb + 1) / 2 * (A * P * A) + nf * (A * A * R + A * R * P);
       lm.use_rank_path = rank_cost < w_cost;
+    }
+    // The streamed kernel: every factor a 2-row reprojection with the pose reduced and this point.
+    lm.streamed = lm.kernel == kR2P3A6 && !lm.use_rank_path && !lm.reduced_blocks.empty() &&
+                  static_cast<int>(lm.reduced_blocks.size()) <= kMaxStreamedBlocks;
+    for (std::size_t f = 0; f < lm.factors.size() && lm.streamed; ++f) {
+      const FactorInfo& info = finfo_[static_cast<std::size_t>(lm.factors[f])];
+      lm.streamed = info.shape == kLinR2D6D3 && info.elim_slot == info.slot_begin + 1 &&
+                    slots_[static_cast<std::size_t>(info.slot_begin)].reduced_block >= 0;
     }
     lm.w_offset = static_cast<int>(w_size);
     w_size += static_cast<std::int64_t>(lm.dim) * lm.w_cols;
@@ -256,6 +295,12 @@ void LinearSystem::rebuild(const Values& values) {
       rowoff += reduced_dim_[static_cast<std::size_t>(a)];
     }
   }
+  block_table_.clear();
+  if (nb <= kMaxBlockTable) {
+    block_table_.assign(static_cast<std::size_t>(nb) * static_cast<std::size_t>(nb), -1);
+    for (int b = 0; b < nb; ++b)
+      for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(b)]) block_table_[static_cast<std::size_t>(a) * static_cast<std::size_t>(nb) + static_cast<std::size_t>(b)] = off;
+  }
   std::size_t pattern_blocks = 0;
   for (const auto& c : col_blocks_) pattern_blocks += c.size();
   dense_pattern_full_ = pattern_blocks == static_cast<std::size_t>(nb) * static_cast<std::size_t>(nb + 1) / 2;
@@ -290,9 +335,15 @@ void LinearSystem::rebuild(const Values& values) {
     }
   }
 
-  // 6. Positions of every block pair the accumulation touches.
+  // 6. Positions of every block pair the accumulation touches (the streamed kernel needs none per
+  // factor, only its landmark's).
   for (FactorInfo& info : finfo_) {
     info.pair_begin = static_cast<int>(pair_pos_.size());
+    if (info.elim_slot >= 0 &&
+        elim_[static_cast<std::size_t>(var_elim_[static_cast<std::size_t>(slots_[static_cast<std::size_t>(info.elim_slot)].var)])].streamed) {
+      info.pair_begin = -1;
+      continue;
+    }
     for (int i = 0; i < info.nslots; ++i) {
       const int a = slots_[static_cast<std::size_t>(info.slot_begin + i)].reduced_block;
       if (a < 0) continue;
@@ -320,15 +371,6 @@ void LinearSystem::rebuild(const Values& values) {
       for (std::size_t j = i; j < lm.reduced_blocks.size(); ++j) pair_pos_.push_back(block(lm.reduced_blocks[i], lm.reduced_blocks[j]));
   }
 
-  for (FactorInfo& info : finfo_) {
-    info.shape = kLinGeneric;
-    if (info.rdim != 2 || info.nslots != 2) continue;
-    const Slot& s0 = slots_[static_cast<std::size_t>(info.slot_begin)];
-    const Slot& s1 = slots_[static_cast<std::size_t>(info.slot_begin + 1)];
-    if (s0.col < 0 || s1.col < 0 || s1.tdim != 3) continue;
-    if (s0.tdim == 6) info.shape = kLinR2D6D3;
-    if (s0.tdim == 9) info.shape = kLinR2D9D3;
-  }
   weight_cache_valid_ = false;
   fixed_lin_.assign(forder_.size(), FixedLin{});
   for (std::size_t k = 0; k < forder_.size(); ++k) {
@@ -351,13 +393,6 @@ void LinearSystem::rebuild(const Values& values) {
     std::size_t pos = 0;
     for (Landmark& lm : elim_) {
       lm.first_pos = static_cast<int>(pos);
-      lm.streamed = lm.kernel == kR2P3A6 && !lm.use_rank_path && !lm.reduced_blocks.empty() &&
-                    static_cast<int>(lm.reduced_blocks.size()) <= kMaxStreamedBlocks;
-      for (std::size_t f = 0; f < lm.factors.size() && lm.streamed; ++f) {
-        const FixedLin& x = fixed_lin_[pos + f];
-        const FactorInfo& info = finfo_[static_cast<std::size_t>(x.fi)];
-        lm.streamed = x.shape == kLinR2D6D3 && info.elim_slot == info.slot_begin + 1 && x.block0 >= 0;
-      }
       pos += lm.factors.size();
     }
   }
@@ -387,6 +422,11 @@ int LinearSystem::reduced_slot_of(int fi) const {
 }
 
 LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
+  if (!block_table_.empty()) {
+    const std::int64_t pos = block_table_[static_cast<std::size_t>(a) * reduced_var_.size() + static_cast<std::size_t>(b)];
+    SULVIO_ASSERT(pos >= 0, "block not in the reduced pattern");
+    return {pos, reduced_dim_[static_cast<std::size_t>(a)]};
+  }
   const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
   const auto it = std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(a, std::int64_t(-1)));
   SULVIO_ASSERT(it != blocks.end() && it->first == a, "block not in the reduced pattern");
