@@ -167,9 +167,10 @@ bool PinholeCamera::project_equidistant(const Vec3& p, Vec2* uv, Eigen::Matrix<d
 }
 
 bool PinholeCamera::project(const Vec3& p_c, Vec2* uv, Eigen::Matrix<double, 2, 3>* d_uv_d_p) const {
-  if (!p_c.allFinite()) return false;
-  if (model_ == DistortionModel::kEquidistant) return p_c.norm() > kMinDepth && project_equidistant(p_c, uv, d_uv_d_p);
-  if (!(p_c.z() > kMinDepth)) return false;
+  if (model_ == DistortionModel::kEquidistant) return p_c.allFinite() && p_c.norm() > kMinDepth && project_equidistant(p_c, uv, d_uv_d_p);
+  // Non-finite input fails without an allFinite() test: a NaN or infinite z fails here, a NaN or
+  // infinite x or y makes r2 below NaN or infinite, which fails the radius test.
+  if (!(p_c.z() > kMinDepth && p_c.z() < std::numeric_limits<double>::infinity())) return false;
   // distort() written out for radtan and none (this is the solver's innermost call through the
   // reprojection factor): the same formulas, the Jacobian composed entry by entry,
   //   d uv / d p = diag(fx, fy) Jd [iz 0 -a iz; 0 iz -b iz].

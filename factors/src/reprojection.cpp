@@ -9,12 +9,15 @@ namespace {
 
 /// The rotation of the stored quaternion q = [x y z w] after normalization, without normalizing:
 /// with s = 2 / |q|^2 the usual entries (1 - s(y^2 + z^2), s(xy - zw), ...) are those of q / |q|.
-/// One division instead of a square root and four divisions (both sit on the critical path).
+/// The solver keeps its quaternions unit to rounding, so 1 / |q|^2 is taken as 2 - |q|^2 when
+/// ||q|^2 - 1| < 1e-8 (the error is (|q|^2 - 1)^2 < 1e-16, a rounding): no square root or division
+/// on the critical path of the solver's innermost call.
 Mat3 rotation_of_stored_quaternion(const double* q) {
   const double x = q[0], y = q[1], z = q[2], w = q[3];
   const double n2 = x * x + y * y + z * z + w * w;
   SULVIO_ASSERT(std::isfinite(n2) && n2 > 1e-24, "reprojection: a zero or non-finite pose quaternion");
-  const double s = 2.0 / n2;
+  const double e = n2 - 1.0;
+  const double s = (e < 1e-8 && e > -1e-8) ? 2.0 * (1.0 - e) : 2.0 / n2;
   const double xs = x * s, ys = y * s, zs = z * s;
   const double wx = w * xs, wy = w * ys, wz = w * zs, xx = x * xs, xy = x * ys, xz = x * zs, yy = y * ys, yz = y * zs, zz = z * zs;
   Mat3 R;

@@ -95,7 +95,7 @@ const double* LinearSystem::linearized_residual(int factor, int* rdim, double* s
   const FactorInfo& info = finfo_[static_cast<std::size_t>(factor)];
   if (info.nslots == 0) return nullptr;
   *rdim = info.rdim;
-  *squared_norm = factor_sq_[static_cast<std::size_t>(factor)];
+  *squared_norm = factor_sq_[static_cast<std::size_t>(position_of_[static_cast<std::size_t>(factor)])];
   return raw_res_.data() + info.res;
 }
 
@@ -137,7 +137,7 @@ bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool sca
   const double a = L[0], c = L[1], b = L[2], d = L[3];
   const double w0 = a * r[0] + b * r[1], w1 = c * r[0] + d * r[1];  // whitened residual
   const double sq = w0 * w0 + w1 * w1;
-  factor_sq_[static_cast<std::size_t>(x.fi)] = sq;
+  factor_sq_[k] = sq;
   double jf = 1.0, ck = 0.0, rs = 1.0;  // Jacobian factor, correction alpha / sq, residual factor
   const Loss* loss = loss_of_[k];
   if (!loss) {
@@ -145,11 +145,13 @@ bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool sca
   } else {
     double rho[3];
     loss->evaluate(sq, rho);
-    jf = std::sqrt(rho[1]);
+    // Exact shortcuts for inliers (rho' = 1, rho'' = 0): no square root or division on the path
+    // every column waits for.
+    jf = rho[1] == 1.0 ? 1.0 : std::sqrt(rho[1]);
     double alpha = 0.0;
     if (sq > 0.0 && rho[2] > 0.0) alpha = 1.0 - std::sqrt(1.0 + 2.0 * sq * rho[2] / rho[1]);
     ck = alpha != 0.0 ? alpha / sq : 0.0;
-    rs = jf / (1.0 - alpha);
+    rs = alpha != 0.0 ? jf / (1.0 - alpha) : jf;
     *cost += 0.5 * rho[0];
   }
   r[0] = w0 * rs;
@@ -231,7 +233,7 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
         return;
       }
       std::copy(r, r + info.rdim, raw_res_.data() + info.res);
-      sum += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots, &factor_sq_[fi]);
+      sum += whiten_and_robustify(factors[fi], info.rdim, r, J, tdims, info.nslots, &factor_sq_[k0]);
       for (int k = 0; k < info.nslots; ++k) {
         const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
         if (s.col < 0) continue;

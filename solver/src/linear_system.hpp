@@ -213,7 +213,8 @@ class LinearSystem {
   // Linearization.
   AlignedBuffer res_, jac_;
   AlignedBuffer raw_res_;    ///< unwhitened residuals at the last linearization (offsets of res_)
-  AlignedBuffer factor_sq_;  ///< per factor id: |L r|^2 at the last linearization
+  AlignedBuffer factor_sq_;  ///< per storage position: |L r|^2 at the last linearization
+  std::vector<int> position_of_;  ///< per factor id: its storage position (index into forder_), -1 if inactive
   bool linearized_ = false;  ///< raw_res_ and factor_sq_ hold a successful linearization
   std::uint64_t linearized_weights_ = 0;  ///< the problem's weights_version() then
   AlignedBuffer scale_;      ///< Jacobi scale per column (ones if disabled)

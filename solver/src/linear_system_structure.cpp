@@ -372,6 +372,8 @@ void LinearSystem::rebuild(const Values& values) {
   }
 
   weight_cache_valid_ = false;
+  position_of_.assign(finfo_.size(), -1);
+  for (std::size_t k = 0; k < forder_.size(); ++k) position_of_[static_cast<std::size_t>(forder_[k])] = static_cast<int>(k);
   fixed_lin_.assign(forder_.size(), FixedLin{});
   for (std::size_t k = 0; k < forder_.size(); ++k) {
     const int fi = forder_[k];
