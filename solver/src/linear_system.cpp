@@ -122,7 +122,7 @@ void LinearSystem::refresh_weight_cache() {
 // the weights read from the cache, and the Jacobian touched once: per column, whitening, Triggs'
 // correction, the factor sqrt(rho') times the column's Jacobi scale, and the column statistics.
 template <int R, int D0, int D1>
-bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool scale_now, double* cs, double* gr, double* cost) {
+__attribute__((always_inline)) inline bool LinearSystem::linearize_fixed(std::size_t k, const Values& values, bool scale_now, double* cs, double* gr, double* cost) {
   static_assert(R == 2, "the cached whitening is 2x2");
   const FixedLin& x = fixed_lin_[k];
   const double* params[2] = {values.data(x.v0), values.data(x.v1)};
@@ -276,7 +276,17 @@ bool LinearSystem::linearize(const Values& values, double* cost, bool compute_sc
     } else {
       std::fill(scale_.begin(), scale_.end(), 1.0);
     }
+    auto scale_rows = [&](double* Jk, int col, int cols) {
+      const double* sc = scale_.data() + col;
+      for (int j = 0; j < cols; ++j) Jk[j] *= sc[j], Jk[cols + j] *= sc[j];
+    };
     pool_->parallel_for(forder_.size(), [&](int, std::size_t k0) {
+      const FixedLin& x = fixed_lin_[k0];
+      if (x.shape != kLinGeneric) {  // two rows, two variables, the first of 6 or 9, the second of 3
+        scale_rows(jac_.data() + x.jac0, x.col0, x.shape == kLinR2D6D3 ? 6 : 9);
+        scale_rows(jac_.data() + x.jac1, x.col1, 3);
+        return;
+      }
       const FactorInfo& info = finfo_[static_cast<std::size_t>(forder_[k0])];
       for (int k = 0; k < info.nslots; ++k) {
         const Slot& s = slots_[static_cast<std::size_t>(info.slot_begin + k)];
