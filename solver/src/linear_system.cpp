@@ -412,7 +412,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
       const int db = reduced_dim_[static_cast<std::size_t>(bcol)];
       for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(bcol)]) {
         const int da = reduced_dim_[static_cast<std::size_t>(a)];
-        const Eigen::Map<const Eigen::MatrixXd> blk(S + off, da, db);
+        const Eigen::Map<const Eigen::MatrixXd, 0, Eigen::OuterStride<>> blk(S + off, da, db, Eigen::OuterStride<>(padded_rows(da)));
         auto dst = schur_S_.block(reduced_offset_[static_cast<std::size_t>(a)], reduced_offset_[static_cast<std::size_t>(bcol)], da, db);
         if (a != bcol) {
           dst = blk;

@@ -5,8 +5,8 @@
 // Constant variables have no columns.
 //
 // Reduced-system accumulation: block (a, b), a <= b, of the fixed block pattern is stored contiguously
-// (column-major, stride da) at value index pos(a, b); the dense matrix or CHOLMOD's CSC upper
-// triangle is assembled from these blocks once per solve. A diagonal block (a, a) is valid on and
+// (column-major, leading dimension padded_rows(da): 8 for 6-row blocks) at value index pos(a, b);
+// the dense matrix or CHOLMOD's CSC upper triangle is assembled from these blocks once per solve. A diagonal block (a, a) is valid on and
 // above its diagonal only (accumulate_factor adds the upper triangle), which is all the dense lower
 // Cholesky (through the transpose) and CHOLMOD's upper-stored matrix read.
 #pragma once

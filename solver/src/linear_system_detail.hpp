@@ -50,6 +50,12 @@ bool pivots_ok(const L& llt_matrix, const M& V) {
 
 /// V^-1 of a landmark's (damped) block by Cholesky, stored with E'r for the back-substitution.
 /// False if V is not positive definite.
+/// Rows of an accumulation block of S whose row block has dimension da: blocks of 6 rows (poses,
+/// biases) are stored with a leading dimension of 8, so that the streamed kernel updates them with
+/// whole 4-wide packets (Eigen runs 6-row fixed-size blocks on 2-wide ones). Rows 6 and 7 are
+/// scratch that nothing reads.
+constexpr int padded_rows(int da) { return da == 6 ? 8 : da; }
+
 /// A point's 3x3 block in closed form, V = L D L' (L unit lower triangular): the squared Cholesky
 /// pivots are D's entries, so the test is pivots_ok()'s, and V^-1 = N' D^-1 N with N = L^-1, exactly
 /// symmetric. Three divisions and no square root, where Eigen's LLT and its solve against the identity

@@ -273,17 +273,22 @@ bool LinearSystem::eliminate_landmark_rank(int p, double* S, double* g, const do
 }
 
 bool LinearSystem::eliminate_landmark_streamed(int p, double* S, double* g, const double* d_elim) {
-  constexpr int DP = 3, DA = 6;
-  using Mat66 = Eigen::Matrix<double, DA, DA>;
-  using Mat63 = Eigen::Matrix<double, DA, DP>;
-  using Vec6d = Eigen::Matrix<double, DA, 1>;
+  // Pose-side quantities have 6 rows, padded to 8 (rows 6 and 7 are scratch) so that Eigen runs them
+  // on whole 4-wide packets: F's two rows are read 8 entries wide (the 2 past each row are the next
+  // row's or E's, of the same factor), and S's 6-row blocks have a leading dimension of 8
+  // (padded_rows()).
+  constexpr int DP = 3, DA = 6, PA = 8;
+  static_assert(padded_rows(DA) == PA, "S's pose blocks are padded to 8 rows");
+  using Mat86 = Eigen::Matrix<double, PA, DA>;
+  using Mat83 = Eigen::Matrix<double, PA, DP>;
+  using Vec8d = Eigen::Matrix<double, PA, 1>;
+  using F8 = Eigen::Map<const Eigen::Matrix<double, PA, 2>, 0, Eigen::OuterStride<DA>>;  // F' with 2 scratch rows
   const Landmark& lm = elim_[static_cast<std::size_t>(p)];
   const int nb = static_cast<int>(lm.reduced_blocks.size());
-  double* W = landmark_w_.data() + lm.w_offset;
-  std::fill(W, W + DP * lm.w_cols, 0.0);
-  Mat66 H[kMaxStreamedBlocks];
-  Vec6d gl[kMaxStreamedBlocks];
-  for (int j = 0; j < nb; ++j) H[j].setZero(), gl[j].setZero();
+  Mat86 H[kMaxStreamedBlocks];
+  Mat83 Wt[kMaxStreamedBlocks];
+  Vec8d gl[kMaxStreamedBlocks];
+  for (int j = 0; j < nb; ++j) H[j].setZero(), Wt[j].setZero(), gl[j].setZero();
   Eigen::Matrix<double, DP, DP> V = Eigen::Matrix<double, DP, DP>::Zero();
   Eigen::Matrix<double, DP, 1> bv = Eigen::Matrix<double, DP, 1>::Zero();
   for (int k = 0; k < DP; ++k) V(k, k) = d_elim ? d_elim[k] : 0.0;
@@ -292,35 +297,36 @@ bool LinearSystem::eliminate_landmark_streamed(int p, double* S, double* g, cons
     const FixedLin& x = fixed_lin_[k];
     const ConstRowMap<2, DP> E(jac_.data() + x.jac1);
     const ConstRowMap<2, DA> F(jac_.data() + x.jac0);
+    const F8 Ft(jac_.data() + x.jac0);
     const Eigen::Map<const Eigen::Matrix<double, 2, 1>> r(res_.data() + x.res);
     V.noalias() += E.transpose().lazyProduct(E);
     bv.noalias() += E.transpose().lazyProduct(r);
-    Eigen::Map<Mat63>(W + DP * DA * x.local0).noalias() += F.transpose().lazyProduct(E);
-    H[x.local0].noalias() += F.transpose().lazyProduct(F);
-    gl[x.local0].noalias() += F.transpose().lazyProduct(r);
+    Wt[x.local0].noalias() += Ft.lazyProduct(E);
+    H[x.local0].noalias() += Ft.lazyProduct(F);
+    gl[x.local0].noalias() += Ft.lazyProduct(r);
   }
   // Nothing is written into S or g before V is known to be positive definite.
   Eigen::Matrix<double, DP, DP> Vi;
   if (!invert_landmark_block<DP>(V, bv, vinv_.data() + vinv_off_[static_cast<std::size_t>(p)], landmark_rhs_.data() + (lm.col - nr_), &Vi))
     return false;
   const Eigen::Matrix<double, DP, 1> vb = Vi * bv;
-  Mat63 Z[kMaxStreamedBlocks];
+  double* W = landmark_w_.data() + lm.w_offset;  // W_j' (6x3 column-major) per block, for the back-substitution
+  Mat83 Z[kMaxStreamedBlocks];
   for (int j = 0; j < nb; ++j) {
-    const Eigen::Map<const Mat63> Wtj(W + DP * DA * j);
-    Z[j].noalias() = Wtj.lazyProduct(Vi);
-    Eigen::Map<Vec6d>(g + reduced_offset_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])]).noalias() +=
-        gl[j] - Wtj.lazyProduct(vb);
+    Eigen::Map<Eigen::Matrix<double, DA, DP>>(W + DP * DA * j) = Wt[j].topRows<DA>();
+    Z[j].noalias() = Wt[j].lazyProduct(Vi);
+    const Vec8d gj = gl[j] - Wt[j].lazyProduct(vb);
+    Eigen::Map<Eigen::Matrix<double, DA, 1>>(g + reduced_offset_[static_cast<std::size_t>(lm.reduced_blocks[static_cast<std::size_t>(j)])]) += gj.head<DA>();
   }
   int pair = lm.pair_begin;
   for (int i = 0; i < nb; ++i) {
-    const Eigen::Map<const Mat63> Wti(W + DP * DA * i);
     for (int j = i; j < nb; ++j) {
       const BlockPos bp = pair_pos_[static_cast<std::size_t>(pair++)];
-      StridedBlock<DA, DA> blk(S + bp.pos, DA, DA, Eigen::OuterStride<>(bp.stride));
+      Eigen::Map<Mat86> blk(S + bp.pos);  // the whole padded block, rows 6 and 7 scratch
       if (i == j) {
-        blk.noalias() += H[i] - Wti.lazyProduct(Z[j].transpose());
+        blk.noalias() += H[i] - Wt[i].lazyProduct(Z[j].topRows<DA>().transpose());
       } else {
-        blk.noalias() -= Wti.lazyProduct(Z[j].transpose());
+        blk.noalias() -= Wt[i].lazyProduct(Z[j].topRows<DA>().transpose());
       }
     }
   }

@@ -291,7 +291,7 @@ void LinearSystem::rebuild(const Values& values) {
     for (int a : col_rows[static_cast<std::size_t>(b)]) {
       col_blocks_[static_cast<std::size_t>(b)].emplace_back(a, s_size_);
       col_rowoff_[static_cast<std::size_t>(b)].push_back(rowoff);
-      s_size_ += static_cast<std::int64_t>(reduced_dim_[static_cast<std::size_t>(a)]) * reduced_dim_[static_cast<std::size_t>(b)];
+      s_size_ += static_cast<std::int64_t>(padded_rows(reduced_dim_[static_cast<std::size_t>(a)])) * reduced_dim_[static_cast<std::size_t>(b)];
       rowoff += reduced_dim_[static_cast<std::size_t>(a)];
     }
   }
@@ -427,12 +427,12 @@ LinearSystem::BlockPos LinearSystem::block(int a, int b) const {
   if (!block_table_.empty()) {
     const std::int64_t pos = block_table_[static_cast<std::size_t>(a) * reduced_var_.size() + static_cast<std::size_t>(b)];
     SULVIO_ASSERT(pos >= 0, "block not in the reduced pattern");
-    return {pos, reduced_dim_[static_cast<std::size_t>(a)]};
+    return {pos, padded_rows(reduced_dim_[static_cast<std::size_t>(a)])};
   }
   const auto& blocks = col_blocks_[static_cast<std::size_t>(b)];
   const auto it = std::lower_bound(blocks.begin(), blocks.end(), std::make_pair(a, std::int64_t(-1)));
   SULVIO_ASSERT(it != blocks.end() && it->first == a, "block not in the reduced pattern");
-  return {it->second, reduced_dim_[static_cast<std::size_t>(a)]};
+  return {it->second, padded_rows(reduced_dim_[static_cast<std::size_t>(a)])};
 }
 
 void LinearSystem::assemble(const double* S) {
@@ -447,7 +447,7 @@ void LinearSystem::assemble(const double* S) {
       for (const auto& [a, off] : col_blocks_[static_cast<std::size_t>(b)]) {
         const int da = reduced_dim_[static_cast<std::size_t>(a)];
         dense_S_.block(reduced_offset_[static_cast<std::size_t>(b)], reduced_offset_[static_cast<std::size_t>(a)], db, da) =
-            Eigen::Map<const Eigen::MatrixXd>(S + off, da, db).transpose();
+            Eigen::Map<const Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + off, da, db, Eigen::OuterStride<>(padded_rows(da))).transpose();
       }
     }
     return;
@@ -462,7 +462,7 @@ void LinearSystem::assemble(const double* S) {
       for (int j = 0; j < db; ++j) {
         double* dst = csc_values_.data() + colptr_[static_cast<std::size_t>(reduced_offset_[static_cast<std::size_t>(b)] + j)] +
                       col_rowoff_[static_cast<std::size_t>(b)][k];
-        for (int i = 0; i < da; ++i) dst[i] = src[j * da + i];
+        for (int i = 0; i < da; ++i) dst[i] = src[j * padded_rows(da) + i];
       }
     }
   }
