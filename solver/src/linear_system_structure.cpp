@@ -94,6 +94,8 @@ void LinearSystem::rebuild(const Values& values) {
   }
   ne_ = col - nr_;
 
+  finfo_.reserve(factors.size());
+  slots_.reserve(2 * factors.size());
   // 3. Slots, residual and Jacobian storage. Each landmark's factor ids and the reduced slots they
   // have are counted first, so that they go into two flat arrays.
   std::vector<int> lm_begin(elim_.size() + 1, 0), lm_slot_begin(elim_.size() + 1, 0);
@@ -253,6 +255,16 @@ void LinearSystem::rebuild(const Values& values) {
   // 5. Block pattern of the reduced system: pairs within factors and within landmarks.
   const int nb = static_cast<int>(reduced_var_.size());
   std::vector<std::vector<int>> col_rows(static_cast<std::size_t>(nb));
+  // Few blocks (a window): a bitmap keeps each pair once; many (BAL): sort and unique below.
+  std::vector<char> seen(nb <= kMaxBlockTable ? static_cast<std::size_t>(nb) * static_cast<std::size_t>(nb) : 0, 0);
+  auto add_pair = [&](int a, int b) {  // a < b
+    if (!seen.empty()) {
+      char& s_ab = seen[static_cast<std::size_t>(a) * static_cast<std::size_t>(nb) + static_cast<std::size_t>(b)];
+      if (s_ab) return;
+      s_ab = 1;
+    }
+    col_rows[static_cast<std::size_t>(b)].push_back(a);
+  };
   for (int a = 0; a < nb; ++a) col_rows[static_cast<std::size_t>(a)].push_back(a);
   for (const FactorInfo& info : finfo_) {
     for (int i = 0; i < info.nslots; ++i) {
@@ -260,13 +272,13 @@ void LinearSystem::rebuild(const Values& values) {
       if (a < 0) continue;
       for (int j = 0; j < info.nslots; ++j) {
         const int b = slots_[static_cast<std::size_t>(info.slot_begin + j)].reduced_block;
-        if (b >= 0 && a < b) col_rows[static_cast<std::size_t>(b)].push_back(a);
+        if (b >= 0 && a < b) add_pair(a, b);
       }
     }
   }
   for (const auto& lm : elim_) {
     for (std::size_t i = 0; i < lm.reduced_blocks.size(); ++i)
-      for (std::size_t j = i + 1; j < lm.reduced_blocks.size(); ++j) col_rows[static_cast<std::size_t>(lm.reduced_blocks[j])].push_back(lm.reduced_blocks[i]);
+      for (std::size_t j = i + 1; j < lm.reduced_blocks.size(); ++j) add_pair(lm.reduced_blocks[i], lm.reduced_blocks[j]);
   }
   for (auto& c : col_rows) {
     std::sort(c.begin(), c.end());
