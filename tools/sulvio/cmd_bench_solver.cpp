@@ -54,7 +54,7 @@ int run_windows(const BenchArgs& a) {
   std::vector<std::string> solvers;
   for (const char* s : {"sulvio", "ceres_sparse_schur", "ceres_dense_schur"})
     if (a.window_solvers.empty() || std::find(a.window_solvers.begin(), a.window_solvers.end(), s) != a.window_solvers.end()) solvers.push_back(s);
-  std::printf("bench-solver on %zu recorded window(s), %s, best of %d alternating runs\n\n", a.windows.size(),
+  std::printf("bench-solver on %zu recorded window(s), %s, best of %d alternating runs (after one untimed run of each)\n\n", a.windows.size(),
               a.iterations > 0 ? ("exactly " + std::to_string(a.iterations) + " LM iterations").c_str() : "run to convergence", a.repeat);
   std::printf("  %-22s %3s %4s %5s %5s %4s %-19s %17s %17s %9s %8s %9s %9s\n", "window", "kf", "lm", "obs", "red", "thr", "solver", "initial cost",
               "final cost", "total ms", "ms/iter", "vs best", "cost diff");
@@ -70,6 +70,12 @@ int run_windows(const BenchArgs& a) {
       o.iterations = a.iterations;
       o.linear_solver = a.linear;
       std::map<std::string, BalRun> best;
+      if (&file == &a.windows.front() && t == a.threads.front()) {
+        // One untimed run of each solver first: the process's first solves fault in their memory and
+        // fill the caches, which would count against whichever runs first.
+        for (const std::string& s : solvers)
+          (void)(s == "sulvio" ? run_sulvio_problem(w.problem, w.values, o) : run_ceres_problem(w.problem, w.values, o, s.substr(6)));
+      }
       for (int rep = 0; rep < a.repeat; ++rep) {
         for (const std::string& s : solvers) {
           BalRun r = s == "sulvio" ? run_sulvio_problem(w.problem, w.values, o) : run_ceres_problem(w.problem, w.values, o, s.substr(6));
