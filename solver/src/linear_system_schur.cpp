@@ -25,6 +25,16 @@ void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* 
   using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   using Map = Eigen::Map<const RowMat>;
   const Eigen::Map<const Eigen::VectorXd> r(res_.data() + info.res, info.rdim);
+  if (info.nslots == 1) {  // a prior, a pose-only reprojection (tracking): one block, coefficient-wise
+    const Slot& s0 = slots_[static_cast<std::size_t>(info.slot_begin)];
+    if (s0.reduced_block < 0) return;
+    const Map F(jac_.data() + s0.jac, info.rdim, s0.tdim);
+    const BlockPos bp = pair_pos_[static_cast<std::size_t>(info.pair_begin)];
+    Eigen::Map<Eigen::VectorXd>(g + reduced_offset_[static_cast<std::size_t>(s0.reduced_block)], s0.tdim).noalias() += F.transpose().lazyProduct(r);
+    Eigen::Map<Eigen::MatrixXd, 0, Eigen::OuterStride<>>(S + bp.pos, s0.tdim, s0.tdim, Eigen::OuterStride<>(bp.stride)).noalias() +=
+        F.transpose().lazyProduct(F);
+    return;
+  }
   int cols = 0;
   for (int i = 0; i < info.nslots; ++i) {
     const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
