@@ -40,6 +40,7 @@ void LinearSystem::accumulate_factor(const FactorInfo& info, double* S, double* 
     const Slot& si = slots_[static_cast<std::size_t>(info.slot_begin + i)];
     if (si.reduced_block >= 0) cols += si.tdim;
   }
+  if (cols == 0) return;  // no free reduced variable (a point's factor with its pose constant)
   thread_local Eigen::MatrixXd Jc, H;
   thread_local Eigen::VectorXd gc;
   Jc.resize(info.rdim, cols);
