@@ -7,6 +7,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <limits>
 
 #include "cholmod_backend.hpp"
 #include "linear_system_detail.hpp"
@@ -489,6 +490,9 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
     ydy += diag_[static_cast<std::size_t>(i)] * y[i] * y[i];
   }
   *model_cost_change = 0.5 * (ydy * inverse_radius - gy);
+  // The identity holds for the full system only: with a degenerate landmark left out (covariance
+  // paths) there is no model decrease to report.
+  if (std::find(landmark_ok_.begin(), landmark_ok_.end(), 0) != landmark_ok_.end()) *model_cost_change = std::numeric_limits<double>::quiet_NaN();
   delta->resize(nr_ + ne_);
   for (int i = 0; i < nr_ + ne_; ++i) (*delta)[i] = y[i] * scale_[static_cast<std::size_t>(i)];
   if (times) times->backsub_s += since(t0);

@@ -402,6 +402,8 @@ void LinearSystem::rebuild(const Values& values) {
     x.res = info.res;
     x.block0 = s0.reduced_block;
     x.local0 = s0.position_in_landmark;
+    // The streamed kernel reads the pose rows 8 wide, into the point's rows that follow them.
+    SULVIO_ASSERT(x.jac1 == x.jac0 + 2 * s0.tdim, "a fixed-shape factor's Jacobian blocks must be adjacent");
   }
   {
     std::size_t pos = 0;

@@ -216,7 +216,7 @@ SolverSummary Solver::solve() {
     }
     if (!lm && !std::isfinite(candidate_cost)) {
       restore(saved);
-      return finish(Termination::kFailure, "residual evaluation failed at the Gauss-Newton step");
+      return finish(Termination::kFailure, "residual or Jacobian evaluation failed at the Gauss-Newton step");
     }
     it.relative_decrease = it.cost_change / model_change;
     // Gauss-Newton takes every step, uphill ones included (there is no trust region to shrink).
