@@ -454,7 +454,7 @@ LinearSystem::SolveStatus LinearSystem::solve(double inverse_radius, Eigen::Vect
       for (int a : lm.reduced_blocks) {
         acc.noalias() += Eigen::Map<const Eigen::Matrix<double, 6, 3>>(Wt).transpose() *
                          Eigen::Map<const Eigen::Matrix<double, 6, 1>>(y.data() + reduced_offset_[static_cast<std::size_t>(a)]);
-        Wt += 18;
+        Wt += 6 * 3;
       }
       Eigen::Map<Eigen::Vector3d>(y.data() + lm.col).noalias() = -(Eigen::Map<const Eigen::Matrix3d>(vinv_.data() + vinv_off_[p]) * acc);
       return;

@@ -164,7 +164,6 @@ class LinearSystem {
     int shape = 0;  ///< LinShape, kLinGeneric: not a fixed-shape factor
     VarId v0 = -1, v1 = -1;
     int col0 = 0, col1 = 0, jac0 = 0, jac1 = 0, res = 0;
-    int block0 = -1;  ///< slot 0's reduced block, -1 if it is not reduced
     int local0 = -1;  ///< slot 0's index among its landmark's reduced blocks (landmark factors)
   };
   /// Landmarks with more reduced blocks than this take the general kernels.

@@ -400,7 +400,6 @@ void LinearSystem::rebuild(const Values& values) {
     x.v0 = s0.var, x.v1 = s1.var;
     x.col0 = s0.col, x.col1 = s1.col, x.jac0 = s0.jac, x.jac1 = s1.jac;
     x.res = info.res;
-    x.block0 = s0.reduced_block;
     x.local0 = s0.position_in_landmark;
     // The streamed kernel reads the pose rows 8 wide, into the point's rows that follow them.
     SULVIO_ASSERT(x.jac1 == x.jac0 + 2 * s0.tdim, "a fixed-shape factor's Jacobian blocks must be adjacent");
