@@ -76,6 +76,18 @@ Eigen::VectorXd dense_step(const Eigen::MatrixXd& J, const Eigen::VectorXd& r, d
   return s.cwiseProduct(y);
 }
 
+/// One step of a LinearSystem at values (Jacobi scale computed there): cost, step, model decrease.
+struct SchurStep {
+  double cost = 0.0, model_change = 0.0;
+  Eigen::VectorXd delta;
+};
+SchurStep linearize_and_step(LinearSystem& sys, const Values& values, double inv_radius) {
+  SchurStep st;
+  REQUIRE(sys.linearize(values, &st.cost, true));
+  REQUIRE(sys.solve(inv_radius, &st.delta, &st.model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+  return st;
+}
+
 /// A BA problem with the gauge fixed (two poses constant), plus a pose prior (plain factor) and a
 /// point prior (generic landmark kernel), so every accumulation path is used.
 test::SyntheticBa gauge_fixed_problem(unsigned seed) {
@@ -103,11 +115,7 @@ TEST_CASE("Schur step equals the dense solve of the full normal equations", "[so
       opt.linear_solver = backend;
       LinearSystem sys(ba.problem, ba.values, opt);
       REQUIRE(sys.backend() == backend);
-      double cost;
-      REQUIRE(sys.linearize(ba.values, &cost, true));
-      Eigen::VectorXd delta;
-      double model_change;
-      REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+      const auto [cost, model_change, delta] = linearize_and_step(sys, ba.values, inv_radius);
       Eigen::MatrixXd J;
       Eigen::VectorXd r;
       dense_jacobian(ba.problem, ba.values, &J, &r);
@@ -450,11 +458,7 @@ TEST_CASE("Schur step with the rank-R kernel: any factor order, repeated observa
   for (double inv_radius : {1e-3, 1e-1}) {
     SolverOptions opt;
     LinearSystem sys(problem, values, opt);
-    double cost;
-    REQUIRE(sys.linearize(values, &cost, true));
-    Eigen::VectorXd delta;
-    double model_change;
-    REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+    const auto [cost, model_change, delta] = linearize_and_step(sys, values, inv_radius);
     Eigen::MatrixXd J;
     Eigen::VectorXd r;
     dense_jacobian(problem, values, &J, &r);
@@ -499,11 +503,7 @@ TEST_CASE("Stereo-like landmarks (the streamed kernel, the fixed-size linearizat
       LinearSystem sys(ba.problem, ba.values, opt);
       CHECK(sys.streamed_landmarks() > 30);
       CHECK(sys.streamed_landmarks() < sys.eliminated_blocks());  // the prior's point takes the general kernel
-      double cost;
-      REQUIRE(sys.linearize(ba.values, &cost, true));
-      Eigen::VectorXd delta;
-      double model_change;
-      REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+      const auto [cost, model_change, delta] = linearize_and_step(sys, ba.values, inv_radius);
       // The dense reference, with Huber applied as Triggs' correction does where rho'' <= 0 (all of
       // Huber): residual and Jacobian rows scaled by sqrt(rho').
       Eigen::MatrixXd J;
@@ -599,11 +599,7 @@ class QuarticLoss final : public Loss {
 /// The Schur step of a LinearSystem against the dense solve.
 void check_step_against_dense(const Problem& problem, const Values& values, double inv_radius) {
   LinearSystem sys(problem, values, {});
-  double cost;
-  REQUIRE(sys.linearize(values, &cost, true));
-  Eigen::VectorXd delta;
-  double model_change;
-  REQUIRE(sys.solve(inv_radius, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+  const auto [cost, model_change, delta] = linearize_and_step(sys, values, inv_radius);
   Eigen::MatrixXd J;
   Eigen::VectorXd r;
   dense_jacobian(problem, values, &J, &r);
@@ -770,11 +766,7 @@ TEST_CASE("Robust loss with rho'' > 0: the corrected system is the Newton step o
   SolverOptions opt;
   opt.jacobi_scaling = false;
   LinearSystem sys(problem, values, opt);
-  double cost;
-  REQUIRE(sys.linearize(values, &cost, true));
-  Eigen::VectorXd delta;
-  double model_change;
-  REQUIRE(sys.solve(1e-14, &delta, &model_change, nullptr) == LinearSystem::SolveStatus::kOk);
+  const auto [cost, model_change, delta] = linearize_and_step(sys, values, 1e-14);
   const Vec6 r = A * x0 - c;
   const double sq = r.squaredNorm();
   const Eigen::Matrix3d H = A.transpose() * ((1.0 + k * sq) * Eigen::Matrix<double, 6, 6>::Identity() + 2.0 * k * r * r.transpose()) * A;
