@@ -128,3 +128,11 @@ add_test(NAME cli.faults_subset
                  --calib ${PROJECT_SOURCE_DIR}/data/euroc/calibration --out ${CMAKE_CURRENT_BINARY_DIR}/faults --seconds 18
                  --only duplicate_stamps out_of_order truncated_png imu_gap_500ms black_2s cam1_extrinsic_2deg --ate-bound-mm 20)
 set_tests_properties(cli.faults_subset PROPERTIES TIMEOUT 900)
+
+# The simulator's euroc preset against the bundled real V1_01 frames (tools/realism/realism.py on a
+# 1.5 s span): image means, saturation, gradient histogram and KLT residual within bounds that each
+# fail with its cause switched off (`sulvio simulate --without auto-exposure|lights|plain-surfaces|noise`).
+add_test(NAME cli.realism_euroc
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_realism.py $<TARGET_FILE:sulvio> ${V101}/groundtruth_official.txt
+                 ${PROJECT_SOURCE_DIR}/data/euroc/calibration ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz ${CMAKE_CURRENT_BINARY_DIR}/realism)
+set_tests_properties(cli.realism_euroc PROPERTIES TIMEOUT 300)

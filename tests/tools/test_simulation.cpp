@@ -105,10 +105,23 @@ TEST_CASE("Simulator: noise-free IMU reproduces the ground truth after 5 s", "[t
   CHECK(measured == Approx(expected).epsilon(0.05));
 }
 
-TEST_CASE("Simulator: markers in the images sit where the calibration projects them, in both cameras", "[tools][sim]") {
+struct MarkerResult {
+  int measured = 0;
+  double worst = 0.0;           ///< px, against the projection of the rig that renders
+  std::vector<double> to_written;  ///< px, distance of each marker to the written calibration's projection
+  double median_written() {
+    std::sort(to_written.begin(), to_written.end());
+    return to_written.empty() ? 0.0 : to_written[to_written.size() / 2];
+  }
+};
+
+/// Markers placed on surfaces, found in rendered 8-bit images by their centroid, against the truth
+/// API's projection (the rendering rig) and the written calibration's.
+MarkerResult markers_against_projection(const sim::CalibrationErrorOptions& calibration_error) {
   // A first simulation gives the scene; markers go on surfaces that cam0 sees at chosen pixels.
   sim::SimulationOptions o;
   o.preset = noise_free();
+  o.preset.calibration_error = calibration_error;
   const sim::Simulation base = make(30.0, 1.2, 7, o);
   sim::SceneDescription scene = base.scene().description();
   scene.contrast_scale = 0.0;  // flat faces: the marker is the only structure
@@ -133,13 +146,16 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
   const sim::Simulation s = make(30.0, 1.2, 7, o);
   REQUIRE(s.frame_times() == base.frame_times());
 
-  int measured = 0;
-  double worst = 0.0;
+  MarkerResult res;
   for (int cam = 0; cam < 2; ++cam)
     for (const Planned& m : planned) {
       const int64_t t = s.frame_times()[m.frame];
       const auto uv = s.project(cam, t, m.p_w);
       if (!uv) continue;
+      // Where the written calibration (sensor.yaml) would put it.
+      Vec2 uv_written;
+      const SE3 T_w_c_written = s.T_w_b(t) * s.camera(cam).T_b_c;
+      REQUIRE(s.camera(cam).model->project(T_w_c_written.inverse() * m.p_w, &uv_written));
       // The marker must be alone on one face within 5 sigma, and other markers far away.
       const auto centre_hit = s.point_at(cam, t, uv->array().round().matrix());
       REQUIRE(centre_hit);
@@ -180,12 +196,31 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
       const double err = (found - *uv).norm();
       INFO("cam" << cam << " frame " << m.frame << ": projected " << uv->transpose() << ", found " << found.transpose());
       CHECK(err < 0.05);
-      worst = std::max(worst, err);
-      ++measured;
+      res.worst = std::max(res.worst, err);
+      res.to_written.push_back((found - uv_written).norm());
+      ++res.measured;
     }
-  INFO("markers measured: " << measured << ", worst error " << worst << " px");
-  CHECK(measured >= 10);  // both cameras contribute
-  WARN("marker centroid vs calibration projection: " << measured << " markers, worst " << worst << " px");
+  return res;
+}
+
+TEST_CASE("Simulator: markers in the images sit where the calibration projects them, in both cameras", "[tools][sim]") {
+  MarkerResult r = markers_against_projection({});
+  INFO("markers measured: " << r.measured << ", worst error " << r.worst << " px");
+  CHECK(r.measured >= 10);  // both cameras contribute
+  CHECK(*std::max_element(r.to_written.begin(), r.to_written.end()) < 0.05);  // no calibration error: the written calibration is the rig
+  WARN("marker centroid vs calibration projection: " << r.measured << " markers, worst " << r.worst << " px");
+}
+
+TEST_CASE("Simulator: with a calibration error the images follow the true rig, not the written sensor.yaml", "[tools][sim]") {
+  // The euroc preset's error magnitudes (Basalt's and the official EuRoC calibration differ by about
+  // twice these), so that every marker is off the written calibration's projection.
+  sim::CalibrationErrorOptions e = sim::preset("euroc").calibration_error;
+  MarkerResult r = markers_against_projection(e);
+  const double median = r.median_written();
+  INFO("markers measured: " << r.measured << ", worst error " << r.worst << " px, median distance to the written projection " << median << " px");
+  CHECK(r.measured >= 10);
+  CHECK(r.worst < 0.05);
+  CHECK(median > 0.3);  // the errors add up to about 1 px; at some pixels they cancel
 }
 
 TEST_CASE("Simulator: the truth API agrees with itself and with the renderer's depths", "[tools][sim]") {
@@ -417,4 +452,84 @@ TEST_CASE("Simulator: sensor noise has the preset's variance; blur follows the e
   INFO("80 ms exposure: mean |blurred - reference| " << err_sum / used << " DN; |sharp - reference| " << sharp_diff / used << " DN");
   CHECK(err_sum / used < 1.0);                 // quantization alone is 0.25
   CHECK(sharp_diff / used > 3.0 * err_sum / used);  // the motion is large enough to matter
+}
+
+TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and rebuilt exactly by load", "[tools][sim]") {
+  const fs::path dir = kTmp / "sim_euroc";
+  fs::remove_all(dir);
+  sim::SimulationOptions o;
+  o.preset = sim::preset("euroc");
+  const sim::Simulation s = make(12.0, 1.0, 5, o);
+  s.write(dir, false);
+  const sim::Simulation again = sim::Simulation::load(dir);
+  for (int c = 0; c < 2; ++c) {
+    const auto& a = dynamic_cast<const PinholeCamera&>(*s.true_camera(c).model);
+    const auto& b = dynamic_cast<const PinholeCamera&>(*again.true_camera(c).model);
+    const auto& w = dynamic_cast<const PinholeCamera&>(*again.camera(c).model);
+    CHECK(a.intrinsics() == b.intrinsics());
+    CHECK(a.coefficients() == b.coefficients());
+    CHECK(s.true_camera(c).T_b_c.translation() == again.true_camera(c).T_b_c.translation());
+    CHECK(s.true_camera(c).T_b_c.so3().quaternion().coeffs() == again.true_camera(c).T_b_c.so3().quaternion().coeffs());
+    // The written calibration is the input's, and the rig differs from it.
+    CHECK(w.intrinsics() == dynamic_cast<const PinholeCamera&>(*s.camera(c).model).intrinsics());
+    CHECK((a.intrinsics() - w.intrinsics()).norm() > 1e-3);
+    CHECK((s.true_camera(c).T_b_c.inverse() * s.camera(c).T_b_c).log().norm() > 1e-5);
+  }
+  // The EuRoC reader sees the written calibration.
+  const EurocDataset ds = EurocDataset::open(dir, EurocOptions{.require_groundtruth = true});
+  CHECK(ds.cam1().T_b_c.translation() == s.camera(1).T_b_c.translation());
+  CHECK(s.gyro_matrix() == again.gyro_matrix());
+  CHECK(s.accel_matrix() == again.accel_matrix());
+  CHECK_FALSE(s.gyro_matrix().isIdentity(1e-6));
+  CHECK(again.imu_time_offset_ns() == 1'000'000);
+  // Same IMU, same images (the auto-exposure's gains are recomputed from the folder alone).
+  const sim::SynthesizedImu imu = s.imu(), imu_again = again.imu();
+  REQUIRE(imu_again.samples.size() == ds.imu().size());
+  for (std::size_t k = 0; k < ds.imu().size(); k += 41) {
+    CHECK(imu_again.samples[k].gyro_rad_s == ds.imu()[k].gyro_rad_s);
+    CHECK(imu.samples[k].accel_m_s2 == ds.imu()[k].accel_m_s2);
+  }
+  StereoImageStream stream(ds);
+  StereoImages frame;
+  stream.seek(11);
+  REQUIRE(stream.next(&frame));
+  CHECK(frame.cam0.pixels == again.render(0, 11).pixels);
+  CHECK(frame.cam1.pixels == again.render(1, 11).pixels);
+  for (int c = 0; c < 2; ++c) CHECK(again.exposure_gain(c, 11) == s.exposure_gain(c, 11));
+}
+
+TEST_CASE("Simulator: the IMU errors are what the record says: sensor matrices, time offset, bias instability", "[tools][sim]") {
+  sim::SimulationOptions o;
+  o.preset = sim::preset("euroc");
+  const sim::Simulation s = make(20.0, 30.0, 3, o);
+  const Vec3 g(0, 0, -9.81);
+  // Noise-free: measured = M * (the motion at stamp + offset) + the constant initial biases.
+  const sim::SynthesizedImu ideal = s.imu(false);
+  const Vec3 bg = ideal.truth.front().b_g, ba = ideal.truth.front().b_a;
+  double worst_g = 0.0, worst_a = 0.0;
+  for (std::size_t k = 0; k < ideal.samples.size(); k += 101) {
+    const ImuSample m = s.motion().imu(ideal.samples[k].t_ns + s.imu_time_offset_ns(), g);
+    worst_g = std::max(worst_g, (ideal.samples[k].gyro_rad_s - (s.gyro_matrix() * m.gyro_rad_s + bg)).norm());
+    worst_a = std::max(worst_a, (ideal.samples[k].accel_m_s2 - (s.accel_matrix() * m.accel_m_s2 + ba)).norm());
+  }
+  CHECK(worst_g < 1e-12);
+  CHECK(worst_a < 1e-12);
+  // The matrices have the preset's spread (18 draws each: within a factor 2 of the sigma).
+  const auto& e = s.preset().imu_errors;
+  const Mat3 Dg = s.gyro_matrix() - Mat3::Identity();
+  const double diag_rms = Dg.diagonal().norm() / std::sqrt(3.0);
+  CHECK(diag_rms > 0.3 * e.gyro_scale);
+  CHECK(diag_rms < 2.5 * e.gyro_scale);
+  // The instability: the true bias wanders about its start by the preset's std (tau 1 s over 30 s:
+  // about 90 independent values over the three axes; the walk adds 1e-4 rad/s at most).
+  const sim::SynthesizedImu noisy = s.imu(true);
+  Vec3 mean = Vec3::Zero();
+  for (const auto& t : noisy.truth) mean += t.b_g;
+  mean /= static_cast<double>(noisy.truth.size());
+  double sq = 0.0;
+  for (const auto& t : noisy.truth) sq += (t.b_g - mean).squaredNorm();
+  const double std_g = std::sqrt(sq / (3.0 * static_cast<double>(noisy.truth.size())));
+  INFO("gyro bias std over 30 s " << std_g << " rad/s, preset " << e.gyro_instability_rad_s);
+  CHECK(std_g > 0.6 * e.gyro_instability_rad_s);
+  CHECK(std_g < 1.3 * e.gyro_instability_rad_s);
 }

@@ -182,6 +182,27 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
           }
       }
   }
+  // The lens: a Gaussian point-spread function, separable, edges clamped.
+  if (opt_.psf_sigma_px > 0.0) {
+    const int r = static_cast<int>(std::ceil(3.0 * opt_.psf_sigma_px));
+    std::vector<float> k(static_cast<std::size_t>(2 * r + 1));
+    float ksum = 0.0f;
+    for (int i = -r; i <= r; ++i) ksum += k[static_cast<std::size_t>(i + r)] = static_cast<float>(std::exp(-0.5 * i * i / (opt_.psf_sigma_px * opt_.psf_sigma_px)));
+    for (float& v : k) v /= ksum;
+    std::vector<float> tmp(blurred.size());
+    for (int y = 0; y < h_; ++y)
+      for (int x = 0; x < w_; ++x) {
+        float acc = 0.0f;
+        for (int i = -r; i <= r; ++i) acc += k[static_cast<std::size_t>(i + r)] * blurred[static_cast<std::size_t>(y * w_ + std::clamp(x + i, 0, w_ - 1))];
+        tmp[static_cast<std::size_t>(y * w_ + x)] = acc;
+      }
+    for (int y = 0; y < h_; ++y)
+      for (int x = 0; x < w_; ++x) {
+        float acc = 0.0f;
+        for (int i = -r; i <= r; ++i) acc += k[static_cast<std::size_t>(i + r)] * tmp[static_cast<std::size_t>(std::clamp(y + i, 0, h_ - 1) * w_ + x)];
+        blurred[static_cast<std::size_t>(y * w_ + x)] = acc;
+      }
+  }
   if (timings) timings->blur_ms += ms_since(t0);
 
   // Vignetting, gain, noise (variance read^2 + shot * DN), quantization.

@@ -1,7 +1,8 @@
 // Renders one camera of the rig: every pixel is undistorted to a ray through the calibration's own
 // model (so the images carry the real distortion), the ray meets the scene, and the surface texture
 // is sampled trilinearly at the level of detail of the pixel's footprint (mip-mapping against
-// aliasing). Then, in order: motion blur, vignetting, exposure gain, sensor noise, 8-bit quantization.
+// aliasing). Then, in order: motion blur, the lens' point-spread function, vignetting, exposure gain,
+// sensor noise, 8-bit quantization.
 //
 // Motion blur averages the sharp image along each pixel's image motion during the exposure. The
 // motion is linearized per 16 x 16 tile as flow(p) = f_rot + f_trans / depth(p) (f_rot: the motion of a
@@ -24,6 +25,7 @@ struct PhotometricOptions {
   double vignetting = 0.0;        ///< fraction of brightness lost at the image's most oblique pixel (cos^4 law)
   double read_noise_dn = 0.0;     ///< sensor noise: variance = read^2 + shot * DN
   double shot_noise_dn = 0.0;     ///< DN per unit of shot-noise variance
+  double psf_sigma_px = 0.0;       ///< the lens: Gaussian point-spread function (0: none)
   int max_blur_samples = 16;
   double blur_step_px = 1.0;      ///< samples along the motion are at most this far apart (the sharp image is already mip-filtered)
 };
@@ -55,6 +57,8 @@ class CameraRenderer {
 
   int width() const { return w_; }
   int height() const { return h_; }
+  /// The vignetting factor of pixel (x, y) (1: none).
+  float vignette(int x, int y) const { return vignette_[static_cast<std::size_t>(y * w_ + x)]; }
 
  private:
   static constexpr int kTile = 16;

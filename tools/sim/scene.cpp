@@ -127,6 +127,11 @@ Scene::Scene(SceneDescription description) : d_(std::move(description)) {
   if (d_.texture_size < 64 || (d_.texture_size & (d_.texture_size - 1)) != 0 || d_.texture_size > 8192)
     throw std::invalid_argument("texture_size must be a power of two in 64..8192");
   if (!(d_.contrast_scale >= 0.0)) throw std::invalid_argument("contrast_scale must be >= 0");
+  const SceneMaterials& mt = d_.materials;
+  if (!(mt.region_m >= 0.0 && mt.region_m <= 1e3 && mt.plain_share >= 0.0 && mt.light_share >= 0.0 && mt.plain_share + mt.light_share <= 1.0 &&
+        mt.light_radiance_min > 0.0 && mt.light_radiance_max >= mt.light_radiance_min && mt.light_radiance_max <= 100.0 &&
+        mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0))
+    throw std::invalid_argument("scene materials out of range (shares in [0, 1] summing to at most 1, radiances positive)");
   for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
     const Box& b = d_.boxes[k];
     if (!((b.hi - b.lo).minCoeff() > 0.0)) throw std::invalid_argument("every box must have a positive size");
@@ -233,14 +238,46 @@ Patch Scene::patch(int face, double u, double v) const {
 }
 
 Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
-  std::uint64_t h = hash_combine(hash_combine(hash_combine(d_.seed, static_cast<std::uint64_t>(face)), static_cast<std::uint64_t>(i)),
-                                 static_cast<std::uint64_t>(j));
+  auto cell_hash = [&](std::uint64_t seed, std::int64_t a, std::int64_t b) {
+    return hash_combine(hash_combine(hash_combine(seed, static_cast<std::uint64_t>(face)), static_cast<std::uint64_t>(a)), static_cast<std::uint64_t>(b));
+  };
+  const SceneMaterials& m = d_.materials;
+  if (m.region_m > 0.0) {
+    // The region holding this patch decides first (its own hash stream: the patch draws below are
+    // those of a scene without materials).
+    const auto per = std::max<std::int64_t>(1, std::llround(m.region_m / d_.patch_m));
+    auto floor_div = [](std::int64_t a, std::int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); };
+    std::uint64_t g = cell_hash(hash_combine(d_.seed, 0x4e610), floor_div(i, per), floor_div(j, per));
+    auto draw = [&g] { g = mix64(g); return to_unit(g); };
+    const double r = draw();
+    const bool room_face = face < 6, floor_face = face == 5;  // the room's floor is face 5 (seen looking down)
+    Patch p;
+    p.offset_u = draw() * d_.texture_size;
+    p.offset_v = draw() * d_.texture_size;
+    if (room_face && !floor_face && r < m.light_share) {
+      p.kind = TextureKind::kFlat;
+      p.texel_m = d_.texel_max_m;
+      p.contrast = 0.02;
+      p.mean = m.light_radiance_min + (m.light_radiance_max - m.light_radiance_min) * draw();
+      return p;
+    }
+    if (r < m.light_share + m.plain_share) {
+      // Fabric, carpet and paint: fine grain most often, else smooth.
+      const double k = draw();
+      p.kind = k < 0.7 ? TextureKind::kGrain : TextureKind::kSmooth;
+      p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, draw());
+      p.contrast = d_.contrast_scale * m.plain_contrast_max * (0.2 + 0.8 * draw());
+      p.mean = 0.3 + 0.35 * draw();
+      return p;
+    }
+  }
+  std::uint64_t h = cell_hash(d_.seed, i, j);
   auto next = [&h] { h = mix64(h); return to_unit(h); };
   // Kind frequencies: corner-rich textures most often, then blobs, patterns, edges and blanks.
-  static constexpr double cumulative[kTextureKinds] = {0.20, 0.38, 0.50, 0.60, 0.66, 0.76, 0.89, 1.0};
+  static constexpr double cumulative[kPatchKinds] = {0.20, 0.38, 0.50, 0.60, 0.66, 0.76, 0.89, 1.0};
   const double r = next();
   int kind = 0;
-  while (kind < kTextureKinds - 1 && r > cumulative[kind]) ++kind;
+  while (kind < kPatchKinds - 1 && r > cumulative[kind]) ++kind;
   Patch p;
   p.kind = static_cast<TextureKind>(kind);
   p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, next());
@@ -272,7 +309,7 @@ double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, const
     tu -= n * std::floor(tu / n);
     tv -= n * std::floor(tv / n);
     const double t = bank.get(p.kind).sample(tu, tv, lod);
-    value = std::clamp(p.mean + p.contrast * (t - 0.5), 0.0, 1.0);
+    value = std::clamp(p.mean + p.contrast * (t - 0.5), 0.0, p.mean > 1.0 ? 2.0 * p.mean : 1.0);  // only lights exceed white
   }
   value *= face_shade(face);
   for (int m : face_markers_[static_cast<std::size_t>(face)]) {

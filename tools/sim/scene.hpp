@@ -30,6 +30,18 @@ struct Marker {
   double amplitude = 0.5;
 };
 
+/// Real rooms are mostly large plain surfaces (painted walls, mats, carpet) with some textured
+/// objects, and light sources or windows that saturate. With region_m > 0 every face is cut into
+/// regions of that side; each region is a light (room walls and ceiling only), plain (one material:
+/// a faint texture, continuous across its patches), or textured (every patch drawn on its own).
+struct SceneMaterials {
+  double region_m = 0.0;         ///< 0: off, every patch on its own (the presets easy to hard)
+  double plain_share = 0.0;      ///< probability that a region is plain
+  double light_share = 0.0;      ///< probability that a room wall or ceiling region is a light
+  double light_radiance_min = 1.5, light_radiance_max = 3.0;  ///< white = 1
+  double plain_contrast_max = 0.35;  ///< a plain region's contrast is drawn in [0.2, 1] x this
+};
+
 struct SceneDescription {
   std::uint64_t seed = 1;       ///< patches and textures derive from it
   Box room;                     ///< seen from the inside
@@ -40,6 +52,7 @@ struct SceneDescription {
   double texel_max_m = 0.006;
   double contrast_scale = 1.0;  ///< multiplies every patch's contrast (0: untextured, for tests)
   int texture_size = 1024;
+  SceneMaterials materials;
 };
 
 /// Options for generating a scene around a trajectory.

@@ -177,8 +177,45 @@ Preset preset(const std::string& name) {
     p.photometric.vignetting = 0.45;
     p.photometric.read_noise_dn = 3.0;
     p.photometric.shot_noise_dn = 0.1;
+  } else if (name == "euroc") {
+    // Measured on, or taken from, the real EuRoC data where it could be (docs/simulator.md, "The
+    // euroc preset"); the rest are stated assumptions.
+    p.bias_gyro_rad_s = 0.03;   // Basalt's calibrated EuRoC biases: |b_g| 0.08 rad/s, |b_a| 0.16 m/s^2
+    p.bias_accel_m_s2 = 0.08;
+    p.exposure_s = 0.003;
+    p.gain_amplitude = 0.02;
+    p.gain_period_s = 10.0;
+    p.materials.region_m = 3.0;
+    p.materials.plain_share = 0.6;
+    p.materials.light_share = 0.22;
+    p.materials.light_radiance_min = 2.5;
+    p.materials.light_radiance_max = 5.0;
+    p.photometric.psf_sigma_px = 0.5;
+    p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
+    p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
+    p.photometric.shot_noise_dn = 0.0115; //   0.85 DN at 40 DN, 1.6 DN at 200 DN
+    p.auto_exposure.enabled = true;
+    p.auto_exposure.target_dn[0] = 146.0;  // the real frames' means, cam0 and cam1
+    p.auto_exposure.target_dn[1] = 131.0;
+    CalibrationErrorOptions& c = p.calibration_error;
+    c.focal_rel = 0.001;
+    c.principal_px = 0.7;
+    c.distortion_rel = 0.01;
+    c.rig_rot_deg = 0.13;
+    c.rig_trans_m = 0.0033;
+    c.stereo_rot_deg = 0.032;
+    c.stereo_trans_m = 0.00024;
+    ImuErrorOptions& e = p.imu_errors;
+    e.gyro_scale = 0.002;
+    e.accel_scale = 0.002;
+    e.gyro_misalignment_deg = 0.05;
+    e.accel_misalignment_deg = 0.05;
+    e.time_offset_s = 0.001;
+    e.gyro_instability_rad_s = 1.65e-3;
+    e.accel_instability_m_s2 = 0.036;
+    e.instability_tau_s = 1.0;
   } else {
-    throw std::invalid_argument("unknown preset '" + name + "' (easy, medium, hard)");
+    throw std::invalid_argument("unknown preset '" + name + "' (easy, medium, hard, euroc)");
   }
   return p;
 }
@@ -242,6 +279,7 @@ Simulation Simulation::create(const Trajectory& traj, const fs::path& file, cons
   } else {
     scene = generate_scene(path, o.seed, o.scene);
     scene.contrast_scale = o.preset.contrast_scale;
+    scene.materials = o.preset.materials;
   }
   s.scene_ = std::make_shared<Scene>(std::move(scene));
 
@@ -250,11 +288,75 @@ Simulation Simulation::create(const Trajectory& traj, const fs::path& file, cons
   for (int k = 0; k < 3; ++k) s.bias_accel0_[k] = o.preset.bias_accel_m_s2 * rng.normal();
   s.gain_phase_[0] = rng.uniform(0.0, 2.0 * M_PI);
   s.gain_phase_[1] = rng.uniform(0.0, 2.0 * M_PI);
+  s.draw_errors();
   s.finish_setup();
   return s;
 }
 
+void Simulation::draw_errors() {
+  // Streams of their own: the draws of the presets without errors stay as they were.
+  const CalibrationErrorOptions& c = preset_.calibration_error;
+  Rng rng(hash_combine(seed_, 0xca11b));
+  auto n3 = [&rng] {
+    Vec3 v;
+    for (int k = 0; k < 3; ++k) v[k] = rng.normal();
+    return v;
+  };
+  for (int cam = 0; cam < 2; ++cam) {
+    for (int k = 0; k < 2; ++k) focal_scale_[cam][k] = 1.0 + c.focal_rel * rng.normal();
+    for (int k = 0; k < 2; ++k) principal_offset_[cam][k] = c.principal_px * rng.normal();
+    for (int k = 0; k < 4; ++k) distortion_scale_[cam][k] = 1.0 + c.distortion_rel * rng.normal();
+  }
+  const double deg = M_PI / 180.0;
+  rig_rot_ = c.rig_rot_deg * deg * n3();
+  rig_trans_ = c.rig_trans_m * n3();
+  stereo_rot_ = c.stereo_rot_deg * deg * n3();
+  stereo_trans_ = c.stereo_trans_m * n3();
+  const ImuErrorOptions& e = preset_.imu_errors;
+  Rng ri(hash_combine(seed_, 0x1e44));
+  auto sensor_matrix = [&ri](double scale, double misalignment_rad) {
+    Mat3 M = Mat3::Identity();
+    for (int r = 0; r < 3; ++r)
+      for (int k = 0; k < 3; ++k) M(r, k) += (r == k ? scale : misalignment_rad) * ri.normal();
+    return M;
+  };
+  gyro_matrix_ = sensor_matrix(e.gyro_scale, e.gyro_misalignment_deg * deg);
+  accel_matrix_ = sensor_matrix(e.accel_scale, e.accel_misalignment_deg * deg);
+  imu_offset_ns_ = static_cast<int64_t>(std::llround(e.time_offset_s * 1e9));
+}
+
+void Simulation::build_true_rig() {
+  // T_b_c0' = T_b_c0 Exp(rig), T_b_c1' = T_b_c0' T_c0_c1 Exp(stereo): the rig moves as one, and cam1
+  // moves relative to cam0 as well.
+  const bool exact = rig_rot_.isZero(0.0) && rig_trans_.isZero(0.0) && stereo_rot_.isZero(0.0) && stereo_trans_.isZero(0.0) &&
+                     focal_scale_[0].isOnes(0.0) && focal_scale_[1].isOnes(0.0) && principal_offset_[0].isZero(0.0) &&
+                     principal_offset_[1].isZero(0.0) && distortion_scale_[0].isOnes(0.0) && distortion_scale_[1].isOnes(0.0);
+  if (exact) {  // bit for bit the written calibration (composing identities would round)
+    rig_[0] = cams_[0];
+    rig_[1] = cams_[1];
+    return;
+  }
+  const SE3 rig(SO3::exp(rig_rot_), rig_trans_), stereo(SO3::exp(stereo_rot_), stereo_trans_);
+  const SE3 T_b_c0 = cams_[0].T_b_c * rig;
+  for (int cam = 0; cam < 2; ++cam) {
+    rig_[cam] = cams_[cam];
+    rig_[cam].T_b_c = cam == 0 ? T_b_c0 : T_b_c0 * (cams_[0].T_b_c.inverse() * cams_[1].T_b_c) * stereo;
+    const auto* pin = dynamic_cast<const PinholeCamera*>(cams_[cam].model.get());
+    if (!pin) throw std::invalid_argument("the simulator renders pinhole cameras only");
+    Vec4 k = pin->intrinsics();
+    k[0] *= focal_scale_[cam][0];
+    k[1] *= focal_scale_[cam][1];
+    k[2] += principal_offset_[cam][0];
+    k[3] += principal_offset_[cam][1];
+    const Vec4 d = pin->coefficients().cwiseProduct(distortion_scale_[cam]);
+    rig_[cam].model = std::make_shared<PinholeCamera>(pin->width(), pin->height(), k, pin->distortion(), d);
+  }
+}
+
 void Simulation::finish_setup() {
+  build_true_rig();
+  ae_[0].clear();
+  ae_[1].clear();
   const int64_t imu_period = static_cast<int64_t>(std::llround(1e9 / imu_.rate_hz));
   const int64_t cam_period = static_cast<int64_t>(std::llround(1e9 / cams_[0].rate_hz));
   imu_times_.clear();
@@ -264,15 +366,73 @@ void Simulation::finish_setup() {
   const auto& ph = preset_.photometric;
   if (!(preset_.exposure_s >= 0.0 && preset_.exposure_s < 0.1)) throw std::invalid_argument("exposure_s must be in [0, 0.1)");
   if (!(ph.vignetting >= 0.0 && ph.vignetting < 1.0) || ph.max_blur_samples < 1 || !(ph.blur_step_px > 0.0) || !(ph.read_noise_dn >= 0.0) ||
-      !(ph.shot_noise_dn >= 0.0) || !(ph.white_dn > 0.0) || !(preset_.gain_period_s > 0.0) || !(preset_.imu_noise_scale > 0.0))
+      !(ph.shot_noise_dn >= 0.0) || !(ph.psf_sigma_px >= 0.0 && ph.psf_sigma_px <= 5.0) || !(ph.white_dn > 0.0) || !(preset_.gain_period_s > 0.0) || !(preset_.imu_noise_scale > 0.0))
     throw std::invalid_argument("photometric or noise values out of range");
+  const auto& ae = preset_.auto_exposure;
+  if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate <= 1.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
+    throw std::invalid_argument("auto-exposure values out of range");
+  const auto& ie = preset_.imu_errors;
+  if (!(ie.instability_tau_s > 0.0) || !(ie.gyro_instability_rad_s >= 0.0) || !(ie.accel_instability_m_s2 >= 0.0) || !(std::abs(ie.time_offset_s) < 0.04))
+    throw std::invalid_argument("IMU error values out of range (time offset below 40 ms)");
   const int64_t half = static_cast<int64_t>(std::llround(0.5 * preset_.exposure_s * 1e9));
-  if (t0_ - half < motion_->start_ns() || t1_ + half > motion_->end_ns() || t1_ <= t0_)
+  const int64_t reach = std::abs(imu_offset_ns_);  // the IMU samples the motion this far past the window
+  if (t0_ - half - reach < motion_->start_ns() || t1_ + half + reach > motion_->end_ns() || t1_ <= t0_)
     throw std::invalid_argument("the simulated window (with half an exposure each side) is not inside the spline");
 }
 
 SE3 Simulation::T_w_b(int64_t t_ns) const { return motion_->evaluate(t_ns).T_w_b; }
-SE3 Simulation::T_w_c(int cam, int64_t t_ns) const { return T_w_b(t_ns) * cams_[cam].T_b_c; }
+SE3 Simulation::T_w_c(int cam, int64_t t_ns) const { return T_w_b(t_ns) * rig_[cam].T_b_c; }
+
+double Simulation::exposure_gain(int cam, std::size_t frame) const {
+  SULVIO_ASSERT(frame < frame_times_.size() && (cam == 0 || cam == 1), "no such frame or camera");
+  const double g = gain(frame_times_[frame]);
+  return preset_.auto_exposure.enabled ? g * auto_exposure(cam)[frame] : g;
+}
+
+const std::vector<double>& Simulation::auto_exposure(int cam) const {
+  static std::mutex m;
+  std::lock_guard<std::mutex> lock(m);
+  std::vector<double>& out = ae_[cam];
+  if (!out.empty()) return out;
+  // Metering: one ray per 16 x 16 tile of the sharp image at the exposure's middle, through the
+  // vignetting, clipped at 255 DN. The gain of frame k corrects the error metered at frame k - 1;
+  // frame 0 starts settled.
+  const AutoExposureOptions& ae = preset_.auto_exposure;
+  const CameraModel& model = *rig_[cam].model;
+  const CameraRenderer& r = renderer(cam);
+  const TextureBank& tex = bank();
+  std::vector<std::pair<Vec3, double>> grid;  // bearing, vignetting
+  for (int y = 8; y < model.height(); y += 16)
+    for (int x = 8; x < model.width(); x += 16) {
+      Vec3 b;
+      if (model.unproject(Vec2(x, y), &b)) grid.emplace_back(b.normalized(), r.vignette(x, y));
+    }
+  const double fx = dynamic_cast<const PinholeCamera&>(model).intrinsics()[0];
+  auto meter = [&](std::size_t frame, double g) {
+    const SE3 T = T_w_c(cam, frame_times_[frame]);
+    const double white = preset_.photometric.white_dn * gain(frame_times_[frame]) * g;
+    double sum = 0.0;
+    Scene::PatchCache cache;
+    for (const auto& [b, vig] : grid) {
+      const Vec3 d = T.so3() * b;
+      const auto hit = scene_->intersect(T.translation(), d);
+      const double rad = hit ? scene_->radiance(tex, hit->face, hit->p_w, d, hit->t / fx, &cache) : 0.0;
+      sum += std::min(255.0, white * vig * rad);
+    }
+    return grid.empty() ? ae.target_dn[cam] : sum / static_cast<double>(grid.size());
+  };
+  auto step = [&](double g, double metered) {
+    return std::clamp(g * std::pow(ae.target_dn[cam] / std::max(metered, 1.0), ae.rate), ae.min_gain, ae.max_gain);
+  };
+  double g = 1.0;
+  for (int k = 0; k < 30; ++k) g = step(g, meter(0, g));
+  out.resize(frame_times_.size());
+  for (std::size_t f = 0; f < out.size(); ++f) {
+    out[f] = g;
+    g = step(g, meter(f, g));
+  }
+  return out;
+}
 
 double Simulation::gain(int64_t t_ns) const {
   const double tau = 1e-9 * static_cast<double>(t_ns - t0_), P = preset_.gain_period_s;
@@ -282,7 +442,7 @@ double Simulation::gain(int64_t t_ns) const {
 
 std::optional<SurfacePoint> Simulation::point_at(int cam, int64_t t_ns, const Vec2& uv) const {
   Vec3 b;
-  if (!cams_[cam].model->unproject(uv, &b)) return std::nullopt;
+  if (!rig_[cam].model->unproject(uv, &b)) return std::nullopt;
   const SE3 T = T_w_c(cam, t_ns);
   const Vec3 d = T.so3() * b.normalized();
   const auto hit = scene_->intersect(T.translation(), d);
@@ -309,7 +469,7 @@ std::optional<Vec3> Simulation::feature_point(int cam, int64_t t_ns, const Vec2&
 std::optional<Vec2> Simulation::project(int cam, int64_t t_ns, const Vec3& p_w, bool check_visible) const {
   const SE3 T = T_w_c(cam, t_ns);
   Vec2 uv;
-  if (!cams_[cam].model->project(T.inverse() * p_w, &uv) || !cams_[cam].model->in_image(uv)) return std::nullopt;
+  if (!rig_[cam].model->project(T.inverse() * p_w, &uv) || !rig_[cam].model->in_image(uv)) return std::nullopt;
   if (check_visible) {
     const Vec3 v = p_w - T.translation();
     const double dist = v.norm();
@@ -329,7 +489,7 @@ const TextureBank& Simulation::bank() const {
 const CameraRenderer& Simulation::renderer(int cam) const {
   static std::mutex m;
   std::lock_guard<std::mutex> lock(m);
-  if (!renderers_[cam]) renderers_[cam] = std::make_shared<CameraRenderer>(*cams_[cam].model, preset_.photometric);
+  if (!renderers_[cam]) renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, preset_.photometric);
   return *renderers_[cam];
 }
 
@@ -340,7 +500,8 @@ GrayImage Simulation::render(int cam, std::size_t frame, std::vector<float>* ran
   const ExposurePoses poses{T_w_c(cam, t - half), T_w_c(cam, t), T_w_c(cam, t + half)};
   GrayImage image;
   const std::uint64_t noise_seed = hash_combine(hash_combine(seed_, static_cast<std::uint64_t>(cam) + 0x1a9e), frame);
-  renderer(cam).render(*scene_, bank(), poses, gain(t), noise_seed, &image, range_m, timings);
+  const double g = exposure_gain(cam, frame);
+  renderer(cam).render(*scene_, bank(), poses, g, noise_seed, &image, range_m, timings);
   return image;
 }
 
@@ -358,6 +519,13 @@ SynthesizedImu Simulation::imu(bool add_noise) const {
   io.initial_bias_accel = bias_accel0_;
   io.seed = hash_combine(seed_, 0x1b0);
   io.add_noise = add_noise;
+  io.gyro_matrix = gyro_matrix_;
+  io.accel_matrix = accel_matrix_;
+  io.time_offset_ns = imu_offset_ns_;
+  io.gyro_instability_rad_s = preset_.imu_errors.gyro_instability_rad_s;
+  io.accel_instability_m_s2 = preset_.imu_errors.accel_instability_m_s2;
+  io.instability_tau_s = preset_.imu_errors.instability_tau_s;
+  io.instability_seed = hash_combine(seed_, 0x6a55);
   return synthesize_imu(*motion_, t0_, t1_, io);
 }
 
@@ -473,14 +641,99 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
                                                      {"shot_noise_dn", preset_.photometric.shot_noise_dn},
                                                      {"blur_step_px", preset_.photometric.blur_step_px}};
     for (const auto& [k, v] : values) e << YAML::Key << k << YAML::Value << fmt17(v);
+    if (preset_.photometric.psf_sigma_px > 0.0) e << YAML::Key << "psf_sigma_px" << YAML::Value << fmt17(preset_.photometric.psf_sigma_px);
     e << YAML::Key << "max_blur_samples" << YAML::Value << preset_.photometric.max_blur_samples;
+    // Written only when in use, so that the folders of the presets without them keep their bytes.
+    const AutoExposureOptions& ae = preset_.auto_exposure;
+    if (ae.enabled) {
+      e << YAML::Key << "auto_exposure" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      e << YAML::Key << "target_dn" << YAML::Value << YAML::Flow << YAML::BeginSeq << fmt17(ae.target_dn[0]) << fmt17(ae.target_dn[1]) << YAML::EndSeq;
+      e << YAML::Key << "rate" << YAML::Value << fmt17(ae.rate) << YAML::Key << "min_gain" << YAML::Value << fmt17(ae.min_gain) << YAML::Key
+        << "max_gain" << YAML::Value << fmt17(ae.max_gain) << YAML::EndMap;
+    }
+    const CalibrationErrorOptions& ce = preset_.calibration_error;
+    if (ce.any()) {
+      e << YAML::Key << "calibration_error" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      const std::pair<const char*, double> cv[] = {{"focal_rel", ce.focal_rel},         {"principal_px", ce.principal_px},
+                                                   {"distortion_rel", ce.distortion_rel}, {"rig_rot_deg", ce.rig_rot_deg},
+                                                   {"rig_trans_m", ce.rig_trans_m},       {"stereo_rot_deg", ce.stereo_rot_deg},
+                                                   {"stereo_trans_m", ce.stereo_trans_m}};
+      for (const auto& [k, v] : cv) e << YAML::Key << k << YAML::Value << fmt17(v);
+      e << YAML::EndMap;
+    }
+    const ImuErrorOptions& ie = preset_.imu_errors;
+    const bool imu_errors = !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
+                            ie.gyro_instability_rad_s > 0.0 || ie.accel_instability_m_s2 > 0.0;
+    if (imu_errors) {
+      e << YAML::Key << "imu_errors" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      const std::pair<const char*, double> iv[] = {{"gyro_scale", ie.gyro_scale},
+                                                   {"accel_scale", ie.accel_scale},
+                                                   {"gyro_misalignment_deg", ie.gyro_misalignment_deg},
+                                                   {"accel_misalignment_deg", ie.accel_misalignment_deg},
+                                                   {"time_offset_s", ie.time_offset_s},
+                                                   {"gyro_instability_rad_s", ie.gyro_instability_rad_s},
+                                                   {"accel_instability_m_s2", ie.accel_instability_m_s2},
+                                                   {"instability_tau_s", ie.instability_tau_s}};
+      for (const auto& [k, v] : iv) e << YAML::Key << k << YAML::Value << fmt17(v);
+      e << YAML::EndMap;
+    }
     e << YAML::EndMap;
+    if (ce.any()) {
+      // The draws, and the rig they give (the rig is rebuilt from the draws; its values are for readers).
+      e << YAML::Key << "true_rig" << YAML::Value << YAML::BeginMap;
+      for (int c = 0; c < 2; ++c) {
+        e << YAML::Key << (c == 0 ? "cam0" : "cam1") << YAML::Value << YAML::BeginMap;
+        auto seq = [&](const char* key, const double* v, int n) {
+          e << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
+          for (int k = 0; k < n; ++k) e << fmt17(v[k]);
+          e << YAML::EndSeq;
+        };
+        seq("focal_scale", focal_scale_[c].data(), 2);
+        seq("principal_offset_px", principal_offset_[c].data(), 2);
+        seq("distortion_scale", distortion_scale_[c].data(), 4);
+        const auto& pin = dynamic_cast<const PinholeCamera&>(*rig_[c].model);
+        seq("intrinsics", pin.intrinsics().data(), 4);
+        seq("distortion_coefficients", pin.coefficients().data(), 4);
+        const Eigen::Quaterniond& q = rig_[c].T_b_c.so3().quaternion();
+        const double pose[7] = {rig_[c].T_b_c.translation().x(), rig_[c].T_b_c.translation().y(), rig_[c].T_b_c.translation().z(), q.x(), q.y(), q.z(), q.w()};
+        seq("T_b_c_xyz_qxyzw", pose, 7);
+        e << YAML::EndMap;
+      }
+      emit_vec(e, "rig_rotation_rad", rig_rot_);
+      emit_vec(e, "rig_translation_m", rig_trans_);
+      emit_vec(e, "stereo_rotation_rad", stereo_rot_);
+      emit_vec(e, "stereo_translation_m", stereo_trans_);
+      e << YAML::EndMap;
+    }
+    if (imu_errors) {
+      e << YAML::Key << "true_imu" << YAML::Value << YAML::BeginMap;
+      for (const auto& [key, M] : {std::pair<const char*, const Mat3*>{"gyro_matrix", &gyro_matrix_}, {"accel_matrix", &accel_matrix_}}) {
+        e << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
+        for (int r = 0; r < 3; ++r)
+          for (int k = 0; k < 3; ++k) e << fmt17((*M)(r, k));
+        e << YAML::EndSeq;
+      }
+      e << YAML::Key << "time_offset_ns" << YAML::Value << std::to_string(imu_offset_ns_);
+      e << YAML::EndMap;
+    }
     e << YAML::Key << "scene" << YAML::Value << YAML::BeginMap;
     e << YAML::Key << "seed" << YAML::Value << std::to_string(d.seed);
     e << YAML::Key << "patch_m" << YAML::Value << fmt17(d.patch_m);
     e << YAML::Key << "texel_min_m" << YAML::Value << fmt17(d.texel_min_m) << YAML::Key << "texel_max_m" << YAML::Value << fmt17(d.texel_max_m);
     e << YAML::Key << "contrast_scale" << YAML::Value << fmt17(d.contrast_scale);
     e << YAML::Key << "texture_size" << YAML::Value << d.texture_size;
+    if (d.materials.region_m > 0.0) {
+      const SceneMaterials& mt = d.materials;
+      e << YAML::Key << "materials" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      const std::pair<const char*, double> mv[] = {{"region_m", mt.region_m},
+                                                   {"plain_share", mt.plain_share},
+                                                   {"light_share", mt.light_share},
+                                                   {"light_radiance_min", mt.light_radiance_min},
+                                                   {"light_radiance_max", mt.light_radiance_max},
+                                                   {"plain_contrast_max", mt.plain_contrast_max}};
+      for (const auto& [k, v] : mv) e << YAML::Key << k << YAML::Value << fmt17(v);
+      e << YAML::EndMap;
+    }
     e << YAML::Key << "room" << YAML::Value;
     emit_box(e, d.room);
     e << YAML::Key << "boxes" << YAML::Value << YAML::BeginSeq;
@@ -504,6 +757,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
   bank();
   renderer(0);
   renderer(1);
+  if (preset_.auto_exposure.enabled) auto_exposure(0), auto_exposure(1);
   const std::size_t n = frame_times_.size();
   std::atomic<std::size_t> done[2] = {0, 0};
   std::mutex report;
@@ -614,6 +868,68 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   pr.photometric.shot_noise_dn = get<double>(p, "shot_noise_dn", record);
   pr.photometric.blur_step_px = get<double>(p, "blur_step_px", record);
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
+  if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
+  if (const YAML::Node a = p["auto_exposure"]) {
+    AutoExposureOptions& ae = pr.auto_exposure;
+    ae.enabled = true;
+    const YAML::Node t = a["target_dn"];
+    if (!t || !t.IsSequence() || t.size() != 2) throw IoError(record, a.Mark().line + 1, "'target_dn' must be a list of 2 numbers");
+    ae.target_dn[0] = t[0].as<double>();
+    ae.target_dn[1] = t[1].as<double>();
+    ae.rate = get<double>(a, "rate", record);
+    ae.min_gain = get<double>(a, "min_gain", record);
+    ae.max_gain = get<double>(a, "max_gain", record);
+  }
+  if (const YAML::Node c = p["calibration_error"]) {
+    CalibrationErrorOptions& ce = pr.calibration_error;
+    ce.focal_rel = get<double>(c, "focal_rel", record);
+    ce.principal_px = get<double>(c, "principal_px", record);
+    ce.distortion_rel = get<double>(c, "distortion_rel", record);
+    ce.rig_rot_deg = get<double>(c, "rig_rot_deg", record);
+    ce.rig_trans_m = get<double>(c, "rig_trans_m", record);
+    ce.stereo_rot_deg = get<double>(c, "stereo_rot_deg", record);
+    ce.stereo_trans_m = get<double>(c, "stereo_trans_m", record);
+  }
+  if (const YAML::Node i = p["imu_errors"]) {
+    ImuErrorOptions& ie = pr.imu_errors;
+    ie.gyro_scale = get<double>(i, "gyro_scale", record);
+    ie.accel_scale = get<double>(i, "accel_scale", record);
+    ie.gyro_misalignment_deg = get<double>(i, "gyro_misalignment_deg", record);
+    ie.accel_misalignment_deg = get<double>(i, "accel_misalignment_deg", record);
+    ie.time_offset_s = get<double>(i, "time_offset_s", record);
+    ie.gyro_instability_rad_s = get<double>(i, "gyro_instability_rad_s", record);
+    ie.accel_instability_m_s2 = get<double>(i, "accel_instability_m_s2", record);
+    ie.instability_tau_s = get<double>(i, "instability_tau_s", record);
+  }
+  auto read_list = [&](const YAML::Node& n, const char* key, double* out, int count) {
+    const YAML::Node c = n[key];
+    if (!c || !c.IsSequence() || static_cast<int>(c.size()) != count)
+      throw IoError(record, n.Mark().line + 1, std::string("'") + key + "' must be a list of " + std::to_string(count) + " numbers");
+    for (int k = 0; k < count; ++k) out[k] = c[k].as<double>();
+  };
+  if (const YAML::Node r = y["true_rig"]) {
+    for (int c = 0; c < 2; ++c) {
+      const YAML::Node cam = r[c == 0 ? "cam0" : "cam1"];
+      if (!cam) throw IoError(record, r.Mark().line + 1, "'true_rig' needs cam0 and cam1");
+      read_list(cam, "focal_scale", s.focal_scale_[c].data(), 2);
+      read_list(cam, "principal_offset_px", s.principal_offset_[c].data(), 2);
+      read_list(cam, "distortion_scale", s.distortion_scale_[c].data(), 4);
+    }
+    s.rig_rot_ = get_vec(r, "rig_rotation_rad", record);
+    s.rig_trans_ = get_vec(r, "rig_translation_m", record);
+    s.stereo_rot_ = get_vec(r, "stereo_rotation_rad", record);
+    s.stereo_trans_ = get_vec(r, "stereo_translation_m", record);
+  } else if (pr.calibration_error.any()) {
+    throw IoError(record, "a calibration error without 'true_rig'");
+  }
+  if (const YAML::Node t = y["true_imu"]) {
+    double g[9], a[9];
+    read_list(t, "gyro_matrix", g, 9);
+    read_list(t, "accel_matrix", a, 9);
+    for (int r = 0; r < 3; ++r)
+      for (int k = 0; k < 3; ++k) s.gyro_matrix_(r, k) = g[3 * r + k], s.accel_matrix_(r, k) = a[3 * r + k];
+    s.imu_offset_ns_ = std::stoll(get<std::string>(t, "time_offset_ns", record));
+  }
   if (pr.imu_noise_scale != 1.0) {
     const double k = 1.0 / pr.imu_noise_scale;
     s.imu_.noise.gyro_noise_density *= k;
@@ -630,6 +946,14 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   d.texel_max_m = get<double>(sc, "texel_max_m", record);
   d.contrast_scale = get<double>(sc, "contrast_scale", record);
   d.texture_size = get<int>(sc, "texture_size", record);
+  if (const YAML::Node mt = sc["materials"]) {
+    d.materials.region_m = get<double>(mt, "region_m", record);
+    d.materials.plain_share = get<double>(mt, "plain_share", record);
+    d.materials.light_share = get<double>(mt, "light_share", record);
+    d.materials.light_radiance_min = get<double>(mt, "light_radiance_min", record);
+    d.materials.light_radiance_max = get<double>(mt, "light_radiance_max", record);
+    d.materials.plain_contrast_max = get<double>(mt, "plain_contrast_max", record);
+  }
   if (!sc["room"]) throw IoError(record, "missing key 'room'");
   d.room = read_box(sc["room"], record);
   for (const YAML::Node& b : sc["boxes"]) d.boxes.push_back(read_box(b, record));

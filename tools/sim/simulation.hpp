@@ -30,6 +30,42 @@ class Node;
 
 namespace sulvio::sim {
 
+/// The rig that renders differs from the calibration written to sensor.yaml by these errors (1-sigma
+/// per component; 0: exact). Drawn from the seed; the draws are recorded in mav0/sim/scene.yaml.
+struct CalibrationErrorOptions {
+  double focal_rel = 0.0;        ///< relative error of fx and fy
+  double principal_px = 0.0;     ///< error of cx and cy, px
+  double distortion_rel = 0.0;   ///< relative error of each distortion coefficient
+  double rig_rot_deg = 0.0;      ///< body -> camera rig rotation (both cameras), per axis
+  double rig_trans_m = 0.0;      ///< body -> camera rig translation, per axis
+  double stereo_rot_deg = 0.0;   ///< cam1 relative to cam0, per axis
+  double stereo_trans_m = 0.0;
+  bool any() const {
+    return focal_rel > 0.0 || principal_px > 0.0 || distortion_rel > 0.0 || rig_rot_deg > 0.0 || rig_trans_m > 0.0 || stereo_rot_deg > 0.0 ||
+           stereo_trans_m > 0.0;
+  }
+};
+
+/// IMU errors beyond white noise and bias random walk (0: none). Drawn from the seed and recorded.
+struct ImuErrorOptions {
+  double gyro_scale = 0.0, accel_scale = 0.0;                  ///< 1-sigma scale-factor error per axis
+  double gyro_misalignment_deg = 0.0, accel_misalignment_deg = 0.0;  ///< 1-sigma of each off-diagonal term
+  double time_offset_s = 0.0;            ///< the IMU sample stamped t measures the motion at t + offset
+  double gyro_instability_rad_s = 0.0;   ///< std of a first-order Gauss-Markov bias component
+  double accel_instability_m_s2 = 0.0;
+  double instability_tau_s = 1.0;        ///< its correlation time
+};
+
+/// Auto-exposure: each camera's gain follows its own metering of the scene, frame by frame, towards
+/// a target mean. The metering is the mean of a coarse grid of the sharp image (one ray per 16 x 16
+/// tile, clipped at 255 DN as the sensor would be) at the frame before.
+struct AutoExposureOptions {
+  bool enabled = false;
+  double target_dn[2] = {128.0, 128.0};  ///< metered mean each camera settles at
+  double rate = 0.3;                     ///< fraction of the log error corrected per frame
+  double min_gain = 0.1, max_gain = 10.0;
+};
+
 /// What a preset sets. Every value is recorded in mav0/sim/scene.yaml.
 struct Preset {
   std::string name = "easy";
@@ -40,9 +76,13 @@ struct Preset {
   double gain_amplitude = 0.05;    ///< relative amplitude of the slow exposure-gain changes
   double gain_period_s = 20.0;
   double contrast_scale = 1.0;     ///< multiplies every texture patch's contrast
+  SceneMaterials materials;        ///< large plain surfaces and light sources (off by default)
   PhotometricOptions photometric;
+  AutoExposureOptions auto_exposure;
+  CalibrationErrorOptions calibration_error;
+  ImuErrorOptions imu_errors;
 };
-/// "easy", "medium" or "hard"; throws std::invalid_argument otherwise.
+/// "easy", "medium", "hard" or "euroc"; throws std::invalid_argument otherwise.
 Preset preset(const std::string& name);
 
 struct SimulationOptions {
@@ -87,7 +127,15 @@ class Simulation {
 
   const SplineTrajectory& motion() const { return *motion_; }
   const Scene& scene() const { return *scene_; }
+  /// The calibration written to sensor.yaml: what a VIO is given.
   const CameraCalibration& camera(int c) const { return cams_[c]; }
+  /// The rig that renders the images: camera(c) plus the preset's calibration error. The truth API
+  /// (T_w_c, point_at, project) answers for this rig.
+  const CameraCalibration& true_camera(int c) const { return rig_[c]; }
+  /// The IMU's true sensor matrices (measured = M * true + bias + noise) and time offset.
+  const Mat3& gyro_matrix() const { return gyro_matrix_; }
+  const Mat3& accel_matrix() const { return accel_matrix_; }
+  int64_t imu_time_offset_ns() const { return imu_offset_ns_; }
   const ImuCalibration& imu_calibration() const { return imu_; }
   const Preset& preset() const { return preset_; }
   std::uint64_t seed() const { return seed_; }
@@ -98,8 +146,10 @@ class Simulation {
 
   SE3 T_w_b(int64_t t_ns) const;
   SE3 T_w_c(int cam, int64_t t_ns) const;
-  /// Exposure gain of the frame at t_ns (1: nominal).
+  /// The slow exposure-gain changes at t_ns (1: nominal), shared by both cameras.
   double gain(int64_t t_ns) const;
+  /// The gain image `frame` of camera cam is rendered at: gain() times the auto-exposure's.
+  double exposure_gain(int cam, std::size_t frame) const;
 
   /// The surface seen at pixel uv (pixel centres at integers) of camera cam at time t_ns.
   std::optional<SurfacePoint> point_at(int cam, int64_t t_ns, const Vec2& uv) const;
@@ -127,6 +177,9 @@ class Simulation {
  private:
   Simulation() = default;
   void finish_setup();
+  void draw_errors();
+  void build_true_rig();
+  const std::vector<double>& auto_exposure(int cam) const;
   void read_sensor_files(const std::filesystem::path& mav0, bool imu_already_scaled);
   static Simulation load_record(const YAML::Node& record, const std::filesystem::path& file, const std::filesystem::path& mav0);
   const CameraRenderer& renderer(int cam) const;
@@ -144,6 +197,15 @@ class Simulation {
   int64_t t0_ = 0, t1_ = 0;
   Vec3 bias_gyro0_ = Vec3::Zero(), bias_accel0_ = Vec3::Zero();
   double gain_phase_[2] = {0.0, 0.0};
+  // Calibration error draws (unit-free: multiplied by the preset's sigmas when drawn), and the rig they give.
+  Vec2 focal_scale_[2] = {Vec2::Ones(), Vec2::Ones()};
+  Vec2 principal_offset_[2] = {Vec2::Zero(), Vec2::Zero()};
+  Vec4 distortion_scale_[2] = {Vec4::Ones(), Vec4::Ones()};
+  Vec3 rig_rot_ = Vec3::Zero(), rig_trans_ = Vec3::Zero(), stereo_rot_ = Vec3::Zero(), stereo_trans_ = Vec3::Zero();
+  CameraCalibration rig_[2];
+  Mat3 gyro_matrix_ = Mat3::Identity(), accel_matrix_ = Mat3::Identity();
+  int64_t imu_offset_ns_ = 0;
+  mutable std::vector<double> ae_[2];  ///< auto-exposure gain per frame, computed once when needed
   std::vector<int64_t> frame_times_, imu_times_;
   mutable std::shared_ptr<const TextureBank> bank_;
   mutable std::shared_ptr<const CameraRenderer> renderers_[2];

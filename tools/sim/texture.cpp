@@ -74,7 +74,7 @@ void fbm(Canvas& c, int coarsest, int finest, float persistence, std::uint64_t s
 }  // namespace
 
 std::string to_string(TextureKind k) {
-  static const char* names[kTextureKinds] = {"mondrian", "fbm", "dots", "bricks", "checker", "stripes", "smooth", "flat"};
+  static const char* names[kTextureKinds] = {"mondrian", "fbm", "dots", "bricks", "checker", "stripes", "smooth", "flat", "grain"};
   return names[static_cast<int>(k)];
 }
 
@@ -148,6 +148,12 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
     }
     case TextureKind::kSmooth:
       fbm(c, n / 4, 16, 0.5f, rng.next());
+      break;
+    case TextureKind::kGrain:
+      // Texel-scale grain at full amplitude, a little structure at 8 texels, nothing larger.
+      add_value_noise(c, 2, 0.45f, rng.next());
+      add_value_noise(c, 4, 0.3f, rng.next());
+      add_value_noise(c, 8, 0.15f, rng.next());
       break;
     case TextureKind::kFlat:
       add_value_noise(c, n / 4, 0.05f, rng.next());

@@ -18,8 +18,11 @@
 
 namespace sulvio::sim {
 
-enum class TextureKind : int { kMondrian = 0, kFbm, kDots, kBricks, kChecker, kStripes, kSmooth, kFlat };
-inline constexpr int kTextureKinds = 8;
+enum class TextureKind : int { kMondrian = 0, kFbm, kDots, kBricks, kChecker, kStripes, kSmooth, kFlat, kGrain };
+/// kGrain (fine isotropic grain without large-scale structure: fabric, carpet, paint) is drawn only
+/// by plain regions (SceneMaterials); the patch draws choose among the first kPatchKinds.
+inline constexpr int kTextureKinds = 9;
+inline constexpr int kPatchKinds = 8;
 std::string to_string(TextureKind k);
 
 class MipTexture {

@@ -17,6 +17,7 @@ namespace sulvio::tools {
 Action register_simulate(CLI::App& app) {
   struct Opts {
     std::string trajectory, calib, out, preset = "easy", json;
+    std::vector<std::string> without;
     double start = 0.0, seconds = 0.0;
     std::uint64_t seed = 1;
     bool overwrite = false, if_missing = false;
@@ -28,7 +29,11 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--start", o->start, "Start, seconds after the trajectory's first pose")->check(CLI::NonNegativeNumber);
   app.add_option("--seconds", o->seconds, "Length in seconds (0: to the end)")->check(CLI::NonNegativeNumber);
   app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
-  app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard"}));
+  app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}));
+  app.add_option("--without", o->without,
+                 "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, calibration-error, imu-errors, noise, "
+                 "vignetting, blur, psf")
+      ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -58,6 +63,19 @@ Action register_simulate(CLI::App& app) {
     so.seconds = o->seconds;
     so.seed = o->seed;
     so.preset = sim::preset(o->preset);
+    for (const std::string& w : o->without) {
+      sim::Preset& p = so.preset;
+      if (w == "lights") p.materials.light_share = 0.0;
+      if (w == "plain-surfaces") p.materials.plain_share = 0.0;
+      if (w == "auto-exposure") p.auto_exposure.enabled = false;
+      if (w == "calibration-error") p.calibration_error = {};
+      if (w == "imu-errors") p.imu_errors = {};
+      if (w == "noise") p.photometric.read_noise_dn = p.photometric.shot_noise_dn = 0.0;
+      if (w == "vignetting") p.photometric.vignetting = 0.0;
+      if (w == "blur") p.exposure_s = 0.0;
+      if (w == "psf") p.photometric.psf_sigma_px = 0.0;
+      spdlog::info("preset {} without {}", p.name, w);
+    }
     const sim::Simulation s = sim::Simulation::create(traj, o->trajectory, lines, o->calib, so);
     const auto& d = s.scene().description();
     spdlog::info("simulating {:.2f} s ({} stereo frames, {} IMU samples), preset {}, seed {}", 1e-9 * static_cast<double>(s.end_ns() - s.start_ns()),

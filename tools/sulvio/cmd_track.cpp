@@ -37,6 +37,51 @@ std::optional<Mat3> gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1
   return ImuPreintegration::integrate_window(imu, t0, t1, bias, Vec3::Zero(), ImuNoise{}).delta_R().matrix();
 }
 
+/// Photometric statistics of one image, accumulated over a sequence: what the realism comparison
+/// between simulated and real sequences reads (docs/simulator.md).
+struct ImageStats {
+  double frames = 0, mean = 0, stdev = 0, saturated = 0, grad_below[3] = {0, 0, 0};
+  static constexpr double kGradEdges[3] = {1.0, 4.0, 16.0};  // DN/px
+  void add(const GrayImage& im) {
+    const int w = im.width, h = im.height;
+    if (w < 3 || h < 3) return;
+    double sum = 0, sum2 = 0;
+    std::size_t sat = 0, below[3] = {0, 0, 0}, inner = 0;
+    for (int y = 0; y < h; ++y) {
+      const std::uint8_t* r = &im.pixels[static_cast<std::size_t>(y) * static_cast<std::size_t>(w)];
+      for (int x = 0; x < w; ++x) {
+        sum += r[x];
+        sum2 += static_cast<double>(r[x]) * r[x];
+        sat += r[x] >= 250;
+      }
+      if (y == 0 || y == h - 1) continue;
+      const std::uint8_t* up = r - w;
+      const std::uint8_t* down = r + w;
+      for (int x = 1; x < w - 1; ++x) {
+        // Central differences, |g|^2 compared with the squared edges (no square root).
+        const double gx = 0.5 * (r[x + 1] - r[x - 1]), gy = 0.5 * (down[x] - up[x]), g2 = gx * gx + gy * gy;
+        for (int k = 0; k < 3; ++k) below[k] += g2 < kGradEdges[k] * kGradEdges[k];
+        ++inner;
+      }
+    }
+    const double n = static_cast<double>(w) * h, m = sum / n;
+    frames += 1;
+    mean += m;
+    stdev += std::sqrt(std::max(0.0, sum2 / n - m * m));
+    saturated += static_cast<double>(sat) / n;
+    for (int k = 0; k < 3; ++k) grad_below[k] += static_cast<double>(below[k]) / static_cast<double>(inner);
+  }
+  nlohmann::ordered_json json() const {
+    const double f = std::max(frames, 1.0);
+    return {{"mean_dn", mean / f},
+            {"std_dn", stdev / f},
+            {"saturated_share", saturated / f},
+            {"gradient_below_1", grad_below[0] / f},
+            {"gradient_below_4", grad_below[1] / f},
+            {"gradient_below_16", grad_below[2] / f}};
+  }
+};
+
 }  // namespace
 
 Action register_track(CLI::App& app) {
@@ -111,6 +156,11 @@ Action register_track(CLI::App& app) {
     std::vector<double> ms, stereo_counts, feature_counts, track_err, disp_err;
     FrontendTimings sum;
     std::size_t st_lost = 0, st_lr = 0, st_epi = 0, st_depth = 0;
+    std::size_t lost_klt = 0, lost_refinement = 0, lost_ransac = 0;
+    ImageStats image_stats[2];
+    // Quality signals: the detector score at detection, the KLT residual of tracked observations,
+    // the epipolar error of stereo matches and the gradient strength of all.
+    std::vector<double> q_score, q_residual, q_epipolar, q_gradient;
     std::size_t tracked_obs = 0, outliers = 0, stereo_obs = 0, stereo_outliers = 0, failures = 0;
     // Errors against the truth by track age: 1, 2-3, 4-7, ... frames.
     constexpr int kAgeBins = 7;
@@ -153,6 +203,17 @@ Action register_track(CLI::App& app) {
       prev_t = images.t_ns;
       ++processed;
       st_lost += rec.stereo_lost, st_lr += rec.stereo_lr, st_epi += rec.stereo_epipolar, st_depth += rec.stereo_depth;
+      lost_klt += rec.rejected_fb, lost_refinement += rec.rejected_refinement, lost_ransac += rec.rejected_ransac;
+      image_stats[0].add(images.cam0);
+      image_stats[1].add(images.cam1);
+      for (const auto& f : rec.features) {
+        const QualitySignals& q = f.quality;
+        auto keep = [](std::vector<double>& v, double x) { if (std::isfinite(x)) v.push_back(x); };
+        if (f.age == 0) keep(q_score, q[QualitySignal::kDetectorScore]);
+        else keep(q_residual, q[QualitySignal::kKltResidual]);
+        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]);
+        keep(q_gradient, q[QualitySignal::kGradientStrength]);
+      }
       ms.push_back(rec.timings.total_ms);
       stereo_counts.push_back(static_cast<double>(rec.stereo_matches));
       feature_counts.push_back(static_cast<double>(rec.features.size()));
@@ -220,6 +281,17 @@ Action register_track(CLI::App& app) {
                 mean(feature_counts), mean(stereo_counts));
     std::printf("stereo failures per frame: KLT lost %.1f, right-to-left check %.1f, epipolar %.1f, depth %.1f\n", st_lost / n, st_lr / n,
                 st_epi / n, st_depth / n);
+    std::printf("temporal losses per frame: KLT or forward-backward %.1f, reference alignment %.1f, RANSAC %.1f\n", lost_klt / n,
+                lost_refinement / n, lost_ransac / n);
+    for (int c = 0; c < 2; ++c) {
+      const auto j = image_stats[c].json();
+      std::printf("cam%d images: mean %.1f DN, std %.1f DN, saturated %.2f%%, gradient below 1 / 4 / 16 DN/px: %.3f / %.3f / %.3f\n", c,
+                  j["mean_dn"].get<double>(), j["std_dn"].get<double>(), 100.0 * j["saturated_share"].get<double>(), j["gradient_below_1"].get<double>(),
+                  j["gradient_below_4"].get<double>(), j["gradient_below_16"].get<double>());
+    }
+    std::printf("quality signals, median / 90%%: detector score %.1f / %.1f, KLT residual %.2f / %.2f DN, epipolar %.3f / %.3f px, gradient %.1f / %.1f DN/px\n",
+                median(q_score), percentile(q_score, 0.9), median(q_residual), percentile(q_residual, 0.9), median(q_epipolar),
+                percentile(q_epipolar, 0.9), median(q_gradient), percentile(q_gradient, 0.9));
     std::printf("ms per stereo frame: median %.2f, mean %.2f, 95%% %.2f (%d OpenCV thread%s)\n", median(ms), mean(ms), percentile(ms, 0.95),
                 o->threads, o->threads == 1 ? "" : "s");
     std::printf("  pyramids %.2f | temporal KLT %.2f | RANSAC %.2f | detection %.2f | stereo %.2f | records %.2f (mean ms)\n",
@@ -265,6 +337,12 @@ Action register_track(CLI::App& app) {
       j["ms_stereo"] = sum.stereo_ms / n;
       j["ms_records"] = sum.signals_ms / n;
       j["track_length_histogram"] = hist;
+      j["stereo_failures_per_frame"] = {{"klt_lost", st_lost / n}, {"right_to_left", st_lr / n}, {"epipolar", st_epi / n}, {"depth", st_depth / n}};
+      j["temporal_losses_per_frame"] = {{"klt", lost_klt / n}, {"refinement", lost_refinement / n}, {"ransac", lost_ransac / n}};
+      j["images"] = {{"cam0", image_stats[0].json()}, {"cam1", image_stats[1].json()}};
+      auto dist = [&](const std::vector<double>& v) { return nlohmann::ordered_json{{"median", median(v)}, {"p90", percentile(v, 0.9)}, {"count", v.size()}}; };
+      j["quality_signals"] = {{"detector_score", dist(q_score)}, {"klt_residual_dn", dist(q_residual)}, {"epipolar_px", dist(q_epipolar)},
+                              {"gradient_dn_px", dist(q_gradient)}};
       if (truth) {
         j["median_track_error_px"] = median(track_err);
         j["outlier_fraction"] = outlier_fraction;

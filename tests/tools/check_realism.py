@@ -1,0 +1,50 @@
+#!/usr/bin/env python3
+"""The euroc preset against real EuRoC frames on a short span (the suite's realism check).
+
+  check_realism.py SULVIO GT CALIB REAL_DIR OUT_DIR [--without CAUSE]
+
+Simulates 1.5 s of V1_01 with preset euroc, runs the realism comparison against REAL_DIR (the
+bundled 16 real V1_01 frames at 5 Hz: per-image statistics, which do not depend on the frame rate)
+and requires, each bound failing when its cause is switched off (--without, checked once each):
+  - auto-exposure: each camera's mean within 20% of the real one's;
+  - lights: each camera at least 2% saturated pixels (real: 11%);
+  - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
+  - sensor noise: the median KLT residual within 30%.
+"""
+import json, os, subprocess, sys
+
+def main():
+    sulvio, gt, calib, real, out = sys.argv[1:6]
+    without = sys.argv[7:] if len(sys.argv) > 6 and sys.argv[6] == "--without" else []
+    here = os.path.dirname(os.path.abspath(__file__))
+    tool = os.path.join(here, "..", "..", "tools", "realism", "realism.py")
+    os.makedirs(out, exist_ok=True)
+    sim = os.path.join(out, "sim")
+    cmd = [sys.executable, tool, sulvio, "--real", real, "--sim", sim, "--simulate", gt, calib, "--seconds", "1.5", "--seed", "3",
+           "--json", os.path.join(out, "realism.json"), "--markdown", os.path.join(out, "realism.md")]
+    if without:
+        cmd += ["--without"] + without
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    print(r.stdout)
+    if r.returncode != 0:
+        sys.exit("realism.py failed")
+    rows = {x["statistic"]: x for x in json.load(open(os.path.join(out, "realism.json")))["rows"]}
+    failures = []
+    def ratio_within(name, tol):
+        x = rows[name]
+        if not abs(x["sim"] / x["real"] - 1.0) <= tol:
+            failures.append("%s: sim %.4g, real %.4g (bound +-%d%%)" % (name, x["sim"], x["real"], round(100 * tol)))
+    for cam in ("cam0", "cam1"):
+        ratio_within(cam + " image mean, DN", 0.2)
+        ratio_within(cam + " gradient below 4 DN/px", 0.2)
+        sat = rows[cam + " saturated share (>= 250 DN)"]["sim"]
+        if not sat >= 0.02:
+            failures.append("%s saturated share %.4f, below 0.02" % (cam, sat))
+    ratio_within("KLT residual, DN, median", 0.3)
+    if failures:
+        print("FAILED:\n  " + "\n  ".join(failures))
+        sys.exit(1)
+    print("realism bounds hold")
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""Realism comparison: the same `sulvio track` statistics on a real EuRoC folder and on a simulated
+span of the same sequence, side by side, each simulated figure within +-TOL of the real one or
+flagged. Prints the table (markdown) and exits 1 when a statistic is out of bounds (--check).
+
+  realism.py SULVIO --real DIR --sim DIR [--json OUT] [--markdown OUT] [--tol 0.2] [--check]
+             [--simulate GT CALIB --preset P --seed N --seconds S [--without CAUSE...]]
+
+With --simulate, DIR of --sim is first rendered from the ground truth GT and calibration CALIB.
+
+The statistics: stereo matches and stereo failures by check per frame, temporal KLT losses per
+frame, the share of tracks per length bin, each camera's image mean, standard deviation, saturated
+share and gradient-magnitude shares, and the median and 90th percentile of the quality signals.
+"""
+import argparse, json, os, subprocess, sys
+
+def track(sulvio, folder, out_json, frames):
+    cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias"]
+    if frames:
+        cmd += ["--frames", str(frames)]
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if r.returncode != 0:
+        sys.exit("sulvio track failed on %s:\n%s" % (folder, r.stdout))
+    with open(out_json) as f:
+        return json.load(f)
+
+def rows(j):
+    """(name, value, kind) per statistic; kind 'rel' compares by ratio, 'abs:X' by difference <= X."""
+    out = [("stereo matches per frame", j["mean_stereo_matches"], "rel")]
+    for k, name in (("klt_lost", "KLT lost"), ("right_to_left", "right-to-left"), ("epipolar", "epipolar")):
+        out.append(("stereo failures per frame: " + name, j["stereo_failures_per_frame"][k], "rel"))
+    out.append(("temporal KLT losses per frame", j["temporal_losses_per_frame"]["klt"], "rel"))
+    h = j["track_length_histogram"]
+    total = max(1, sum(h))
+    labels = ["1", "2-3", "4-7", "8-15", "16-31", "32-63", "64+"]
+    for b, lab in enumerate(labels):
+        out.append(("share of tracks, length " + lab, h[b] / total, "abs:0.05"))
+    for cam in ("cam0", "cam1"):
+        im = j["images"][cam]
+        out.append((cam + " image mean, DN", im["mean_dn"], "rel"))
+        out.append((cam + " image std, DN", im["std_dn"], "rel"))
+        out.append((cam + " saturated share (>= 250 DN)", im["saturated_share"], "rel"))
+        for e in ("1", "4", "16"):
+            out.append((cam + " gradient below %s DN/px" % e, im["gradient_below_" + e], "rel"))
+    for k, name in (("detector_score", "detector score"), ("gradient_dn_px", "gradient strength, DN/px"),
+                    ("klt_residual_dn", "KLT residual, DN"), ("epipolar_px", "stereo epipolar error, px")):
+        q = j["quality_signals"][k]
+        out.append((name + ", median", q["median"], "rel"))
+        out.append((name + ", 90th percentile", q["p90"], "rel"))
+    return out
+
+def within(real, sim, kind, tol):
+    if kind.startswith("abs:"):
+        return abs(sim - real) <= float(kind[4:])
+    if real == 0:
+        return sim == 0
+    return abs(sim / real - 1.0) <= tol
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("sulvio")
+    ap.add_argument("--real", required=True)
+    ap.add_argument("--sim", required=True)
+    ap.add_argument("--frames", type=int, default=0, help="track at most N frames of each")
+    ap.add_argument("--tol", type=float, default=0.2)
+    ap.add_argument("--json")
+    ap.add_argument("--markdown")
+    ap.add_argument("--check", action="store_true", help="exit 1 if a statistic is out of bounds")
+    ap.add_argument("--only", nargs="*", help="check only statistics whose name contains one of these")
+    ap.add_argument("--simulate", nargs=2, metavar=("GT", "CALIB"))
+    ap.add_argument("--preset", default="euroc")
+    ap.add_argument("--seed", default="3")
+    ap.add_argument("--seconds", default="4.5")
+    ap.add_argument("--without", nargs="*", default=[])
+    a = ap.parse_args()
+    if a.simulate:
+        cmd = [a.sulvio, "simulate", "--trajectory", a.simulate[0], "--calib", a.simulate[1], "--out", a.sim, "--seconds", a.seconds,
+               "--seed", a.seed, "--preset", a.preset, "--overwrite"]
+        for w in a.without:
+            cmd += ["--without", w]
+        r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        if r.returncode != 0:
+            sys.exit("sulvio simulate failed:\n" + r.stdout)
+    tmp = os.path.join(os.path.dirname(os.path.abspath(a.json or a.markdown or "realism.json")), ".realism")
+    os.makedirs(tmp, exist_ok=True)
+    real = track(a.sulvio, a.real, os.path.join(tmp, "real.json"), a.frames)
+    sim = track(a.sulvio, a.sim, os.path.join(tmp, "sim.json"), a.frames)
+    lines = ["| statistic | real | sim | sim / real | within |", "|---|---|---|---|---|"]
+    report, bad = [], []
+    for (name, rv, kind), (_, sv, _) in zip(rows(real), rows(sim)):
+        ok = within(rv, sv, kind, a.tol)
+        checked = not a.only or any(s in name for s in a.only)
+        if checked and not ok:
+            bad.append(name)
+        ratio = "%.2f" % (sv / rv) if rv else "-"
+        tol = ("+-%.2f" % float(kind[4:])) if kind.startswith("abs:") else ("+-%d%%" % round(100 * a.tol))
+        lines.append("| %s | %.4g | %.4g | %s | %s %s |" % (name, rv, sv, ratio, "yes" if ok else "**no**", tol))
+        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "bound": tol})
+    text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %d frames; sim: %s, %d frames)\n" % (
+        len(report) - sum(not r["within"] for r in report), len(report), a.real, real["frames"], a.sim, sim["frames"])
+    print(text, end="")
+    if a.markdown:
+        with open(a.markdown, "w") as f:
+            f.write(text)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"real": a.real, "sim": a.sim, "rows": report}, f, indent=1)
+    if a.check and bad:
+        print("out of bounds: " + "; ".join(bad), file=sys.stderr)
+        sys.exit(1)
+
+if __name__ == "__main__":
+    main()
