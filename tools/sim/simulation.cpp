@@ -183,6 +183,7 @@ Preset preset(const std::string& name) {
     p.bias_gyro_rad_s = 0.03;   // Basalt's calibrated EuRoC biases: |b_g| 0.08 rad/s, |b_a| 0.16 m/s^2
     p.bias_accel_m_s2 = 0.08;
     p.exposure_s = 0.003;
+    p.contrast_scale = 1.3;     // real strong corners (tape, checkerboard) span most of the 8 bits
     p.gain_amplitude = 0.02;
     p.gain_period_s = 10.0;
     p.materials.region_m = 3.0;
@@ -190,7 +191,7 @@ Preset preset(const std::string& name) {
     p.materials.light_share = 0.22;
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
-    p.photometric.psf_sigma_px = 0.5;
+    p.photometric.psf_sigma_px = 0.8;
     p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
     p.photometric.shot_noise_dn = 0.0115; //   0.85 DN at 40 DN, 1.6 DN at 200 DN

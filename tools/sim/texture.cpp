@@ -149,12 +149,23 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
     case TextureKind::kSmooth:
       fbm(c, n / 4, 16, 0.5f, rng.next());
       break;
-    case TextureKind::kGrain:
-      // Texel-scale grain at full amplitude, a little structure at 8 texels, nothing larger.
-      add_value_noise(c, 2, 0.45f, rng.next());
-      add_value_noise(c, 4, 0.3f, rng.next());
-      add_value_noise(c, 8, 0.15f, rng.next());
+    case TextureKind::kGrain: {
+      // Woven or brushed: value noise stretched 8:1 along one axis (mostly edges, few corners, as
+      // fabric, carpet and paint show them), a faint isotropic grain, nothing at large scale.
+      Canvas streaks(n);
+      add_value_noise(streaks, 16, 0.5f, rng.next());
+      add_value_noise(streaks, 8, 0.25f, rng.next());
+      const int stretch = 8;
+      for (int y = 0; y < n; ++y)
+        for (int x = 0; x < n; ++x) {
+          // Row y of the stretched texture samples the noise at y / stretch (smoothly: linear in between).
+          const int y0 = y / stretch;
+          const float f = static_cast<float>(y % stretch) / stretch;
+          c.at(x, y) = (1.0f - f) * streaks.at(x * 1, y0) + f * streaks.at(x * 1, y0 + 1);
+        }
+      add_value_noise(c, 2, 0.08f, rng.next());
       break;
+    }
     case TextureKind::kFlat:
       add_value_noise(c, n / 4, 0.05f, rng.next());
       add_value_noise(c, 2, 0.01f, rng.next());
