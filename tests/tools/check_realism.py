@@ -4,10 +4,12 @@
   check_realism.py SULVIO GT CALIB REAL_DIR OUT_DIR [--without CAUSE]
 
 Simulates 1.5 s of V1_01 with preset euroc, runs the realism comparison against REAL_DIR (the
-bundled 16 real V1_01 frames at 5 Hz: per-image statistics, which do not depend on the frame rate)
+bundled 16 real V1_01 frames at 5 Hz: per-image statistics, which do not depend on the frame rate,
+and the KLT residual, which does, but the MAV is at rest in both spans)
 and requires, each bound failing when its cause is switched off (--without, checked once each):
   - auto-exposure: each camera's mean within 20% of the real one's;
-  - lights: each camera at least 2% saturated pixels (real: 11%);
+  - lights: each camera at least 3.5% saturated pixels (real: 11%; 7.8% and 5.2% here, 6.1% and
+    2.0% without the lights: bright plain surfaces saturate too);
   - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
   - sensor noise: the median KLT residual within 30%.
 """
@@ -32,14 +34,14 @@ def main():
     failures = []
     def ratio_within(name, tol):
         x = rows[name]
-        if not abs(x["sim"] / x["real"] - 1.0) <= tol:
+        if x["sim"] is None or x["real"] is None or not abs(x["sim"] / x["real"] - 1.0) <= tol:
             failures.append("%s: sim %.4g, real %.4g (bound +-%d%%)" % (name, x["sim"], x["real"], round(100 * tol)))
     for cam in ("cam0", "cam1"):
         ratio_within(cam + " image mean, DN", 0.2)
         ratio_within(cam + " gradient below 4 DN/px", 0.2)
         sat = rows[cam + " saturated share (>= 250 DN)"]["sim"]
-        if not sat >= 0.02:
-            failures.append("%s saturated share %.4f, below 0.02" % (cam, sat))
+        if not sat >= 0.035:
+            failures.append("%s saturated share %.4f, below 0.035" % (cam, sat))
     ratio_within("KLT residual, DN, median", 0.3)
     if failures:
         print("FAILED:\n  " + "\n  ".join(failures))

@@ -207,6 +207,7 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
   MarkerResult r = markers_against_projection({});
   INFO("markers measured: " << r.measured << ", worst error " << r.worst << " px");
   CHECK(r.measured >= 10);  // both cameras contribute
+  REQUIRE_FALSE(r.to_written.empty());
   CHECK(*std::max_element(r.to_written.begin(), r.to_written.end()) < 0.05);  // no calibration error: the written calibration is the rig
   WARN("marker centroid vs calibration projection: " << r.measured << " markers, worst " << r.worst << " px");
 }
@@ -514,12 +515,16 @@ TEST_CASE("Simulator: the IMU errors are what the record says: sensor matrices, 
   }
   CHECK(worst_g < 1e-12);
   CHECK(worst_a < 1e-12);
-  // The matrices have the preset's spread (18 draws each: within a factor 2 of the sigma).
+  // The matrices have the preset's spread: 6 scale draws (both diagonals) and 12 misalignment draws
+  // (the off-diagonals), their rms within a factor 2.5 of the sigma.
   const auto& e = s.preset().imu_errors;
-  const Mat3 Dg = s.gyro_matrix() - Mat3::Identity();
-  const double diag_rms = Dg.diagonal().norm() / std::sqrt(3.0);
-  CHECK(diag_rms > 0.3 * e.gyro_scale);
-  CHECK(diag_rms < 2.5 * e.gyro_scale);
+  const Mat3 Dg = s.gyro_matrix() - Mat3::Identity(), Da = s.accel_matrix() - Mat3::Identity();
+  const double scale_rms = std::sqrt((Dg.diagonal().squaredNorm() + Da.diagonal().squaredNorm()) / 6.0);
+  const double off_rms = std::sqrt((Dg.squaredNorm() - Dg.diagonal().squaredNorm() + Da.squaredNorm() - Da.diagonal().squaredNorm()) / 12.0);
+  CHECK(scale_rms > e.gyro_scale / 2.5);
+  CHECK(scale_rms < e.gyro_scale * 2.5);
+  CHECK(off_rms > e.gyro_misalignment_deg * M_PI / 180.0 / 2.5);
+  CHECK(off_rms < e.gyro_misalignment_deg * M_PI / 180.0 * 2.5);
   // The instability: the true bias wanders about its start by the preset's std (tau 1 s over 30 s:
   // about 90 independent values over the three axes; the walk adds 1e-4 rad/s at most).
   const sim::SynthesizedImu noisy = s.imu(true);
@@ -532,4 +537,64 @@ TEST_CASE("Simulator: the IMU errors are what the record says: sensor matrices, 
   INFO("gyro bias std over 30 s " << std_g << " rad/s, preset " << e.gyro_instability_rad_s);
   CHECK(std_g > 0.6 * e.gyro_instability_rad_s);
   CHECK(std_g < 1.3 * e.gyro_instability_rad_s);
+}
+
+TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a crash", "[tools][sim]") {
+  const fs::path dir = kTmp / "sim_euroc_bad";
+  fs::remove_all(dir);
+  sim::SimulationOptions o;
+  o.preset = sim::preset("euroc");
+  make(12.0, 1.0, 5, o).write(dir, false);
+  const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
+  const std::string good = read_bytes(record);
+  CHECK(good.find("format_version: 2") != std::string::npos);  // older readers refuse it
+  auto damaged = [&](const std::string& from, const std::string& to) {
+    std::string text = good;
+    const std::size_t at = text.find(from);
+    REQUIRE(at != std::string::npos);
+    text.replace(at, from.size(), to);
+    std::ofstream(record, std::ios::binary) << text;
+  };
+  damaged("focal_scale: [", "focal_scale: [0, ");  // 3 numbers
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("focal_scale"));
+  damaged("focal_scale: [", "focal_scale: [0.01, 1] #");  // a focal length of 1%
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("focal scale"));
+  damaged("time_offset_ns: ", "time_offset_ns: 9000000000 #");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("time offset"));
+  damaged("gyro_matrix: [", "gyro_matrix: [.nan, ");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml"));
+  damaged("format_version: 2", "format_version: 3");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 3"));
+  std::ofstream(record, std::ios::binary) << good;
+  CHECK_NOTHROW(sim::Simulation::load(dir));
+}
+
+TEST_CASE("Simulator: the presets without the euroc causes keep the bytes they had before it", "[tools][sim]") {
+  // Checksums (sum of byte x (index mod 65521 + 1), plus the length) of a folder written by the
+  // simulator before preset euroc existed (commit 88c1035: sulvio simulate --start 10 --seconds 1.5
+  // --seed 4 --preset hard), over the decoded pixels of every image and the text files.
+  auto checksum = [](const std::string& b) {
+    std::uint64_t h = 0;
+    for (std::size_t i = 0; i < b.size(); ++i) h += static_cast<std::uint64_t>(static_cast<unsigned char>(b[i])) * (i % 65521 + 1);
+    return h + b.size();
+  };
+  const fs::path dir = kTmp / "sim_golden";
+  fs::remove_all(dir);
+  sim::SimulationOptions o;
+  o.preset = sim::preset("hard");
+  const sim::Simulation s = make(10.0, 1.5, 4, o);
+  s.write(dir, false);
+  REQUIRE(s.frame_times().size() == 31);
+  std::uint64_t pixels = 0;
+  for (int cam = 0; cam < 2; ++cam)
+    for (std::size_t f = 0; f < s.frame_times().size(); ++f) {
+      const GrayImage im = s.render(cam, f);
+      pixels += checksum(std::string(im.pixels.begin(), im.pixels.end()));
+    }
+  CHECK(pixels == 51138118394178ULL);
+  const fs::path m = dir / "mav0";
+  CHECK(checksum(read_bytes(m / "imu0" / "data.csv")) == 47140326793ULL);
+  CHECK(checksum(read_bytes(m / "state_groundtruth_estimate0" / "data.csv")) == 108116903365ULL);
+  CHECK(checksum(read_bytes(m / "sim" / "scene.yaml")) == 1594172798ULL);
+  CHECK(checksum(read_bytes(m / "sim" / "spline.txt")) == 1393892742ULL);
 }

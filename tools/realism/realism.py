@@ -50,6 +50,8 @@ def rows(j):
     return out
 
 def within(real, sim, kind, tol):
+    if real is None or sim is None:  # an empty statistic (JSON null)
+        return False
     if kind.startswith("abs:"):
         return abs(sim - real) <= float(kind[4:])
     if real == 0:
@@ -92,9 +94,10 @@ def main():
         checked = not a.only or any(s in name for s in a.only)
         if checked and not ok:
             bad.append(name)
-        ratio = "%.2f" % (sv / rv) if rv else "-"
+        ratio = "%.2f" % (sv / rv) if rv and sv is not None else "-"
         tol = ("+-%.2f" % float(kind[4:])) if kind.startswith("abs:") else ("+-%d%%" % round(100 * a.tol))
-        lines.append("| %s | %.4g | %.4g | %s | %s %s |" % (name, rv, sv, ratio, "yes" if ok else "**no**", tol))
+        num = lambda v: "-" if v is None else "%.4g" % v
+        lines.append("| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, "yes" if ok else "**no**", tol))
         report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "bound": tol})
     text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %d frames; sim: %s, %d frames)\n" % (
         len(report) - sum(not r["within"] for r in report), len(report), a.real, real["frames"], a.sim, sim["frames"])

@@ -128,10 +128,10 @@ Scene::Scene(SceneDescription description) : d_(std::move(description)) {
     throw std::invalid_argument("texture_size must be a power of two in 64..8192");
   if (!(d_.contrast_scale >= 0.0)) throw std::invalid_argument("contrast_scale must be >= 0");
   const SceneMaterials& mt = d_.materials;
-  if (!(mt.region_m >= 0.0 && mt.region_m <= 1e3 && mt.plain_share >= 0.0 && mt.light_share >= 0.0 && mt.plain_share + mt.light_share <= 1.0 &&
+  if (!(mt.region_m >= 0.0 && mt.region_m <= 1e3 && mt.plain_share >= 0.0 && mt.plain_share <= 1.0 && mt.light_share >= 0.0 && mt.light_share <= 1.0 &&
         mt.light_radiance_min > 0.0 && mt.light_radiance_max >= mt.light_radiance_min && mt.light_radiance_max <= 100.0 &&
         mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0))
-    throw std::invalid_argument("scene materials out of range (shares in [0, 1] summing to at most 1, radiances positive)");
+    throw std::invalid_argument("scene materials out of range (shares in [0, 1], radiances positive)");
   for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
     const Box& b = d_.boxes[k];
     if (!((b.hi - b.lo).minCoeff() > 0.0)) throw std::invalid_argument("every box must have a positive size");
@@ -249,19 +249,21 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
     auto floor_div = [](std::int64_t a, std::int64_t b) { return a >= 0 ? a / b : -((-a + b - 1) / b); };
     std::uint64_t g = cell_hash(hash_combine(d_.seed, 0x4e610), floor_div(i, per), floor_div(j, per));
     auto draw = [&g] { g = mix64(g); return to_unit(g); };
-    const double r = draw();
+    // Two independent draws: whether a region is a light, and otherwise whether it is plain, so
+    // that switching the lights off leaves the plain regions where they were.
+    const double r_light = draw(), r_plain = draw();
     const bool room_face = face < 6, floor_face = face == 5;  // the room's floor is face 5 (seen looking down)
     Patch p;
     p.offset_u = draw() * d_.texture_size;
     p.offset_v = draw() * d_.texture_size;
-    if (room_face && !floor_face && r < m.light_share) {
+    if (room_face && !floor_face && r_light < m.light_share) {
       p.kind = TextureKind::kFlat;
       p.texel_m = d_.texel_max_m;
       p.contrast = 0.02;
       p.mean = m.light_radiance_min + (m.light_radiance_max - m.light_radiance_min) * draw();
       return p;
     }
-    if (r < m.light_share + m.plain_share) {
+    if (r_plain < m.plain_share) {
       // Fabric, carpet and paint: fine grain most often, else smooth.
       const double k = draw();
       p.kind = k < 0.7 ? TextureKind::kGrain : TextureKind::kSmooth;

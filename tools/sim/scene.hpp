@@ -32,11 +32,12 @@ struct Marker {
 
 /// Real rooms are mostly large plain surfaces (painted walls, mats, carpet) with some textured
 /// objects, and light sources or windows that saturate. With region_m > 0 every face is cut into
-/// regions of that side; each region is a light (room walls and ceiling only), plain (one material:
-/// a faint texture, continuous across its patches), or textured (every patch drawn on its own).
+/// regions of that side; each region is a light (room walls and ceiling only, with probability
+/// light_share), else plain (probability plain_share: one material, a faint texture continuous across
+/// its patches), else textured (every patch drawn on its own).
 struct SceneMaterials {
   double region_m = 0.0;         ///< 0: off, every patch on its own (the presets easy to hard)
-  double plain_share = 0.0;      ///< probability that a region is plain
+  double plain_share = 0.0;      ///< probability that a region that is not a light is plain
   double light_share = 0.0;      ///< probability that a room wall or ceiling region is a light
   double light_radiance_min = 1.5, light_radiance_max = 3.0;  ///< white = 1
   double plain_contrast_max = 0.35;  ///< a plain region's contrast is drawn in [0.2, 1] x this

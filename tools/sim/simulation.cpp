@@ -27,7 +27,10 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-constexpr int kFormatVersion = 1;
+// Version 2: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, materials,
+// calibration_error, imu_errors, true_rig, true_imu), so that an older reader refuses it rather than
+// render other images. Records without them stay version 1, byte for byte.
+constexpr int kFormatVersion = 1, kFormatVersionEuroc = 2;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -355,9 +358,6 @@ void Simulation::build_true_rig() {
 }
 
 void Simulation::finish_setup() {
-  build_true_rig();
-  ae_[0].clear();
-  ae_[1].clear();
   const int64_t imu_period = static_cast<int64_t>(std::llround(1e9 / imu_.rate_hz));
   const int64_t cam_period = static_cast<int64_t>(std::llround(1e9 / cams_[0].rate_hz));
   imu_times_.clear();
@@ -372,13 +372,31 @@ void Simulation::finish_setup() {
   const auto& ae = preset_.auto_exposure;
   if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate <= 1.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
     throw std::invalid_argument("auto-exposure values out of range");
+  const auto& ce = preset_.calibration_error;
+  for (double v : {ce.focal_rel, ce.principal_px, ce.distortion_rel, ce.rig_rot_deg, ce.rig_trans_m, ce.stereo_rot_deg, ce.stereo_trans_m})
+    if (!(v >= 0.0 && v < 1.0)) throw std::invalid_argument("calibration error sigmas must be in [0, 1)");
+  // The draws (from the seed, or from a record): a rig near the calibration, finite.
+  for (int c = 0; c < 2; ++c)
+    if (!((focal_scale_[c].array() > 0.5).all() && (focal_scale_[c].array() < 1.5).all() && principal_offset_[c].allFinite() &&
+          principal_offset_[c].cwiseAbs().maxCoeff() < 50.0 && (distortion_scale_[c].array().abs() < 10.0).all()))
+      throw std::invalid_argument("calibration error draws out of range (focal scale in (0.5, 1.5), principal offset below 50 px)");
+  for (const Vec3* v : {&rig_rot_, &rig_trans_, &stereo_rot_, &stereo_trans_})
+    if (!(v->allFinite() && v->cwiseAbs().maxCoeff() < 0.1)) throw std::invalid_argument("rig error draws out of range (below 0.1 rad and 0.1 m)");
+  for (const Mat3* M : {&gyro_matrix_, &accel_matrix_})
+    if (!(M->allFinite() && (*M - Mat3::Identity()).cwiseAbs().maxCoeff() < 0.2)) throw std::invalid_argument("IMU sensor matrices must be within 0.2 of identity");
+  if (!(imu_offset_ns_ > -40'000'000 && imu_offset_ns_ < 40'000'000)) throw std::invalid_argument("IMU time offset must be below 40 ms");
   const auto& ie = preset_.imu_errors;
+  for (double v : {ie.gyro_scale, ie.accel_scale, ie.gyro_misalignment_deg, ie.accel_misalignment_deg})
+    if (!(v >= 0.0 && v < 1.0)) throw std::invalid_argument("IMU error sigmas must be in [0, 1)");
   if (!(ie.instability_tau_s > 0.0) || !(ie.gyro_instability_rad_s >= 0.0) || !(ie.accel_instability_m_s2 >= 0.0) || !(std::abs(ie.time_offset_s) < 0.04))
     throw std::invalid_argument("IMU error values out of range (time offset below 40 ms)");
   const int64_t half = static_cast<int64_t>(std::llround(0.5 * preset_.exposure_s * 1e9));
   const int64_t reach = std::abs(imu_offset_ns_);  // the IMU samples the motion this far past the window
   if (t0_ - half - reach < motion_->start_ns() || t1_ + half + reach > motion_->end_ns() || t1_ <= t0_)
     throw std::invalid_argument("the simulated window (with half an exposure each side) is not inside the spline");
+  build_true_rig();  // after the checks: the camera constructor asserts on what they reject
+  ae_[0].clear();
+  ae_[1].clear();
 }
 
 SE3 Simulation::T_w_b(int64_t t_ns) const { return motion_->evaluate(t_ns).T_w_b; }
@@ -621,7 +639,10 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     YAML::Emitter e;
     e << YAML::Comment("sulvio simulation record: rebuilds the truth (and the images) of this folder");
     e << YAML::BeginMap;
-    e << YAML::Key << "format_version" << YAML::Value << kFormatVersion;
+    const bool v2 = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || d.materials.region_m > 0.0 ||
+                    preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
+                    preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0;
+    e << YAML::Key << "format_version" << YAML::Value << (v2 ? kFormatVersionEuroc : kFormatVersion);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
     emit_vec(e, "initial_bias_gyro", bias_gyro0_);
@@ -826,7 +847,8 @@ Simulation Simulation::load(const fs::path& root) {
   } catch (const YAML::Exception& e) {
     throw IoError(record, e.mark.line + 1, e.msg);
   }
-  if (get<int>(y, "format_version", record) != kFormatVersion) throw IoError(record, "unsupported format_version");
+  const int version = get<int>(y, "format_version", record);
+  if (version != kFormatVersion && version != kFormatVersionEuroc) throw IoError(record, "unsupported format_version " + std::to_string(version));
   try {
     return load_record(y, record, mav0);
   } catch (const IoError&) {
@@ -906,7 +928,10 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
     const YAML::Node c = n[key];
     if (!c || !c.IsSequence() || static_cast<int>(c.size()) != count)
       throw IoError(record, n.Mark().line + 1, std::string("'") + key + "' must be a list of " + std::to_string(count) + " numbers");
-    for (int k = 0; k < count; ++k) out[k] = c[k].as<double>();
+    for (int k = 0; k < count; ++k) {
+      out[k] = c[k].as<double>();
+      if (!std::isfinite(out[k])) throw IoError(record, c.Mark().line + 1, std::string("'") + key + "' must hold finite numbers");
+    }
   };
   if (const YAML::Node r = y["true_rig"]) {
     for (int c = 0; c < 2; ++c) {

@@ -39,18 +39,19 @@ struct Canvas {
 };
 
 /// Tileable value noise with lattice period `period` texels (divides n), smoothstep interpolation.
-void add_value_noise(Canvas& c, int period, float amplitude, std::uint64_t seed) {
-  const int cells = std::max(1, c.n / period);
-  std::vector<float> lattice(static_cast<std::size_t>(cells) * static_cast<std::size_t>(cells));
+/// Periods may differ along x and y (anisotropic noise); both divide n.
+void add_value_noise(Canvas& c, int period, int period_y, float amplitude, std::uint64_t seed) {
+  const int cells = std::max(1, c.n / period), cells_y = std::max(1, c.n / period_y);
+  std::vector<float> lattice(static_cast<std::size_t>(cells) * static_cast<std::size_t>(cells_y));
   Rng rng(seed);
   for (float& v : lattice) v = static_cast<float>(rng.uniform(-1.0, 1.0));
   auto L = [&](int i, int j) {
     i = ((i % cells) + cells) % cells;
-    j = ((j % cells) + cells) % cells;
+    j = ((j % cells_y) + cells_y) % cells_y;
     return lattice[static_cast<std::size_t>(j) * static_cast<std::size_t>(cells) + static_cast<std::size_t>(i)];
   };
   for (int y = 0; y < c.n; ++y) {
-    const double fy = (y + 0.5) / period;
+    const double fy = (y + 0.5) / period_y;
     const int j = static_cast<int>(std::floor(fy));
     double ty = fy - j;
     ty = ty * ty * (3.0 - 2.0 * ty);
@@ -65,6 +66,8 @@ void add_value_noise(Canvas& c, int period, float amplitude, std::uint64_t seed)
     }
   }
 }
+
+void add_value_noise(Canvas& c, int period, float amplitude, std::uint64_t seed) { add_value_noise(c, period, period, amplitude, seed); }
 
 void fbm(Canvas& c, int coarsest, int finest, float persistence, std::uint64_t seed) {
   float amp = 1.0f;
@@ -152,17 +155,8 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
     case TextureKind::kGrain: {
       // Woven or brushed: value noise stretched 8:1 along one axis (mostly edges, few corners, as
       // fabric, carpet and paint show them), a faint isotropic grain, nothing at large scale.
-      Canvas streaks(n);
-      add_value_noise(streaks, 16, 0.5f, rng.next());
-      add_value_noise(streaks, 8, 0.25f, rng.next());
-      const int stretch = 8;
-      for (int y = 0; y < n; ++y)
-        for (int x = 0; x < n; ++x) {
-          // Row y of the stretched texture samples the noise at y / stretch (smoothly: linear in between).
-          const int y0 = y / stretch;
-          const float f = static_cast<float>(y % stretch) / stretch;
-          c.at(x, y) = (1.0f - f) * streaks.at(x * 1, y0) + f * streaks.at(x * 1, y0 + 1);
-        }
+      add_value_noise(c, 16, 128, 0.5f, rng.next());
+      add_value_noise(c, 8, 64, 0.25f, rng.next());
       add_value_noise(c, 2, 0.08f, rng.next());
       break;
     }

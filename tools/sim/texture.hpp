@@ -19,7 +19,7 @@
 namespace sulvio::sim {
 
 enum class TextureKind : int { kMondrian = 0, kFbm, kDots, kBricks, kChecker, kStripes, kSmooth, kFlat, kGrain };
-/// kGrain (fine isotropic grain without large-scale structure: fabric, carpet, paint) is drawn only
+/// kGrain (grain stretched 8:1 along one axis, without large-scale structure: fabric, carpet, paint) is drawn only
 /// by plain regions (SceneMaterials); the patch draws choose among the first kPatchKinds.
 inline constexpr int kTextureKinds = 9;
 inline constexpr int kPatchKinds = 8;

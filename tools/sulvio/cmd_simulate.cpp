@@ -75,6 +75,7 @@ Action register_simulate(CLI::App& app) {
       if (w == "blur") p.exposure_s = 0.0;
       if (w == "psf") p.photometric.psf_sigma_px = 0.0;
       spdlog::info("preset {} without {}", p.name, w);
+      p.name += "-without-" + w;  // recorded: runs on ablated sequences say so
     }
     const sim::Simulation s = sim::Simulation::create(traj, o->trajectory, lines, o->calib, so);
     const auto& d = s.scene().description();
