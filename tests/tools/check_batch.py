@@ -41,6 +41,7 @@ with tempfile.TemporaryDirectory() as tmp:
     rec = json.load(open(os.path.join(a, "batch.json")))
     inv = rec["invocations"][0]
     assert inv["git_commit"] and "batch" in inv["command_line"] and len(inv["jobs"]) == 6, inv
+    assert all(j["status"] == "done" for j in inv["jobs"]) and inv["stopped"] is False and inv["wall_s"] > 0, inv["jobs"]
     for d in runs:
         s = json.load(open(os.path.join(a, "runs", d, "summary.json")))
         assert s["simulation"]["preset"] == "medium" and not s["interrupted"] and s["eval"]["ate_se3_rmse_m"] < 0.02, s
@@ -48,7 +49,8 @@ with tempfile.TemporaryDirectory() as tmp:
     # Resumed: nothing left to do.
     r = sh([sulvio, "batch", *common, "--learners", "uniform,geometric", "--jobs", "2", "--out", a])
     assert "0 of 0 jobs done" in r.stdout, r.stdout
-    assert len(json.load(open(os.path.join(a, "batch.json")))["invocations"]) == 2
+    again = json.load(open(os.path.join(a, "batch.json")))["invocations"]
+    assert len(again) == 2 and all(j["status"] == "finished before" for j in again[1]["jobs"]), again[1]["jobs"]
 
     # Another segment into the same folder: refused, nothing reused.
     other = [x if x != "3" else "2.5" for x in common]

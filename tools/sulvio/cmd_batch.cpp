@@ -5,7 +5,8 @@
 // work as one self-contained shell command per line, for GNU parallel or a Slurm job array.
 //
 // Layout of --out DIR:
-//   batch.json            the command line, the git commit, the config, every job (appended runs)
+//   batch.json            the command line, the git commit, the config, every job and its final status
+//                         (done, failed (exit N), interrupted, not started, finished before; appended runs)
 //   sim/SEQ_PRESET_seedN  rendered sequences
 //   runs/NAME/            one `sulvio run --out` per job; runs/NAME.log its stdout and stderr
 #include <spdlog/spdlog.h>
@@ -479,11 +480,14 @@ int run_batch(const BatchArgs& a) {
     todo.push_back(std::move(j));
   }
   Json& jj = inv["jobs"] = Json::array();
+  std::set<std::string> to_do;
+  for (const Job& j : todo) to_do.insert(j.name);
   for (const Job& j : jobs) {
     Json e;
     e["name"] = j.name;
     e["kind"] = j.simulation ? "simulate" : "run";
     e["command"] = shell_line(j.argv);
+    e["status"] = to_do.count(j.name) ? "pending" : "finished before";  // final statuses are written when the pool ends
     jj.push_back(std::move(e));
   }
   record["invocations"].push_back(inv);
@@ -506,6 +510,22 @@ int run_batch(const BatchArgs& a) {
   const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
   int ok = 0;
   for (int s : status) ok += s == 0;
+  // The record's final word on each job of this invocation.
+  {
+    std::map<std::string, int> by_name;
+    for (std::size_t k = 0; k < todo.size(); ++k) by_name[todo[k].name] = status[k];
+    Json& last = record["invocations"].back();
+    for (Json& e : last["jobs"]) {
+      const auto it = by_name.find(e["name"].get<std::string>());
+      if (it == by_name.end()) continue;
+      const int st = it->second;
+      e["status"] = st == 0 ? "done" : st == -1 ? "not started (stopped)" : st == -2 ? "skipped (its simulation failed)"
+                  : st == 130 ? "interrupted" : "failed (exit " + std::to_string(st) + ")";
+    }
+    last["wall_s"] = wall;
+    last["stopped"] = static_cast<bool>(g_batch_stop);
+    write_atomic(record_path, json_text(record));
+  }
   std::printf("sulvio batch: %d of %zu jobs done in %s, %d failed%s; results in %s\n", ok, todo.size(), duration_text(wall).c_str(), failed,
               g_batch_stop ? " (interrupted: run it again to resume)" : "", (out / "runs").c_str());
   if (a.report) {
@@ -524,7 +544,7 @@ Action register_batch(CLI::App& app) {
   app.add_option("--simulate-from", a->simulate_from,
                  "Ground-truth trajectories to simulate sequences from (TUM .txt or EuRoC .csv; NAME=PATH names the sequence)");
   app.add_option("--calib", a->calib, "With --simulate-from: the calibration folder")->capture_default_str();
-  app.add_option("--preset", a->preset, "With --simulate-from: the simulator's preset")->check(CLI::IsMember({"easy", "medium", "hard"}))->capture_default_str();
+  app.add_option("--preset", a->preset, "With --simulate-from: the simulator's preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}))->capture_default_str();
   app.add_option("--seeds", a->seeds, "With --simulate-from: how many seeds")->check(CLI::PositiveNumber)->capture_default_str();
   app.add_option("--first-seed", a->first_seed, "With --simulate-from: the first seed")->capture_default_str();
   app.add_option("--start", a->start, "With --simulate-from: seconds skipped at the start of each trajectory")->check(CLI::NonNegativeNumber);
