@@ -152,6 +152,32 @@ std::string scale_imu_yaml(const std::string& text, double k, const fs::path& fi
   return out;
 }
 
+// The record's keys of the euroc preset's option groups, in the order written: one table serves
+// write() and load().
+using Fields = std::vector<std::pair<const char*, double*>>;
+Fields fields(CalibrationErrorOptions& c) {
+  return {{"focal_rel", &c.focal_rel},     {"principal_px", &c.principal_px},     {"distortion_rel", &c.distortion_rel}, {"rig_rot_deg", &c.rig_rot_deg},
+          {"rig_trans_m", &c.rig_trans_m}, {"stereo_rot_deg", &c.stereo_rot_deg}, {"stereo_trans_m", &c.stereo_trans_m}};
+}
+Fields fields(ImuErrorOptions& e) {
+  return {{"gyro_scale", &e.gyro_scale},
+          {"accel_scale", &e.accel_scale},
+          {"gyro_misalignment_deg", &e.gyro_misalignment_deg},
+          {"accel_misalignment_deg", &e.accel_misalignment_deg},
+          {"time_offset_s", &e.time_offset_s},
+          {"gyro_instability_rad_s", &e.gyro_instability_rad_s},
+          {"accel_instability_m_s2", &e.accel_instability_m_s2},
+          {"instability_tau_s", &e.instability_tau_s}};
+}
+Fields fields(SceneMaterials& m) {
+  return {{"region_m", &m.region_m},
+          {"plain_share", &m.plain_share},
+          {"light_share", &m.light_share},
+          {"light_radiance_min", &m.light_radiance_min},
+          {"light_radiance_max", &m.light_radiance_max},
+          {"plain_contrast_max", &m.plain_contrast_max}};
+}
+
 }  // namespace
 
 Preset preset(const std::string& name) {
@@ -673,30 +699,18 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
       e << YAML::Key << "rate" << YAML::Value << fmt17(ae.rate) << YAML::Key << "min_gain" << YAML::Value << fmt17(ae.min_gain) << YAML::Key
         << "max_gain" << YAML::Value << fmt17(ae.max_gain) << YAML::EndMap;
     }
-    const CalibrationErrorOptions& ce = preset_.calibration_error;
+    CalibrationErrorOptions ce = preset_.calibration_error;
     if (ce.any()) {
       e << YAML::Key << "calibration_error" << YAML::Value << YAML::Flow << YAML::BeginMap;
-      const std::pair<const char*, double> cv[] = {{"focal_rel", ce.focal_rel},         {"principal_px", ce.principal_px},
-                                                   {"distortion_rel", ce.distortion_rel}, {"rig_rot_deg", ce.rig_rot_deg},
-                                                   {"rig_trans_m", ce.rig_trans_m},       {"stereo_rot_deg", ce.stereo_rot_deg},
-                                                   {"stereo_trans_m", ce.stereo_trans_m}};
-      for (const auto& [k, v] : cv) e << YAML::Key << k << YAML::Value << fmt17(v);
+      for (const auto& [k, v] : fields(ce)) e << YAML::Key << k << YAML::Value << fmt17(*v);
       e << YAML::EndMap;
     }
-    const ImuErrorOptions& ie = preset_.imu_errors;
+    ImuErrorOptions ie = preset_.imu_errors;
     const bool imu_errors = !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                             ie.gyro_instability_rad_s > 0.0 || ie.accel_instability_m_s2 > 0.0;
     if (imu_errors) {
       e << YAML::Key << "imu_errors" << YAML::Value << YAML::Flow << YAML::BeginMap;
-      const std::pair<const char*, double> iv[] = {{"gyro_scale", ie.gyro_scale},
-                                                   {"accel_scale", ie.accel_scale},
-                                                   {"gyro_misalignment_deg", ie.gyro_misalignment_deg},
-                                                   {"accel_misalignment_deg", ie.accel_misalignment_deg},
-                                                   {"time_offset_s", ie.time_offset_s},
-                                                   {"gyro_instability_rad_s", ie.gyro_instability_rad_s},
-                                                   {"accel_instability_m_s2", ie.accel_instability_m_s2},
-                                                   {"instability_tau_s", ie.instability_tau_s}};
-      for (const auto& [k, v] : iv) e << YAML::Key << k << YAML::Value << fmt17(v);
+      for (const auto& [k, v] : fields(ie)) e << YAML::Key << k << YAML::Value << fmt17(*v);
       e << YAML::EndMap;
     }
     e << YAML::EndMap;
@@ -745,15 +759,9 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     e << YAML::Key << "contrast_scale" << YAML::Value << fmt17(d.contrast_scale);
     e << YAML::Key << "texture_size" << YAML::Value << d.texture_size;
     if (d.materials.region_m > 0.0) {
-      const SceneMaterials& mt = d.materials;
+      SceneMaterials mt = d.materials;
       e << YAML::Key << "materials" << YAML::Value << YAML::Flow << YAML::BeginMap;
-      const std::pair<const char*, double> mv[] = {{"region_m", mt.region_m},
-                                                   {"plain_share", mt.plain_share},
-                                                   {"light_share", mt.light_share},
-                                                   {"light_radiance_min", mt.light_radiance_min},
-                                                   {"light_radiance_max", mt.light_radiance_max},
-                                                   {"plain_contrast_max", mt.plain_contrast_max}};
-      for (const auto& [k, v] : mv) e << YAML::Key << k << YAML::Value << fmt17(v);
+      for (const auto& [k, v] : fields(mt)) e << YAML::Key << k << YAML::Value << fmt17(*v);
       e << YAML::EndMap;
     }
     e << YAML::Key << "room" << YAML::Value;
@@ -903,27 +911,10 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
     ae.min_gain = get<double>(a, "min_gain", record);
     ae.max_gain = get<double>(a, "max_gain", record);
   }
-  if (const YAML::Node c = p["calibration_error"]) {
-    CalibrationErrorOptions& ce = pr.calibration_error;
-    ce.focal_rel = get<double>(c, "focal_rel", record);
-    ce.principal_px = get<double>(c, "principal_px", record);
-    ce.distortion_rel = get<double>(c, "distortion_rel", record);
-    ce.rig_rot_deg = get<double>(c, "rig_rot_deg", record);
-    ce.rig_trans_m = get<double>(c, "rig_trans_m", record);
-    ce.stereo_rot_deg = get<double>(c, "stereo_rot_deg", record);
-    ce.stereo_trans_m = get<double>(c, "stereo_trans_m", record);
-  }
-  if (const YAML::Node i = p["imu_errors"]) {
-    ImuErrorOptions& ie = pr.imu_errors;
-    ie.gyro_scale = get<double>(i, "gyro_scale", record);
-    ie.accel_scale = get<double>(i, "accel_scale", record);
-    ie.gyro_misalignment_deg = get<double>(i, "gyro_misalignment_deg", record);
-    ie.accel_misalignment_deg = get<double>(i, "accel_misalignment_deg", record);
-    ie.time_offset_s = get<double>(i, "time_offset_s", record);
-    ie.gyro_instability_rad_s = get<double>(i, "gyro_instability_rad_s", record);
-    ie.accel_instability_m_s2 = get<double>(i, "accel_instability_m_s2", record);
-    ie.instability_tau_s = get<double>(i, "instability_tau_s", record);
-  }
+  if (const YAML::Node c = p["calibration_error"])
+    for (const auto& [k, v] : fields(pr.calibration_error)) *v = get<double>(c, k, record);
+  if (const YAML::Node i = p["imu_errors"])
+    for (const auto& [k, v] : fields(pr.imu_errors)) *v = get<double>(i, k, record);
   auto read_list = [&](const YAML::Node& n, const char* key, double* out, int count) {
     const YAML::Node c = n[key];
     if (!c || !c.IsSequence() || static_cast<int>(c.size()) != count)
@@ -972,14 +963,8 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   d.texel_max_m = get<double>(sc, "texel_max_m", record);
   d.contrast_scale = get<double>(sc, "contrast_scale", record);
   d.texture_size = get<int>(sc, "texture_size", record);
-  if (const YAML::Node mt = sc["materials"]) {
-    d.materials.region_m = get<double>(mt, "region_m", record);
-    d.materials.plain_share = get<double>(mt, "plain_share", record);
-    d.materials.light_share = get<double>(mt, "light_share", record);
-    d.materials.light_radiance_min = get<double>(mt, "light_radiance_min", record);
-    d.materials.light_radiance_max = get<double>(mt, "light_radiance_max", record);
-    d.materials.plain_contrast_max = get<double>(mt, "plain_contrast_max", record);
-  }
+  if (const YAML::Node mt = sc["materials"])
+    for (const auto& [k, v] : fields(d.materials)) *v = get<double>(mt, k, record);
   if (!sc["room"]) throw IoError(record, "missing key 'room'");
   d.room = read_box(sc["room"], record);
   for (const YAML::Node& b : sc["boxes"]) d.boxes.push_back(read_box(b, record));
