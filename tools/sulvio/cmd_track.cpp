@@ -160,7 +160,7 @@ Action register_track(CLI::App& app) {
     ImageStats image_stats[2];
     // Quality signals: the detector score at detection, the KLT residual of tracked observations,
     // the epipolar error of stereo matches and the gradient strength of all.
-    std::vector<double> q_score, q_residual, q_epipolar, q_gradient;
+    std::vector<double> q_score, q_residual, q_epipolar, q_gradient, disparity;
     std::size_t tracked_obs = 0, outliers = 0, stereo_obs = 0, stereo_outliers = 0, failures = 0;
     // Errors against the truth by track age: 1, 2-3, 4-7, ... frames.
     constexpr int kAgeBins = 7;
@@ -211,7 +211,7 @@ Action register_track(CLI::App& app) {
         auto keep = [](std::vector<double>& v, double x) { if (std::isfinite(x)) v.push_back(x); };
         if (f.age == 0) keep(q_score, q[QualitySignal::kDetectorScore]);
         else keep(q_residual, q[QualitySignal::kKltResidual]);
-        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]);
+        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]), keep(disparity, f.px0.x() - f.px1.x());
         keep(q_gradient, q[QualitySignal::kGradientStrength]);
       }
       ms.push_back(rec.timings.total_ms);
@@ -292,6 +292,7 @@ Action register_track(CLI::App& app) {
     std::printf("quality signals, median / 90%%: detector score %.1f / %.1f, KLT residual %.2f / %.2f DN, epipolar %.3f / %.3f px, gradient %.1f / %.1f DN/px\n",
                 median(q_score), percentile(q_score, 0.9), median(q_residual), percentile(q_residual, 0.9), median(q_epipolar),
                 percentile(q_epipolar, 0.9), median(q_gradient), percentile(q_gradient, 0.9));
+    std::printf("stereo disparity, 10%% / median / 90%%: %.1f / %.1f / %.1f px\n", percentile(disparity, 0.1), median(disparity), percentile(disparity, 0.9));
     std::printf("ms per stereo frame: median %.2f, mean %.2f, 95%% %.2f (%d OpenCV thread%s)\n", median(ms), mean(ms), percentile(ms, 0.95),
                 o->threads, o->threads == 1 ? "" : "s");
     std::printf("  pyramids %.2f | temporal KLT %.2f | RANSAC %.2f | detection %.2f | stereo %.2f | records %.2f (mean ms)\n",
@@ -343,6 +344,7 @@ Action register_track(CLI::App& app) {
       auto dist = [&](const std::vector<double>& v) { return nlohmann::ordered_json{{"median", median(v)}, {"p90", percentile(v, 0.9)}, {"count", v.size()}}; };
       j["quality_signals"] = {{"detector_score", dist(q_score)}, {"klt_residual_dn", dist(q_residual)}, {"epipolar_px", dist(q_epipolar)},
                               {"gradient_dn_px", dist(q_gradient)}};
+      j["stereo_disparity_px"] = dist(disparity);
       if (truth) {
         j["median_track_error_px"] = median(track_err);
         j["outlier_fraction"] = outlier_fraction;
