@@ -7,6 +7,9 @@ flagged. Prints the table (markdown) and exits 1 when a statistic is out of boun
              [--simulate GT CALIB --preset P --seed N --seconds S [--without CAUSE...]]
 
 With --simulate, DIR of --sim is first rendered from the ground truth GT and calibration CALIB.
+--seed takes a list (1,2,3,4): one simulated folder per seed (DIR_seedN), and the table compares
+the real figure with the mean over the seeds, with their range. The real room is one room; each seed
+draws another, and single rooms differ a lot (stereo matches 73 to 155 per frame over 4 seeds).
 
 The statistics: stereo matches and stereo failures by check per frame, temporal KLT losses per
 frame, the share of tracks per length bin, each camera's image mean, standard deviation, saturated
@@ -71,25 +74,39 @@ def main():
     ap.add_argument("--only", nargs="*", help="check only statistics whose name contains one of these")
     ap.add_argument("--simulate", nargs=2, metavar=("GT", "CALIB"))
     ap.add_argument("--preset", default="euroc")
-    ap.add_argument("--seed", default="3")
+    ap.add_argument("--seed", default="3", help="a seed, or a comma-separated list (the table holds their mean)")
     ap.add_argument("--seconds", default="4.5")
     ap.add_argument("--without", nargs="*", default=[])
     a = ap.parse_args()
+    seeds = [x.strip() for x in a.seed.split(",") if x.strip()]
+    if not seeds or not all(x.isdigit() for x in seeds):
+        sys.exit("--seed: expected a seed or a comma-separated list of seeds, got '%s'" % a.seed)
+    if len(seeds) > 1 and not a.simulate:
+        sys.exit("--seed with several seeds needs --simulate (one folder per seed)")
+    folders = [a.sim] if len(seeds) == 1 else ["%s_seed%s" % (a.sim, x) for x in seeds]
     if a.simulate:
-        cmd = [a.sulvio, "simulate", "--trajectory", a.simulate[0], "--calib", a.simulate[1], "--out", a.sim, "--seconds", a.seconds,
-               "--seed", a.seed, "--preset", a.preset, "--overwrite"]
-        for w in a.without:
-            cmd += ["--without", w]
-        r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        if r.returncode != 0:
-            sys.exit("sulvio simulate failed:\n" + r.stdout)
+        for seed, folder in zip(seeds, folders):
+            cmd = [a.sulvio, "simulate", "--trajectory", a.simulate[0], "--calib", a.simulate[1], "--out", folder, "--seconds", a.seconds,
+                   "--seed", seed, "--preset", a.preset, "--overwrite"]
+            for w in a.without:
+                cmd += ["--without", w]
+            r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            if r.returncode != 0:
+                sys.exit("sulvio simulate failed:\n" + r.stdout)
     tmp = os.path.join(os.path.dirname(os.path.abspath(a.json or a.markdown or "realism.json")), ".realism")
     os.makedirs(tmp, exist_ok=True)
     real = track(a.sulvio, a.real, os.path.join(tmp, "real.json"), a.frames)
-    sim = track(a.sulvio, a.sim, os.path.join(tmp, "sim.json"), a.frames)
-    lines = ["| statistic | real | sim | sim / real | within |", "|---|---|---|---|---|"]
+    sims = [track(a.sulvio, f, os.path.join(tmp, "sim%d.json" % k), a.frames) for k, f in enumerate(folders)]
+    per_seed = [rows(j) for j in sims]
+    multi = len(sims) > 1
+    if multi:
+        lines = ["| statistic | real | sim, mean of %d seeds | sim / real | within | sim range over the seeds |" % len(sims), "|---|---|---|---|---|---|"]
+    else:
+        lines = ["| statistic | real | sim | sim / real | within |", "|---|---|---|---|---|"]
     report, bad = [], []
-    for (name, rv, kind), (_, sv, _) in zip(rows(real), rows(sim)):
+    for i, (name, rv, kind) in enumerate(rows(real)):
+        vals = [r[i][1] for r in per_seed]
+        sv = None if any(v is None for v in vals) else sum(vals) / len(vals)
         ok = within(rv, sv, kind, a.tol)
         checked = not a.only or any(s in name for s in a.only)
         if checked and not ok:
@@ -97,17 +114,22 @@ def main():
         ratio = "%.2f" % (sv / rv) if rv and sv is not None else "-"
         tol = ("+-%.2f" % float(kind[4:])) if kind.startswith("abs:") else ("+-%d%%" % round(100 * a.tol))
         num = lambda v: "-" if v is None else "%.4g" % v
-        lines.append("| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, "yes" if ok else "**no**", tol))
-        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "bound": tol})
-    text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %d frames; sim: %s, %d frames)\n" % (
-        len(report) - sum(not r["within"] for r in report), len(report), a.real, real["frames"], a.sim, sim["frames"])
+        row = "| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, "yes" if ok else "**no**", tol)
+        if multi:
+            row += " %s |" % ("-" if sv is None else "%s to %s" % (num(min(vals)), num(max(vals))))
+        lines.append(row)
+        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "bound": tol, "sim_per_seed": vals})
+    sim_desc = a.sim if not multi else "%s_seed{%s}" % (a.sim, ",".join(seeds))
+    text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %d frames; sim: %s, %d frames%s)\n" % (
+        len(report) - sum(not r["within"] for r in report), len(report), a.real, real["frames"], sim_desc, sims[0]["frames"],
+        " each" if multi else "")
     print(text, end="")
     if a.markdown:
         with open(a.markdown, "w") as f:
             f.write(text)
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"real": a.real, "sim": a.sim, "rows": report}, f, indent=1)
+            json.dump({"real": a.real, "sim": folders, "seeds": [int(x) for x in seeds], "rows": report}, f, indent=1)
     if a.check and bad:
         print("out of bounds: " + "; ".join(bad), file=sys.stderr)
         sys.exit(1)
