@@ -8,10 +8,12 @@ bundled 16 real V1_01 frames at 5 Hz: per-image statistics, which do not depend 
 and the KLT residual, which does, but the MAV is at rest in both spans)
 and requires, each bound failing when its cause is switched off (--without, checked once each):
   - auto-exposure: each camera's mean within 20% of the real one's;
-  - lights: each camera at least 3.5% saturated pixels (real: 11%; 7.8% and 5.2% here, 6.1% and
-    2.0% without the lights: bright plain surfaces saturate too);
+  - lights: each camera at least 3.5% saturated pixels (real: 11%; 6.6% and 6.5% here, 5.9% and
+    2.6% without the lights: bright plain surfaces and the vehicle's rim saturate too);
   - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
-  - sensor noise: the median KLT residual within 30%.
+  - sensor noise: the median KLT residual within 30%;
+  - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" within 30%
+    (real 21.8 per frame, 19.2 here, 9.6 without the body: cam1 cannot see what it hides).
 """
 import json, os, subprocess, sys
 
@@ -43,6 +45,7 @@ def main():
         if not sat >= 0.035:
             failures.append("%s saturated share %.4f, below 0.035" % (cam, sat))
     ratio_within("KLT residual, DN, median", 0.3)
+    ratio_within("stereo failures per frame: KLT lost", 0.3)
     if failures:
         print("FAILED:\n  " + "\n  ".join(failures))
         sys.exit(1)

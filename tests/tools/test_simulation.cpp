@@ -483,6 +483,14 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(s.accel_matrix() == again.accel_matrix());
   CHECK_FALSE(s.gyro_matrix().isIdentity(1e-6));
   CHECK(again.imu_time_offset_ns() == 1'000'000);
+  const sim::VehicleBody &vb = s.preset().vehicle_body, &vb_again = again.preset().vehicle_body;
+  CHECK(vb.enabled());
+  CHECK(vb_again.center_b == vb.center_b);
+  CHECK(vb_again.semi_u_b == vb.semi_u_b);
+  CHECK(vb_again.semi_v_b == vb.semi_v_b);
+  CHECK(vb_again.radiance == vb.radiance);
+  CHECK(vb_again.rim_radiance == vb.rim_radiance);
+  CHECK(vb_again.rim_from == vb.rim_from);
   // Same IMU, same images (the auto-exposure's gains are recomputed from the folder alone).
   const sim::SynthesizedImu imu = s.imu(), imu_again = again.imu();
   REQUIRE(imu_again.samples.size() == ds.imu().size());
@@ -497,6 +505,62 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(frame.cam0.pixels == again.render(0, 11).pixels);
   CHECK(frame.cam1.pixels == again.render(1, 11).pixels);
   for (int c = 0; c < 2; ++c) CHECK(again.exposure_gain(c, 11) == s.exposure_gain(c, 11));
+}
+
+TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images and in the truth", "[tools][sim]") {
+  // Preset euroc's body, fitted to the real V1_01 frames: about 6% of cam1's image (its bottom) and
+  // 1% of cam0's (the bottom-right corner), mostly 8-15 cm from the lenses (the renderer draws it
+  // with its own radiances, so that they tell its pixels).
+  sim::SimulationOptions o;
+  o.preset = sim::preset("euroc");
+  const sim::Simulation s = make(12.0, 1.0, 5, o);
+  const sim::VehicleBody& vb = s.preset().vehicle_body;
+  REQUIRE(vb.enabled());
+  const int64_t t = s.frame_times()[3];
+  std::vector<float> radiance, range;
+  double share[2] = {0.0, 0.0};
+  for (int c = 0; c < 2; ++c) {
+    s.render_sharp(c, t, &radiance, &range);
+    const int w = s.camera(c).model->width(), h = s.camera(c).model->height();
+    std::size_t body = 0, agree = 0;
+    for (int y = 0; y < h; y += 4)
+      for (int x = 0; x < w; x += 4) {
+        const std::size_t i = static_cast<std::size_t>(y * w + x);
+        const bool on_body = range[i] > 0.0f && (radiance[i] == static_cast<float>(vb.radiance) || radiance[i] == static_cast<float>(vb.rim_radiance));
+        body += on_body;
+        // The truth API sees no world point where the renderer drew the body, and one where it drew
+        // the world.
+        if (range[i] > 0.0f) agree += on_body == !s.point_at(c, t, Vec2(x, y)).has_value();
+        else ++agree;
+      }
+    const std::size_t n = static_cast<std::size_t>(((w + 3) / 4) * ((h + 3) / 4));
+    share[c] = static_cast<double>(body) / static_cast<double>(n);
+    CHECK(agree == n);
+  }
+  CHECK(share[1] > 0.04);
+  CHECK(share[1] < 0.09);
+  CHECK(share[0] > 0.004);
+  CHECK(share[0] < 0.02);
+  // What cam0 sees in its lower part and cam1 would see inside its image: hidden from cam1 by the
+  // body for some of it, and visible to cam1 without the body.
+  o.preset.vehicle_body = {};
+  const sim::Simulation plain = make(12.0, 1.0, 5, o);
+  int in_image = 0, hidden = 0, visible_without = 0;
+  for (int y = 300; y < 480; y += 6)
+    for (int x = 8; x < 744; x += 6) {
+      const auto X = s.point_at(0, t, Vec2(x, y));
+      if (!X || !s.project(1, t, X->p_w, false)) continue;
+      ++in_image;
+      if (s.project(1, t, X->p_w)) continue;
+      ++hidden;
+      const auto X0 = plain.point_at(0, t, Vec2(x, y));  // the same scene and rig without the body
+      visible_without += X0 && (X0->p_w - X->p_w).norm() < 1e-9 && plain.project(1, t, X0->p_w).has_value();
+    }
+  CHECK(in_image > 1000);
+  CHECK(hidden > 100);
+  CHECK(visible_without > 0.9 * hidden);
+  CHECK(plain.point_at(1, t, Vec2(376, 475)).has_value());
+  CHECK_FALSE(s.point_at(1, t, Vec2(376, 475)).has_value());
 }
 
 TEST_CASE("Simulator: the IMU errors are what the record says: sensor matrices, time offset, bias instability", "[tools][sim]") {

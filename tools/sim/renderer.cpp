@@ -15,7 +15,7 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 
 }  // namespace
 
-CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptions& options)
+CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body, const SE3& T_b_c)
     : cam_(camera), opt_(options), w_(camera.width()), h_(camera.height()) {
   SULVIO_ASSERT(w_ > 0 && h_ > 0, "camera without an image size");
   SULVIO_ASSERT(opt_.vignetting >= 0.0 && opt_.vignetting < 1.0 && opt_.max_blur_samples >= 1 && opt_.blur_step_px > 0.0,
@@ -43,6 +43,16 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
   for (std::size_t i = 0; i < n; ++i)
     if (!bearing_[i].isZero() && cos4_min < 1.0)
       vignette_[i] = static_cast<float>(1.0 - opt_.vignetting * (1.0 - std::pow(bearing_[i].z(), 4)) / (1.0 - cos4_min));
+  if (body.enabled()) {
+    body_range_.assign(n, 0.0f);
+    body_radiance_.assign(n, 0.0f);
+    for (std::size_t i = 0; i < n; ++i)
+      if (!bearing_[i].isZero())
+        if (const auto hit = body.intersect(T_b_c.translation(), T_b_c.so3() * bearing_[i])) {
+          body_range_[i] = static_cast<float>(hit->t);
+          body_radiance_[i] = static_cast<float>(hit->radiance);
+        }
+  }
   // Tiles: a cone around the centre ray that contains every pixel ray of the tile.
   tiles_x_ = (w_ + kTile - 1) / kTile;
   tiles_y_ = (h_ + kTile - 1) / kTile;
@@ -116,6 +126,11 @@ void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, c
           const std::size_t i = static_cast<std::size_t>(y * w_ + x);
           const Vec3& b = bearing_[i];
           if (b.isZero()) continue;
+          if (!body_range_.empty() && body_range_[i] > 0.0f) {
+            (*radiance)[i] = body_radiance_[i];
+            if (range_m) (*range_m)[i] = body_range_[i];
+            continue;
+          }
           const Vec3 d = R * b;
           const auto hit = scene.intersect(o, d, list.data(), static_cast<int>(list.size()));
           if (!hit) continue;
@@ -163,7 +178,7 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
         for (int y = y0; y < y1; ++y)
           for (int x = x0; x < x1; ++x) {
             const std::size_t i = static_cast<std::size_t>(y * w_ + x);
-            if (range[i] <= 0.0f) continue;
+            if (range[i] <= 0.0f || (!body_range_.empty() && body_range_[i] > 0.0f)) continue;  // the body moves with the camera
             const Vec2 f = f_rot + f_trans / static_cast<double>(range[i]);
             const double len = f.norm();
             if (len < 0.25) continue;

@@ -2,7 +2,8 @@
 // model (so the images carry the real distortion), the ray meets the scene, and the surface texture
 // is sampled trilinearly at the level of detail of the pixel's footprint (mip-mapping against
 // aliasing). Then, in order: motion blur, the lens' point-spread function, vignetting, exposure gain,
-// sensor noise, 8-bit quantization.
+// sensor noise, 8-bit quantization. The vehicle's body (fixed to the camera) is drawn in front of the
+// scene and not motion-blurred.
 //
 // Motion blur averages the sharp image along each pixel's image motion during the exposure. The
 // motion is linearized per 16 x 16 tile as flow(p) = f_rot + f_trans / depth(p) (f_rot: the motion of a
@@ -44,7 +45,8 @@ struct RenderTimings {
 
 class CameraRenderer {
  public:
-  CameraRenderer(const CameraModel& camera, const PhotometricOptions& options);
+  /// body: the vehicle's body in view (off by default), T_b_c: this camera's pose in the body frame.
+  CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body = {}, const SE3& T_b_c = SE3());
 
   /// Render at exposure gain `gain` (1: nominal); noise_seed selects the noise (same seed, same bytes).
   /// range_m, if given, receives the range along each pixel's ray at the middle pose (0: no surface).
@@ -72,6 +74,7 @@ class CameraRenderer {
   std::vector<Vec3> bearing_;       ///< unit rays, camera frame (zero where the model is invalid)
   std::vector<float> pixel_angle_;  ///< rad, square root of the pixel's solid angle
   std::vector<float> vignette_;
+  std::vector<float> body_range_, body_radiance_;  ///< where the vehicle's body covers a pixel (range > 0); empty: nowhere
   std::vector<Tile> tiles_;
 };
 

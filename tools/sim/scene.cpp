@@ -220,6 +220,20 @@ std::optional<Hit> Scene::intersect(const Vec3& o, const Vec3& d, const int* obj
   return best;
 }
 
+std::optional<VehicleBody::Hit> VehicleBody::intersect(const Vec3& o_b, const Vec3& d_b) const {
+  if (!enabled()) return std::nullopt;
+  const Vec3 n = semi_u_b.cross(semi_v_b);
+  const double den = n.dot(d_b);
+  if (std::abs(den) < 1e-12 * n.norm() * d_b.norm()) return std::nullopt;
+  const double t = n.dot(center_b - o_b) / den;
+  if (!(t > 0.0)) return std::nullopt;
+  const Vec3 p = o_b + t * d_b - center_b;
+  const double s = p.dot(semi_u_b) / semi_u_b.squaredNorm(), w = p.dot(semi_v_b) / semi_v_b.squaredNorm();
+  const double rho2 = s * s + w * w;
+  if (rho2 > 1.0) return std::nullopt;
+  return Hit{t, rho2 >= rim_from * rim_from ? rim_radiance : radiance};
+}
+
 Vec3 Scene::normal(int face) const {
   Vec3 n = Vec3::Zero();
   n[(face % 6) / 2] = face % 2 == 1 ? 1.0 : -1.0;

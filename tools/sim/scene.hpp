@@ -43,6 +43,28 @@ struct SceneMaterials {
   double plain_contrast_max = 0.35;  ///< a plain region's contrast is drawn in [0.2, 1] x this
 };
 
+/// The vehicle's own body where the cameras see it (in EuRoC a part of the MAV, about 8-15 cm from
+/// the lenses, covers the bottom of cam1's image and a corner of cam0's): a flat elliptical disc
+/// fixed to the body (IMU) frame, always in front of the scene (it is part of the vehicle), of uniform
+/// radiance with a brighter rim. Its frame is the body frame of the written calibration (sensor.yaml):
+/// each camera sees it where the real camera sees the real body, whatever the calibration error
+/// between the written rig and the rendering one. Off while radiance is 0.
+struct VehicleBody {
+  Vec3 center_b = Vec3::Zero();  ///< disc centre, body frame, m
+  Vec3 semi_u_b = Vec3::Zero();  ///< the disc's two semi-axes, orthogonal vectors in the body frame, m
+  Vec3 semi_v_b = Vec3::Zero();
+  double radiance = 0.0;         ///< white = 1; 0: no body in view
+  double rim_radiance = 0.0;     ///< the outer rim, from normalized radius rim_from to 1
+  double rim_from = 0.9;
+  bool enabled() const { return radiance > 0.0; }
+  struct Hit {
+    double t = 0.0;         ///< along the ray
+    double radiance = 0.0;
+  };
+  /// Where the ray o_b + t d_b (body frame, t > 0) meets the disc.
+  std::optional<Hit> intersect(const Vec3& o_b, const Vec3& d_b) const;
+};
+
 struct SceneDescription {
   std::uint64_t seed = 1;       ///< patches and textures derive from it
   Box room;                     ///< seen from the inside

@@ -235,6 +235,15 @@ Preset preset(const std::string& name) {
     c.rig_trans_m = 0.0033;
     c.stereo_rot_deg = 0.032;
     c.stereo_trans_m = 0.00024;
+    // The MAV's body below the lenses: fitted to its silhouette in the real V1_01 frames (12 points
+    // of the edge in cam0 and cam1, through sensor.yaml's calibration; docs/simulator.md).
+    VehicleBody& b = p.vehicle_body;
+    b.center_b = Vec3(-0.14301, 0.18131, 0.24524);
+    b.semi_u_b = Vec3(-0.08768, 0.19732, 0.17940);
+    b.semi_v_b = Vec3(-0.05745, -0.09329, 0.07453);
+    b.radiance = 0.6;
+    b.rim_radiance = 1.5;
+    b.rim_from = 0.96;
     ImuErrorOptions& e = p.imu_errors;
     e.gyro_scale = 0.002;
     e.accel_scale = 0.002;
@@ -416,6 +425,13 @@ void Simulation::finish_setup() {
     if (!(v >= 0.0 && v < 1.0)) throw std::invalid_argument("IMU error sigmas must be in [0, 1)");
   if (!(ie.instability_tau_s > 0.0) || !(ie.gyro_instability_rad_s >= 0.0) || !(ie.accel_instability_m_s2 >= 0.0) || !(std::abs(ie.time_offset_s) < 0.04))
     throw std::invalid_argument("IMU error values out of range (time offset below 40 ms)");
+  const VehicleBody& vb = preset_.vehicle_body;
+  if (!(vb.radiance >= 0.0 && vb.rim_radiance >= 0.0 && vb.radiance < 100.0 && vb.rim_radiance < 100.0 && vb.rim_from >= 0.0 && vb.rim_from <= 1.0))
+    throw std::invalid_argument("vehicle body radiances must be in [0, 100), rim_from in [0, 1]");
+  if (vb.enabled() && !(vb.center_b.allFinite() && vb.semi_u_b.allFinite() && vb.semi_v_b.allFinite() && vb.center_b.norm() < 10.0 &&
+                        vb.semi_u_b.norm() > 1e-4 && vb.semi_v_b.norm() > 1e-4 && vb.semi_u_b.norm() < 10.0 && vb.semi_v_b.norm() < 10.0 &&
+                        std::abs(vb.semi_u_b.normalized().dot(vb.semi_v_b.normalized())) < 1e-3))
+    throw std::invalid_argument("vehicle body: finite centre within 10 m, orthogonal semi-axes between 0.1 mm and 10 m");
   const int64_t half = static_cast<int64_t>(std::llround(0.5 * preset_.exposure_s * 1e9));
   const int64_t reach = std::abs(imu_offset_ns_);  // the IMU samples the motion this far past the window
   if (t0_ - half - reach < motion_->start_ns() || t1_ + half + reach > motion_->end_ns() || t1_ <= t0_)
@@ -453,6 +469,7 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
       if (model.unproject(Vec2(x, y), &b)) grid.emplace_back(b.normalized(), r.vignette(x, y));
     }
   const double fx = dynamic_cast<const PinholeCamera&>(model).intrinsics()[0];
+  const SE3& T_b_c = cams_[cam].T_b_c;  // the vehicle body is placed by the written calibration (VehicleBody)
   auto meter = [&](std::size_t frame, double g) {
     const SE3 T = T_w_c(cam, frame_times_[frame]);
     const double white = preset_.photometric.white_dn * gain(frame_times_[frame]) * g;
@@ -460,8 +477,12 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
     Scene::PatchCache cache;
     for (const auto& [b, vig] : grid) {
       const Vec3 d = T.so3() * b;
-      const auto hit = scene_->intersect(T.translation(), d);
-      const double rad = hit ? scene_->radiance(tex, hit->face, hit->p_w, d, hit->t / fx, &cache) : 0.0;
+      double rad = 0.0;
+      if (const auto body = preset_.vehicle_body.intersect(T_b_c.translation(), T_b_c.so3() * b)) {
+        rad = body->radiance;
+      } else if (const auto hit = scene_->intersect(T.translation(), d)) {
+        rad = scene_->radiance(tex, hit->face, hit->p_w, d, hit->t / fx, &cache);
+      }
       sum += std::min(255.0, white * vig * rad);
     }
     return grid.empty() ? ae.target_dn[cam] : sum / static_cast<double>(grid.size());
@@ -488,6 +509,7 @@ double Simulation::gain(int64_t t_ns) const {
 std::optional<SurfacePoint> Simulation::point_at(int cam, int64_t t_ns, const Vec2& uv) const {
   Vec3 b;
   if (!rig_[cam].model->unproject(uv, &b)) return std::nullopt;
+  if (preset_.vehicle_body.intersect(cams_[cam].T_b_c.translation(), cams_[cam].T_b_c.so3() * b)) return std::nullopt;  // the vehicle, not the world
   const SE3 T = T_w_c(cam, t_ns);
   const Vec3 d = T.so3() * b.normalized();
   const auto hit = scene_->intersect(T.translation(), d);
@@ -518,6 +540,8 @@ std::optional<Vec2> Simulation::project(int cam, int64_t t_ns, const Vec3& p_w, 
   if (check_visible) {
     const Vec3 v = p_w - T.translation();
     const double dist = v.norm();
+    if (const auto body = preset_.vehicle_body.intersect(cams_[cam].T_b_c.translation(), cams_[cam].T_b_c.so3() * (T.so3().inverse() * v)))
+      if (body->t * v.norm() < dist) return std::nullopt;
     const auto hit = scene_->intersect(T.translation(), v / dist);
     if (!hit || hit->t < dist - 1e-6 * (1.0 + dist)) return std::nullopt;
   }
@@ -534,7 +558,7 @@ const TextureBank& Simulation::bank() const {
 const CameraRenderer& Simulation::renderer(int cam) const {
   static std::mutex m;
   std::lock_guard<std::mutex> lock(m);
-  if (!renderers_[cam]) renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, preset_.photometric);
+  if (!renderers_[cam]) renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, preset_.photometric, preset_.vehicle_body, cams_[cam].T_b_c);
   return *renderers_[cam];
 }
 
@@ -667,7 +691,8 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     e << YAML::BeginMap;
     const bool v2 = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
-                    preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0;
+                    preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
+                    preset_.vehicle_body.enabled();
     e << YAML::Key << "format_version" << YAML::Value << (v2 ? kFormatVersionEuroc : kFormatVersion);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
@@ -711,6 +736,15 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     if (imu_errors) {
       e << YAML::Key << "imu_errors" << YAML::Value << YAML::Flow << YAML::BeginMap;
       for (const auto& [k, v] : fields(ie)) e << YAML::Key << k << YAML::Value << fmt17(*v);
+      e << YAML::EndMap;
+    }
+    if (const VehicleBody& vb = preset_.vehicle_body; vb.enabled()) {
+      e << YAML::Key << "vehicle_body" << YAML::Value << YAML::BeginMap;
+      emit_vec(e, "center_b", vb.center_b);
+      emit_vec(e, "semi_u_b", vb.semi_u_b);
+      emit_vec(e, "semi_v_b", vb.semi_v_b);
+      e << YAML::Key << "radiance" << YAML::Value << fmt17(vb.radiance) << YAML::Key << "rim_radiance" << YAML::Value << fmt17(vb.rim_radiance)
+        << YAML::Key << "rim_from" << YAML::Value << fmt17(vb.rim_from);
       e << YAML::EndMap;
     }
     e << YAML::EndMap;
@@ -915,6 +949,16 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
     for (const auto& [k, v] : fields(pr.calibration_error)) *v = get<double>(c, k, record);
   if (const YAML::Node i = p["imu_errors"])
     for (const auto& [k, v] : fields(pr.imu_errors)) *v = get<double>(i, k, record);
+  if (const YAML::Node b = p["vehicle_body"]) {
+    VehicleBody& vb = pr.vehicle_body;
+    vb.center_b = get_vec(b, "center_b", record);
+    vb.semi_u_b = get_vec(b, "semi_u_b", record);
+    vb.semi_v_b = get_vec(b, "semi_v_b", record);
+    vb.radiance = get<double>(b, "radiance", record);
+    vb.rim_radiance = get<double>(b, "rim_radiance", record);
+    vb.rim_from = get<double>(b, "rim_from", record);
+    if (!vb.enabled()) throw IoError(record, b.Mark().line + 1, "'vehicle_body' needs a radiance > 0");
+  }
   auto read_list = [&](const YAML::Node& n, const char* key, double* out, int count) {
     const YAML::Node c = n[key];
     if (!c || !c.IsSequence() || static_cast<int>(c.size()) != count)

@@ -81,6 +81,7 @@ struct Preset {
   AutoExposureOptions auto_exposure;
   CalibrationErrorOptions calibration_error;
   ImuErrorOptions imu_errors;
+  VehicleBody vehicle_body;        ///< the vehicle's own body in view (off by default)
 };
 /// "easy", "medium", "hard" or "euroc"; throws std::invalid_argument otherwise.
 Preset preset(const std::string& name);
