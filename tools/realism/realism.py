@@ -11,8 +11,8 @@ With --simulate, DIR of --sim is first rendered from the ground truth GT and cal
 the real figure with the mean over the seeds, with their range. The real room is one room; each seed
 draws another, and single rooms differ a lot (stereo matches 73 to 155 per frame over 4 seeds).
 
-The statistics: stereo matches and stereo failures by check per frame, temporal KLT losses per
-frame, the share of tracks per length bin, each camera's image mean, standard deviation, saturated
+The statistics: stereo matches and stereo failures by check per frame, temporal losses per frame
+(KLT, and the alignment with the reference patch), the share of tracks per length bin, each camera's image mean, standard deviation, saturated
 share and gradient-magnitude shares, and the median and 90th percentile of the quality signals.
 """
 import argparse, json, os, subprocess, sys
@@ -33,6 +33,7 @@ def rows(j):
     for k, name in (("klt_lost", "KLT lost"), ("right_to_left", "right-to-left"), ("epipolar", "epipolar")):
         out.append(("stereo failures per frame: " + name, j["stereo_failures_per_frame"][k], "rel"))
     out.append(("temporal KLT losses per frame", j["temporal_losses_per_frame"]["klt"], "rel"))
+    out.append(("temporal losses per frame: reference alignment", j["temporal_losses_per_frame"]["refinement"], "rel"))
     h = j["track_length_histogram"]
     total = max(1, sum(h))
     labels = ["1", "2-3", "4-7", "8-15", "16-31", "32-63", "64+"]

@@ -278,9 +278,10 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
       return p;
     }
     if (r_plain < m.plain_share) {
-      // Fabric, carpet and paint: fine grain most often, else smooth.
-      const double k = draw();
-      p.kind = k < 0.7 ? TextureKind::kGrain : TextureKind::kSmooth;
+      // Fabric, carpet and paint. Always some fine structure: a surface with none (the smooth kind,
+      // once 30% of these) leaves only the sensor noise for a corner detector to find, and such
+      // corners drift off at once (10-14 of 200 tracks lost per frame against 0.7 on the real frames).
+      p.kind = TextureKind::kGrain;
       p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, draw());
       p.contrast = d_.contrast_scale * m.plain_contrast_max * (0.2 + 0.8 * draw());
       p.mean = 0.3 + 0.35 * draw();
@@ -296,6 +297,8 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
   while (kind < kPatchKinds - 1 && r > cumulative[kind]) ++kind;
   Patch p;
   p.kind = static_cast<TextureKind>(kind);
+  // With materials (a real room), no surface is without fine structure (see the plain regions above).
+  if (m.region_m > 0.0 && (p.kind == TextureKind::kSmooth || p.kind == TextureKind::kFlat)) p.kind = TextureKind::kGrain;
   p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, next());
   p.contrast = d_.contrast_scale * (next() < 0.15 ? 0.05 + 0.15 * next() : 0.3 + 0.7 * next());
   p.mean = 0.3 + 0.4 * next();

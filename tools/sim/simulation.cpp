@@ -218,6 +218,7 @@ Preset preset(const std::string& name) {
     p.materials.region_m = 3.0;
     p.materials.plain_share = 0.6;
     p.materials.light_share = 0.22;
+    p.materials.plain_contrast_max = 0.2;
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
     p.photometric.psf_sigma_px = 0.8;
@@ -229,11 +230,12 @@ Preset preset(const std::string& name) {
     p.auto_exposure.target_dn[1] = 131.0;
     CalibrationErrorOptions& c = p.calibration_error;
     c.focal_rel = 0.001;
-    c.principal_px = 0.7;
+    c.principal_px = 0.1;       // the real frames' stereo epipolar error (median 0.17 px, about 0.1 of it
+                                //   tracking) bounds the cameras' relative error to about 0.15 px
     c.distortion_rel = 0.01;
     c.rig_rot_deg = 0.13;
     c.rig_trans_m = 0.0033;
-    c.stereo_rot_deg = 0.032;
+    c.stereo_rot_deg = 0.015;   // 0.12 px at the focal length: the same bound
     c.stereo_trans_m = 0.00024;
     // The MAV's body below the lenses: fitted to its silhouette in the real V1_01 frames (12 points
     // of the edge in cam0 and cam1, through sensor.yaml's calibration; docs/simulator.md).

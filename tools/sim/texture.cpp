@@ -154,10 +154,20 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
       break;
     case TextureKind::kGrain: {
       // Woven or brushed: value noise stretched 8:1 along one axis (mostly edges, few corners, as
-      // fabric, carpet and paint show them), a faint isotropic grain, nothing at large scale.
+      // fabric, carpet and paint show them), a faint isotropic grain, nothing at large scale, and
+      // sparse faint marks (stains, stitches, screw heads) that a corner detector can hold on to.
       add_value_noise(c, 16, 128, 0.5f, rng.next());
       add_value_noise(c, 8, 64, 0.25f, rng.next());
       add_value_noise(c, 2, 0.08f, rng.next());
+      // One mark per 128 x 128 texels, 2-8 texels across, 0.15-0.3 from the mean.
+      const int marks = n * n / 16384;
+      for (int k = 0; k < marks; ++k) {
+        const double x = rng.uniform(0, n);
+        const double y = rng.uniform(0, n);
+        const double radius = rng.uniform(1.0, 4.0);
+        const auto v = static_cast<float>(rng.uniform() < 0.5 ? rng.uniform(0.2, 0.35) : rng.uniform(0.65, 0.8));
+        c.disc(x, y, radius, v);
+      }
       break;
     }
     case TextureKind::kFlat:
