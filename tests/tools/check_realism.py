@@ -34,16 +34,17 @@ def main():
         sys.exit("realism.py failed")
     rows = {x["statistic"]: x for x in json.load(open(os.path.join(out, "realism.json")))["rows"]}
     failures = []
+    num = lambda v: "-" if v is None else "%.4g" % v
     def ratio_within(name, tol):
         x = rows[name]
-        if x["sim"] is None or x["real"] is None or not abs(x["sim"] / x["real"] - 1.0) <= tol:
-            failures.append("%s: sim %.4g, real %.4g (bound +-%d%%)" % (name, x["sim"], x["real"], round(100 * tol)))
+        if x["sim"] is None or not x["real"] or not abs(x["sim"] / x["real"] - 1.0) <= tol:
+            failures.append("%s: sim %s, real %s (bound +-%d%%)" % (name, num(x["sim"]), num(x["real"]), round(100 * tol)))
     for cam in ("cam0", "cam1"):
         ratio_within(cam + " image mean, DN", 0.2)
         ratio_within(cam + " gradient below 4 DN/px", 0.2)
         sat = rows[cam + " saturated share (>= 250 DN)"]["sim"]
-        if not sat >= 0.035:
-            failures.append("%s saturated share %.4f, below 0.035" % (cam, sat))
+        if sat is None or not sat >= 0.035:
+            failures.append("%s saturated share %s, below 0.035" % (cam, num(sat)))
     ratio_within("KLT residual, DN, median", 0.3)
     ratio_within("stereo failures per frame: KLT lost", 0.3)
     if failures:

@@ -509,7 +509,7 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
 
 TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images and in the truth", "[tools][sim]") {
   // Preset euroc's body, fitted to the real V1_01 frames: about 6% of cam1's image (its bottom) and
-  // 1% of cam0's (the bottom-right corner), mostly 8-15 cm from the lenses (the renderer draws it
+  // 1% of cam0's (the bottom-right corner), 5-20 cm from the lenses (the renderer draws it
   // with its own radiances, so that they tell its pixels).
   sim::SimulationOptions o;
   o.preset = sim::preset("euroc");
@@ -627,6 +627,12 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("time offset"));
   damaged("gyro_matrix: [", "gyro_matrix: [.nan, ");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml"));
+  damaged("semi_v_b: [", "semi_v_b: [1, 0, 0] #");  // not orthogonal to semi_u_b
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("vehicle body"));
+  damaged("center_b: [", "center_b: [0, ");  // 4 numbers
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("center_b"));
+  damaged("rim_radiance: ", "rim_radiance: -1 #");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("vehicle body"));
   damaged("format_version: 2", "format_version: 3");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 3"));
   std::ofstream(record, std::ios::binary) << good;

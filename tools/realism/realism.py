@@ -9,7 +9,7 @@ flagged. Prints the table (markdown) and exits 1 when a statistic is out of boun
 With --simulate, DIR of --sim is first rendered from the ground truth GT and calibration CALIB.
 --seed takes a list (1,2,3,4): one simulated folder per seed (DIR_seedN), and the table compares
 the real figure with the mean over the seeds, with their range. The real room is one room; each seed
-draws another, and single rooms differ a lot (stereo matches 73 to 155 per frame over 4 seeds).
+draws another, and single rooms differ a lot (stereo matches 88 to 154 per frame over seeds 1-4).
 
 The statistics: stereo matches and stereo failures by check per frame, temporal losses per frame
 (KLT, and the alignment with the reference patch), the share of tracks per length bin, each camera's image mean, standard deviation, saturated
@@ -77,11 +77,11 @@ def main():
     ap.add_argument("--preset", default="euroc")
     ap.add_argument("--seed", default="3", help="a seed, or a comma-separated list (the table holds their mean)")
     ap.add_argument("--seconds", default="4.5")
-    ap.add_argument("--without", nargs="*", default=[])
+    ap.add_argument("--without", nargs="+", action="extend", default=[], help="causes to switch off (repeatable)")
     a = ap.parse_args()
     seeds = [x.strip() for x in a.seed.split(",") if x.strip()]
-    if not seeds or not all(x.isdigit() for x in seeds):
-        sys.exit("--seed: expected a seed or a comma-separated list of seeds, got '%s'" % a.seed)
+    if not seeds or not all(x.isdigit() for x in seeds) or len(set(seeds)) != len(seeds):
+        sys.exit("--seed: expected a seed or a comma-separated list of distinct seeds, got '%s'" % a.seed)
     if len(seeds) > 1 and not a.simulate:
         sys.exit("--seed with several seeds needs --simulate (one folder per seed)")
     folders = [a.sim] if len(seeds) == 1 else ["%s_seed%s" % (a.sim, x) for x in seeds]

@@ -165,6 +165,10 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
       y = std::clamp(y, 0.0, static_cast<double>(h_ - 1));
       return bilinear(x, y, std::min(static_cast<int>(x), w_ - 2), std::min(static_cast<int>(y), h_ - 2));
     };
+    auto on_body = [&](double x, double y) {
+      const int xi = std::clamp(static_cast<int>(std::lround(x)), 0, w_ - 1), yi = std::clamp(static_cast<int>(std::lround(y)), 0, h_ - 1);
+      return body_range_[static_cast<std::size_t>(yi * w_ + xi)] > 0.0f;
+    };
     for (int ty = 0; ty < tiles_y_; ++ty)
       for (int tx = 0; tx < tiles_x_; ++tx) {
         const Vec3& a = tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)].axis_c;
@@ -186,14 +190,18 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
             const double hx = 0.5 * std::abs(f.x()), hy = 0.5 * std::abs(f.y());
             const bool inside = x - hx >= 0.0 && y - hy >= 0.0 && x + hx < w_ - 1 && y + hy < h_ - 1;
             float acc = 0.0f;
+            int used = 0;
             const double step = 1.0 / (ns - 1);
             for (int k = 0; k < ns; ++k) {
               const double s = k * step - 0.5;
               const double sx = x + s * f.x(), sy = y + s * f.y();
+              // The body does not move across the scene: samples that land on it are left out.
+              if (!body_range_.empty() && on_body(sx, sy)) continue;
               // Inside the image no clamping is needed.
               acc += inside ? bilinear(sx, sy, static_cast<int>(sx), static_cast<int>(sy)) : sample(sx, sy);
+              ++used;
             }
-            blurred[i] = acc / static_cast<float>(ns);
+            if (used > 0) blurred[i] = acc / static_cast<float>(used);
           }
       }
   }

@@ -3,7 +3,7 @@
 // is sampled trilinearly at the level of detail of the pixel's footprint (mip-mapping against
 // aliasing). Then, in order: motion blur, the lens' point-spread function, vignetting, exposure gain,
 // sensor noise, 8-bit quantization. The vehicle's body (fixed to the camera) is drawn in front of the
-// scene and not motion-blurred.
+// scene and neither blurred by the motion nor blurred into the scene.
 //
 // Motion blur averages the sharp image along each pixel's image motion during the exposure. The
 // motion is linearized per 16 x 16 tile as flow(p) = f_rot + f_trans / depth(p) (f_rot: the motion of a
@@ -61,6 +61,8 @@ class CameraRenderer {
   int height() const { return h_; }
   /// The vignetting factor of pixel (x, y) (1: none).
   float vignette(int x, int y) const { return vignette_[static_cast<std::size_t>(y * w_ + x)]; }
+  /// Whether the vehicle's body covers pixel index i (y * width + x).
+  bool body_pixel(std::size_t i) const { return !body_range_.empty() && body_range_[i] > 0.0f; }
 
  private:
   static constexpr int kTile = 16;

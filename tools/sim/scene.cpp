@@ -280,8 +280,8 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
     if (r_plain < m.plain_share) {
       // Fabric, carpet and paint. Always some fine structure: a surface with none (the smooth kind,
       // once 30% of these) leaves only the sensor noise for a corner detector to find, and such
-      // corners drift off at once (on 3 s of V1_01, 11.2 -> 7.1 of 200 tracks per frame lost without it;
-      // 0.65 on the real frames).
+      // corners drift off at once (3 s of V1_01, seed 3: 11.2 of 200 tracks per frame failed the
+      // reference alignment with such surfaces, 7.1 without them; 0.65 on the real frames).
       p.kind = TextureKind::kGrain;
       p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, draw());
       p.contrast = d_.contrast_scale * m.plain_contrast_max * (0.2 + 0.8 * draw());

@@ -43,12 +43,13 @@ struct SceneMaterials {
   double plain_contrast_max = 0.35;  ///< a plain region's contrast is drawn in [0.2, 1] x this
 };
 
-/// The vehicle's own body where the cameras see it (in EuRoC a part of the MAV, about 8-15 cm from
-/// the lenses, covers the bottom of cam1's image and a corner of cam0's): a flat elliptical disc
+/// The vehicle's own body where the cameras see it (in EuRoC a part of the MAV, 5-20 cm from the
+/// lenses, covers the bottom of cam1's image and a corner of cam0's): a flat elliptical disc
 /// fixed to the body (IMU) frame, always in front of the scene (it is part of the vehicle), of uniform
 /// radiance with a brighter rim. Its frame is the body frame of the written calibration (sensor.yaml):
-/// each camera sees it where the real camera sees the real body, whatever the calibration error
-/// between the written rig and the rendering one. Off while radiance is 0.
+/// each camera sees it where the real camera sees the real body, whatever the extrinsic error between
+/// the written rig and the rendering one (the intrinsic errors move it by well under a pixel). Off
+/// while radiance is 0.
 struct VehicleBody {
   Vec3 center_b = Vec3::Zero();  ///< disc centre, body frame, m
   Vec3 semi_u_b = Vec3::Zero();  ///< the disc's two semi-axes, orthogonal vectors in the body frame, m

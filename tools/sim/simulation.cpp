@@ -542,8 +542,9 @@ std::optional<Vec2> Simulation::project(int cam, int64_t t_ns, const Vec3& p_w, 
   if (check_visible) {
     const Vec3 v = p_w - T.translation();
     const double dist = v.norm();
+    // The direction has length dist, so the body is in front of the point when t < 1.
     if (const auto body = preset_.vehicle_body.intersect(cams_[cam].T_b_c.translation(), cams_[cam].T_b_c.so3() * (T.so3().inverse() * v)))
-      if (body->t * v.norm() < dist) return std::nullopt;
+      if (body->t < 1.0) return std::nullopt;
     const auto hit = scene_->intersect(T.translation(), v / dist);
     if (!hit || hit->t < dist - 1e-6 * (1.0 + dist)) return std::nullopt;
   }
@@ -840,7 +841,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
         const GrayImage image = render(cam, f, sample_depth ? &range : nullptr, &timings[cam]);
         if (sample_depth)
           for (std::size_t i = 0; i < range.size(); i += 97)
-            if (range[i] > 0.0f) st.depth_samples_m.push_back(range[i]);
+            if (range[i] > 0.0f && !renderer(cam).body_pixel(i)) st.depth_samples_m.push_back(range[i]);  // the scene's, not the vehicle's
         auto te = Clock::now();
         const std::vector<std::uint8_t> png = encode_gray_png(image);  // zlib Huffman-only: fastest and smallest on noisy images
         encode_ms[cam] += ms_since(te);

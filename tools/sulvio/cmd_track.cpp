@@ -292,7 +292,7 @@ Action register_track(CLI::App& app) {
     std::printf("quality signals, median / 90%%: detector score %.1f / %.1f, KLT residual %.2f / %.2f DN, epipolar %.3f / %.3f px, gradient %.1f / %.1f DN/px\n",
                 median(q_score), percentile(q_score, 0.9), median(q_residual), percentile(q_residual, 0.9), median(q_epipolar),
                 percentile(q_epipolar, 0.9), median(q_gradient), percentile(q_gradient, 0.9));
-    std::printf("stereo disparity, 10%% / median / 90%%: %.1f / %.1f / %.1f px\n", percentile(disparity, 0.1), median(disparity), percentile(disparity, 0.9));
+    std::printf("stereo disparity (raw x0 - x1), 10%% / median / 90%%: %.1f / %.1f / %.1f px\n", percentile(disparity, 0.1), median(disparity), percentile(disparity, 0.9));
     std::printf("ms per stereo frame: median %.2f, mean %.2f, 95%% %.2f (%d OpenCV thread%s)\n", median(ms), mean(ms), percentile(ms, 0.95),
                 o->threads, o->threads == 1 ? "" : "s");
     std::printf("  pyramids %.2f | temporal KLT %.2f | RANSAC %.2f | detection %.2f | stereo %.2f | records %.2f (mean ms)\n",
@@ -344,7 +344,10 @@ Action register_track(CLI::App& app) {
       auto dist = [&](const std::vector<double>& v) { return nlohmann::ordered_json{{"median", median(v)}, {"p90", percentile(v, 0.9)}, {"count", v.size()}}; };
       j["quality_signals"] = {{"detector_score", dist(q_score)}, {"klt_residual_dn", dist(q_residual)}, {"epipolar_px", dist(q_epipolar)},
                               {"gradient_dn_px", dist(q_gradient)}};
+      // Raw: cam0's x minus cam1's, distorted pixels (EuRoC's cameras are not rectified: it holds the
+      // principal points' difference and the distortion). For comparing scenes seen by one rig.
       j["stereo_disparity_px"] = dist(disparity);
+      j["stereo_disparity_px"]["p10"] = percentile(disparity, 0.1);
       if (truth) {
         j["median_track_error_px"] = median(track_err);
         j["outlier_fraction"] = outlier_fraction;
