@@ -47,6 +47,16 @@ sim::Simulation make(double start_s, double seconds, std::uint64_t seed, sim::Si
   return sim::Simulation::create(input().traj, kGt, input().lines, kCalib, o);
 }
 
+/// A fresh folder `dir` holding `seconds` of the given preset from start_s.
+sim::Simulation written(const fs::path& dir, const std::string& preset, double start_s, double seconds, std::uint64_t seed) {
+  fs::remove_all(dir);
+  sim::SimulationOptions o;
+  o.preset = sim::preset(preset);
+  sim::Simulation s = make(start_s, seconds, seed, o);
+  s.write(dir, false);
+  return s;
+}
+
 std::string read_bytes(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);
   std::ostringstream s;
@@ -457,11 +467,7 @@ TEST_CASE("Simulator: sensor noise has the preset's variance; blur follows the e
 
 TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and rebuilt exactly by load", "[tools][sim]") {
   const fs::path dir = kTmp / "sim_euroc";
-  fs::remove_all(dir);
-  sim::SimulationOptions o;
-  o.preset = sim::preset("euroc");
-  const sim::Simulation s = make(12.0, 1.0, 5, o);
-  s.write(dir, false);
+  const sim::Simulation s = written(dir, "euroc", 12.0, 1.0, 5);
   const sim::Simulation again = sim::Simulation::load(dir);
   for (int c = 0; c < 2; ++c) {
     const auto& a = dynamic_cast<const PinholeCamera&>(*s.true_camera(c).model);
@@ -605,10 +611,7 @@ TEST_CASE("Simulator: the IMU errors are what the record says: sensor matrices, 
 
 TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a crash", "[tools][sim]") {
   const fs::path dir = kTmp / "sim_euroc_bad";
-  fs::remove_all(dir);
-  sim::SimulationOptions o;
-  o.preset = sim::preset("euroc");
-  make(12.0, 1.0, 5, o).write(dir, false);
+  written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
   CHECK(good.find("format_version: 2") != std::string::npos);  // older readers refuse it
@@ -649,11 +652,7 @@ TEST_CASE("Simulator: the presets without the euroc causes keep the bytes they h
     return h + b.size();
   };
   const fs::path dir = kTmp / "sim_golden";
-  fs::remove_all(dir);
-  sim::SimulationOptions o;
-  o.preset = sim::preset("hard");
-  const sim::Simulation s = make(10.0, 1.5, 4, o);
-  s.write(dir, false);
+  const sim::Simulation s = written(dir, "hard", 10.0, 1.5, 4);
   REQUIRE(s.frame_times().size() == 31);
   std::uint64_t pixels = 0;
   for (int cam = 0; cam < 2; ++cam)

@@ -471,7 +471,6 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
       if (model.unproject(Vec2(x, y), &b)) grid.emplace_back(b.normalized(), r.vignette(x, y));
     }
   const double fx = dynamic_cast<const PinholeCamera&>(model).intrinsics()[0];
-  const SE3& T_b_c = cams_[cam].T_b_c;  // the vehicle body is placed by the written calibration (VehicleBody)
   auto meter = [&](std::size_t frame, double g) {
     const SE3 T = T_w_c(cam, frame_times_[frame]);
     const double white = preset_.photometric.white_dn * gain(frame_times_[frame]) * g;
@@ -480,7 +479,7 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
     for (const auto& [b, vig] : grid) {
       const Vec3 d = T.so3() * b;
       double rad = 0.0;
-      if (const auto body = preset_.vehicle_body.intersect(T_b_c.translation(), T_b_c.so3() * b)) {
+      if (const auto body = body_hit(cam, b)) {
         rad = body->radiance;
       } else if (const auto hit = scene_->intersect(T.translation(), d)) {
         rad = scene_->radiance(tex, hit->face, hit->p_w, d, hit->t / fx, &cache);
@@ -511,7 +510,7 @@ double Simulation::gain(int64_t t_ns) const {
 std::optional<SurfacePoint> Simulation::point_at(int cam, int64_t t_ns, const Vec2& uv) const {
   Vec3 b;
   if (!rig_[cam].model->unproject(uv, &b)) return std::nullopt;
-  if (preset_.vehicle_body.intersect(cams_[cam].T_b_c.translation(), cams_[cam].T_b_c.so3() * b)) return std::nullopt;  // the vehicle, not the world
+  if (body_hit(cam, b)) return std::nullopt;  // the vehicle, not the world
   const SE3 T = T_w_c(cam, t_ns);
   const Vec3 d = T.so3() * b.normalized();
   const auto hit = scene_->intersect(T.translation(), d);
@@ -543,7 +542,7 @@ std::optional<Vec2> Simulation::project(int cam, int64_t t_ns, const Vec3& p_w, 
     const Vec3 v = p_w - T.translation();
     const double dist = v.norm();
     // The direction has length dist, so the body is in front of the point when t < 1.
-    if (const auto body = preset_.vehicle_body.intersect(cams_[cam].T_b_c.translation(), cams_[cam].T_b_c.so3() * (T.so3().inverse() * v)))
+    if (const auto body = body_hit(cam, T.so3().inverse() * v))
       if (body->t < 1.0) return std::nullopt;
     const auto hit = scene_->intersect(T.translation(), v / dist);
     if (!hit || hit->t < dist - 1e-6 * (1.0 + dist)) return std::nullopt;
@@ -556,6 +555,11 @@ const TextureBank& Simulation::bank() const {
   std::lock_guard<std::mutex> lock(m);
   if (!bank_) bank_ = std::make_shared<TextureBank>(hash_combine(seed_, 0x7e47), scene_->description().texture_size);
   return *bank_;
+}
+
+std::optional<VehicleBody::Hit> Simulation::body_hit(int cam, const Vec3& d_c) const {
+  const SE3& T_b_c = cams_[cam].T_b_c;
+  return preset_.vehicle_body.intersect(T_b_c.translation(), T_b_c.so3() * d_c);
 }
 
 const CameraRenderer& Simulation::renderer(int cam) const {

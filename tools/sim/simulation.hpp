@@ -184,6 +184,9 @@ class Simulation {
   void read_sensor_files(const std::filesystem::path& mav0, bool imu_already_scaled);
   static Simulation load_record(const YAML::Node& record, const std::filesystem::path& file, const std::filesystem::path& mav0);
   const CameraRenderer& renderer(int cam) const;
+  /// Where the ray along d_c (camera cam's frame) meets the vehicle's body, placed by the written
+  /// calibration (VehicleBody); t in units of |d_c|.
+  std::optional<VehicleBody::Hit> body_hit(int cam, const Vec3& d_c) const;
   const TextureBank& bank() const;
 
   std::shared_ptr<const SplineTrajectory> motion_;
