@@ -126,7 +126,7 @@ void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, c
           const std::size_t i = static_cast<std::size_t>(y * w_ + x);
           const Vec3& b = bearing_[i];
           if (b.isZero()) continue;
-          if (!body_range_.empty() && body_range_[i] > 0.0f) {
+          if (body_pixel(i)) {
             (*radiance)[i] = body_radiance_[i];
             if (range_m) (*range_m)[i] = body_range_[i];
             continue;
@@ -166,8 +166,9 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
       return bilinear(x, y, std::min(static_cast<int>(x), w_ - 2), std::min(static_cast<int>(y), h_ - 2));
     };
     auto on_body = [&](double x, double y) {
+      if (body_range_.empty()) return false;  // no body: no rounding on the blur's hot path
       const int xi = std::clamp(static_cast<int>(std::lround(x)), 0, w_ - 1), yi = std::clamp(static_cast<int>(std::lround(y)), 0, h_ - 1);
-      return body_range_[static_cast<std::size_t>(yi * w_ + xi)] > 0.0f;
+      return body_pixel(static_cast<std::size_t>(yi * w_ + xi));
     };
     for (int ty = 0; ty < tiles_y_; ++ty)
       for (int tx = 0; tx < tiles_x_; ++tx) {
@@ -182,7 +183,7 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
         for (int y = y0; y < y1; ++y)
           for (int x = x0; x < x1; ++x) {
             const std::size_t i = static_cast<std::size_t>(y * w_ + x);
-            if (range[i] <= 0.0f || (!body_range_.empty() && body_range_[i] > 0.0f)) continue;  // the body moves with the camera
+            if (range[i] <= 0.0f || body_pixel(i)) continue;  // the body moves with the camera
             const Vec2 f = f_rot + f_trans / static_cast<double>(range[i]);
             const double len = f.norm();
             if (len < 0.25) continue;
@@ -196,7 +197,7 @@ void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const E
               const double s = k * step - 0.5;
               const double sx = x + s * f.x(), sy = y + s * f.y();
               // The body does not move across the scene: samples that land on it are left out.
-              if (!body_range_.empty() && on_body(sx, sy)) continue;
+              if (on_body(sx, sy)) continue;
               // Inside the image no clamping is needed.
               acc += inside ? bilinear(sx, sy, static_cast<int>(sx), static_cast<int>(sy)) : sample(sx, sy);
               ++used;
