@@ -497,6 +497,12 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(vb_again.radiance == vb.radiance);
   CHECK(vb_again.rim_radiance == vb.rim_radiance);
   CHECK(vb_again.rim_from == vb.rim_from);
+  const sim::PhotometricOptions &ph = s.preset().photometric, &ph_again = again.preset().photometric;
+  CHECK(ph.edge_samples == 2);
+  CHECK(ph_again.edge_samples == ph.edge_samples);
+  CHECK(ph_again.edge_radiance_step == ph.edge_radiance_step);
+  CHECK(ph_again.edge_depth_step == ph.edge_depth_step);
+  CHECK(ph_again.anisotropic_samples == ph.anisotropic_samples);
   // Same IMU, same images (the auto-exposure's gains are recomputed from the folder alone).
   const sim::SynthesizedImu imu = s.imu(), imu_again = again.imu();
   REQUIRE(imu_again.samples.size() == ds.imu().size());
@@ -614,7 +620,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 2") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 3") != std::string::npos);  // older readers refuse it
   auto damaged = [&](const std::string& from, const std::string& to) {
     std::string text = good;
     const std::size_t at = text.find(from);
@@ -636,8 +642,16 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("center_b"));
   damaged("rim_radiance: ", "rim_radiance: -1 #");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("vehicle body"));
-  damaged("format_version: 2", "format_version: 3");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 3"));
+  damaged("edge_samples: 2", "edge_samples: 99");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
+  damaged("anisotropic_samples: 4", "anisotropic_samples: many");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
+  damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
+  damaged("format_version: 3", "format_version: 4");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 4"));
+  damaged("format_version: 3", "format_version: 2");  // before the pixel area and the isotropic grain: the truth is the same
+  CHECK_NOTHROW(sim::Simulation::load(dir));
   std::ofstream(record, std::ios::binary) << good;
   CHECK_NOTHROW(sim::Simulation::load(dir));
 }

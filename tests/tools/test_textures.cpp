@@ -1,6 +1,7 @@
 // Textures and rendered images carry what a feature tracker feeds on: mip levels are averages,
-// sampling wraps, texture kinds differ in corner strength, and rendered frames have corners at
-// every pyramid level.
+// sampling wraps, texture kinds differ in corner strength, the plain surfaces' grain is isotropic,
+// rendered frames have corners at every pyramid level, and the renderer integrates the pixel's area
+// at edges and along oblique footprints (both against a finer sensor's brute-force mean).
 #include <algorithm>
 #include <cmath>
 
@@ -109,4 +110,133 @@ TEST_CASE("Rendered frames have corners at every pyramid level", "[tools][sim]")
     CHECK(corners < windows * 3 / 4);  // and not everything: weak regions exist
     level = half(level);
   }
+}
+
+TEST_CASE("Textures: the plain surfaces' grain is isotropic, as the real room's weak surfaces are", "[tools][sim]") {
+  // Median lmin/lmax of the structure tensor over 7 x 7 windows, at the mip level where the grain's
+  // finer cells (8 texels) are 2 texels across, as a plain surface a few metres away is imaged.
+  // Real V1_01: windows with lmin 2-5 DN^2/px^2 have a median lmax/lmin of 2.4 (lmin/lmax 0.42); the
+  // grain stretched 8:1 that it replaces had 10-12 in the rendered frames.
+  auto median_ratio = [](sim::TextureKind k) {
+    const int n = 256;
+    const std::vector<float> v = sim::generate_texture(k, n, 11);
+    Image im = half(half(Image{n, n, std::vector<double>(v.begin(), v.end())}));
+    std::vector<double> ratios;
+    for (int y = 4; y < im.h - 4; y += 3)
+      for (int x = 4; x < im.w - 4; x += 3) {
+        double lmin = 0, lmax = 0;
+        structure(im, x, y, 3, &lmin, &lmax);
+        if (lmax > 1e-9) ratios.push_back(lmin / lmax);
+      }
+    std::sort(ratios.begin(), ratios.end());
+    return ratios[ratios.size() / 2];
+  };
+  const double grain = median_ratio(sim::TextureKind::kGrain), stripes = median_ratio(sim::TextureKind::kStripes);
+  INFO("median lmin/lmax at mip level 2: grain " << grain << ", stripes " << stripes);
+  CHECK(grain > 0.25);
+  CHECK(stripes < 0.1);
+}
+
+namespace {
+
+/// A room with a box 1.6-2.1 m in front of a camera at the origin looking along +x (world z up).
+sim::SceneDescription box_room(double contrast_scale) {
+  sim::SceneDescription d;
+  d.seed = 7;
+  d.room = {Vec3(-4.0, -4.0, -0.3), Vec3(6.0, 4.0, 3.0)};
+  d.boxes = {{Vec3(1.6, -0.35, -0.3), Vec3(2.1, 0.25, 0.4), 0.2}, {Vec3(3.0, 0.5, -0.3), Vec3(3.3, 0.9, 1.2), 0.5}};
+  d.contrast_scale = contrast_scale;
+  d.texture_size = 256;
+  return d;
+}
+
+SE3 looking_along_x(double pitch_down_rad) {
+  Mat3 R;
+  R << 0, 0, 1, -1, 0, 0, 0, -1, 0;  // camera x: world -y, y: world -z, z (optical axis): world x
+  const Mat3 pitch = Eigen::AngleAxisd(pitch_down_rad, Vec3::UnitY()).toRotationMatrix();
+  return SE3(SO3::from_matrix(pitch * R), Vec3::Zero());
+}
+
+/// Sharp radiance and ranges of `scene` at T_w_c through a w x h pinhole camera of focal f, its
+/// principal point at the image centre.
+void render_view(const sim::Scene& scene, const SE3& T_w_c, int w, int h, double f, const sim::PhotometricOptions& o, std::vector<float>* rad,
+                 std::vector<float>* range) {
+  static const sim::TextureBank bank(3, 256);
+  const PinholeCamera cam(w, h, Vec4(f, f, 0.5 * (w - 1), 0.5 * (h - 1)), DistortionModel::kNone, Vec4::Zero());
+  sim::CameraRenderer(cam, o).render_sharp(scene, bank, T_w_c, rad, range);
+}
+
+/// The reference for the pixel's area: the same view through a sensor `s` times finer, one ray per fine
+/// pixel, averaged over each s x s block: fine pixel X sees coarse coordinate (X + 0.5) / s - 0.5 (both
+/// principal points at their image's centre: s (w - 1) / 2 + (s - 1) / 2 = (s w - 1) / 2).
+std::vector<float> fine_reference(const sim::Scene& scene, const SE3& T_w_c, int w, int h, double f, int s) {
+  std::vector<float> rad, range;
+  render_view(scene, T_w_c, w * s, h * s, f * s, sim::PhotometricOptions{}, &rad, &range);
+  std::vector<float> out(static_cast<std::size_t>(w * h), 0.0f);
+  for (int Y = 0; Y < h * s; ++Y)
+    for (int X = 0; X < w * s; ++X) out[static_cast<std::size_t>((Y / s) * w + X / s)] += rad[static_cast<std::size_t>(Y * w * s + X)] / (s * s);
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("Renderer: edge pixels integrate the pixel's area, as a 6x finer sensor does", "[tools][sim]") {
+  // Untextured surfaces: the only structure is the box's silhouette and the patches' borders.
+  const sim::Scene scene(box_room(0.0));
+  const int w = 320, h = 240;
+  const double f = 400.0;
+  const SE3 T_w_c = looking_along_x(0.05);
+  sim::PhotometricOptions one, area;
+  area.edge_samples = 3;
+  std::vector<float> r1, ra, range1, rangea;
+  render_view(scene, T_w_c, w, h, f, one, &r1, &range1);
+  render_view(scene, T_w_c, w, h, f, area, &ra, &rangea);
+  const std::vector<float> ref = fine_reference(scene, T_w_c, w, h, f, 6);
+  double err1 = 0.0, erra = 0.0;
+  int edges = 0, same = 0;
+  for (std::size_t i = 0; i < ref.size(); ++i) {
+    same += ra[i] == r1[i];
+    // Where one ray is off by more than half the step that marks an edge (0.15): the pixel straddles
+    // an edge at least that strong, which the renderer must integrate.
+    if (std::abs(r1[i] - ref[i]) < 0.075f) continue;
+    err1 += std::abs(r1[i] - ref[i]);
+    erra += std::abs(ra[i] - ref[i]);
+    ++edges;
+  }
+  CHECK(rangea == range1);  // the truth keeps the centre ray
+  INFO(edges << " pixels where one ray misses the area's mean: mean error " << err1 / edges << " with one ray, " << erra / edges << " with 3 x 3");
+  REQUIRE(edges > 200);
+  CHECK(erra < 0.45 * err1);  // 3 x 3 rays on straight edges: about a third of one ray's error
+  CHECK(same > static_cast<int>(ref.size()) * 8 / 10);  // away from edges nothing changes
+}
+
+TEST_CASE("Renderer: oblique textures are filtered along the slope, closer to the pixel's area than one isotropic sample", "[tools][sim]") {
+  const sim::Scene scene(box_room(1.0));
+  const int w = 160, h = 120;
+  const double f = 200.0;
+  const PinholeCamera cam(w, h, Vec4(f, f, 0.5 * (w - 1), 0.5 * (h - 1)), DistortionModel::kNone, Vec4::Zero());
+  const SE3 T_w_c = looking_along_x(0.0);  // the floor 0.3 m below: seen at 5-15 degrees from 1.2 m on
+  sim::PhotometricOptions iso, aniso;
+  aniso.anisotropic_samples = 4;
+  std::vector<float> ri, ra, range;
+  render_view(scene, T_w_c, w, h, f, iso, &ri, &range);
+  render_view(scene, T_w_c, w, h, f, aniso, &ra, &range);
+  const std::vector<float> ref = fine_reference(scene, T_w_c, w, h, f, 8);
+  double erri = 0.0, erra = 0.0;
+  int floor = 0;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const std::size_t i = static_cast<std::size_t>(y * w + x);
+      Vec3 b;
+      if (range[i] <= 0.0f || !cam.unproject(Vec2(x, y), &b)) continue;
+      const Vec3 d = T_w_c.so3() * b;
+      const Vec3 p = T_w_c.translation() + static_cast<double>(range[i]) * d;
+      if (std::abs(p.z() + 0.3) > 1e-6 || std::abs(d.z()) > 0.25 || p.x() > 1.5) continue;  // the floor, seen obliquely, before the box
+      erri += std::abs(ri[i] - ref[i]);
+      erra += std::abs(ra[i] - ref[i]);
+      ++floor;
+    }
+  INFO(floor << " oblique floor pixels: mean error against the 8x finer sensor " << erri / floor << " isotropic, " << erra / floor << " anisotropic");
+  REQUIRE(floor > 500);
+  CHECK(erra < 0.8 * erri);
 }

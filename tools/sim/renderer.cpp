@@ -70,6 +70,13 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
         for (int x = x0; x < x1; ++x)
           if (!B(x, y).isZero()) half = std::max(half, std::acos(std::clamp(B(x, y).dot(t.axis_c), -1.0, 1.0)));
       half += 1e-3;  // margin for rounding
+      if (opt_.edge_samples > 1) {
+        // The rays of edge supersampling leave the pixel centres by up to 0.71 pixel.
+        float px = 0.0f;
+        for (int y = y0; y < y1; ++y)
+          for (int x = x0; x < x1; ++x) px = std::max(px, pixel_angle_[static_cast<std::size_t>(y * w_ + x)]);
+        half += 0.75 * px;
+      }
       t.cos_half = std::cos(half);
       t.sin_half = std::sin(half);
     }
@@ -106,20 +113,29 @@ void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, c
   std::vector<int> list;
   std::vector<char> listed(static_cast<std::size_t>(objects), 0);
   list.reserve(static_cast<std::size_t>(objects));
+  // The objects whose culling spheres meet a tile's cone.
+  auto cull = [&](const Tile& t) {
+    for (int k : list) listed[static_cast<std::size_t>(k)] = 0;
+    list.clear();
+    for (const Sphere& s : spheres) {
+      if (listed[static_cast<std::size_t>(s.object)]) continue;
+      // Inside the cone widened by the sphere's angular radius: angle(dir, axis) <= half + beta.
+      if (s.always || s.dir.dot(t.axis_c) >= t.cos_half * s.cos_b - t.sin_half * s.sin_b) {
+        list.push_back(s.object);
+        listed[static_cast<std::size_t>(s.object)] = 1;
+      }
+    }
+  };
+  const int aniso = opt_.anisotropic_samples;
+  const int k = opt_.edge_samples;
+  std::vector<float> own_range;  // the edge test needs the ranges even when the caller does not
+  std::vector<float>& range = range_m ? *range_m : own_range;
+  if (!range_m && k > 1) own_range.assign(n, 0.0f);
+  const bool ranges = range_m || k > 1;
   Scene::PatchCache cache;
   for (int ty = 0; ty < tiles_y_; ++ty)
     for (int tx = 0; tx < tiles_x_; ++tx) {
-      const Tile& t = tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)];
-      for (int k : list) listed[static_cast<std::size_t>(k)] = 0;
-      list.clear();
-      for (const Sphere& s : spheres) {
-        if (listed[static_cast<std::size_t>(s.object)]) continue;
-        // Inside the cone widened by the sphere's angular radius: angle(dir, axis) <= half + beta.
-        if (s.always || s.dir.dot(t.axis_c) >= t.cos_half * s.cos_b - t.sin_half * s.sin_b) {
-          list.push_back(s.object);
-          listed[static_cast<std::size_t>(s.object)] = 1;
-        }
-      }
+      cull(tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)]);
       const int x0 = tx * kTile, y0 = ty * kTile, x1 = std::min(w_, x0 + kTile), y1 = std::min(h_, y0 + kTile);
       for (int y = y0; y < y1; ++y)
         for (int x = x0; x < x1; ++x) {
@@ -128,16 +144,78 @@ void CameraRenderer::render_sharp(const Scene& scene, const TextureBank& bank, c
           if (b.isZero()) continue;
           if (body_pixel(i)) {
             (*radiance)[i] = body_radiance_[i];
-            if (range_m) (*range_m)[i] = body_range_[i];
+            if (ranges) range[i] = body_range_[i];
             continue;
           }
           const Vec3 d = R * b;
           const auto hit = scene.intersect(o, d, list.data(), static_cast<int>(list.size()));
           if (!hit) continue;
-          (*radiance)[i] = static_cast<float>(scene.radiance(bank, hit->face, hit->p_w, d, hit->t * pixel_angle_[i], &cache));
-          if (range_m) (*range_m)[i] = static_cast<float>(hit->t);
+          (*radiance)[i] = static_cast<float>(scene.radiance(bank, hit->face, hit->p_w, d, hit->t * pixel_angle_[i], &cache, aniso));
+          if (ranges) range[i] = static_cast<float>(hit->t);
         }
     }
+  if (k < 2) return;
+  // The pixel's area at edges: the mean of k x k rays spread evenly over the pixel, each sampling
+  // the texture at its share of the footprint.
+  const std::vector<char> edge = edge_pixels(range, *radiance);
+  for (int ty = 0; ty < tiles_y_; ++ty)
+    for (int tx = 0; tx < tiles_x_; ++tx) {
+      const int x0 = tx * kTile, y0 = ty * kTile, x1 = std::min(w_, x0 + kTile), y1 = std::min(h_, y0 + kTile);
+      bool any = false;
+      for (int y = y0; y < y1 && !any; ++y)
+        for (int x = x0; x < x1 && !any; ++x) any = edge[static_cast<std::size_t>(y * w_ + x)] != 0;
+      if (!any) continue;
+      cull(tiles_[static_cast<std::size_t>(ty * tiles_x_ + tx)]);
+      for (int y = y0; y < y1; ++y)
+        for (int x = x0; x < x1; ++x) {
+          const std::size_t i = static_cast<std::size_t>(y * w_ + x);
+          if (!edge[i]) continue;
+          double sum = 0.0;
+          int rays = 0;
+          for (int sy = 0; sy < k; ++sy)
+            for (int sx = 0; sx < k; ++sx) {
+              Vec3 b;
+              if (!bearing_at(x + (sx + 0.5) / k - 0.5, y + (sy + 0.5) / k - 0.5, &b)) continue;
+              ++rays;
+              const Vec3 d = R * b;
+              if (const auto hit = scene.intersect(o, d, list.data(), static_cast<int>(list.size())))
+                sum += scene.radiance(bank, hit->face, hit->p_w, d, hit->t * pixel_angle_[i] / k, &cache, aniso);
+            }
+          if (rays > 0) (*radiance)[i] = static_cast<float>(sum / rays);
+        }
+    }
+}
+
+std::vector<char> CameraRenderer::edge_pixels(const std::vector<float>& range, const std::vector<float>& radiance) const {
+  const std::size_t n = static_cast<std::size_t>(w_) * static_cast<std::size_t>(h_), W = static_cast<std::size_t>(w_);
+  const float rstep = static_cast<float>(opt_.edge_radiance_step), dstep = static_cast<float>(opt_.edge_depth_step);
+  // The body is left out: it is drawn whole, and does not move in the image.
+  auto differ = [&](std::size_t i, std::size_t j) {
+    if (body_pixel(i) || body_pixel(j) || bearing_[i].isZero() || bearing_[j].isZero()) return false;
+    if ((range[i] > 0.0f) != (range[j] > 0.0f)) return true;
+    return std::abs(radiance[i] - radiance[j]) > rstep || std::abs(range[i] - range[j]) > dstep * std::min(range[i], range[j]);
+  };
+  std::vector<char> edge(n, 0);
+  for (int y = 0; y < h_; ++y)
+    for (int x = 0; x < w_; ++x) {
+      const std::size_t i = static_cast<std::size_t>(y) * W + static_cast<std::size_t>(x);
+      if (x + 1 < w_ && differ(i, i + 1)) edge[i] = edge[i + 1] = 1;
+      if (y + 1 < h_ && differ(i, i + W)) edge[i] = edge[i + W] = 1;
+    }
+  return edge;
+}
+
+bool CameraRenderer::bearing_at(double x, double y, Vec3* b) const {
+  const std::size_t W = static_cast<std::size_t>(w_);
+  x = std::clamp(x, 0.0, static_cast<double>(w_ - 1));
+  y = std::clamp(y, 0.0, static_cast<double>(h_ - 1));
+  const int xi = std::min(static_cast<int>(x), w_ - 2), yi = std::min(static_cast<int>(y), h_ - 2);
+  const double ax = x - xi, ay = y - yi;
+  const std::size_t i = static_cast<std::size_t>(yi) * W + static_cast<std::size_t>(xi);
+  const Vec3 &b00 = bearing_[i], &b10 = bearing_[i + 1], &b01 = bearing_[i + W], &b11 = bearing_[i + W + 1];
+  if (b00.isZero() || b10.isZero() || b01.isZero() || b11.isZero()) return false;
+  *b = ((1.0 - ay) * ((1.0 - ax) * b00 + ax * b10) + ay * ((1.0 - ax) * b01 + ax * b11)).normalized();
+  return true;
 }
 
 void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const ExposurePoses& poses, double gain, std::uint64_t noise_seed,

@@ -1,7 +1,8 @@
 // Renders one camera of the rig: every pixel is undistorted to a ray through the calibration's own
 // model (so the images carry the real distortion), the ray meets the scene, and the surface texture
 // is sampled trilinearly at the level of detail of the pixel's footprint (mip-mapping against
-// aliasing). Then, in order: motion blur, the lens' point-spread function, vignetting, exposure gain,
+// aliasing; optionally anisotropic, and with the pixel's area integrated at edges, see
+// PhotometricOptions). Then, in order: motion blur, the lens' point-spread function, vignetting, exposure gain,
 // sensor noise, 8-bit quantization. The vehicle's body (fixed to the camera) is drawn in front of the
 // scene and neither blurred by the motion nor blurred into the scene.
 //
@@ -29,6 +30,15 @@ struct PhotometricOptions {
   double psf_sigma_px = 0.0;       ///< the lens: Gaussian point-spread function (0: none)
   int max_blur_samples = 16;
   double blur_step_px = 1.0;      ///< samples along the motion are at most this far apart (the sharp image is already mip-filtered)
+  /// The pixel's area, where one ray per pixel aliases (0 and 1: one ray per pixel and an isotropic
+  /// texture footprint, as the presets easy to hard render). A pixel at an edge (a depth step, a
+  /// radiance step, or the scene's border against nothing, with a 4-neighbour) becomes the mean of
+  /// edge_samples^2 rays spread evenly over its area; a texture seen obliquely is averaged along
+  /// the footprint's long axis with up to anisotropic_samples trilinear samples.
+  int edge_samples = 0;
+  double edge_radiance_step = 0.15;  ///< radiance difference (white = 1) that marks an edge
+  double edge_depth_step = 0.03;     ///< relative range difference that marks a depth step
+  int anisotropic_samples = 1;
 };
 
 /// Camera poses at the start, middle and end of the exposure (T_w_c). The frame's timestamp is the
@@ -65,6 +75,13 @@ class CameraRenderer {
   bool body_pixel(std::size_t i) const { return !body_range_.empty() && body_range_[i] > 0.0f; }
 
  private:
+  /// Pixels that differ from a 4-neighbour by a depth step or a radiance step (options), or that see
+  /// the scene where the neighbour sees nothing; the vehicle's body is left out.
+  std::vector<char> edge_pixels(const std::vector<float>& range, const std::vector<float>& radiance) const;
+  /// The unit ray through (x, y) (pixels, centres at integers), interpolated between the 4 nearest
+  /// pixel rays (the distortion varies slowly over a pixel); false where one of them is invalid.
+  bool bearing_at(double x, double y, Vec3* b) const;
+
   static constexpr int kTile = 16;
   struct Tile {
     Vec3 axis_c;        ///< unit ray of the tile centre

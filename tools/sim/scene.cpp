@@ -308,7 +308,8 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
   return p;
 }
 
-double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, const Vec3& d_w, double pixel_m, PatchCache* cache) const {
+double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, const Vec3& d_w, double pixel_m, PatchCache* cache,
+                       int anisotropic_samples) const {
   const int axis = (face % 6) / 2;
   const double cos_inc = std::max(std::abs(d_w[axis]), 0.05);  // the face normal is an axis
   const double footprint_m = pixel_m / std::sqrt(cos_inc);
@@ -328,7 +329,28 @@ double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, const
     double tu = u * inv_texel + p.offset_u, tv = v * inv_texel + p.offset_v;
     tu -= n * std::floor(tu / n);
     tv -= n * std::floor(tv / n);
-    const double t = bank.get(p.kind).sample(tu, tv, lod);
+    const MipTexture& tex = bank.get(p.kind);
+    // Seen obliquely, the footprint is 1/cos longer along the slope (the ray projected onto the
+    // face) than across it. Isotropic: one sample at the geometric mean of the two (blurred across,
+    // aliased along). Anisotropic: n = floor(1/cos) samples spread along the slope, each at the
+    // footprint's length over n (never below its width), up to anisotropic_samples.
+    const int ns = std::min(anisotropic_samples, static_cast<int>(1.0 / cos_inc));
+    double t = 0.0;
+    if (ns < 2) {
+      t = tex.sample(tu, tv, lod);
+    } else {
+      const double step = pixel_m / cos_inc * inv_texel / ns;  // texels
+      const double lod_s = fast_log2(std::max(step, 1e-12));
+      double su = 0.0, sv = 0.0;
+      face_coordinates(face, d_w, &su, &sv);  // the ray's slope on the face, in (u, v) (the map is linear)
+      const double sn = std::hypot(su, sv);
+      const double eu = sn > 1e-12 ? su / sn : 1.0, ev = sn > 1e-12 ? sv / sn : 0.0;
+      for (int k = 0; k < ns; ++k) {
+        const double off = (k + 0.5 - 0.5 * ns) * step;
+        t += tex.sample(tu + off * eu, tv + off * ev, lod_s);
+      }
+      t /= ns;
+    }
     value = std::clamp(p.mean + p.contrast * (t - 0.5), 0.0, p.mean > 1.0 ? 2.0 * p.mean : 1.0);  // only lights exceed white
   }
   value *= face_shade(face);

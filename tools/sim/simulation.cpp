@@ -27,10 +27,13 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 2: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, materials,
-// calibration_error, imu_errors, true_rig, true_imu), so that an older reader refuses it rather than
-// render other images. Records without them stay version 1, byte for byte.
-constexpr int kFormatVersion = 1, kFormatVersionEuroc = 2;
+// Version 3: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// materials, calibration_error, imu_errors, vehicle_body, true_rig, true_imu), so that an older reader
+// refuses it rather than render other images. Records without them stay version 1, byte for byte.
+// Version 2 is the same record before pixel_area and the isotropic grain of the plain surfaces (2026-12-17):
+// still read, as its truth (poses, geometry, IMU) does not depend on them; re-rendered, its plain
+// surfaces and edges differ from its images.
+constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEuroc = 3;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -218,10 +221,17 @@ Preset preset(const std::string& name) {
     p.materials.region_m = 3.0;
     p.materials.plain_share = 0.6;
     p.materials.light_share = 0.22;
-    p.materials.plain_contrast_max = 0.2;
+    p.materials.plain_contrast_max = 0.16;  // fitted to the real gradient shares (< 1, 4 DN/px); 0.2 with the grain once stretched 8:1
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
     p.photometric.psf_sigma_px = 0.8;
+    // The pixel's area where one ray aliases (renderer.hpp): edges as the mean of 2 x 2 rays, oblique
+    // textures with up to 4 samples along the slope. Reference-alignment losses per frame on 3 s of
+    // V1_01, seed 2 (real frames: 0.65): 10.8 with one ray and the grain once stretched 8:1, 7.2 with
+    // these alone (3 x 3 rays), 2.9 with the isotropic grain alone, 1.2 with both (1.1 with 3 x 3 rays,
+    // at 37% more ray-casting time; 1.05 with 4 x 4).
+    p.photometric.edge_samples = 2;
+    p.photometric.anisotropic_samples = 4;
     p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
     p.photometric.shot_noise_dn = 0.0115; //   0.85 DN at 40 DN, 1.6 DN at 200 DN
@@ -406,6 +416,9 @@ void Simulation::finish_setup() {
   if (!(ph.vignetting >= 0.0 && ph.vignetting < 1.0) || ph.max_blur_samples < 1 || !(ph.blur_step_px > 0.0) || !(ph.read_noise_dn >= 0.0) ||
       !(ph.shot_noise_dn >= 0.0) || !(ph.psf_sigma_px >= 0.0 && ph.psf_sigma_px <= 5.0) || !(ph.white_dn > 0.0) || !(preset_.gain_period_s > 0.0) || !(preset_.imu_noise_scale > 0.0))
     throw std::invalid_argument("photometric or noise values out of range");
+  if (!(ph.edge_samples >= 0 && ph.edge_samples <= 8 && ph.anisotropic_samples >= 1 && ph.anisotropic_samples <= 16 && ph.edge_radiance_step > 0.0 &&
+        ph.edge_depth_step > 0.0 && std::isfinite(ph.edge_radiance_step) && std::isfinite(ph.edge_depth_step)))
+    throw std::invalid_argument("pixel-area values out of range (edge_samples 0-8, anisotropic_samples 1-16, steps > 0)");
   const auto& ae = preset_.auto_exposure;
   if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate <= 1.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
     throw std::invalid_argument("auto-exposure values out of range");
@@ -696,7 +709,8 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     YAML::Emitter e;
     e << YAML::Comment("sulvio simulation record: rebuilds the truth (and the images) of this folder");
     e << YAML::BeginMap;
-    const bool v2 = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || d.materials.region_m > 0.0 ||
+    const bool pixel_area = preset_.photometric.edge_samples > 1 || preset_.photometric.anisotropic_samples > 1;
+    const bool v2 = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
                     preset_.vehicle_body.enabled();
@@ -723,6 +737,13 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     for (const auto& [k, v] : values) e << YAML::Key << k << YAML::Value << fmt17(v);
     if (preset_.photometric.psf_sigma_px > 0.0) e << YAML::Key << "psf_sigma_px" << YAML::Value << fmt17(preset_.photometric.psf_sigma_px);
     e << YAML::Key << "max_blur_samples" << YAML::Value << preset_.photometric.max_blur_samples;
+    if (pixel_area) {
+      const PhotometricOptions& ph = preset_.photometric;
+      e << YAML::Key << "pixel_area" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      e << YAML::Key << "edge_samples" << YAML::Value << ph.edge_samples << YAML::Key << "edge_radiance_step" << YAML::Value
+        << fmt17(ph.edge_radiance_step) << YAML::Key << "edge_depth_step" << YAML::Value << fmt17(ph.edge_depth_step) << YAML::Key
+        << "anisotropic_samples" << YAML::Value << ph.anisotropic_samples << YAML::EndMap;
+    }
     // Written only when in use, so that the folders of the presets without them keep their bytes.
     const AutoExposureOptions& ae = preset_.auto_exposure;
     if (ae.enabled) {
@@ -897,7 +918,9 @@ Simulation Simulation::load(const fs::path& root) {
     throw IoError(record, e.mark.line + 1, e.msg);
   }
   const int version = get<int>(y, "format_version", record);
-  if (version != kFormatVersion && version != kFormatVersionEuroc) throw IoError(record, "unsupported format_version " + std::to_string(version));
+  if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEuroc)
+    throw IoError(record, "unsupported format_version " + std::to_string(version));
+
   try {
     return load_record(y, record, mav0);
   } catch (const IoError&) {
@@ -941,6 +964,13 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   pr.photometric.blur_step_px = get<double>(p, "blur_step_px", record);
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
+  if (const YAML::Node a = p["pixel_area"]) {
+    PhotometricOptions& ph = pr.photometric;
+    ph.edge_samples = get<int>(a, "edge_samples", record);
+    ph.edge_radiance_step = get<double>(a, "edge_radiance_step", record);
+    ph.edge_depth_step = get<double>(a, "edge_depth_step", record);
+    ph.anisotropic_samples = get<int>(a, "anisotropic_samples", record);
+  }
   if (const YAML::Node a = p["auto_exposure"]) {
     AutoExposureOptions& ae = pr.auto_exposure;
     ae.enabled = true;

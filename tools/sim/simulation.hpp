@@ -123,7 +123,8 @@ class Simulation {
   static Simulation create(const Trajectory& trajectory, const std::filesystem::path& trajectory_file,
                            const std::vector<std::size_t>& source_lines, const std::filesystem::path& calibration_dir,
                            const SimulationOptions& options);
-  /// Rebuild from a folder written by write(): mav0/sim/ and the cameras' sensor.yaml.
+  /// Rebuild from a folder written by write(): mav0/sim/ and the cameras' sensor.yaml. A version-2 record (euroc, before
+  /// 2026-12-17) rebuilds the same truth, but its plain surfaces and edges re-render differently from its images.
   static Simulation load(const std::filesystem::path& dataset_root);
 
   const SplineTrajectory& motion() const { return *motion_; }

@@ -153,11 +153,14 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
       fbm(c, n / 4, 16, 0.5f, rng.next());
       break;
     case TextureKind::kGrain: {
-      // Woven or brushed: value noise stretched 8:1 along one axis (mostly edges, few corners, as
-      // fabric, carpet and paint show them), a faint isotropic grain, nothing at large scale, and
-      // sparse faint marks (stains, stitches, screw heads) that a corner detector can hold on to.
-      add_value_noise(c, 16, 128, 0.5f, rng.next());
-      add_value_noise(c, 8, 64, 0.25f, rng.next());
+      // Fabric, carpet, paint: isotropic mottling at 8-16 texels, a faint finer grain, nothing at
+      // large scale, and sparse faint marks (stains, stitches, screw heads). Isotropic as the real
+      // room's weak surfaces are: in the real V1_01 frames, 7 x 7 windows whose structure tensor's
+      // smaller eigenvalue is 2-5 DN^2/px^2 have a median eigenvalue ratio of 2.4 (5-20: 2.1). The
+      // grain once stretched 8:1 gave ratios of 10-12: edges, on which corners slide along (the
+      // aperture problem) and fail the reference alignment under noise alone.
+      add_value_noise(c, 16, 0.5f, rng.next());
+      add_value_noise(c, 8, 0.25f, rng.next());
       add_value_noise(c, 2, 0.08f, rng.next());
       // One mark per 128 x 128 texels, 2-8 texels across, 0.15-0.3 from the mean.
       const int marks = n * n / 16384;

@@ -19,7 +19,7 @@
 namespace sulvio::sim {
 
 enum class TextureKind : int { kMondrian = 0, kFbm, kDots, kBricks, kChecker, kStripes, kSmooth, kFlat, kGrain };
-/// kGrain (grain stretched 8:1 along one axis and sparse faint marks, without large-scale structure: fabric, carpet,
+/// kGrain (isotropic mottling and sparse faint marks, without large-scale structure: fabric, carpet,
 /// paint) is drawn only where materials are on (SceneMaterials); the patch draws choose among the first kPatchKinds.
 inline constexpr int kTextureKinds = 9;
 inline constexpr int kPatchKinds = 8;

@@ -32,8 +32,8 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}));
   app.add_option("--without", o->without,
                  "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, calibration-error, imu-errors, noise, "
-                 "vignetting, blur, psf, vehicle-body")
-      ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body"}));
+                 "vignetting, blur, psf, vehicle-body, pixel-area (one ray per pixel, isotropic texture footprint)")
+      ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -75,6 +75,7 @@ Action register_simulate(CLI::App& app) {
       if (w == "blur") p.exposure_s = 0.0;
       if (w == "psf") p.photometric.psf_sigma_px = 0.0;
       if (w == "vehicle-body") p.vehicle_body = {};
+      if (w == "pixel-area") p.photometric.edge_samples = 0, p.photometric.anisotropic_samples = 1;
       spdlog::info("preset {} without {}", p.name, w);
       p.name += "-without-" + w;  // recorded: runs on ablated sequences say so
     }
