@@ -498,7 +498,7 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(vb_again.rim_radiance == vb.rim_radiance);
   CHECK(vb_again.rim_from == vb.rim_from);
   const sim::PhotometricOptions &ph = s.preset().photometric, &ph_again = again.preset().photometric;
-  CHECK(ph.edge_samples == 2);
+  CHECK(ph.edge_samples == 3);
   CHECK(ph_again.edge_samples == ph.edge_samples);
   CHECK(ph_again.edge_radiance_step == ph.edge_radiance_step);
   CHECK(ph_again.edge_depth_step == ph.edge_depth_step);
@@ -642,7 +642,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("center_b"));
   damaged("rim_radiance: ", "rim_radiance: -1 #");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("vehicle body"));
-  damaged("edge_samples: 2", "edge_samples: 99");
+  damaged("edge_samples: 3", "edge_samples: 99");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
   damaged("anisotropic_samples: 4", "anisotropic_samples: many");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));

@@ -225,12 +225,13 @@ Preset preset(const std::string& name) {
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
     p.photometric.psf_sigma_px = 0.8;
-    // The pixel's area where one ray aliases (renderer.hpp): edges as the mean of 2 x 2 rays, oblique
+    // The pixel's area where one ray aliases (renderer.hpp): edges as the mean of 3 x 3 rays, oblique
     // textures with up to 4 samples along the slope. Reference-alignment losses per frame on 3 s of
     // V1_01, seed 2 (real frames: 0.65): 10.8 with one ray and the grain once stretched 8:1, 7.2 with
-    // these alone (3 x 3 rays), 2.9 with the isotropic grain alone, 1.2 with both (1.1 with 3 x 3 rays,
-    // at 37% more ray-casting time; 1.05 with 4 x 4).
-    p.photometric.edge_samples = 2;
+    // these alone, 2.9 with the isotropic grain alone, 1.1 with both (2 x 2 rays: 1.2, 4 x 4: 1.05).
+    // Over the 4.5 s of the realism table and 4 rooms: 1.1 with 3 x 3 rays, 1.5 with 2 x 2 (27% less
+    // ray-casting time).
+    p.photometric.edge_samples = 3;
     p.photometric.anisotropic_samples = 4;
     p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
