@@ -61,6 +61,11 @@ add_test(NAME cli.simulate.missing_calibration
          COMMAND sulvio simulate --trajectory ${V101}/groundtruth_official.txt --calib ${CMAKE_CURRENT_BINARY_DIR}/no_calibration
                  --out ${CMAKE_CURRENT_BINARY_DIR}/sim_none --seconds 1.5)
 set_tests_properties(cli.simulate.missing_calibration PROPERTIES PASS_REGULAR_EXPRESSION "no_calibration/cam0/sensor.yaml: calibration not found")
+# --if-missing keeps a folder of the current format and refuses one an older simulator rendered.
+add_test(NAME cli.simulate.if_missing_stale
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_simulate_stale.py $<TARGET_FILE:sulvio> ${SIM_OUT}
+                 ${V101}/groundtruth_official.txt ${PROJECT_SOURCE_DIR}/data/euroc/calibration ${CMAKE_CURRENT_BINARY_DIR}/sim_stale)
+set_tests_properties(cli.simulate.if_missing_stale PROPERTIES FIXTURES_REQUIRED sim_cli)
 
 # The frontend alone over the simulated folder, scored against the truth from mav0/sim/.
 add_test(NAME cli.track.simulated

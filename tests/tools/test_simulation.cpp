@@ -617,7 +617,7 @@ TEST_CASE("Simulator: the IMU errors are what the record says: sensor matrices, 
 
 TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a crash", "[tools][sim]") {
   const fs::path dir = kTmp / "sim_euroc_bad";
-  written(dir, "euroc", 12.0, 1.0, 5);
+  const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
   CHECK(good.find("format_version: 3") != std::string::npos);  // older readers refuse it
@@ -650,8 +650,32 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
   damaged("format_version: 3", "format_version: 4");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 4"));
-  damaged("format_version: 3", "format_version: 2");  // before the pixel area and the isotropic grain: the truth is the same
-  CHECK_NOTHROW(sim::Simulation::load(dir));
+  damaged("format_version: 3", "format_version: 2");  // with pixel_area: inconsistent
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'pixel_area' needs format_version 3"));
+  {
+    // A version-2 record (before the pixel area and the isotropic grain) still rebuilds its truth.
+    std::string v2 = good;
+    v2.replace(v2.find("format_version: 3"), 17, "format_version: 2");
+    const std::size_t a = v2.find("  pixel_area: {"), b = v2.find('\n', a);
+    REQUIRE(a != std::string::npos);
+    v2.erase(a, b - a + 1);
+    std::ofstream(record, std::ios::binary) << v2;
+    CHECK(sim::Simulation::record_format_version(dir) == 2);
+    const sim::Simulation old = sim::Simulation::load(dir);
+    CHECK(old.preset().photometric.edge_samples == 0);
+    const int64_t t = made.frame_times()[3];
+    CHECK(old.T_w_c(1, t).translation() == made.T_w_c(1, t).translation());
+    const auto p = made.point_at(0, t, Vec2(300.5, 200.5));
+    REQUIRE(p);
+    CHECK(old.project(1, t, p->p_w) == made.project(1, t, p->p_w));
+  }
+  // The steps are read back, not left at their defaults.
+  damaged("edge_radiance_step: 0.14999999999999999, edge_depth_step: 0.029999999999999999", "edge_radiance_step: 0.5, edge_depth_step: 0.25");
+  {
+    const sim::Simulation s2 = sim::Simulation::load(dir);
+    CHECK(s2.preset().photometric.edge_radiance_step == 0.5);
+    CHECK(s2.preset().photometric.edge_depth_step == 0.25);
+  }
   std::ofstream(record, std::ios::binary) << good;
   CHECK_NOTHROW(sim::Simulation::load(dir));
 }

@@ -18,8 +18,10 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body, const SE3& T_b_c)
     : cam_(camera), opt_(options), w_(camera.width()), h_(camera.height()) {
   SULVIO_ASSERT(w_ > 0 && h_ > 0, "camera without an image size");
-  SULVIO_ASSERT(opt_.vignetting >= 0.0 && opt_.vignetting < 1.0 && opt_.max_blur_samples >= 1 && opt_.blur_step_px > 0.0,
+  SULVIO_ASSERT(opt_.vignetting >= 0.0 && opt_.vignetting < 1.0 && opt_.max_blur_samples >= 1 && opt_.blur_step_px > 0.0 && opt_.edge_samples >= 0 &&
+                    opt_.anisotropic_samples >= 1,
                 "bad photometric options");
+  SULVIO_ASSERT(w_ >= 2 && h_ >= 2, "the renderer needs images of at least 2 x 2 pixels");
   const std::size_t n = static_cast<std::size_t>(w_) * static_cast<std::size_t>(h_);
   bearing_.assign(n, Vec3::Zero());
   for (int y = 0; y < h_; ++y)
@@ -29,6 +31,7 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
     }
   auto B = [&](int x, int y) -> const Vec3& { return bearing_[static_cast<std::size_t>(std::clamp(y, 0, h_ - 1) * w_ + std::clamp(x, 0, w_ - 1))]; };
   pixel_angle_.assign(n, 0.0f);
+  std::vector<float> extent(n, 0.0f);  // the pixel's larger angular side, for the tiles' margin
   vignette_.assign(n, 1.0f);
   double cos4_min = 1.0;
   for (int y = 0; y < h_; ++y)
@@ -38,6 +41,7 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
       const double ax = (B(x + 1, y) - B(x - 1, y)).norm() / (x == 0 || x == w_ - 1 ? 1.0 : 2.0);
       const double ay = (B(x, y + 1) - B(x, y - 1)).norm() / (y == 0 || y == h_ - 1 ? 1.0 : 2.0);
       pixel_angle_[static_cast<std::size_t>(y * w_ + x)] = static_cast<float>(std::sqrt(ax * ay));
+      extent[static_cast<std::size_t>(y * w_ + x)] = static_cast<float>(std::max(ax, ay));
       cos4_min = std::min(cos4_min, std::pow(b.z(), 4));
     }
   for (std::size_t i = 0; i < n; ++i)
@@ -71,10 +75,10 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
           if (!B(x, y).isZero()) half = std::max(half, std::acos(std::clamp(B(x, y).dot(t.axis_c), -1.0, 1.0)));
       half += 1e-3;  // margin for rounding
       if (opt_.edge_samples > 1) {
-        // The rays of edge supersampling leave the pixel centres by up to 0.71 pixel.
+        // The rays of edge supersampling leave the pixel centres by up to 0.71 of a pixel's side.
         float px = 0.0f;
         for (int y = y0; y < y1; ++y)
-          for (int x = x0; x < x1; ++x) px = std::max(px, pixel_angle_[static_cast<std::size_t>(y * w_ + x)]);
+          for (int x = x0; x < x1; ++x) px = std::max(px, extent[static_cast<std::size_t>(y * w_ + x)]);
         half += 0.75 * px;
       }
       t.cos_half = std::cos(half);

@@ -33,7 +33,8 @@ struct PhotometricOptions {
   /// The pixel's area, where one ray per pixel aliases (0 and 1: one ray per pixel and an isotropic
   /// texture footprint, as the presets easy to hard render). A pixel at an edge (a depth step, a
   /// radiance step, or the scene's border against nothing, with a 4-neighbour) becomes the mean of
-  /// edge_samples^2 rays spread evenly over its area; a texture seen obliquely is averaged along
+  /// edge_samples^2 rays spread evenly over its area (on the image's border, over its inner half);
+  /// a texture seen obliquely is averaged along
   /// the footprint's long axis with up to anisotropic_samples trilinear samples.
   int edge_samples = 0;
   double edge_radiance_step = 0.15;  ///< radiance difference (white = 1) that marks an edge
@@ -80,6 +81,8 @@ class CameraRenderer {
   std::vector<char> edge_pixels(const std::vector<float>& range, const std::vector<float>& radiance) const;
   /// The unit ray through (x, y) (pixels, centres at integers), interpolated between the 4 nearest
   /// pixel rays (the distortion varies slowly over a pixel); false where one of them is invalid.
+  /// (x, y) is clamped to the outermost pixel centres: the border pixels' outer subsamples fall on
+  /// their centre line.
   bool bearing_at(double x, double y, Vec3* b) const;
 
   static constexpr int kTile = 16;

@@ -909,6 +909,18 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
   return st;
 }
 
+int Simulation::record_format_version(const fs::path& root) {
+  const fs::path record = mav0_of(root) / "sim" / "scene.yaml";
+  if (!fs::exists(record)) return 0;
+  try {
+    return get<int>(YAML::LoadFile(record.string()), "format_version", record);
+  } catch (const YAML::Exception& e) {
+    throw IoError(record, e.mark.line + 1, e.msg);
+  }
+}
+
+int Simulation::current_format_version(bool euroc_keys) { return euroc_keys ? kFormatVersionEuroc : kFormatVersion; }
+
 Simulation Simulation::load(const fs::path& root) {
   const fs::path mav0 = mav0_of(root);
   const fs::path record = require_file(mav0 / "sim" / "scene.yaml", "simulation record (not a folder written by 'sulvio simulate'?)");
@@ -966,6 +978,8 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
   if (const YAML::Node a = p["pixel_area"]) {
+    if (get<int>(y, "format_version", record) < kFormatVersionEuroc)
+      throw IoError(record, a.Mark().line + 1, "'pixel_area' needs format_version " + std::to_string(kFormatVersionEuroc));
     PhotometricOptions& ph = pr.photometric;
     ph.edge_samples = get<int>(a, "edge_samples", record);
     ph.edge_radiance_step = get<double>(a, "edge_radiance_step", record);

@@ -126,6 +126,10 @@ class Simulation {
   /// Rebuild from a folder written by write(): mav0/sim/ and the cameras' sensor.yaml. A version-2 record (euroc, before
   /// 2026-12-17) rebuilds the same truth, but its plain surfaces and edges re-render differently from its images.
   static Simulation load(const std::filesystem::path& dataset_root);
+  /// The format_version of a folder's record (0: no mav0/sim/scene.yaml); IoError if unreadable.
+  static int record_format_version(const std::filesystem::path& dataset_root);
+  /// The format_version write() gives a record with (true) or without (false) the euroc preset's keys.
+  static int current_format_version(bool euroc_keys);
 
   const SplineTrajectory& motion() const { return *motion_; }
   const Scene& scene() const { return *scene_; }

@@ -45,6 +45,12 @@ Action register_simulate(CLI::App& app) {
     if (final_out.filename().empty()) final_out = final_out.parent_path();  // "OUT/" is OUT
     if (o->if_missing) {
       if (std::filesystem::exists(final_out / "mav0")) {
+        // A record of an older format was rendered by an older simulator: its images are not what
+        // this one renders (version 2: before the pixel area and the isotropic grain).
+        const int v = sim::Simulation::record_format_version(final_out);
+        if (v != 0 && v != sim::Simulation::current_format_version(false) && v != sim::Simulation::current_format_version(true))
+          throw IoError(final_out / "mav0" / "sim" / "scene.yaml", "format_version " + std::to_string(v) +
+                                                                       " was rendered by an older simulator; delete the folder, or pass --overwrite instead of --if-missing");
         std::printf("%s/mav0 exists: kept (--if-missing)\n", o->out.c_str());
         return 0;
       }
