@@ -34,8 +34,8 @@ struct PhotometricOptions {
   /// texture footprint, as the presets easy to hard render). A pixel at an edge (a depth step, a
   /// radiance step, or the scene's border against nothing, with a 4-neighbour) becomes the mean of
   /// edge_samples^2 rays spread evenly over its area (on the image's border, over its inner half);
-  /// a texture seen obliquely is averaged along
-  /// the footprint's long axis with up to anisotropic_samples trilinear samples.
+  /// a texture seen obliquely is averaged along the footprint's long axis with up to
+  /// anisotropic_samples trilinear samples.
   int edge_samples = 0;
   double edge_radiance_step = 0.15;  ///< radiance difference (white = 1) that marks an edge
   double edge_depth_step = 0.03;     ///< relative range difference that marks a depth step

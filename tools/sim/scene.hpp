@@ -151,8 +151,9 @@ class Scene {
   /// that sees it: the pixel covers pixel_m across the ray (range x pixel angle) and pixel_m / cos
   /// (incidence) along the face's slope. Textures take the level of detail of the geometric mean,
   /// or, with anisotropic_samples >= 2, up to that many samples along the slope (floor(1/cos) of
-  /// them, each at the footprint's length over their number); markers are convolved with that anisotropic footprint as a Gaussian (std 1/sqrt(12) of each
-  /// extent, as a box pixel's), analytic anti-aliasing that keeps their centroid.
+  /// them, each at the footprint's length over their number); markers are convolved with that
+  /// anisotropic footprint as a Gaussian (std 1/sqrt(12) of each extent, as a box pixel's), analytic
+  /// anti-aliasing that keeps their centroid.
   double radiance(const TextureBank& bank, int face, const Vec3& p_w, const Vec3& d_w, double pixel_m, PatchCache* cache = nullptr,
                   int anisotropic_samples = 1) const;
 
