@@ -629,6 +629,15 @@ void emit_box(YAML::Emitter& e, const Box& b) {
   e << YAML::EndSeq << YAML::Key << "albedo" << YAML::Value << fmt17(b.albedo) << YAML::EndMap;
 }
 
+/// The record's YAML, with yaml-cpp's errors as IoErrors that name the file and line.
+YAML::Node read_record(const fs::path& record) {
+  try {
+    return YAML::LoadFile(record.string());
+  } catch (const YAML::Exception& e) {
+    throw IoError(record, e.mark.line + 1, e.msg);
+  }
+}
+
 void emit_vec(YAML::Emitter& e, const char* key, const Vec3& v) {
   e << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
   for (int k = 0; k < 3; ++k) e << fmt17(v[k]);
@@ -711,11 +720,11 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     e << YAML::Comment("sulvio simulation record: rebuilds the truth (and the images) of this folder");
     e << YAML::BeginMap;
     const bool pixel_area = preset_.photometric.edge_samples > 1 || preset_.photometric.anisotropic_samples > 1;
-    const bool v2 = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
+    const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
                     preset_.vehicle_body.enabled();
-    e << YAML::Key << "format_version" << YAML::Value << (v2 ? kFormatVersionEuroc : kFormatVersion);
+    e << YAML::Key << "format_version" << YAML::Value << current_format_version(euroc_keys);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
     emit_vec(e, "initial_bias_gyro", bias_gyro0_);
@@ -912,11 +921,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
 int Simulation::record_format_version(const fs::path& root) {
   const fs::path record = mav0_of(root) / "sim" / "scene.yaml";
   if (!fs::exists(record)) return 0;
-  try {
-    return get<int>(YAML::LoadFile(record.string()), "format_version", record);
-  } catch (const YAML::Exception& e) {
-    throw IoError(record, e.mark.line + 1, e.msg);
-  }
+  return get<int>(read_record(record), "format_version", record);
 }
 
 int Simulation::current_format_version(bool euroc_keys) { return euroc_keys ? kFormatVersionEuroc : kFormatVersion; }
@@ -924,18 +929,13 @@ int Simulation::current_format_version(bool euroc_keys) { return euroc_keys ? kF
 Simulation Simulation::load(const fs::path& root) {
   const fs::path mav0 = mav0_of(root);
   const fs::path record = require_file(mav0 / "sim" / "scene.yaml", "simulation record (not a folder written by 'sulvio simulate'?)");
-  YAML::Node y;
-  try {
-    y = YAML::LoadFile(record.string());
-  } catch (const YAML::Exception& e) {
-    throw IoError(record, e.mark.line + 1, e.msg);
-  }
+  const YAML::Node y = read_record(record);
   const int version = get<int>(y, "format_version", record);
   if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEuroc)
     throw IoError(record, "unsupported format_version " + std::to_string(version));
 
   try {
-    return load_record(y, record, mav0);
+    return load_record(y, version, record, mav0);
   } catch (const IoError&) {
     throw;
   } catch (const std::exception& e) {  // std::stoull, yaml-cpp conversions, invalid values
@@ -943,7 +943,7 @@ Simulation Simulation::load(const fs::path& root) {
   }
 }
 
-Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, const fs::path& mav0) {
+Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::path& record, const fs::path& mav0) {
   Simulation s;
   s.inputs_ = {fs::weakly_canonical(mav0)};
   s.cams_[0] = load_euroc_camera(require_file(mav0 / "cam0" / "sensor.yaml", "camera calibration"), "cam0");
@@ -978,7 +978,7 @@ Simulation Simulation::load_record(const YAML::Node& y, const fs::path& record, 
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
   if (const YAML::Node a = p["pixel_area"]) {
-    if (get<int>(y, "format_version", record) < kFormatVersionEuroc)
+    if (version < kFormatVersionEuroc)
       throw IoError(record, a.Mark().line + 1, "'pixel_area' needs format_version " + std::to_string(kFormatVersionEuroc));
     PhotometricOptions& ph = pr.photometric;
     ph.edge_samples = get<int>(a, "edge_samples", record);

@@ -187,7 +187,8 @@ class Simulation {
   void build_true_rig();
   const std::vector<double>& auto_exposure(int cam) const;
   void read_sensor_files(const std::filesystem::path& mav0, bool imu_already_scaled);
-  static Simulation load_record(const YAML::Node& record, const std::filesystem::path& file, const std::filesystem::path& mav0);
+  /// version: the record's format_version, already checked by load().
+  static Simulation load_record(const YAML::Node& record, int version, const std::filesystem::path& file, const std::filesystem::path& mav0);
   const CameraRenderer& renderer(int cam) const;
   /// Where the ray along d_c (camera cam's frame) meets the vehicle's body, placed by the written
   /// calibration (VehicleBody); t in units of |d_c|.
