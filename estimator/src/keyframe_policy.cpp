@@ -1,6 +1,7 @@
 #include "sulvio/estimator/keyframe_policy.hpp"
 
 #include <algorithm>
+#include <limits>
 #include <unordered_map>
 
 namespace sulvio::estimator {
@@ -10,7 +11,9 @@ KeyframeDecision decide_keyframe(const KeyframeOptions& o, double since_keyframe
   KeyframeDecision d;
   if (since_keyframe_s < o.min_interval_s) return d;
   d.make = true;
-  if (since_keyframe_s >= o.max_interval_s) {
+  // A parallax is measured (not NaN) and below the still threshold: the camera has not moved.
+  const bool still = parallax_px < o.still_parallax_px;
+  if (since_keyframe_s >= o.still_max_interval_s || (since_keyframe_s >= o.max_interval_s && !still)) {
     d.reason = "time";
   } else if (parallax_px >= o.min_parallax_px) {
     d.reason = "parallax";
@@ -36,7 +39,7 @@ double median_parallax_px(const std::vector<FeatureObservation>& keyframe, const
     if (r.z() <= 1e-6) continue;
     d.push_back(focal_px * (r.head<2>() / r.z() - f.xy0).norm());
   }
-  if (d.size() < 5) return 0.0;
+  if (d.size() < 5) return std::numeric_limits<double>::quiet_NaN();
   const auto mid = d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2);
   std::nth_element(d.begin(), mid, d.end());
   return *mid;

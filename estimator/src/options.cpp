@@ -15,7 +15,8 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(imu.noise_scale > 0.0) || !(imu.walk_scale > 0.0)) return fail("imu.noise_scale and imu.walk_scale must be > 0");
   if (!(imu.warn_gap_s > 0.0) || !(imu.max_gap_s >= imu.warn_gap_s)) return fail("need 0 < imu.warn_gap_s <= imu.max_gap_s");
   // Durations are turned into int64 nanoseconds: keep them to what makes sense (and fits).
-  for (double d : {imu.warn_gap_s, imu.max_gap_s, init.window_s, init.align_keyframe_dt_s, keyframe.min_interval_s, keyframe.max_interval_s})
+  for (double d : {imu.warn_gap_s, imu.max_gap_s, init.window_s, init.align_keyframe_dt_s, keyframe.min_interval_s, keyframe.max_interval_s,
+                   keyframe.still_max_interval_s})
     if (!(d <= 3600.0)) return fail("durations (imu.*_gap_s, init.window_s, init.align_keyframe_dt_s, keyframe.*_interval_s) must be at most 3600 s");
   if (!(init.window_s > 0.0)) return fail("init.window_s must be > 0");
   if (!(init.align_keyframe_dt_s > 0.0) || !(init.align_keyframe_dt_s * 2.0 <= init.window_s))
@@ -29,6 +30,9 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(keyframe.min_interval_s >= 0.0) || !(keyframe.max_interval_s > keyframe.min_interval_s))
     return fail("need 0 <= keyframe.min_interval_s < keyframe.max_interval_s");
   if (!(keyframe.min_parallax_px > 0.0)) return fail("keyframe.min_parallax_px must be > 0");
+  if (!(keyframe.still_parallax_px >= 0.0) || !(keyframe.still_parallax_px < keyframe.min_parallax_px))
+    return fail("need 0 <= keyframe.still_parallax_px < keyframe.min_parallax_px");
+  if (!(keyframe.still_max_interval_s >= keyframe.max_interval_s)) return fail("need keyframe.still_max_interval_s >= keyframe.max_interval_s");
   if (!(keyframe.min_tracked_ratio >= 0.0 && keyframe.min_tracked_ratio <= 1.0)) return fail("keyframe.min_tracked_ratio must be in [0, 1]");
   if (keyframe.min_tracked < 0) return fail("keyframe.min_tracked must be >= 0");
   if (!(tracking.huber_px > 0.0) || !(mapping.huber_px > 0.0)) return fail("huber_px must be > 0");

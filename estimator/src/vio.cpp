@@ -460,8 +460,12 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   lost_frames_ = 0;
   last_good_ = tr.state;
 
+  // The rotation since the keyframe from the gyro alone: the poses' would add every correction the
+  // window BA made to the keyframe since (0.1-0.2 deg, 1-2 px of false parallax at a standstill).
   const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
-  const Mat3 R_cnow_ckf = R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * last_kf_state_.T_w_b.rotation_matrix() * R_b_c;
+  const std::optional<Mat3> R_ckf_cnow = gyro_rotation_c0(last_kf_ns_, t_ns, tracker_->reference().b_g);
+  const Mat3 R_cnow_ckf = R_ckf_cnow ? Mat3(R_ckf_cnow->transpose())
+                                     : Mat3(R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * last_kf_state_.T_w_b.rotation_matrix() * R_b_c);
   const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, pixels_per_radian(*rig_->camera[0]));
   const int tracked = static_cast<int>(tr.inlier_ids.size());
   const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);

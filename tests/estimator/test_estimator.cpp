@@ -3,7 +3,9 @@
 // stereo and multi-view triangulation and PnP on the frontend's features, the keyframe policy, and the
 // window's marginalization against the dense Schur complement of the full problem.
 #include <Eigen/Dense>
+#include <cmath>
 #include <filesystem>
+#include <limits>
 #include <map>
 #include <random>
 #include <shared_mutex>
@@ -319,7 +321,18 @@ TEST_CASE("Triangulation and PnP on the frontend's features against the simulato
 TEST_CASE("Keyframe policy: time, parallax and tracking", "[estimator][keyframe]") {
   const KeyframeOptions o;
   CHECK_FALSE(decide_keyframe(o, 0.05, 100.0, 10, 200).make);  // too soon, whatever else
-  CHECK(std::string(decide_keyframe(o, 0.6, 0.0, 200, 200).reason) == "time");
+  CHECK(std::string(decide_keyframe(o, 0.6, 3.0, 200, 200).reason) == "time");
+  // A still camera gets no keyframe for time alone until still_max_interval_s; an unknown parallax
+  // (NaN) is not still; still_parallax_px 0 switches the rule off.
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  CHECK_FALSE(decide_keyframe(o, 0.6, 0.3, 200, 200).make);
+  CHECK_FALSE(decide_keyframe(o, 4.9, 0.3, 200, 200).make);
+  CHECK(std::string(decide_keyframe(o, 5.0, 0.3, 200, 200).reason) == "time");
+  CHECK(std::string(decide_keyframe(o, 0.6, nan, 200, 200).reason) == "time");
+  CHECK(std::string(decide_keyframe(o, 0.6, 0.3, 30, 200).reason) == "few-tracked");  // still, but the map thins out
+  KeyframeOptions off = o;
+  off.still_parallax_px = 0.0;
+  CHECK(std::string(decide_keyframe(off, 0.6, 0.0, 200, 200).reason) == "time");
   CHECK(std::string(decide_keyframe(o, 0.2, 20.0, 200, 200).reason) == "parallax");
   CHECK(std::string(decide_keyframe(o, 0.2, 2.0, 30, 200).reason) == "few-tracked");
   CHECK(std::string(decide_keyframe(o, 0.2, 2.0, 100, 200).reason) == "tracked-ratio");
@@ -342,7 +355,7 @@ TEST_CASE("Keyframe policy: time, parallax and tracking", "[estimator][keyframe]
   }
   CHECK(median_parallax_px(kf, now_rot, R, 458.0) < 1e-9);
   CHECK(median_parallax_px(kf, now_trans, Mat3::Identity(), 458.0) > 10.0);
-  CHECK(median_parallax_px(kf, {}, Mat3::Identity(), 458.0) == 0.0);
+  CHECK(std::isnan(median_parallax_px(kf, {}, Mat3::Identity(), 458.0)));
 }
 
 TEST_CASE("Window marginalization equals the dense Schur complement of the full problem", "[estimator][marginalization]") {

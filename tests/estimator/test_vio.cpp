@@ -168,6 +168,48 @@ TEST_CASE("VIO end to end: a 20 s simulated sequence, deterministic; broken vari
   CHECK(no_prior.windows_with_covariance < no_prior.windows / 2);  // gauge-free windows are singular
 }
 
+TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone while still)", "[estimator][vio][sim]") {
+  // 12 s at one pose of MH_04 (the first of the shared span), preset euroc (its calibration and IMU
+  // errors make the window's drift show): a static start, then nothing moves. A keyframe every 0.5 s
+  // regardless (keyframe.still_parallax_px 0) marginalizes the oldest keyframe each time and drops
+  // its observations of the tracks, all still alive: the window keeps only what the IMU chain knows
+  // of its position, and wanders (measured: 73 mm from the start within 12 s; with the rule 5.2 mm).
+  static const fs::path dir = [] {
+    const fs::path out = fs::path(SULVIO_TEST_TMP) / "vio_e2e_still_12s";
+    const fs::path gt = out.string() + ".groundtruth.txt";
+    const Trajectory mh04 = read_trajectory(kData / "euroc" / "MH_04_difficult" / "groundtruth_19s-41s.txt");
+    REQUIRE(!mh04.empty());
+    Trajectory still;
+    for (int i = 0; i <= 200 * 12; ++i) still.push_back({mh04.front().t_ns + i * 5'000'000LL, mh04.front().T_w_b});
+    write_tum(gt, still);
+    std::vector<std::size_t> lines;
+    sim::SimulationOptions o;
+    o.seed = 1;
+    o.preset = sim::preset("euroc");
+    sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o).write(out, /*overwrite=*/true);
+    return out;
+  }();
+  auto wander = [](const Run& r) {
+    double d = 0.0;
+    for (const auto& p : r.est) d = std::max(d, (p.T_w_b.translation() - r.est.front().T_w_b.translation()).norm());
+    return d;
+  };
+  constexpr double kBound = 0.025;  // m from the first tracked pose
+  const Run a = run(dir, deterministic());
+  INFO("still: " << a.keyframes << " keyframes, " << wander(a) * 1e3 << " mm from the start at most, ATE " << a.ate_m);
+  REQUIRE(a.initialized_at);
+  CHECK(a.restarts == 0);
+  CHECK(a.est.size() >= 200);
+  CHECK(a.keyframes < 15);  // a keyframe every 0.5 s would make 22
+  CHECK(wander(a) < kBound);
+  EstimatorOptions off = deterministic();
+  off.keyframe.still_parallax_px = 0.0;
+  const Run b = run(dir, off);
+  INFO("keyframes for time while still: " << b.keyframes << " keyframes, " << wander(b) * 1e3 << " mm");
+  CHECK(b.keyframes >= 20);
+  CHECK(wander(b) > kBound);
+}
+
 TEST_CASE("VIO end to end with the learned weights: geometric, multiview (two alternations), quality", "[estimator][vio][sim][learning]") {
   for (const auto& [name, options] : std::vector<std::pair<std::string, std::map<std::string, std::string>>>{
            {"geometric", {}}, {"multiview", {{"alternations", "2"}}}, {"quality", {}}}) {

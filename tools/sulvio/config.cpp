@@ -164,6 +164,8 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(double, "keyframe.min_interval_s", keyframe.min_interval_s),
       SULVIO_FIELD(double, "keyframe.max_interval_s", keyframe.max_interval_s),
       SULVIO_FIELD(double, "keyframe.min_parallax_px", keyframe.min_parallax_px),
+      SULVIO_FIELD(double, "keyframe.still_parallax_px", keyframe.still_parallax_px),
+      SULVIO_FIELD(double, "keyframe.still_max_interval_s", keyframe.still_max_interval_s),
       SULVIO_FIELD(double, "keyframe.min_tracked_ratio", keyframe.min_tracked_ratio),
       SULVIO_FIELD(int, "keyframe.min_tracked", keyframe.min_tracked),
 

@@ -69,8 +69,10 @@ init:
 # Keyframe policy.
 keyframe:
   min_interval_s: 0.1
-  max_interval_s: 0.5  # a keyframe at least this often
+  max_interval_s: 0.5  # a keyframe at least this often while the camera moves
   min_parallax_px: 12.0  # rotation-compensated median track motion for a keyframe
+  still_parallax_px: 2.0  # below: the camera is still, no keyframe for time alone (0: off)
+  still_max_interval_s: 5.0  # a keyframe at least this often, still or not
   min_tracked_ratio: 0.6
   min_tracked: 50
 
