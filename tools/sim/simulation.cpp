@@ -240,14 +240,17 @@ Preset preset(const std::string& name) {
     p.auto_exposure.target_dn[0] = 146.0;  // the real frames' means, cam0 and cam1
     p.auto_exposure.target_dn[1] = 131.0;
     CalibrationErrorOptions& c = p.calibration_error;
-    c.focal_rel = 0.001;
-    c.principal_px = 0.1;       // the real frames' stereo epipolar error (median 0.17 px, about 0.1 of it
-                                //   tracking) bounds the cameras' relative error to about 0.15 px
-    c.distortion_rel = 0.01;
-    c.rig_rot_deg = 0.13;
+    // The stereo part is bounded by the real frames' stereo epipolar error: median 0.168 px, and
+    // tracking alone gives 0.162 px (seed 1 without the calibration error), which leaves about
+    // 0.05 px to the cameras' relative error. One third of the first draw (principal points 0.1 px,
+    // cam1 0.015 deg, focal 0.1%, distortion 1%): the median over 4 rooms 0.274 -> 0.187 px.
+    c.focal_rel = 0.0003;
+    c.principal_px = 0.03;
+    c.distortion_rel = 0.003;
+    c.rig_rot_deg = 0.13;       // the IMU-camera part: Basalt's and the official calibration apart
     c.rig_trans_m = 0.0033;
-    c.stereo_rot_deg = 0.015;   // 0.12 px at the focal length: the same bound
-    c.stereo_trans_m = 0.00024;
+    c.stereo_rot_deg = 0.005;   // 0.04 px at the focal length
+    c.stereo_trans_m = 0.00008;
     // The MAV's body below the lenses: fitted to its silhouette in the real V1_01 frames (12 points
     // of the edge in cam0 and cam1, through sensor.yaml's calibration; docs/simulator.md).
     VehicleBody& b = p.vehicle_body;
