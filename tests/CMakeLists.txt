@@ -74,3 +74,10 @@ add_executable(test_estimator estimator/test_estimator.cpp estimator/test_vio.cp
 target_link_libraries(test_estimator PRIVATE sulvio::estimator sulvio_sim sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_estimator PRIVATE SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data" SULVIO_TEST_TMP="${CMAKE_CURRENT_BINARY_DIR}/tmp")
 catch_discover_tests(test_estimator)
+# Each test case is one ctest entry that runs it: a ';' in a name splits it into entries that run nothing.
+find_program(SULVIO_TESTS_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+add_test(NAME tests.names_run_in_ctest
+         COMMAND ${SULVIO_TESTS_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_test_names.py
+                 $<TARGET_FILE:test_core> $<TARGET_FILE:test_factors> $<TARGET_FILE:test_frontend> $<TARGET_FILE:test_solver>
+                 $<TARGET_FILE:test_tools> $<TARGET_FILE:test_learning> $<TARGET_FILE:test_config> $<TARGET_FILE:test_report>
+                 $<TARGET_FILE:test_estimator>)

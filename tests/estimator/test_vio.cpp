@@ -127,7 +127,7 @@ EstimatorOptions deterministic() {
 
 }  // namespace
 
-TEST_CASE("VIO end to end: a 20 s simulated sequence, deterministic; broken variants fail the bound", "[estimator][vio][sim]") {
+TEST_CASE("VIO end to end: a 20 s simulated sequence, deterministic, and broken variants fail the bound", "[estimator][vio][sim]") {
   // The bound sits between the working system and its broken variants, measured below.
   constexpr double kAteBound = 0.008;
   const Run a = run(sequence("deterministic"), deterministic());

@@ -227,7 +227,7 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
   CHECK(changed > 200 * 8);  // 200 markers of a few pixels each
 }
 
-TEST_CASE("Frontend goes on across a corrupt image; bad options are rejected", "[frontend][io]") {
+TEST_CASE("Frontend goes on across a corrupt image, and bad options are rejected", "[frontend][io]") {
   const fs::path tmp = fs::path(SULVIO_TEST_TMP) / "frontend_corrupt";
   fs::remove_all(tmp);
   fs::copy(kData / "euroc" / "V1_01_micro", tmp, fs::copy_options::recursive);

@@ -682,7 +682,7 @@ TEST_CASE("Editing a problem between solves equals solving the edited problem af
   check_step_against_dense(ba.problem, ba.values, 1e-3);
 }
 
-TEST_CASE("A degenerate landmark is left out of the covariances; the rest still match the dense inverse", "[solver][covariance]") {
+TEST_CASE("A degenerate landmark is left out of the covariances, and the rest still match the dense inverse", "[solver][covariance]") {
   auto ba = gauge_fixed_problem(5);
   // A point seen once (its 3x3 block has rank 2).
   const VarId lone = ba.values.add_vector(Vec3(0.3, -0.2, 0.1));

@@ -279,7 +279,7 @@ TEST_CASE("Simulator: the truth API agrees with itself and with the renderer's d
   CHECK(depth_max > 3.0 * depth_min);
 }
 
-TEST_CASE("Simulator: the same seed gives the same bytes; the folder reads back and rebuilds the simulation", "[tools][sim]") {
+TEST_CASE("Simulator: the same seed gives the same bytes, and the folder reads back and rebuilds the simulation", "[tools][sim]") {
   const fs::path a = kTmp / "sim_a", b = kTmp / "sim_b", c = kTmp / "sim_c";
   for (const fs::path& p : {a, b, c}) fs::remove_all(p);
   sim::SimulationOptions hard;
@@ -398,7 +398,7 @@ TEST_CASE("Simulator: bad input is an error naming the file and line", "[tools][
   CHECK_THROWS_AS(sim::preset("extreme"), std::invalid_argument);
 }
 
-TEST_CASE("Simulator: sensor noise has the preset's variance; blur follows the exposure", "[tools][sim]") {
+TEST_CASE("Simulator: sensor noise has the preset's variance, and blur follows the exposure", "[tools][sim]") {
   sim::SimulationOptions o;
   o.preset = sim::preset("medium");
   o.preset.exposure_s = 0.0;
