@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 #include "sulvio/core/assert.hpp"
@@ -320,6 +321,7 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   tracker_->set_map(last.snapshot, last.newest_covariance);
   last_kf_features_ = kfs.back().features;
   last_kf_ns_ = kfs.back().state.t_ns;
+  R_ckf_cnow_ = last_kf_ns_ == t_ns ? std::optional<Mat3>(Mat3::Identity()) : gyro_rotation_c0(last_kf_ns_, t_ns, last.snapshot->newest.b_g);
   last_kf_state_ = last.snapshot->newest;
   // As tracking counts it later: landmarks of the window that this keyframe sees.
   tracked_at_kf_ = 0;
@@ -338,6 +340,7 @@ double VioSystem::make_keyframe(const NavState& state, const std::vector<Feature
   tracker_->rebase(in.seq, state);
   last_kf_features_ = features;
   last_kf_ns_ = state.t_ns;
+  R_ckf_cnow_ = Mat3::Identity();
   last_kf_state_ = state;
   tracked_at_kf_ = tracked;
   // Deterministic: the window's work; two threads: the time tracking waited for the mapping thread.
@@ -362,6 +365,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, std::nullopt);
     check_stereo(rec);
     prev_frame_ns_ = last_frame_ns_ = t_ns;
+    R_ckf_cnow_.reset();
     res.features = static_cast<int>(rec.features.size());
     res.stereo = static_cast<int>(rec.stereo_matches);
     res.timings.frontend_ms = rec.timings.total_ms;
@@ -396,13 +400,14 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   }
   const Vec3 bg = state_ == State::kRunning ? tracker_->reference().b_g : initializer_.gyro_bias();
   const std::optional<Mat3> R = prev_frame_ns_ ? gyro_rotation_c0(*prev_frame_ns_, t_ns, bg) : std::nullopt;
+  if (R_ckf_cnow_) R_ckf_cnow_ = R ? std::optional<Mat3>(*R_ckf_cnow_ * *R) : std::nullopt;
   const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, R);
   check_stereo(rec);
   prev_frame_ns_ = last_frame_ns_ = t_ns;
   res.features = static_cast<int>(rec.features.size());
   res.stereo = static_cast<int>(rec.stereo_matches);
   res.timings.frontend_ms = rec.timings.total_ms;
-  imu_.drop_before(t_ns - 30 * kNsPerSecond);
+  imu_.drop_before(t_ns - static_cast<int64_t>(kImuRetentionS * 1e9));
 
   if (state_ == State::kInitializing) {
     const Initializer::Result init = initializer_.add_frame(t_ns, rec.features, imu_);
@@ -462,11 +467,8 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
 
   // The rotation since the keyframe from the gyro alone: the poses' would add every correction the
   // window BA made to the keyframe since (0.1-0.2 deg, 1-2 px of false parallax at a standstill).
-  const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
-  const std::optional<Mat3> R_ckf_cnow = gyro_rotation_c0(last_kf_ns_, t_ns, tracker_->reference().b_g);
-  const Mat3 R_cnow_ckf = R_ckf_cnow ? Mat3(R_ckf_cnow->transpose())
-                                     : Mat3(R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * last_kf_state_.T_w_b.rotation_matrix() * R_b_c);
-  const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, pixels_per_radian(*rig_->camera[0]));
+  const double parallax = R_ckf_cnow_ ? median_parallax_px(last_kf_features_, rec.features, R_ckf_cnow_->transpose(), pixels_per_radian(*rig_->camera[0]))
+                                      : std::numeric_limits<double>::quiet_NaN();
   const int tracked = static_cast<int>(tr.inlier_ids.size());
   const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);
   if (d.make && imu_.covers(last_kf_ns_, t_ns)) {

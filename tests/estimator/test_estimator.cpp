@@ -326,6 +326,7 @@ TEST_CASE("Keyframe policy: time, parallax and tracking", "[estimator][keyframe]
   // (NaN) is not still; still_parallax_px 0 switches the rule off.
   const double nan = std::numeric_limits<double>::quiet_NaN();
   CHECK_FALSE(decide_keyframe(o, 0.6, 0.3, 200, 200).make);
+  CHECK(std::string(decide_keyframe(o, 0.6, o.still_parallax_px, 200, 200).reason) == "time");  // the threshold itself is not still
   CHECK_FALSE(decide_keyframe(o, 4.9, 0.3, 200, 200).make);
   CHECK(std::string(decide_keyframe(o, 5.0, 0.3, 200, 200).reason) == "time");
   CHECK(std::string(decide_keyframe(o, 0.6, nan, 200, 200).reason) == "time");

@@ -173,7 +173,7 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   // errors make the window's drift show): a static start, then nothing moves. A keyframe every 0.5 s
   // regardless (keyframe.still_parallax_px 0) marginalizes the oldest keyframe each time and drops
   // its observations of the tracks, all still alive: the window keeps only what the IMU chain knows
-  // of its position, and wanders (measured: 73 mm from the start within 12 s; with the rule 5.2 mm).
+  // of its position, and wanders (measured: 128.6 mm from the start within 12 s; with the rule 6.3 mm).
   static const fs::path dir = [] {
     const fs::path out = fs::path(SULVIO_TEST_TMP) / "vio_e2e_still_12s";
     const fs::path gt = out.string() + ".groundtruth.txt";
@@ -200,8 +200,10 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   REQUIRE(a.initialized_at);
   CHECK(a.restarts == 0);
   CHECK(a.est.size() >= 200);
-  CHECK(a.keyframes < 15);  // a keyframe every 0.5 s would make 22
+  CHECK(a.keyframes <= 8);  // a keyframe every 0.5 s would make 22
   CHECK(wander(a) < kBound);
+  // The failure the rule avoids. (A marginalization that kept the link of the tracks still alive,
+  // as Basalt's does, would pass this too: then this check goes.)
   EstimatorOptions off = deterministic();
   off.keyframe.still_parallax_px = 0.0;
   const Run b = run(dir, off);

@@ -36,7 +36,8 @@ TEST_CASE("Config: unknown keys and bad values are refused with the file, line a
   CHECK_THROWS_WITH(parse_config("frontend:\n  ransac: 7pt\n", "a.yaml"), Catch::Contains("'frontend.ransac' must be one of auto, 2pt, 5pt, none"));
   CHECK_THROWS_WITH(parse_config("mapping:\n  window_keyframes: 1\n", "a.yaml"), Catch::Contains("mapping.window_keyframes must be >= 2"));
   CHECK_THROWS_WITH(parse_config("keyframe:\n  still_parallax_px: 12.0\n", "a.yaml"), Catch::Contains("keyframe.still_parallax_px < keyframe.min_parallax_px"));
-  CHECK_THROWS_WITH(parse_config("keyframe:\n  still_max_interval_s: 0.2\n", "a.yaml"), Catch::Contains("keyframe.still_max_interval_s >= keyframe.max_interval_s"));
+  CHECK_THROWS_WITH(parse_config("keyframe:\n  still_max_interval_s: 0.2\n", "a.yaml"), Catch::Contains("keyframe.max_interval_s <= keyframe.still_max_interval_s <= 15.0 s"));
+  CHECK_THROWS_WITH(parse_config("keyframe:\n  still_max_interval_s: 20\n", "a.yaml"), Catch::Contains("half of the IMU the estimator keeps"));
   CHECK_THROWS_WITH(parse_config("imu: 3\n", "a.yaml"), Catch::Contains("'imu' is a section"));
   CHECK_THROWS_WITH(parse_config("mapping: [1, 2\n", "a.yaml"), Catch::Contains("not valid YAML"));
   CHECK_THROWS_AS(load_config("/nonexistent/config.yaml"), IoError);

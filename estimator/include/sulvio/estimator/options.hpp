@@ -53,6 +53,10 @@ struct InitOptions {
   double prior_velocity_moving_sigma_m_s = 0.1;
 };
 
+/// Seconds of IMU samples the estimator keeps: a keyframe interval must fit in it
+/// (KeyframeOptions::still_max_interval_s is held to half of it).
+inline constexpr double kImuRetentionS = 30.0;
+
 struct KeyframeOptions {
   double min_interval_s = 0.1;       ///< never two keyframes closer than this
   double max_interval_s = 0.5;       ///< a keyframe after this, unless the camera is still (below)
@@ -60,9 +64,10 @@ struct KeyframeOptions {
   /// no keyframe for time alone until still_max_interval_s: a still view adds no constraint, and the
   /// marginalization it triggers drops the oldest keyframe's observations of every track still
   /// alive, which at a standstill is nearly all of them. With a keyframe every 0.5 s the whole window
-  /// then wandered 2-4 cm per keyframe on euroc MH_02's 7 s standstill (docs/estimator.md). 0: off.
+  /// then moved by 2-4 cm at each keyframe during euroc MH_02's 7 s standstill (docs/estimator.md,
+  /// Keyframes). 0: off.
   double still_parallax_px = 2.0;
-  double still_max_interval_s = 5.0;  ///< a keyframe after this whatever the parallax (Kimera: 5 s)
+  double still_max_interval_s = 5.0;  ///< a keyframe after this whatever the parallax (Kimera: 5 s); at most kImuRetentionS / 2
   double min_parallax_px = 12.0;     ///< median rotation-compensated motion of the tracks since the last keyframe
   double min_tracked_ratio = 0.6;    ///< map landmarks seen now / seen at the last keyframe
   int min_tracked = 50;              ///< or when fewer map landmarks than this are seen
