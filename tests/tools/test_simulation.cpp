@@ -223,8 +223,9 @@ TEST_CASE("Simulator: markers in the images sit where the calibration projects t
 }
 
 TEST_CASE("Simulator: with a calibration error the images follow the true rig, not the written sensor.yaml", "[tools][sim]") {
-  // The euroc preset's error magnitudes (Basalt's and the official EuRoC calibration differ by about
-  // twice these), so that every marker is off the written calibration's projection.
+  // The euroc preset's error magnitudes (its IMU-camera part: Basalt's and the official EuRoC
+  // calibration differ by about twice it), so that every marker is off the written calibration's
+  // projection.
   sim::CalibrationErrorOptions e = sim::preset("euroc").calibration_error;
   MarkerResult r = markers_against_projection(e);
   const double median = r.median_written();
@@ -676,6 +677,10 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     CHECK(s2.preset().photometric.edge_radiance_step == 0.5);
     CHECK(s2.preset().photometric.edge_depth_step == 0.25);
   }
+  // Not a map at all: both readers name the file.
+  std::ofstream(record, std::ios::binary) << "just a line of text\n";
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("not a simulation record"));
+  CHECK_THROWS_WITH(sim::Simulation::record_format_version(dir), Catch::Contains("scene.yaml") && Catch::Contains("not a simulation record"));
   std::ofstream(record, std::ios::binary) << good;
   CHECK_NOTHROW(sim::Simulation::load(dir));
 }

@@ -634,11 +634,14 @@ void emit_box(YAML::Emitter& e, const Box& b) {
 
 /// The record's YAML, with yaml-cpp's errors as IoErrors that name the file and line.
 YAML::Node read_record(const fs::path& record) {
+  YAML::Node y;
   try {
-    return YAML::LoadFile(record.string());
+    y = YAML::LoadFile(record.string());
   } catch (const YAML::Exception& e) {
     throw IoError(record, e.mark.line + 1, e.msg);
   }
+  if (!y.IsMap()) throw IoError(record, "not a simulation record (expected a YAML map of keys)");
+  return y;
 }
 
 void emit_vec(YAML::Emitter& e, const char* key, const Vec3& v) {
