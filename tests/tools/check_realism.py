@@ -14,10 +14,10 @@ its cause is switched off (--without, checked once each):
   - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
   - sensor noise: the median KLT residual within 30%;
   - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 40%
-    of the real ones (real 21.8 per frame, 13.8 here, 3.0 without the body: cam1 cannot see what
+    of the real ones (real 21.8 per frame, 14.4 here, 2.5 without the body: cam1 cannot see what
     it hides; the rest of the gap is open, docs/benchmarks/realism_V1_01.md);
   - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.0 tracks per
-    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 0.73,
+    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 0.78,
     1.7 with one ray per pixel). Simulated at 20 Hz, this bound is absolute, not against REAL_DIR.
 """
 import json, os, subprocess, sys
