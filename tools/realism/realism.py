@@ -4,9 +4,14 @@ span of the same sequence, side by side, each simulated figure within +-TOL of t
 flagged. Prints the table (markdown) and exits 1 when a statistic is out of bounds (--check).
 
   realism.py SULVIO --real DIR --sim DIR [--json OUT] [--markdown OUT] [--tol 0.2] [--check]
-             [--simulate GT CALIB --preset P --seed N --seconds S [--without CAUSE...]]
+             [--simulate GT CALIB --preset P --seed N --seconds S|auto [--without CAUSE...]]
 
 With --simulate, DIR of --sim is first rendered from the ground truth GT and calibration CALIB.
+--seconds auto (the default) renders from GT's start to the last real frame, and the real folder is
+tracked over the frames the simulated span covers: the two spans are the same stretch of the
+sequence, so that the track lengths are cut off by the end alike and neither holds motion the other
+lacks (the real V1_01 frames end at rest 0.5 s before the MAV takes off; 4.5 s from GT's start
+included the take-off).
 --seed takes a list (1,2,3,4): one simulated folder per seed (DIR_seedN), and the table compares
 the real figure with the mean over the seeds, with their range. The real room is one room; each seed
 draws another, and single rooms differ a lot (stereo matches 88 to 154 per frame over seeds 1-4).
@@ -17,8 +22,10 @@ share and gradient-magnitude shares, and the median and 90th percentile of the q
 """
 import argparse, json, os, subprocess, sys
 
-def track(sulvio, folder, out_json, frames):
+def track(sulvio, folder, out_json, frames, start=0):
     cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias"]
+    if start:
+        cmd += ["--start", str(start)]
     if frames:
         cmd += ["--frames", str(frames)]
     r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -46,12 +53,46 @@ def rows(j):
         out.append((cam + " saturated share (>= 250 DN)", im["saturated_share"], "rel"))
         for e in ("1", "4", "16"):
             out.append((cam + " gradient below %s DN/px" % e, im["gradient_below_" + e], "rel"))
+        out.append((cam + " exposure steps (>= 0.6%) per 100 frames", im.get("exposure_steps_per_100_frames"), "rel"))
+        out.append((cam + " frame-to-frame brightness change (no step), std %", im.get("brightness_change_std_pct"), "rel"))
     for k, name in (("detector_score", "detector score"), ("gradient_dn_px", "gradient strength, DN/px"),
                     ("klt_residual_dn", "KLT residual, DN"), ("epipolar_px", "stereo epipolar error, px")):
         q = j["quality_signals"][k]
         out.append((name + ", median", q["median"], "rel"))
         out.append((name + ", 90th percentile", q["p90"], "rel"))
     return out
+
+def frame_times(folder):
+    """cam0's timestamps (ns) of an EuRoC folder (DIR or DIR/mav0), in file order."""
+    base = folder if os.path.isdir(os.path.join(folder, "cam0")) else os.path.join(folder, "mav0")
+    path = os.path.join(base, "cam0", "data.csv")
+    out = []
+    with open(path) as f:
+        for n, line in enumerate(f, 1):
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            try:
+                out.append(int(line.split(",")[0]))
+            except ValueError:
+                sys.exit("%s:%d: not a timestamp: %s" % (path, n, line[:60]))
+    if not out:
+        sys.exit("%s: no frames" % path)
+    return out
+
+def first_pose_ns(gt):
+    """The first timestamp (ns) of a trajectory: TUM text (seconds) or EuRoC csv (ns)."""
+    with open(gt) as f:
+        for n, line in enumerate(f, 1):
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            field = line.replace(",", " ").split()[0]
+            try:
+                return int(field) if "," in line else int(round(float(field) * 1e9))
+            except ValueError:
+                sys.exit("%s:%d: not a timestamp: %s" % (gt, n, field[:40]))
+    sys.exit("%s: no poses" % gt)
 
 def within(real, sim, kind, tol):
     if real is None or sim is None:  # an empty statistic (JSON null)
@@ -76,7 +117,7 @@ def main():
     ap.add_argument("--simulate", nargs=2, metavar=("GT", "CALIB"))
     ap.add_argument("--preset", default="euroc")
     ap.add_argument("--seed", default="3", help="a seed, or a comma-separated list (the table holds their mean)")
-    ap.add_argument("--seconds", default="4.5")
+    ap.add_argument("--seconds", default="auto", help="span simulated from GT's start, or auto: to the last real frame")
     ap.add_argument("--without", nargs="+", action="extend", default=[], help="causes to switch off (repeatable)")
     a = ap.parse_args()
     seeds = [x.strip() for x in a.seed.split(",") if x.strip()]
@@ -85,6 +126,17 @@ def main():
     if len(seeds) > 1 and not a.simulate:
         sys.exit("--seed with several seeds needs --simulate (one folder per seed)")
     folders = [a.sim] if len(seeds) == 1 else ["%s_seed%s" % (a.sim, x) for x in seeds]
+    real_start, real_frames = 0, a.frames
+    span_auto = a.seconds == "auto"
+    if span_auto and not a.simulate:
+        sys.exit("--seconds auto needs --simulate")
+    if span_auto:
+        real_t = frame_times(a.real)
+        half = (real_t[-1] - real_t[0]) // max(1, 2 * (len(real_t) - 1))  # half a frame period
+        seconds = (real_t[-1] + half - first_pose_ns(a.simulate[0])) * 1e-9
+        if seconds <= 0:
+            sys.exit("--seconds auto: the real frames end before %s starts" % a.simulate[0])
+        a.seconds = "%.6f" % seconds
     if a.simulate:
         for seed, folder in zip(seeds, folders):
             cmd = [a.sulvio, "simulate", "--trajectory", a.simulate[0], "--calib", a.simulate[1], "--out", folder, "--seconds", a.seconds,
@@ -96,7 +148,15 @@ def main():
                 sys.exit("sulvio simulate failed:\n" + r.stdout)
     tmp = os.path.join(os.path.dirname(os.path.abspath(a.json or a.markdown or "realism.json")), ".realism")
     os.makedirs(tmp, exist_ok=True)
-    real = track(a.sulvio, a.real, os.path.join(tmp, "real.json"), a.frames)
+    if span_auto:
+        # The real frames within the simulated span (half a period either side).
+        sim_t = frame_times(folders[0])
+        inside = [k for k, t in enumerate(real_t) if sim_t[0] - half <= t <= sim_t[-1] + half]
+        if not inside:
+            sys.exit("no real frame within the simulated span")
+        real_start = inside[0]
+        real_frames = len(inside) if not a.frames else min(a.frames, len(inside))
+    real = track(a.sulvio, a.real, os.path.join(tmp, "real.json"), real_frames, real_start)
     sims = [track(a.sulvio, f, os.path.join(tmp, "sim%d.json" % k), a.frames) for k, f in enumerate(folders)]
     per_seed = [rows(j) for j in sims]
     multi = len(sims) > 1
@@ -121,8 +181,9 @@ def main():
         lines.append(row)
         report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "bound": tol, "sim_per_seed": vals})
     sim_desc = a.sim if not multi else "%s_seed{%s}" % (a.sim, ",".join(seeds))
-    text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %d frames; sim: %s, %d frames%s)\n" % (
-        len(report) - sum(not r["within"] for r in report), len(report), a.real, real["frames"], sim_desc, sims[0]["frames"],
+    real_desc = "%d frames" % real["frames"] if not real_start else "%d frames from frame %d" % (real["frames"], real_start)
+    text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %s; sim: %s, %d frames%s)\n" % (
+        len(report) - sum(not r["within"] for r in report), len(report), a.real, real_desc, sim_desc, sims[0]["frames"],
         " each" if multi else "")
     print(text, end="")
     if a.markdown:

@@ -42,7 +42,34 @@ std::optional<Mat3> gyro_rotation(const EurocDataset& ds, int64_t t0, int64_t t1
 struct ImageStats {
   double frames = 0, mean = 0, stdev = 0, saturated = 0, grad_below[3] = {0, 0, 0};
   static constexpr double kGradEdges[3] = {1.0, 4.0, 16.0};  // DN/px
+  // Frame-to-frame brightness: the log ratio of the sums over the pixels in mid-tones (50-200 DN,
+  // away from black and saturation) in both images. A change of 0.6% or more counts as an exposure
+  // step (the real V1_01 frames: steps of 1.2-1.9%, the rest within +-0.4%).
+  static constexpr double kStepLog = 0.006;
+  GrayImage prev;
+  std::size_t pairs = 0, steps = 0;
+  double small_sum = 0, small_sum2 = 0, small_n = 0;
+  void add_change(const GrayImage& im) {
+    if (prev.width == im.width && prev.height == im.height && !im.pixels.empty()) {
+      double a = 0, b = 0;
+      for (std::size_t i = 0; i < im.pixels.size(); ++i) {
+        const int p = prev.pixels[i], c = im.pixels[i];
+        if (p >= 50 && p <= 200 && c >= 50 && c <= 200) a += p, b += c;
+      }
+      if (a > 0 && b > 0) {
+        const double d = std::log(b / a);
+        ++pairs;
+        if (std::abs(d) >= kStepLog) {
+          ++steps;
+        } else {
+          small_sum += d, small_sum2 += d * d, small_n += 1;
+        }
+      }
+    }
+    prev = im;
+  }
   void add(const GrayImage& im) {
+    add_change(im);
     const int w = im.width, h = im.height;
     if (w < 3 || h < 3) return;
     double sum = 0, sum2 = 0;
@@ -78,7 +105,10 @@ struct ImageStats {
             {"saturated_share", saturated / f},
             {"gradient_below_1", grad_below[0] / f},
             {"gradient_below_4", grad_below[1] / f},
-            {"gradient_below_16", grad_below[2] / f}};
+            {"gradient_below_16", grad_below[2] / f},
+            {"exposure_steps_per_100_frames", pairs ? 100.0 * static_cast<double>(steps) / static_cast<double>(pairs) : std::nan("")},
+            {"brightness_change_std_pct", small_n > 1 ? 100.0 * std::sqrt(std::max(0.0, small_sum2 / small_n - (small_sum / small_n) * (small_sum / small_n)))
+                                                      : std::nan("")}};
   }
 };
 
