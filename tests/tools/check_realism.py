@@ -14,11 +14,18 @@ its cause is switched off (--without, checked once each):
   - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
   - sensor noise: the median KLT residual within 30%;
   - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 40%
-    of the real ones (real 21.8 per frame, 14.4 here, 2.5 without the body: cam1 cannot see what
+    of the real ones (real 21.8 per frame, 13.2 here, 2.2 without the body: cam1 cannot see what
     it hides; the rest of the gap is open, docs/benchmarks/realism_V1_01.md);
   - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.0 tracks per
-    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 0.78,
-    1.7 with one ray per pixel). Simulated at 20 Hz, this bound is absolute, not against REAL_DIR.
+    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 0.94,
+    1.8 with one ray per pixel). Simulated at 20 Hz, this bound is absolute, not against REAL_DIR;
+  - the auto-exposure's steps (whole rows, every 3rd frame): at least one frame-to-frame brightness
+    step of 0.6% or more over the four rooms and both cameras (here 3; 0 with a continuous
+    exposure; the real 73 frames of the realism table: 2 in cam0, 5 in cam1). Absolute too: REAL_DIR
+    at 5 Hz holds other frame pairs;
+  - the brightness jitter: each camera's frame-to-frame brightness change (steps left out) has a
+    std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.03%
+    without the jitter).
 """
 import json, os, subprocess, sys
 
@@ -57,6 +64,13 @@ def main():
     align = rows["temporal losses per frame: reference alignment"]["sim"]
     if align is None or not align <= 1.0:
         failures.append("temporal losses per frame: reference alignment %s, above 1.0 (real frames at 20 Hz: 0.65)" % num(align))
+    steps = [rows[cam + " exposure steps (>= 0.6%) per 100 frames"]["sim"] for cam in ("cam0", "cam1")]
+    if any(x is None for x in steps) or not sum(steps) > 0:
+        failures.append("no exposure step (>= 0.6%%) in either camera over the four rooms (per 100 frames: %s)" % ", ".join(map(num, steps)))
+    for cam in ("cam0", "cam1"):
+        jit = rows[cam + " frame-to-frame brightness change (no step), std %"]["sim"]
+        if jit is None or not jit >= 0.05:
+            failures.append("%s frame-to-frame brightness change std %s%%, below 0.05%%" % (cam, num(jit)))
     if failures:
         print("FAILED:\n  " + "\n  ".join(failures))
         sys.exit(1)

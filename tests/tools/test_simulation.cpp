@@ -518,6 +518,70 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(frame.cam0.pixels == again.render(0, 11).pixels);
   CHECK(frame.cam1.pixels == again.render(1, 11).pixels);
   for (int c = 0; c < 2; ++c) CHECK(again.exposure_gain(c, 11) == s.exposure_gain(c, 11));
+  // The auto-exposure's steps and the brightness jitter are read back, and give the same gains.
+  const sim::AutoExposureOptions &ae = s.preset().auto_exposure, &ae_again = again.preset().auto_exposure;
+  CHECK(ae.update_frames == 3);
+  CHECK(ae_again.update_frames == ae.update_frames);
+  CHECK(ae_again.step_rel == ae.step_rel);
+  CHECK(ae_again.rate == ae.rate);
+  CHECK(again.preset().jitter.light_rel == s.preset().jitter.light_rel);
+  CHECK(again.preset().jitter.camera_rel[1] == s.preset().jitter.camera_rel[1]);
+  for (int c = 0; c < 2; ++c)
+    for (std::size_t f = 0; f < s.frame_times().size(); ++f) CHECK(again.exposure_gain(c, f) == s.exposure_gain(c, f));
+}
+
+TEST_CASE("Simulator: preset euroc's exposure moves in whole steps every 3rd frame, and the brightness jitter has its spread", "[tools][sim]") {
+  // 20 s of V1_01 in flight (the metering sees the scene change): no image is rendered.
+  sim::SimulationOptions o;
+  o.preset = sim::preset("euroc");
+  const sim::Simulation s = make(20.0, 20.0, 7, o);
+  const sim::AutoExposureOptions& ae = s.preset().auto_exposure;
+  const sim::BrightnessJitter& bj = s.preset().jitter;
+  const double q = std::log1p(ae.step_rel);
+  const std::size_t n = s.frame_times().size();
+  REQUIRE(n > 300);
+  for (int c = 0; c < 2; ++c) {
+    const std::vector<double>& g = s.auto_exposure(c);
+    REQUIRE(g.size() == n);
+    std::size_t changes = 0;
+    for (std::size_t f = 1; f < n; ++f) {
+      if (g[f] == g[f - 1]) continue;
+      ++changes;
+      INFO("camera " << c << ", frame " << f << ": gain " << g[f - 1] << " -> " << g[f]);
+      CHECK(f % static_cast<std::size_t>(ae.update_frames) == 0);  // only on the controller's frames
+      const double steps = std::log(g[f] / g[f - 1]) / q;
+      CHECK(std::abs(steps - std::round(steps)) < 1e-6);  // whole steps of the grid
+    }
+    INFO("camera " << c << ": " << changes << " exposure changes in " << n << " frames");
+    CHECK(changes > 10);
+    // The rendered gain is the slow gain, the jitter and the auto-exposure's, each frame.
+    for (std::size_t f = 0; f < n; f += 37) CHECK(s.exposure_gain(c, f) == Approx(s.gain(s.frame_times()[f]) * s.jitter(c, f) * g[f]).epsilon(1e-12));
+  }
+  // The jitter: log-normal with the preset's spread in each camera, correlated by the light's share.
+  double m[2] = {0, 0}, v[2] = {0, 0}, cov = 0;
+  for (std::size_t f = 0; f < n; ++f)
+    for (int c = 0; c < 2; ++c) m[c] += std::log(s.jitter(c, f)) / static_cast<double>(n);
+  for (std::size_t f = 0; f < n; ++f) {
+    const double a = std::log(s.jitter(0, f)) - m[0], b = std::log(s.jitter(1, f)) - m[1];
+    v[0] += a * a / static_cast<double>(n), v[1] += b * b / static_cast<double>(n), cov += a * b / static_cast<double>(n);
+  }
+  for (int c = 0; c < 2; ++c) {
+    const double expected = std::hypot(bj.light_rel, bj.camera_rel[c]);
+    INFO("camera " << c << ": jitter std " << std::sqrt(v[c]) << ", preset " << expected << " over " << n << " frames");
+    CHECK(std::sqrt(v[c]) == Approx(expected).epsilon(0.12));
+  }
+  const double corr = cov / std::sqrt(v[0] * v[1]);
+  const double expected_corr = bj.light_rel * bj.light_rel / (std::hypot(bj.light_rel, bj.camera_rel[0]) * std::hypot(bj.light_rel, bj.camera_rel[1]));
+  INFO("correlation " << corr << ", preset " << expected_corr);
+  CHECK(std::abs(corr - expected_corr) < 0.15);
+  // Without the steps (the ablation), the exposure follows the metering on every frame.
+  o.preset.auto_exposure.update_frames = 1;
+  o.preset.auto_exposure.step_rel = 0.0;
+  const sim::Simulation smooth = make(20.0, 3.0, 7, o);
+  const std::vector<double>& g = smooth.auto_exposure(0);
+  std::size_t unchanged = 0;
+  for (std::size_t f = 1; f < g.size(); ++f) unchanged += g[f] == g[f - 1];
+  CHECK(unchanged == 0);
 }
 
 TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images and in the truth", "[tools][sim]") {
@@ -621,7 +685,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 3") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 4") != std::string::npos);  // older readers refuse it
   auto damaged = [&](const std::string& from, const std::string& to) {
     std::string text = good;
     const std::size_t at = text.find(from);
@@ -649,17 +713,46 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 3", "format_version: 4");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 4"));
-  damaged("format_version: 3", "format_version: 2");  // with pixel_area: inconsistent
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'pixel_area' needs format_version 3"));
+  damaged("format_version: 4", "format_version: 5");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 5"));
+  damaged("format_version: 4", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("need format_version 4"));
+  damaged("update_frames: 3", "update_frames: 0");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
+  damaged("light_rel: ", "light_rel: 0.5, was_light_rel: ");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("jitter"));
+  auto erase_line = [](std::string* text, const std::string& key) {
+    const std::size_t a = text->find(key), b = text->find('\n', a);
+    REQUIRE(a != std::string::npos);
+    text->erase(a, b - a + 1);
+  };
+  auto without_steps = [&](std::string text) {
+    // The record as version 3 wrote it: no steps in auto_exposure, no jitter.
+    const std::size_t a = text.find(", update_frames: "), b = text.find('}', a);
+    REQUIRE(a != std::string::npos);
+    text.erase(a, b - a);
+    erase_line(&text, "  jitter: {");
+    return text;
+  };
+  {
+    // A version-3 record (before the exposure steps and the jitter) loads with the continuous
+    // auto-exposure it was rendered with.
+    std::string v3 = without_steps(good);
+    v3.replace(v3.find("format_version: 4"), 17, "format_version: 3");
+    std::ofstream(record, std::ios::binary) << v3;
+    const sim::Simulation old = sim::Simulation::load(dir);
+    CHECK(old.preset().auto_exposure.update_frames == 1);
+    CHECK(old.preset().auto_exposure.step_rel == 0.0);
+    CHECK(!old.preset().jitter.any());
+    CHECK(old.jitter(1, 2) == 1.0);
+  }
   {
     // A version-2 record (before the pixel area and the isotropic grain) still rebuilds its truth.
-    std::string v2 = good;
-    v2.replace(v2.find("format_version: 3"), 17, "format_version: 2");
-    const std::size_t a = v2.find("  pixel_area: {"), b = v2.find('\n', a);
-    REQUIRE(a != std::string::npos);
-    v2.erase(a, b - a + 1);
+    std::string v2 = without_steps(good);
+    v2.replace(v2.find("format_version: 4"), 17, "format_version: 2");
+    std::ofstream(record, std::ios::binary) << v2;
+    CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'pixel_area' needs format_version 3"));
+    erase_line(&v2, "  pixel_area: {");
     std::ofstream(record, std::ios::binary) << v2;
     CHECK(sim::Simulation::record_format_version(dir) == 2);
     const sim::Simulation old = sim::Simulation::load(dir);

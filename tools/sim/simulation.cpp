@@ -27,13 +27,14 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 3: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
-// materials, calibration_error, imu_errors, vehicle_body, true_rig, true_imu), so that an older reader
-// refuses it rather than render other images. Records without them stay version 1, byte for byte.
-// Version 2 is the same record before pixel_area and the isotropic grain of the plain surfaces (2026-12-17):
-// still read, as its truth (poses, geometry, IMU) does not depend on them; re-rendered, its plain
-// surfaces and edges differ from its images.
-constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEuroc = 3;
+// Version 4: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// materials, calibration_error, imu_errors, vehicle_body, jitter, true_rig, true_imu), so that an
+// older reader refuses it rather than render other images. Records without them stay version 1, byte
+// for byte. Version 3 is the same record before the auto-exposure's steps and the brightness jitter
+// (2026-12-17), version 2 before pixel_area and the isotropic grain of the plain surfaces: both still
+// read, as their truth (poses, geometry, IMU) does not depend on them; re-rendered, a version 2
+// folder's plain surfaces and edges differ from its images (a version 3 folder's do not).
+constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEuroc = 4;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -239,6 +240,16 @@ Preset preset(const std::string& name) {
     p.auto_exposure.enabled = true;
     p.auto_exposure.target_dn[0] = 146.0;  // the real frames' means, cam0 and cam1
     p.auto_exposure.target_dn[1] = 131.0;
+    // The real frames' exposure steps: 1.2-1.9%, on frames 3 apart (docs/simulator.md).
+    p.auto_exposure.update_frames = 3;
+    p.auto_exposure.step_rel = 0.015;
+    p.auto_exposure.rate = 0.6;
+    // Their frame-to-frame brightness change (mid-tones, steps left out): std 0.09% in cam0, 0.17%
+    // in cam1, correlated 0.56 between the cameras: the light's share 0.066%, cam1's own 0.10%,
+    // cam0's none (the renderer's own changes add about 0.04%).
+    p.jitter.light_rel = 0.0006;
+    p.jitter.camera_rel[0] = 0.0002;
+    p.jitter.camera_rel[1] = 0.001;
     CalibrationErrorOptions& c = p.calibration_error;
     // The stereo part is bounded by the real frames' stereo epipolar error: median 0.168 px, and
     // tracking alone gives 0.162 px (seed 1 without the calibration error), which leaves about
@@ -426,6 +437,11 @@ void Simulation::finish_setup() {
   const auto& ae = preset_.auto_exposure;
   if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate <= 1.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
     throw std::invalid_argument("auto-exposure values out of range");
+  if (!(ae.update_frames >= 1 && ae.update_frames <= 100 && ae.step_rel >= 0.0 && ae.step_rel < 0.5))
+    throw std::invalid_argument("auto-exposure update_frames must be in [1, 100], step_rel in [0, 0.5)");
+  const BrightnessJitter& bj = preset_.jitter;
+  if (!(bj.light_rel >= 0.0 && bj.light_rel < 0.1 && bj.camera_rel[0] >= 0.0 && bj.camera_rel[0] < 0.1 && bj.camera_rel[1] >= 0.0 && bj.camera_rel[1] < 0.1))
+    throw std::invalid_argument("brightness jitter must be in [0, 0.1)");
   const auto& ce = preset_.calibration_error;
   for (double v : {ce.focal_rel, ce.principal_px, ce.distortion_rel, ce.rig_rot_deg, ce.rig_trans_m, ce.stereo_rot_deg, ce.stereo_trans_m})
     if (!(v >= 0.0 && v < 1.0)) throw std::invalid_argument("calibration error sigmas must be in [0, 1)");
@@ -463,13 +479,23 @@ void Simulation::finish_setup() {
 SE3 Simulation::T_w_b(int64_t t_ns) const { return motion_->evaluate(t_ns).T_w_b; }
 SE3 Simulation::T_w_c(int cam, int64_t t_ns) const { return T_w_b(t_ns) * rig_[cam].T_b_c; }
 
+double Simulation::jitter(int cam, std::size_t frame) const {
+  SULVIO_ASSERT(cam == 0 || cam == 1, "no such camera");
+  const BrightnessJitter& j = preset_.jitter;
+  if (!j.any()) return 1.0;
+  const double light = Rng(hash_combine(hash_combine(seed_, 0x11647), frame)).normal();
+  const double own = Rng(hash_combine(hash_combine(seed_, 0xca3e0 + static_cast<std::uint64_t>(cam)), frame)).normal();
+  return std::exp(j.light_rel * light + j.camera_rel[cam] * own);
+}
+
 double Simulation::exposure_gain(int cam, std::size_t frame) const {
   SULVIO_ASSERT(frame < frame_times_.size() && (cam == 0 || cam == 1), "no such frame or camera");
-  const double g = gain(frame_times_[frame]);
+  const double g = gain(frame_times_[frame]) * jitter(cam, frame);
   return preset_.auto_exposure.enabled ? g * auto_exposure(cam)[frame] : g;
 }
 
 const std::vector<double>& Simulation::auto_exposure(int cam) const {
+  SULVIO_ASSERT(cam == 0 || cam == 1, "no such camera");
   static std::mutex m;
   std::lock_guard<std::mutex> lock(m);
   std::vector<double>& out = ae_[cam];
@@ -490,7 +516,7 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
   const double fx = dynamic_cast<const PinholeCamera&>(model).intrinsics()[0];
   auto meter = [&](std::size_t frame, double g) {
     const SE3 T = T_w_c(cam, frame_times_[frame]);
-    const double white = preset_.photometric.white_dn * gain(frame_times_[frame]) * g;
+    const double white = preset_.photometric.white_dn * gain(frame_times_[frame]) * jitter(cam, frame) * g;
     double sum = 0.0;
     Scene::PatchCache cache;
     for (const auto& [b, vig] : grid) {
@@ -511,9 +537,25 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
   double g = 1.0;
   for (int k = 0; k < 30; ++k) g = step(g, meter(0, g));
   out.resize(frame_times_.size());
+  if (ae.step_rel <= 0.0 && ae.update_frames == 1) {
+    for (std::size_t f = 0; f < out.size(); ++f) {
+      out[f] = g;
+      g = step(g, meter(f, g));
+    }
+    return out;
+  }
+  // The continuous exposure c and the applied one, rounded on the camera's grid of steps.
+  const double q = std::log1p(ae.step_rel);
+  const double offset = to_unit(hash_combine(seed_, 0xae5e + static_cast<std::uint64_t>(cam)));
+  auto applied = [&](double c) { return q > 0.0 ? std::clamp(std::exp(q * (std::round(std::log(c) / q - offset) + offset)), ae.min_gain, ae.max_gain) : c; };
+  double c = g;
+  g = applied(c);
   for (std::size_t f = 0; f < out.size(); ++f) {
     out[f] = g;
-    g = step(g, meter(f, g));
+    if ((f + 1) % static_cast<std::size_t>(ae.update_frames) != 0) continue;
+    // What the metering of frame f asks for, with the gain it was taken at.
+    c = std::clamp(c * std::pow(g * ae.target_dn[cam] / (c * std::max(meter(f, g), 1.0)), ae.rate), ae.min_gain, ae.max_gain);
+    g = applied(c);
   }
   return out;
 }
@@ -729,7 +771,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
-                    preset_.vehicle_body.enabled();
+                    preset_.vehicle_body.enabled() || preset_.jitter.any();
     e << YAML::Key << "format_version" << YAML::Value << current_format_version(euroc_keys);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
@@ -766,7 +808,13 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
       e << YAML::Key << "auto_exposure" << YAML::Value << YAML::Flow << YAML::BeginMap;
       e << YAML::Key << "target_dn" << YAML::Value << YAML::Flow << YAML::BeginSeq << fmt17(ae.target_dn[0]) << fmt17(ae.target_dn[1]) << YAML::EndSeq;
       e << YAML::Key << "rate" << YAML::Value << fmt17(ae.rate) << YAML::Key << "min_gain" << YAML::Value << fmt17(ae.min_gain) << YAML::Key
-        << "max_gain" << YAML::Value << fmt17(ae.max_gain) << YAML::EndMap;
+        << "max_gain" << YAML::Value << fmt17(ae.max_gain) << YAML::Key << "update_frames" << YAML::Value << ae.update_frames << YAML::Key
+        << "step_rel" << YAML::Value << fmt17(ae.step_rel) << YAML::EndMap;
+    }
+    if (preset_.jitter.any()) {
+      e << YAML::Key << "jitter" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      e << YAML::Key << "light_rel" << YAML::Value << fmt17(preset_.jitter.light_rel) << YAML::Key << "camera_rel" << YAML::Value << YAML::Flow
+        << YAML::BeginSeq << fmt17(preset_.jitter.camera_rel[0]) << fmt17(preset_.jitter.camera_rel[1]) << YAML::EndSeq << YAML::EndMap;
     }
     CalibrationErrorOptions ce = preset_.calibration_error;
     if (ce.any()) {
@@ -937,7 +985,7 @@ Simulation Simulation::load(const fs::path& root) {
   const fs::path record = require_file(mav0 / "sim" / "scene.yaml", "simulation record (not a folder written by 'sulvio simulate'?)");
   const YAML::Node y = read_record(record);
   const int version = get<int>(y, "format_version", record);
-  if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEuroc)
+  if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEurocV3 && version != kFormatVersionEuroc)
     throw IoError(record, "unsupported format_version " + std::to_string(version));
 
   try {
@@ -984,8 +1032,8 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
   if (const YAML::Node a = p["pixel_area"]) {
-    if (version < kFormatVersionEuroc)
-      throw IoError(record, a.Mark().line + 1, "'pixel_area' needs format_version " + std::to_string(kFormatVersionEuroc));
+    if (version < kFormatVersionEurocV3)
+      throw IoError(record, a.Mark().line + 1, "'pixel_area' needs format_version " + std::to_string(kFormatVersionEurocV3));
     PhotometricOptions& ph = pr.photometric;
     ph.edge_samples = get<int>(a, "edge_samples", record);
     ph.edge_radiance_step = get<double>(a, "edge_radiance_step", record);
@@ -1002,6 +1050,20 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     ae.rate = get<double>(a, "rate", record);
     ae.min_gain = get<double>(a, "min_gain", record);
     ae.max_gain = get<double>(a, "max_gain", record);
+    if (a["update_frames"] || a["step_rel"]) {
+      if (version < kFormatVersionEuroc)
+        throw IoError(record, a.Mark().line + 1, "the auto-exposure's steps need format_version " + std::to_string(kFormatVersionEuroc));
+      ae.update_frames = get<int>(a, "update_frames", record);
+      ae.step_rel = get<double>(a, "step_rel", record);
+    }
+  }
+  if (const YAML::Node j = p["jitter"]) {
+    if (version < kFormatVersionEuroc) throw IoError(record, j.Mark().line + 1, "'jitter' needs format_version " + std::to_string(kFormatVersionEuroc));
+    pr.jitter.light_rel = get<double>(j, "light_rel", record);
+    const YAML::Node c = j["camera_rel"];
+    if (!c || !c.IsSequence() || c.size() != 2) throw IoError(record, j.Mark().line + 1, "'camera_rel' must be a list of 2 numbers");
+    pr.jitter.camera_rel[0] = c[0].as<double>();
+    pr.jitter.camera_rel[1] = c[1].as<double>();
   }
   if (const YAML::Node c = p["calibration_error"])
     for (const auto& [k, v] : fields(pr.calibration_error)) *v = get<double>(c, k, record);

@@ -56,14 +56,29 @@ struct ImuErrorOptions {
   double instability_tau_s = 1.0;        ///< its correlation time
 };
 
-/// Auto-exposure: each camera's gain follows its own metering of the scene, frame by frame, towards
-/// a target mean. The metering is the mean of a coarse grid of the sharp image (one ray per 16 x 16
-/// tile, clipped at 255 DN as the sensor would be) at the frame before.
+/// Auto-exposure: each camera's gain follows its own metering of the scene towards a target mean.
+/// The metering is the mean of a coarse grid of the sharp image (one ray per 16 x 16 tile, clipped at
+/// 255 DN as the sensor would be) at the frame before. The controller keeps a continuous exposure,
+/// corrected by `rate` of the log error every `update_frames` frames; the sensor applies it rounded
+/// to a whole number of `step_rel` steps (an exposure time of whole row times: on EuRoC's MT9V034,
+/// one row of about 32 us is 1.5% of a 2 ms exposure), on a grid offset per camera by the seed.
+/// Near a rounding midpoint the light's flicker makes it step one row and back: the real V1_01
+/// frames show 1.2-1.9% steps, 3 frames apart (docs/simulator.md).
 struct AutoExposureOptions {
   bool enabled = false;
   double target_dn[2] = {128.0, 128.0};  ///< metered mean each camera settles at
-  double rate = 0.3;                     ///< fraction of the log error corrected per frame
+  double rate = 0.3;                     ///< fraction of the log error corrected per update
   double min_gain = 0.1, max_gain = 10.0;
+  int update_frames = 1;                 ///< the controller acts on every N-th frame
+  double step_rel = 0.0;                 ///< applied exposure quantized in relative steps (0: continuous)
+};
+
+/// Frame-to-frame jitter of the brightness: the room's light (shared by both cameras) and each
+/// camera's own response, relative, drawn per frame from the seed. Both reach the metering.
+struct BrightnessJitter {
+  double light_rel = 0.0;
+  double camera_rel[2] = {0.0, 0.0};  ///< cam0, cam1
+  bool any() const { return light_rel > 0.0 || camera_rel[0] > 0.0 || camera_rel[1] > 0.0; }
 };
 
 /// What a preset sets. Every value is recorded in mav0/sim/scene.yaml.
@@ -79,6 +94,7 @@ struct Preset {
   SceneMaterials materials;        ///< large plain surfaces and light sources (off by default)
   PhotometricOptions photometric;
   AutoExposureOptions auto_exposure;
+  BrightnessJitter jitter;
   CalibrationErrorOptions calibration_error;
   ImuErrorOptions imu_errors;
   VehicleBody vehicle_body;        ///< the vehicle's own body in view (off by default)
@@ -154,8 +170,12 @@ class Simulation {
   SE3 T_w_c(int cam, int64_t t_ns) const;
   /// The slow exposure-gain changes at t_ns (1: nominal), shared by both cameras.
   double gain(int64_t t_ns) const;
-  /// The gain image `frame` of camera cam is rendered at: gain() times the auto-exposure's.
+  /// The brightness jitter of camera cam at image `frame` (1: none).
+  double jitter(int cam, std::size_t frame) const;
+  /// The gain image `frame` of camera cam is rendered at: gain() times jitter() times the auto-exposure's.
   double exposure_gain(int cam, std::size_t frame) const;
+  /// The auto-exposure's gain of camera cam per frame (computed once; with the preset's auto-exposure on).
+  const std::vector<double>& auto_exposure(int cam) const;
 
   /// The surface seen at pixel uv (pixel centres at integers) of camera cam at time t_ns.
   std::optional<SurfacePoint> point_at(int cam, int64_t t_ns, const Vec2& uv) const;
@@ -185,7 +205,6 @@ class Simulation {
   void finish_setup();
   void draw_errors();
   void build_true_rig();
-  const std::vector<double>& auto_exposure(int cam) const;
   void read_sensor_files(const std::filesystem::path& mav0, bool imu_already_scaled);
   /// version: the record's format_version, already checked by load().
   static Simulation load_record(const YAML::Node& record, int version, const std::filesystem::path& file, const std::filesystem::path& mav0);

@@ -31,9 +31,10 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
   app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}));
   app.add_option("--without", o->without,
-                 "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, calibration-error, imu-errors, noise, "
-                 "vignetting, blur, psf, vehicle-body, pixel-area (one ray per pixel, isotropic texture footprint)")
-      ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
+                 "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, exposure-steps (continuous exposure, updated every "
+                 "frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, blur, psf, vehicle-body, pixel-area (one ray per "
+                 "pixel, isotropic texture footprint)")
+      ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -74,6 +75,8 @@ Action register_simulate(CLI::App& app) {
       if (w == "lights") p.materials.light_share = 0.0;
       if (w == "plain-surfaces") p.materials.plain_share = 0.0;
       if (w == "auto-exposure") p.auto_exposure.enabled = false;
+      if (w == "exposure-steps") p.auto_exposure.update_frames = 1, p.auto_exposure.step_rel = 0.0, p.auto_exposure.rate = 0.3;  // the continuous controller of before
+      if (w == "brightness-jitter") p.jitter = sim::BrightnessJitter{};
       if (w == "calibration-error") p.calibration_error = {};
       if (w == "imu-errors") p.imu_errors = {};
       if (w == "noise") p.photometric.read_noise_dn = p.photometric.shot_noise_dn = 0.0;
