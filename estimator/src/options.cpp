@@ -1,6 +1,7 @@
 #include "sulvio/estimator/options.hpp"
 
 #include <cmath>
+#include <cstdio>
 
 namespace sulvio::estimator {
 
@@ -32,9 +33,11 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(keyframe.min_parallax_px > 0.0)) return fail("keyframe.min_parallax_px must be > 0");
   if (!(keyframe.still_parallax_px >= 0.0) || !(keyframe.still_parallax_px < keyframe.min_parallax_px))
     return fail("need 0 <= keyframe.still_parallax_px < keyframe.min_parallax_px");
-  if (!(keyframe.still_max_interval_s >= keyframe.max_interval_s) || !(keyframe.still_max_interval_s <= 0.5 * kImuRetentionS))
-    return fail("need keyframe.max_interval_s <= keyframe.still_max_interval_s <= " + std::to_string(0.5 * kImuRetentionS).substr(0, 4) +
-                " s (half of the IMU the estimator keeps)");
+  if (!(keyframe.still_max_interval_s >= keyframe.max_interval_s) || !(keyframe.still_max_interval_s <= 0.5 * kImuRetentionS)) {
+    char bound[32];
+    std::snprintf(bound, sizeof bound, "%.1f", 0.5 * kImuRetentionS);
+    return fail(std::string("need keyframe.max_interval_s <= keyframe.still_max_interval_s <= ") + bound + " s (half of the IMU the estimator keeps)");
+  }
   if (!(keyframe.min_tracked_ratio >= 0.0 && keyframe.min_tracked_ratio <= 1.0)) return fail("keyframe.min_tracked_ratio must be in [0, 1]");
   if (keyframe.min_tracked < 0) return fail("keyframe.min_tracked must be >= 0");
   if (!(tracking.huber_px > 0.0) || !(mapping.huber_px > 0.0)) return fail("huber_px must be > 0");
