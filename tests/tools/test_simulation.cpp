@@ -734,6 +734,9 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     erase_line(&text, "  jitter: {");
     return text;
   };
+  // A version-4 record must say how its exposure steps.
+  std::ofstream(record, std::ios::binary) << without_steps(good);
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
   {
     // A version-3 record (before the exposure steps and the jitter) loads with the continuous
     // auto-exposure it was rendered with.

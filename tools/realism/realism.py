@@ -63,21 +63,31 @@ def rows(j):
     return out
 
 def frame_times(folder):
-    """cam0's timestamps (ns) of an EuRoC folder (DIR or DIR/mav0), in file order."""
+    """The stereo frames' timestamps (ns) of an EuRoC folder (DIR or DIR/mav0), sorted: those listed
+    by both cameras' data.csv whose images are there, as `sulvio track` pairs them (its --start
+    counts these)."""
     base = folder if os.path.isdir(os.path.join(folder, "cam0")) else os.path.join(folder, "mav0")
-    path = os.path.join(base, "cam0", "data.csv")
-    out = []
-    with open(path) as f:
-        for n, line in enumerate(f, 1):
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            try:
-                out.append(int(line.split(",")[0]))
-            except ValueError:
-                sys.exit("%s:%d: not a timestamp: %s" % (path, n, line[:60]))
+    listed = []
+    for cam in ("cam0", "cam1"):
+        path = os.path.join(base, cam, "data.csv")
+        stamps = {}
+        with open(path) as f:
+            for n, line in enumerate(f, 1):
+                line = line.strip()
+                if not line or line.startswith("#"):
+                    continue
+                fields = [x.strip() for x in line.split(",")]
+                try:
+                    t = int(fields[0])
+                except ValueError:
+                    sys.exit("%s:%d: not a timestamp: %s" % (path, n, line[:60]))
+                name = fields[1] if len(fields) > 1 else "%d.png" % t
+                if os.path.isfile(os.path.join(base, cam, "data", name)):
+                    stamps[t] = name
+        listed.append(stamps)
+    out = sorted(set(listed[0]) & set(listed[1]))
     if not out:
-        sys.exit("%s: no frames" % path)
+        sys.exit("%s: no stereo frames (cam0 and cam1 with the same timestamp, images present)" % base)
     return out
 
 def first_pose_ns(gt):
@@ -127,9 +137,7 @@ def main():
         sys.exit("--seed with several seeds needs --simulate (one folder per seed)")
     folders = [a.sim] if len(seeds) == 1 else ["%s_seed%s" % (a.sim, x) for x in seeds]
     real_start, real_frames = 0, a.frames
-    span_auto = a.seconds == "auto"
-    if span_auto and not a.simulate:
-        sys.exit("--seconds auto needs --simulate")
+    span_auto = a.seconds == "auto" and bool(a.simulate)  # without --simulate, --seconds has no use
     if span_auto:
         real_t = frame_times(a.real)
         half = (real_t[-1] - real_t[0]) // max(1, 2 * (len(real_t) - 1))  # half a frame period

@@ -240,13 +240,13 @@ Preset preset(const std::string& name) {
     p.auto_exposure.enabled = true;
     p.auto_exposure.target_dn[0] = 146.0;  // the real frames' means, cam0 and cam1
     p.auto_exposure.target_dn[1] = 131.0;
-    // The real frames' exposure steps: 1.2-1.9%, on frames 3 apart (docs/simulator.md).
+    // The real frames' exposure steps: 1.4-1.9% of the mid-tones, on frames 3 apart (docs/simulator.md).
     p.auto_exposure.update_frames = 3;
     p.auto_exposure.step_rel = 0.015;
     p.auto_exposure.rate = 0.6;
     // Their frame-to-frame brightness change (mid-tones, steps left out): std 0.09% in cam0, 0.17%
     // in cam1, correlated 0.56 between the cameras: the light's share 0.066%, cam1's own 0.10%,
-    // cam0's none (the renderer's own changes add about 0.04%).
+    // cam0's near none (0.02% here; the renderer's own changes add about 0.03%).
     p.jitter.light_rel = 0.0006;
     p.jitter.camera_rel[0] = 0.0002;
     p.jitter.camera_rel[1] = 0.001;
@@ -495,7 +495,7 @@ double Simulation::exposure_gain(int cam, std::size_t frame) const {
 }
 
 const std::vector<double>& Simulation::auto_exposure(int cam) const {
-  SULVIO_ASSERT(cam == 0 || cam == 1, "no such camera");
+  SULVIO_ASSERT((cam == 0 || cam == 1) && preset_.auto_exposure.enabled, "no such camera, or no auto-exposure in this preset");
   static std::mutex m;
   std::lock_guard<std::mutex> lock(m);
   std::vector<double>& out = ae_[cam];
@@ -547,7 +547,9 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
   // The continuous exposure c and the applied one, rounded on the camera's grid of steps.
   const double q = std::log1p(ae.step_rel);
   const double offset = to_unit(hash_combine(seed_, 0xae5e + static_cast<std::uint64_t>(cam)));
-  auto applied = [&](double c) { return q > 0.0 ? std::clamp(std::exp(q * (std::round(std::log(c) / q - offset) + offset)), ae.min_gain, ae.max_gain) : c; };
+  // (The continuous exposure is held within [min_gain, max_gain]; the applied one stays on the grid,
+  // up to half a step beyond.)
+  auto applied = [&](double c) { return q > 0.0 ? std::exp(q * (std::round(std::log(c) / q - offset) + offset)) : c; };
   double c = g;
   g = applied(c);
   for (std::size_t f = 0; f < out.size(); ++f) {
@@ -1050,11 +1052,11 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     ae.rate = get<double>(a, "rate", record);
     ae.min_gain = get<double>(a, "min_gain", record);
     ae.max_gain = get<double>(a, "max_gain", record);
-    if (a["update_frames"] || a["step_rel"]) {
-      if (version < kFormatVersionEuroc)
-        throw IoError(record, a.Mark().line + 1, "the auto-exposure's steps need format_version " + std::to_string(kFormatVersionEuroc));
+    if (version >= kFormatVersionEuroc) {  // written by every version-4 record with an auto-exposure
       ae.update_frames = get<int>(a, "update_frames", record);
       ae.step_rel = get<double>(a, "step_rel", record);
+    } else if (a["update_frames"] || a["step_rel"]) {
+      throw IoError(record, a.Mark().line + 1, "the auto-exposure's steps need format_version " + std::to_string(kFormatVersionEuroc));
     }
   }
   if (const YAML::Node j = p["jitter"]) {

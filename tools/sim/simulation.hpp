@@ -61,9 +61,9 @@ struct ImuErrorOptions {
 /// 255 DN as the sensor would be) at the frame before. The controller keeps a continuous exposure,
 /// corrected by `rate` of the log error every `update_frames` frames; the sensor applies it rounded
 /// to a whole number of `step_rel` steps (an exposure time of whole row times: on EuRoC's MT9V034,
-/// one row of about 32 us is 1.5% of a 2 ms exposure), on a grid offset per camera by the seed.
-/// Near a rounding midpoint the light's flicker makes it step one row and back: the real V1_01
-/// frames show 1.2-1.9% steps, 3 frames apart (docs/simulator.md).
+/// one row of about 32 us is 1.6% of a 2 ms exposure), on a grid offset per camera by the seed.
+/// Near a rounding midpoint the brightness jitter makes it step one row and back: the real V1_01
+/// frames show steps of 1.4-1.9% of the mid-tones, 3 frames apart (docs/simulator.md).
 struct AutoExposureOptions {
   bool enabled = false;
   double target_dn[2] = {128.0, 128.0};  ///< metered mean each camera settles at
@@ -174,7 +174,7 @@ class Simulation {
   double jitter(int cam, std::size_t frame) const;
   /// The gain image `frame` of camera cam is rendered at: gain() times jitter() times the auto-exposure's.
   double exposure_gain(int cam, std::size_t frame) const;
-  /// The auto-exposure's gain of camera cam per frame (computed once; with the preset's auto-exposure on).
+  /// The auto-exposure's gain of camera cam per frame (computed once). Only with the preset's auto-exposure on.
   const std::vector<double>& auto_exposure(int cam) const;
 
   /// The surface seen at pixel uv (pixel centres at integers) of camera cam at time t_ns.

@@ -31,8 +31,8 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
   app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}));
   app.add_option("--without", o->without,
-                 "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, exposure-steps (continuous exposure, updated every "
-                 "frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, blur, psf, vehicle-body, pixel-area (one ray per "
+                 "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, exposure-steps (continuous exposure, "
+                 "corrected by 30% every frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, blur, psf, vehicle-body, pixel-area (one ray per "
                  "pixel, isotropic texture footprint)")
       ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
@@ -75,7 +75,10 @@ Action register_simulate(CLI::App& app) {
       if (w == "lights") p.materials.light_share = 0.0;
       if (w == "plain-surfaces") p.materials.plain_share = 0.0;
       if (w == "auto-exposure") p.auto_exposure.enabled = false;
-      if (w == "exposure-steps") p.auto_exposure.update_frames = 1, p.auto_exposure.step_rel = 0.0, p.auto_exposure.rate = 0.3;  // the continuous controller of before
+      if (w == "exposure-steps") {  // the continuous controller of the other presets: every frame, its default rate
+        const sim::AutoExposureOptions continuous;
+        p.auto_exposure.update_frames = continuous.update_frames, p.auto_exposure.step_rel = continuous.step_rel, p.auto_exposure.rate = continuous.rate;
+      }
       if (w == "brightness-jitter") p.jitter = sim::BrightnessJitter{};
       if (w == "calibration-error") p.calibration_error = {};
       if (w == "imu-errors") p.imu_errors = {};

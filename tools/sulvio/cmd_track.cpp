@@ -44,7 +44,7 @@ struct ImageStats {
   static constexpr double kGradEdges[3] = {1.0, 4.0, 16.0};  // DN/px
   // Frame-to-frame brightness: the log ratio of the sums over the pixels in mid-tones (50-200 DN,
   // away from black and saturation) in both images. A change of 0.6% or more counts as an exposure
-  // step (the real V1_01 frames: steps of 1.2-1.9%, the rest within +-0.4%).
+  // step (the real V1_01 frames: steps of 1.4-1.9%, the rest within +-0.4%).
   static constexpr double kStepLog = 0.006;
   GrayImage prev;
   std::size_t pairs = 0, steps = 0;
