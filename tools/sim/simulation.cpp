@@ -538,6 +538,8 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
   for (int k = 0; k < 30; ++k) g = step(g, meter(0, g));
   out.resize(frame_times_.size());
   if (ae.step_rel <= 0.0 && ae.update_frames == 1) {
+    // The continuous controller, in the very operations of version 3: its folders re-render byte for
+    // byte (the general loop below computes the same gains with other roundings).
     for (std::size_t f = 0; f < out.size(); ++f) {
       out[f] = g;
       g = step(g, meter(f, g));
