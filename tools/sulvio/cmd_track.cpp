@@ -48,7 +48,7 @@ struct ImageStats {
   static constexpr double kStepLog = 0.006;
   GrayImage prev;
   std::size_t pairs = 0, steps = 0;
-  double small_sum = 0, small_sum2 = 0, small_n = 0;
+  std::vector<double> small;  // the changes below a step
   void add_change(const GrayImage& im) {
     if (prev.width == im.width && prev.height == im.height && !im.pixels.empty()) {
       double a = 0, b = 0;
@@ -62,7 +62,7 @@ struct ImageStats {
         if (std::abs(d) >= kStepLog) {
           ++steps;
         } else {
-          small_sum += d, small_sum2 += d * d, small_n += 1;
+          small.push_back(d);
         }
       }
     }
@@ -107,8 +107,7 @@ struct ImageStats {
             {"gradient_below_4", grad_below[1] / f},
             {"gradient_below_16", grad_below[2] / f},
             {"exposure_steps_per_100_frames", pairs ? 100.0 * static_cast<double>(steps) / static_cast<double>(pairs) : std::nan("")},
-            {"brightness_change_std_pct", small_n > 1 ? 100.0 * std::sqrt(std::max(0.0, small_sum2 / small_n - (small_sum / small_n) * (small_sum / small_n)))
-                                                      : std::nan("")}};
+            {"brightness_change_std_pct", small.size() > 1 ? 100.0 * compute_stats(small).std : std::nan("")}};
   }
 };
 
