@@ -321,7 +321,6 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   tracker_->set_map(last.snapshot, last.newest_covariance);
   last_kf_features_ = kfs.back().features;
   last_kf_ns_ = kfs.back().state.t_ns;
-  R_ckf_cnow_ = last_kf_ns_ == t_ns ? std::optional<Mat3>(Mat3::Identity()) : gyro_rotation_c0(last_kf_ns_, t_ns, last.snapshot->newest.b_g);
   last_kf_state_ = last.snapshot->newest;
   // As tracking counts it later: landmarks of the window that this keyframe sees.
   tracked_at_kf_ = 0;
@@ -340,7 +339,6 @@ double VioSystem::make_keyframe(const NavState& state, const std::vector<Feature
   tracker_->rebase(in.seq, state);
   last_kf_features_ = features;
   last_kf_ns_ = state.t_ns;
-  R_ckf_cnow_ = Mat3::Identity();
   last_kf_state_ = state;
   tracked_at_kf_ = tracked;
   // Deterministic: the window's work; two threads: the time tracking waited for the mapping thread.
@@ -365,7 +363,6 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, std::nullopt);
     check_stereo(rec);
     prev_frame_ns_ = last_frame_ns_ = t_ns;
-    R_ckf_cnow_.reset();
     res.features = static_cast<int>(rec.features.size());
     res.stereo = static_cast<int>(rec.stereo_matches);
     res.timings.frontend_ms = rec.timings.total_ms;
@@ -400,7 +397,6 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   }
   const Vec3 bg = state_ == State::kRunning ? tracker_->reference().b_g : initializer_.gyro_bias();
   const std::optional<Mat3> R = prev_frame_ns_ ? gyro_rotation_c0(*prev_frame_ns_, t_ns, bg) : std::nullopt;
-  if (R_ckf_cnow_) R_ckf_cnow_ = R ? std::optional<Mat3>(*R_ckf_cnow_ * *R) : std::nullopt;
   const FrameRecord rec = frontend_.process(t_ns, cam0, cam1, R);
   check_stereo(rec);
   prev_frame_ns_ = last_frame_ns_ = t_ns;
@@ -428,6 +424,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     res.status = FrameStatus::kTracking;
     res.state = last_kf_state_;
     res.keyframe = true;
+    res.keyframe_reason = "initialized";
     res.matched = res.inliers = tracked_at_kf_;
     last_good_ = res.state;
     res.timings.total_ms = ms_since(t_start);
@@ -451,6 +448,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
       event(t_ns, EstimatorEvent::Level::kInfo, "tracking found " + std::to_string(tr.matched) + " landmarks: a keyframe at the IMU prediction");
       res.timings.mapping_ms = make_keyframe(tr.state, rec.features, res.stereo);
       res.keyframe = true;
+      res.keyframe_reason = "lost";
     }
     if (++lost_frames_ >= o_.tracking.lost_frames_to_reset) {
       restart(t_ns, "tracking lost for " + std::to_string(lost_frames_) + " frames");
@@ -465,15 +463,21 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   lost_frames_ = 0;
   last_good_ = tr.state;
 
-  // The rotation since the keyframe from the gyro alone: the poses' would add every correction the
-  // window BA made to the keyframe since (0.1-0.2 deg, 1-2 px of false parallax at a standstill).
-  const double parallax = R_ckf_cnow_ ? median_parallax_px(last_kf_features_, rec.features, R_ckf_cnow_->transpose(), pixels_per_radian(*rig_->camera[0]))
-                                      : std::numeric_limits<double>::quiet_NaN();
+  // The rotation since the keyframe from the two poses in the same map: the reference is the
+  // keyframe as the window last corrected it, and this frame was tracked against that window's
+  // landmarks. The gyro's rotation drifts with the bias error (the euroc preset's bias instability:
+  // 1.5-2 px per second at a standstill, a keyframe for time every 1-2 s); a pose made before the
+  // window's corrections (the keyframe as it was sent) adds those, 1-2 px.
+  const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
+  const Mat3 R_cnow_ckf = R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * tracker_->reference().T_w_b.rotation_matrix() * R_b_c;
+  const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, pixels_per_radian(*rig_->camera[0]));
   const int tracked = static_cast<int>(tr.inlier_ids.size());
   const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);
+  res.parallax_px = parallax;
   if (d.make && imu_.covers(last_kf_ns_, t_ns)) {
     res.timings.mapping_ms = make_keyframe(tr.state, rec.features, tracked);
     res.keyframe = true;
+    res.keyframe_reason = d.reason;
   }
   res.timings.total_ms = ms_since(t_start);
   return res;

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <fstream>
 #include <functional>
+#include <utility>
 
 #include "sim/simulation.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -51,6 +52,7 @@ struct Run {
   double ate_m = 1e9;
   int restarts = 0;
   std::size_t keyframes = 0;
+  std::vector<std::pair<int64_t, std::string>> keyframe_reasons;  ///< each keyframe's stamp and why it was made
   std::optional<int64_t> initialized_at;
   std::vector<EstimatorEvent> events;
   double velocity_rmse = 0.0;      ///< m/s against the ground truth, over the tracked frames
@@ -82,6 +84,7 @@ Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(Cam
     }
     const FrameResult f = vio.process(im.t_ns, im.cam0, im.cam1);
     r.keyframes += f.keyframe;
+    if (f.keyframe) r.keyframe_reasons.emplace_back(f.t_ns, f.keyframe_reason);
     for (const double x : {f.state.T_w_b.translation().x(), f.state.T_w_b.translation().y(), f.state.T_w_b.translation().z(), f.state.v_w.norm()})
       REQUIRE(std::isfinite(x));
     if (f.status == FrameStatus::kTracking || f.status == FrameStatus::kImuOnly) {
@@ -173,7 +176,8 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   // errors make the window's drift show): a static start, then nothing moves. A keyframe every 0.5 s
   // regardless (keyframe.still_parallax_px 0) marginalizes the oldest keyframe each time and drops
   // its observations of the tracks, all still alive: the window keeps only what the IMU chain knows
-  // of its position, and wanders (measured: 128.6 mm from the start within 12 s; with the rule 6.3 mm).
+  // of its position, and wanders (measured: 22 keyframes and 45.8 mm from the start within 12 s; with
+  // the rule 3 keyframes and 5.2 mm).
   static const fs::path dir = [] {
     const fs::path out = fs::path(SULVIO_TEST_TMP) / "vio_e2e_still_12s";
     const fs::path gt = out.string() + ".groundtruth.txt";
@@ -202,6 +206,17 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   CHECK(a.est.size() >= 200);
   CHECK(a.keyframes <= 8);  // a keyframe every 0.5 s would make 22
   CHECK(wander(a) < kBound);
+  // Only the keyframes still_max_interval_s allows: the parallax stays below still_parallax_px. With
+  // the rotation since the keyframe from the gyro, the preset's bias instability (1.65e-3 rad/s, tau
+  // 1 s) made 2 px within 1-3 s (5 keyframes, 8.5 mm); from the two poses it stays under 1 px.
+  REQUIRE(!a.keyframe_reasons.empty());
+  CHECK(a.keyframe_reasons.front().second == "initialized");
+  for (std::size_t k = 1; k < a.keyframe_reasons.size(); ++k) {
+    const auto& [t_ns, reason] = a.keyframe_reasons[k];
+    INFO("keyframe at " << (t_ns - *a.initialized_at) * 1e-9 << " s after the start: " << reason);
+    CHECK(reason == "time");
+    CHECK((t_ns - a.keyframe_reasons[k - 1].first) * 1e-9 >= 0.999 * deterministic().keyframe.still_max_interval_s);
+  }
   // The failure the rule avoids. (A marginalization that kept the link of the tracks still alive,
   // as Basalt's does, would pass this too: then this check goes.)
   EstimatorOptions off = deterministic();

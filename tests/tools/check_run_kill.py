@@ -30,7 +30,7 @@ def check_files(out):
     last_frame = None
     for n, r in enumerate(rows):
         c = r.split(",")
-        assert len(c) == 13 and int(c[0]) == n, r
+        assert len(c) == 15 and int(c[0]) == n, r
         last_frame = int(c[1]) * 1e-9
     return (stamps[-1] if stamps else None), last_frame, len(rows)
 

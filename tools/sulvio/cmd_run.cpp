@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <condition_variable>
 #include <cstdio>
@@ -339,7 +340,7 @@ int run_vio(const RunArgs& a) {
   LineFile traj(out / "trajectory.txt"), kfs(out / "keyframes.txt"), fcsv(out / "frames.csv");
   traj.write(kTumHeader);
   kfs.write(kTumHeader);
-  fcsv.write("index,t_ns,status,features,stereo,matched,inliers,keyframe,decode_ms,frontend_ms,tracking_ms,mapping_ms,total_ms\n");
+  fcsv.write("index,t_ns,status,features,stereo,matched,inliers,keyframe,decode_ms,frontend_ms,tracking_ms,mapping_ms,total_ms,keyframe_reason,parallax_px\n");
 
   g_stop = false;
   std::signal(SIGINT, on_sigint);
@@ -445,10 +446,11 @@ int run_vio(const RunArgs& a) {
         learner_tracking_ms += r.timings.learner_ms;
         latency_ms.push_back(r.timings.frontend_ms + r.timings.tracking_ms + r.timings.mapping_ms);
       }
-      char line[256];
-      std::snprintf(line, sizeof line, "%zu,%lld,%s,%d,%d,%d,%d,%d,%.3f,%.3f,%.3f,%.3f,%.3f\n", item.index, static_cast<long long>(t),
+      char line[320], parallax[32] = "";  // an unknown parallax is an empty field
+      if (std::isfinite(r.parallax_px)) std::snprintf(parallax, sizeof parallax, "%.3f", r.parallax_px);
+      std::snprintf(line, sizeof line, "%zu,%lld,%s,%d,%d,%d,%d,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%s,%s\n", item.index, static_cast<long long>(t),
                     estimator::to_string(r.status), r.features, r.stereo, r.matched, r.inliers, r.keyframe ? 1 : 0, item.decode_ms,
-                    r.timings.frontend_ms, r.timings.tracking_ms, r.timings.mapping_ms, r.timings.total_ms);
+                    r.timings.frontend_ms, r.timings.tracking_ms, r.timings.mapping_ms, r.timings.total_ms, r.keyframe_reason, parallax);
       fcsv.write(line);
       drain();
       if (!opt.deterministic) mapping_wait_ms.push_back(r.timings.mapping_ms);

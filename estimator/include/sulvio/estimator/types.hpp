@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,11 @@ struct FrameResult {
   int matched = 0;              ///< features that are map landmarks
   int inliers = 0;              ///< observations kept by the pose optimization
   bool keyframe = false;
+  /// Why the frame became a keyframe: KeyframeDecision::reason, "initialized" (the window's newest
+  /// keyframe at the initialization), "lost" (a keyframe at the IMU prediction after tracking lost
+  /// its landmarks), or "" for none.
+  const char* keyframe_reason = "";
+  double parallax_px = std::numeric_limits<double>::quiet_NaN();  ///< the keyframe policy's rotation-compensated parallax (NaN: unknown or not computed)
   FrameTimings timings;
 };
 

@@ -132,9 +132,6 @@ class VioSystem {
   std::uint64_t next_seq_ = 1;
   std::vector<FeatureObservation> last_kf_features_;
   int64_t last_kf_ns_ = 0;
-  /// cam0's rotation since the last keyframe, R_ckf_cnow: the frontend's frame-to-frame gyro
-  /// rotations composed (none once a frame had none; the keyframe policy then sees no parallax).
-  std::optional<Mat3> R_ckf_cnow_;
   int tracked_at_kf_ = 0;
   NavState last_kf_state_;
   int lost_frames_ = 0;
