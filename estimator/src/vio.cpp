@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <limits>
 #include <stdexcept>
 
 #include "sulvio/core/assert.hpp"
@@ -463,9 +462,10 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   lost_frames_ = 0;
   last_good_ = tr.state;
 
-  // The rotation since the keyframe from the two poses in the same map: the reference is the
-  // keyframe as the window last corrected it, and this frame was tracked against that window's
-  // landmarks. The gyro's rotation drifts with the bias error (the euroc preset's bias instability:
+  // The rotation since the keyframe from the two poses in the same map: tracking's reference is the
+  // keyframe as the window solved it, or (two threads, before its own solve is back) as tracked,
+  // moved with the window's corrections of older keyframes; this frame was tracked against the same
+  // window's landmarks. The gyro's rotation drifts with the bias error (the euroc preset's bias instability:
   // 1.5-2 px per second at a standstill, a keyframe for time every 1-2 s); a pose made before the
   // window's corrections (the keyframe as it was sent) adds those, 1-2 px.
   const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();

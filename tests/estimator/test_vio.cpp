@@ -208,15 +208,26 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   CHECK(wander(a) < kBound);
   // Only the keyframes still_max_interval_s allows: the parallax stays below still_parallax_px. With
   // the rotation since the keyframe from the gyro, the preset's bias instability (1.65e-3 rad/s, tau
-  // 1 s) made 2 px within 1-3 s (5 keyframes, 8.5 mm); from the two poses it stays under 1 px.
-  REQUIRE(!a.keyframe_reasons.empty());
-  CHECK(a.keyframe_reasons.front().second == "initialized");
-  for (std::size_t k = 1; k < a.keyframe_reasons.size(); ++k) {
-    const auto& [t_ns, reason] = a.keyframe_reasons[k];
-    INFO("keyframe at " << (t_ns - *a.initialized_at) * 1e-9 << " s after the start: " << reason);
-    CHECK(reason == "time");
-    CHECK((t_ns - a.keyframe_reasons[k - 1].first) * 1e-9 >= 0.999 * deterministic().keyframe.still_max_interval_s);
-  }
+  // 1 s) made 2 px within 1-3 s (5 keyframes, 8.5 mm); from the two poses it stays under 1 px. With
+  // two threads too, where tracking's reference waits for the window's solve of it.
+  auto only_still_keyframes = [](const Run& r) {
+    REQUIRE(!r.keyframe_reasons.empty());
+    CHECK(r.keyframe_reasons.front().second == "initialized");
+    for (std::size_t k = 1; k < r.keyframe_reasons.size(); ++k) {
+      const auto& [t_ns, reason] = r.keyframe_reasons[k];
+      INFO("keyframe at " << (t_ns - *r.initialized_at) * 1e-9 << " s after the start: " << reason);
+      CHECK(reason == "time");
+      CHECK((t_ns - r.keyframe_reasons[k - 1].first) * 1e-9 >= 0.999 * deterministic().keyframe.still_max_interval_s);
+    }
+  };
+  only_still_keyframes(a);
+  EstimatorOptions two_threads = deterministic();
+  two_threads.deterministic = false;
+  const Run t = run(dir, two_threads);
+  INFO("two threads: " << t.keyframes << " keyframes, " << wander(t) * 1e3 << " mm from the start at most");
+  REQUIRE(t.initialized_at);
+  CHECK(wander(t) < kBound);
+  only_still_keyframes(t);
   // The failure the rule avoids. (A marginalization that kept the link of the tracks still alive,
   // as Basalt's does, would pass this too: then this check goes.)
   EstimatorOptions off = deterministic();

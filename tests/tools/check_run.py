@@ -74,4 +74,10 @@ with tempfile.TemporaryDirectory() as tmp:
     jd = json.load(open(os.path.join(d, "summary.json")))
     assert jd["frames"] == frames and jd["frames_skipped"] == 1 and jd["restarts"] == 0, jd
     assert jd["eval"]["ate_se3_rmse_m"] < 0.02, jd["eval"]
+    # Every row of frames.csv, the unreadable frame's too, has the header's fields.
+    with open(os.path.join(d, "frames.csv")) as f:
+        table = list(csv.reader(f))
+    assert [r[2] for r in table[1:]].count("unreadable") == 1, "frames.csv has no unreadable row"
+    for r in table[1:]:
+        assert len(r) == len(table[0]), (table[0], r)
 print("ok")

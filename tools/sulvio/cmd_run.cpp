@@ -415,7 +415,7 @@ int run_vio(const RunArgs& a) {
         spdlog::warn("{} (frame skipped)", item.error);
         vio.skip_frame(t);
         ++unreadable;
-        fcsv.write(std::to_string(item.index) + "," + std::to_string(t) + ",unreadable,0,0,0,0,0,0,0,0,0,0\n");
+        fcsv.write(std::to_string(item.index) + "," + std::to_string(t) + ",unreadable,0,0,0,0,0,0,0,0,0,0,,\n");
         continue;
       }
       const estimator::FrameResult r = vio.process(t, item.images.cam0, item.images.cam1);
