@@ -176,8 +176,8 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   // errors make the window's drift show): a static start, then nothing moves. A keyframe every 0.5 s
   // regardless (keyframe.still_parallax_px 0) marginalizes the oldest keyframe each time and drops
   // its observations of the tracks, all still alive: the window keeps only what the IMU chain knows
-  // of its position, and wanders (measured: 22 keyframes and 45.8 mm from the start within 12 s; with
-  // the rule 3 keyframes and 5.2 mm).
+  // of its position, and wanders (measured: 22 keyframes and 43.9 mm from the start within 12 s; with
+  // the rule 3 keyframes and 5.0 mm).
   static const fs::path dir = [] {
     const fs::path out = fs::path(SULVIO_TEST_TMP) / "vio_e2e_still_12s";
     const fs::path gt = out.string() + ".groundtruth.txt";
@@ -244,7 +244,7 @@ TEST_CASE("VIO end to end with the learned weights: geometric, multiview (two al
     EstimatorOptions o = deterministic();
     o.learner.name = name;
     o.learner.options = options;
-    const Run r = run(sequence("deterministic"), o);
+    const Run r = run(sequence("learners"), o);
     INFO(name << ": ATE " << r.ate_m << " m, " << r.keyframes << " keyframes, " << r.restarts << " restarts");
     REQUIRE(r.initialized_at);
     CHECK(r.restarts == 0);
