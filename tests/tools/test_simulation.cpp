@@ -504,6 +504,19 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(ph_again.edge_radiance_step == ph.edge_radiance_step);
   CHECK(ph_again.edge_depth_step == ph.edge_depth_step);
   CHECK(ph_again.anisotropic_samples == ph.anisotropic_samples);
+  // The markings and the layout (the boxes it placed are in the record too).
+  const sim::SceneMaterials &mt = s.scene().description().materials, &mt_again = again.scene().description().materials;
+  CHECK(mt.markings());
+  CHECK(mt_again.marking_share == mt.marking_share);
+  CHECK(mt_again.marking_min_m == mt.marking_min_m);
+  CHECK(mt_again.marking_max_m == mt.marking_max_m);
+  CHECK(mt_again.marking_contrast_min == mt.marking_contrast_min);
+  CHECK(mt_again.marking_contrast_max == mt.marking_contrast_max);
+  CHECK(s.preset().layout.floor_m2_per_box == 12.0);
+  CHECK(again.preset().layout.floor_m2_per_box == s.preset().layout.floor_m2_per_box);
+  CHECK(again.preset().layout.wall_m_per_box == s.preset().layout.wall_m_per_box);
+  CHECK(again.preset().layout.floor_m2_per_pillar == s.preset().layout.floor_m2_per_pillar);
+  CHECK(again.scene().description().boxes.size() == s.scene().description().boxes.size());
   // Same IMU, same images (the auto-exposure's gains are recomputed from the folder alone).
   const sim::SynthesizedImu imu = s.imu(), imu_again = again.imu();
   REQUIRE(imu_again.samples.size() == ds.imu().size());
@@ -685,7 +698,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 4") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 5") != std::string::npos);  // older readers refuse it
   auto damaged = [&](const std::string& from, const std::string& to) {
     std::string text = good;
     const std::size_t at = text.find(from);
@@ -713,9 +726,15 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 4", "format_version: 5");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 5"));
-  damaged("format_version: 4", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
+  damaged("format_version: 5", "format_version: 6");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 6"));
+  damaged("format_version: 5", "format_version: 4");  // with the layout and the markings: inconsistent
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'layout' needs format_version 5"));
+  damaged("marking_share: 0.5", "marking_share: 1.5");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("materials"));
+  damaged("marking_contrast_max: ", "was_marking_contrast_max: ");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("marking_contrast_max"));
+  damaged("format_version: 5", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("need format_version 4"));
   damaged("update_frames: 3", "update_frames: 0");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
@@ -726,15 +745,32 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     REQUIRE(a != std::string::npos);
     text->erase(a, b - a + 1);
   };
+  auto as_v4 = [&](std::string text) {
+    // The record as version 4 wrote it: no layout, no markings.
+    erase_line(&text, "  layout: {");
+    erase_line(&text, "  markings: {");
+    text.replace(text.find("format_version: 5"), 17, "format_version: 4");
+    return text;
+  };
+  {
+    // A version-4 record (before the markings and the layout) still rebuilds its truth, without markings.
+    std::ofstream(record, std::ios::binary) << as_v4(good);
+    const sim::Simulation old = sim::Simulation::load(dir);
+    CHECK_FALSE(old.scene().description().materials.markings());
+    CHECK(old.scene().description().boxes.size() == made.scene().description().boxes.size());
+    const int64_t t = made.frame_times()[3];
+    CHECK(old.T_w_c(1, t).translation() == made.T_w_c(1, t).translation());
+  }
   auto without_steps = [&](std::string text) {
     // The record as version 3 wrote it: no steps in auto_exposure, no jitter.
+    text = as_v4(text);
     const std::size_t a = text.find(", update_frames: "), b = text.find('}', a);
     REQUIRE(a != std::string::npos);
     text.erase(a, b - a);
     erase_line(&text, "  jitter: {");
     return text;
   };
-  // A version-4 record must say how its exposure steps.
+  // A record of version 4 or later must say how its exposure steps.
   std::ofstream(record, std::ios::binary) << without_steps(good);
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
   {

@@ -240,3 +240,67 @@ TEST_CASE("Renderer: oblique textures are filtered along the slope, closer to th
   REQUIRE(floor > 500);
   CHECK(erra < 0.8 * erri);
 }
+
+TEST_CASE("Scene: markings sit inside their patch, on the plain material they leave unchanged", "[tools][sim]") {
+  // A room with every region plain (no lights) and a marking on every patch, against the same room
+  // without markings: outside its rectangle a patch is exactly the plain material, inside it is the
+  // marking, and the radiance follows.
+  sim::SceneDescription d;
+  d.room.lo = Vec3(-6, -6, -1.5);
+  d.room.hi = Vec3(6, 6, 2.5);
+  d.contrast_scale = 1.3;
+  d.materials.region_m = 3.0;
+  d.materials.plain_share = 1.0;
+  d.materials.marking_share = 1.0;
+  d.materials.marking_min_m = 0.05;
+  d.materials.marking_max_m = 0.6;
+  d.materials.marking_contrast_min = 1.2;
+  d.materials.marking_contrast_max = 2.5;
+  const sim::Scene marked(d);
+  d.materials.marking_share = 0.0;
+  const sim::Scene plain(d);
+  const sim::TextureBank bank(3, 256);
+  int inside = 0, outside = 0, differ = 0;
+  for (int face = 0; face < 6; ++face)
+    for (std::int64_t i = -3; i < 3; ++i)
+      for (std::int64_t j = -2; j < 2; ++j) {
+        const sim::Patch p = marked.patch_cell(face, i, j), q = plain.patch_cell(face, i, j);
+        REQUIRE(p.marked);
+        REQUIRE_FALSE(q.marked);
+        CHECK(p.kind == q.kind);
+        CHECK(p.texel_m == q.texel_m);
+        CHECK(p.contrast == q.contrast);
+        CHECK(p.mean == q.mean);
+        // Inside the cell, sides within the range.
+        CHECK(p.mark_u0 >= static_cast<double>(i) * d.patch_m);
+        CHECK(p.mark_u1 <= static_cast<double>(i + 1) * d.patch_m + 1e-12);
+        CHECK(p.mark_v0 >= static_cast<double>(j) * d.patch_m);
+        CHECK(p.mark_v1 <= static_cast<double>(j + 1) * d.patch_m + 1e-12);
+        for (const double side : {p.mark_u1 - p.mark_u0, p.mark_v1 - p.mark_v0}) {
+          CHECK(side >= 0.05 - 1e-12);
+          CHECK(side <= 0.6 + 1e-12);
+        }
+        CHECK(p.mark.contrast >= 1.3 * 1.2 - 1e-12);
+        CHECK(p.mark.contrast <= 1.3 * 2.5 + 1e-12);
+        CHECK((p.mark.kind == sim::TextureKind::kMondrian || p.mark.kind == sim::TextureKind::kDots || p.mark.kind == sim::TextureKind::kChecker));
+        // The radiance on the floor (face 5, seen from above) inside and outside the marking.
+        if (face != 5) continue;
+        const double uc = 0.5 * (p.mark_u0 + p.mark_u1), vc = 0.5 * (p.mark_v0 + p.mark_v1);
+        const Vec3 down(0, 0, -1);
+        const double z = d.room.lo.z();
+        CHECK(&p.at(uc, vc) == static_cast<const sim::Surface*>(&p.mark));
+        const double r_in = marked.radiance(bank, 5, Vec3(uc, vc, z), down, 0.003), r_plain = plain.radiance(bank, 5, Vec3(uc, vc, z), down, 0.003);
+        ++inside;
+        if (std::abs(r_in - r_plain) > 1e-3) ++differ;
+        // A point of the cell outside the rectangle.
+        const double uo = p.mark_u0 - static_cast<double>(i) * d.patch_m > 0.02 ? static_cast<double>(i) * d.patch_m + 0.01 : p.mark_u1 + 0.01;
+        if (uo >= static_cast<double>(i + 1) * d.patch_m) continue;
+        ++outside;
+        CHECK(&p.at(uo, vc) == static_cast<const sim::Surface*>(&p));
+        CHECK(marked.radiance(bank, 5, Vec3(uo, vc, z), down, 0.003) == plain.radiance(bank, 5, Vec3(uo, vc, z), down, 0.003));
+      }
+  INFO(inside << " markings probed, " << differ << " differ from the plain material at their centre; " << outside << " points outside");
+  CHECK(inside == 24);
+  CHECK(outside >= 12);
+  CHECK(differ >= 18);
+}

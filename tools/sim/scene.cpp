@@ -130,7 +130,8 @@ Scene::Scene(SceneDescription description) : d_(std::move(description)) {
   const SceneMaterials& mt = d_.materials;
   if (!(mt.region_m >= 0.0 && mt.region_m <= 1e3 && mt.plain_share >= 0.0 && mt.plain_share <= 1.0 && mt.light_share >= 0.0 && mt.light_share <= 1.0 &&
         mt.light_radiance_min > 0.0 && mt.light_radiance_max >= mt.light_radiance_min && mt.light_radiance_max <= 100.0 &&
-        mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0))
+        mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0 && mt.marking_share >= 0.0 && mt.marking_share <= 1.0 &&
+        mt.marking_min_m > 0.0 && mt.marking_max_m >= mt.marking_min_m && mt.marking_contrast_min >= 0.0 && mt.marking_contrast_max >= mt.marking_contrast_min && mt.marking_contrast_max <= 4.0))
     throw std::invalid_argument("scene materials out of range (shares in [0, 1], radiances positive)");
   for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
     const Box& b = d_.boxes[k];
@@ -286,6 +287,29 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
       p.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, draw());
       p.contrast = d_.contrast_scale * m.plain_contrast_max * (0.2 + 0.8 * draw());
       p.mean = 0.3 + 0.35 * draw();
+      if (m.marking_share > 0.0) {
+        // Its own hash stream per patch: the plain material above stays what it was without markings.
+        std::uint64_t k = cell_hash(hash_combine(d_.seed, 0x3a4b1), i, j);
+        auto mark = [&k] { k = mix64(k); return to_unit(k); };
+        if (mark() < m.marking_share) {
+          const double size = std::min(m.marking_max_m, d_.patch_m);
+          const double su = std::min(size, m.marking_min_m * std::pow(m.marking_max_m / m.marking_min_m, mark()));
+          const double sv = std::min(size, m.marking_min_m * std::pow(m.marking_max_m / m.marking_min_m, mark()));
+          p.marked = true;
+          p.mark_u0 = (static_cast<double>(i) * d_.patch_m) + mark() * (d_.patch_m - su);
+          p.mark_v0 = (static_cast<double>(j) * d_.patch_m) + mark() * (d_.patch_m - sv);
+          p.mark_u1 = p.mark_u0 + su;
+          p.mark_v1 = p.mark_v0 + sv;
+          // Printed and taped things: rectangles, dots, a checkerboard.
+          static constexpr TextureKind kinds[] = {TextureKind::kMondrian, TextureKind::kDots, TextureKind::kChecker};
+          p.mark.kind = kinds[std::min(2, static_cast<int>(3.0 * mark()))];
+          p.mark.texel_m = d_.texel_min_m * std::pow(d_.texel_max_m / d_.texel_min_m, mark());
+          p.mark.contrast = d_.contrast_scale * (m.marking_contrast_min + (m.marking_contrast_max - m.marking_contrast_min) * mark());
+          p.mark.mean = 0.3 + 0.4 * mark();
+          p.mark.offset_u = mark() * d_.texture_size;
+          p.mark.offset_v = mark() * d_.texture_size;
+        }
+      }
       return p;
     }
   }
@@ -319,7 +343,7 @@ double Scene::radiance(const TextureBank& bank, int face, const Vec3& p_w, const
   PatchCache local;
   PatchCache& pc = cache ? *cache : local;
   if (pc.face != face || pc.i != i || pc.j != j) pc = {face, i, j, patch_cell(face, i, j)};
-  const Patch& p = pc.patch;
+  const Surface& p = pc.patch.at(u, v);
   double value = p.mean;
   if (p.contrast > 0.0) {
     const double inv_texel = 1.0 / p.texel_m;

@@ -41,6 +41,13 @@ struct SceneMaterials {
   double light_share = 0.0;      ///< probability that a room wall or ceiling region is a light
   double light_radiance_min = 1.5, light_radiance_max = 3.0;  ///< white = 1
   double plain_contrast_max = 0.35;  ///< a plain region's contrast is drawn in [0.2, 1] x this
+  /// Markings on the plain surfaces (tape, posters, labels, a calibration board): with probability
+  /// marking_share a plain region's patch carries one, a rectangle of a corner-rich texture at a high
+  /// contrast on the region's material. Where a real room's strong corners are: few and sparse.
+  double marking_share = 0.0;
+  double marking_min_m = 0.05, marking_max_m = 0.6;  ///< its sides, each drawn log-uniformly in this range
+  double marking_contrast_min = 0.7, marking_contrast_max = 1.0;  ///< its contrast in this range x the scene's contrast_scale
+  bool markings() const { return region_m > 0.0 && marking_share > 0.0; }
 };
 
 /// The vehicle's own body where the cameras see it (in EuRoC a part of the MAV, 5-20 cm from the
@@ -94,13 +101,22 @@ struct SceneGenerationOptions {
 /// A room and objects around the sampled path positions (m, world frame), deterministic by seed.
 SceneDescription generate_scene(const std::vector<Vec3>& path_w, std::uint64_t seed, const SceneGenerationOptions& options = {});
 
-/// Appearance of one texture patch.
-struct Patch {
+/// Appearance of a surface.
+struct Surface {
   TextureKind kind = TextureKind::kFlat;
   double texel_m = 0.003;
   double contrast = 1.0;   ///< multiplies (texture - 0.5)
   double mean = 0.5;       ///< radiance offset, [0, 1]
   double offset_u = 0.0, offset_v = 0.0;  ///< texel offsets, so that patches of one kind differ
+};
+
+/// Appearance of one texture patch, and of the marking it may carry (SceneMaterials).
+struct Patch : Surface {
+  bool marked = false;
+  double mark_u0 = 0.0, mark_v0 = 0.0, mark_u1 = 0.0, mark_v1 = 0.0;  ///< the marking, face coordinates (m)
+  Surface mark;
+  /// The surface at face coordinates (u, v) of this patch.
+  const Surface& at(double u, double v) const { return marked && u >= mark_u0 && u < mark_u1 && v >= mark_v0 && v < mark_v1 ? mark : *this; }
 };
 
 struct Hit {

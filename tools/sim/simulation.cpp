@@ -27,14 +27,15 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 4: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
-// materials, calibration_error, imu_errors, vehicle_body, jitter, true_rig, true_imu), so that an
-// older reader refuses it rather than render other images. Records without them stay version 1, byte
-// for byte. Version 3 is the same record before the auto-exposure's steps and the brightness jitter
-// (2026-12-17), version 2 before pixel_area and the isotropic grain of the plain surfaces: both still
-// read, as their truth (poses, geometry, IMU) does not depend on them; re-rendered, a version 2
-// folder's plain surfaces and edges differ from its images (a version 3 folder's do not).
-constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEuroc = 4;
+// Version 5: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// materials, markings, layout, calibration_error, imu_errors, vehicle_body, jitter, true_rig,
+// true_imu), so that an older reader refuses it rather than render other images. Records without
+// them stay version 1, byte for byte. Version 4 is the same record before the markings and the
+// preset's own layout (2026-12-17), version 3 before the auto-exposure's steps and the brightness
+// jitter, version 2 before pixel_area and the isotropic grain of the plain surfaces: all still read,
+// as their truth (poses, geometry, IMU) does not depend on them. Re-rendered, their plain surfaces
+// differ from their images (the grain is finer since version 5), and a version 2 folder's edges too.
+constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEuroc = 5;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -181,6 +182,27 @@ Fields fields(SceneMaterials& m) {
           {"light_radiance_max", &m.light_radiance_max},
           {"plain_contrast_max", &m.plain_contrast_max}};
 }
+/// The markings' keys (format_version 5), written while marking_share > 0.
+Fields marking_fields(SceneMaterials& m) {
+  return {{"marking_share", &m.marking_share},
+          {"marking_min_m", &m.marking_min_m},
+          {"marking_max_m", &m.marking_max_m},
+          {"marking_contrast_min", &m.marking_contrast_min},
+          {"marking_contrast_max", &m.marking_contrast_max}};
+}
+Fields fields(SceneGenerationOptions& g) {
+  return {{"margin_min_m", &g.margin_min_m},         {"margin_max_m", &g.margin_max_m},   {"min_extent_m", &g.min_extent_m},
+          {"min_height_m", &g.min_height_m},         {"floor_m2_per_box", &g.floor_m2_per_box}, {"floor_m2_per_pillar", &g.floor_m2_per_pillar},
+          {"wall_m_per_box", &g.wall_m_per_box},     {"clearance_m", &g.clearance_m}};
+}
+/// Whether a layout differs from the default one (written only then: the other presets keep their bytes).
+bool custom_layout(SceneGenerationOptions g) {
+  SceneGenerationOptions d;
+  const Fields a = fields(g), b = fields(d);
+  for (std::size_t k = 0; k < a.size(); ++k)
+    if (*a[k].second != *b[k].second) return true;
+  return false;
+}
 
 }  // namespace
 
@@ -220,11 +242,17 @@ Preset preset(const std::string& name) {
     p.gain_amplitude = 0.02;
     p.gain_period_s = 10.0;
     p.materials.region_m = 3.0;
-    p.materials.plain_share = 0.6;
-    p.materials.light_share = 0.22;
-    p.materials.plain_contrast_max = 0.16;  // fitted to the real gradient shares (< 1, 4 DN/px); 0.2 with the grain once stretched 8:1
+    p.materials.plain_share = 0.85;
+    p.materials.light_share = 0.25;
+    p.materials.plain_contrast_max = 0.21;  // fitted to the real gradient shares (< 1, 4 DN/px); 0.2 with the grain once stretched 8:1
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
+    p.materials.marking_share = 0.5;
+    p.materials.marking_contrast_min = 1.2;
+    p.materials.marking_contrast_max = 2.5;
+    p.layout.floor_m2_per_box = 12.0;
+    p.layout.floor_m2_per_pillar = 50.0;
+    p.layout.wall_m_per_box = 12.0;
     p.photometric.psf_sigma_px = 0.8;
     // The pixel's area where one ray aliases (renderer.hpp): edges as the mean of 3 x 3 rays, oblique
     // textures with up to 4 samples along the slope. Reference-alignment losses per frame on 3 s of
@@ -343,7 +371,7 @@ Simulation Simulation::create(const Trajectory& traj, const fs::path& file, cons
   if (o.scene_override) {
     scene = *o.scene_override;
   } else {
-    scene = generate_scene(path, o.seed, o.scene);
+    scene = generate_scene(path, o.seed, o.preset.layout);
     scene.contrast_scale = o.preset.contrast_scale;
     scene.materials = o.preset.materials;
   }
@@ -775,7 +803,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
-                    preset_.vehicle_body.enabled() || preset_.jitter.any();
+                    preset_.vehicle_body.enabled() || preset_.jitter.any() || custom_layout(preset_.layout);
     e << YAML::Key << "format_version" << YAML::Value << current_format_version(euroc_keys);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
@@ -843,6 +871,12 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
         << YAML::Key << "rim_from" << YAML::Value << fmt17(vb.rim_from);
       e << YAML::EndMap;
     }
+    if (custom_layout(preset_.layout)) {
+      SceneGenerationOptions l = preset_.layout;
+      e << YAML::Key << "layout" << YAML::Value << YAML::Flow << YAML::BeginMap;
+      for (const auto& [k, v] : fields(l)) e << YAML::Key << k << YAML::Value << fmt17(*v);
+      e << YAML::EndMap;
+    }
     e << YAML::EndMap;
     if (ce.any()) {
       // The draws, and the rig they give (the rig is rebuilt from the draws; its values are for readers).
@@ -893,6 +927,11 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
       e << YAML::Key << "materials" << YAML::Value << YAML::Flow << YAML::BeginMap;
       for (const auto& [k, v] : fields(mt)) e << YAML::Key << k << YAML::Value << fmt17(*v);
       e << YAML::EndMap;
+      if (mt.markings()) {
+        e << YAML::Key << "markings" << YAML::Value << YAML::Flow << YAML::BeginMap;
+        for (const auto& [k, v] : marking_fields(mt)) e << YAML::Key << k << YAML::Value << fmt17(*v);
+        e << YAML::EndMap;
+      }
     }
     e << YAML::Key << "room" << YAML::Value;
     emit_box(e, d.room);
@@ -989,7 +1028,8 @@ Simulation Simulation::load(const fs::path& root) {
   const fs::path record = require_file(mav0 / "sim" / "scene.yaml", "simulation record (not a folder written by 'sulvio simulate'?)");
   const YAML::Node y = read_record(record);
   const int version = get<int>(y, "format_version", record);
-  if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEurocV3 && version != kFormatVersionEuroc)
+  if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEurocV3 && version != kFormatVersionEurocV4 &&
+      version != kFormatVersionEuroc)
     throw IoError(record, "unsupported format_version " + std::to_string(version));
 
   try {
@@ -1054,15 +1094,16 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     ae.rate = get<double>(a, "rate", record);
     ae.min_gain = get<double>(a, "min_gain", record);
     ae.max_gain = get<double>(a, "max_gain", record);
-    if (version >= kFormatVersionEuroc) {  // written by every version-4 record with an auto-exposure
+    if (version >= kFormatVersionEurocV4) {  // written by every record of version 4 or later with an auto-exposure
       ae.update_frames = get<int>(a, "update_frames", record);
       ae.step_rel = get<double>(a, "step_rel", record);
     } else if (a["update_frames"] || a["step_rel"]) {
-      throw IoError(record, a.Mark().line + 1, "the auto-exposure's steps need format_version " + std::to_string(kFormatVersionEuroc));
+      throw IoError(record, a.Mark().line + 1, "the auto-exposure's steps need format_version " + std::to_string(kFormatVersionEurocV4));
     }
   }
   if (const YAML::Node j = p["jitter"]) {
-    if (version < kFormatVersionEuroc) throw IoError(record, j.Mark().line + 1, "'jitter' needs format_version " + std::to_string(kFormatVersionEuroc));
+    if (version < kFormatVersionEurocV4)
+      throw IoError(record, j.Mark().line + 1, "'jitter' needs format_version " + std::to_string(kFormatVersionEurocV4));
     pr.jitter.light_rel = get<double>(j, "light_rel", record);
     const YAML::Node c = j["camera_rel"];
     if (!c || !c.IsSequence() || c.size() != 2) throw IoError(record, j.Mark().line + 1, "'camera_rel' must be a list of 2 numbers");
@@ -1082,6 +1123,10 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     vb.rim_radiance = get<double>(b, "rim_radiance", record);
     vb.rim_from = get<double>(b, "rim_from", record);
     if (!vb.enabled()) throw IoError(record, b.Mark().line + 1, "'vehicle_body' needs a radiance > 0");
+  }
+  if (const YAML::Node l = p["layout"]) {  // the boxes are in the scene; the layout that placed them, for readers and re-use
+    if (version < kFormatVersionEuroc) throw IoError(record, l.Mark().line + 1, "'layout' needs format_version " + std::to_string(kFormatVersionEuroc));
+    for (const auto& [k, v] : fields(pr.layout)) *v = get<double>(l, k, record);
   }
   auto read_list = [&](const YAML::Node& n, const char* key, double* out, int count) {
     const YAML::Node c = n[key];
@@ -1133,6 +1178,11 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
   d.texture_size = get<int>(sc, "texture_size", record);
   if (const YAML::Node mt = sc["materials"])
     for (const auto& [k, v] : fields(d.materials)) *v = get<double>(mt, k, record);
+  if (const YAML::Node mk = sc["markings"]) {
+    if (version < kFormatVersionEuroc) throw IoError(record, mk.Mark().line + 1, "'markings' need format_version " + std::to_string(kFormatVersionEuroc));
+    if (!sc["materials"]) throw IoError(record, mk.Mark().line + 1, "'markings' need 'materials'");
+    for (const auto& [k, v] : marking_fields(d.materials)) *v = get<double>(mk, k, record);
+  }
   if (!sc["room"]) throw IoError(record, "missing key 'room'");
   d.room = read_box(sc["room"], record);
   for (const YAML::Node& b : sc["boxes"]) d.boxes.push_back(read_box(b, record));

@@ -92,6 +92,7 @@ struct Preset {
   double gain_period_s = 20.0;
   double contrast_scale = 1.0;     ///< multiplies every texture patch's contrast
   SceneMaterials materials;        ///< large plain surfaces and light sources (off by default)
+  SceneGenerationOptions layout;   ///< the room and how densely boxes and pillars fill it
   PhotometricOptions photometric;
   AutoExposureOptions auto_exposure;
   BrightnessJitter jitter;
@@ -108,7 +109,6 @@ struct SimulationOptions {
   std::uint64_t seed = 1;
   Preset preset;
   int64_t knot_spacing_ns = 50'000'000;
-  SceneGenerationOptions scene;
   /// Use this scene instead of generating one (tests, hand-made worlds); its contrast_scale is kept.
   std::optional<SceneDescription> scene_override;
 };

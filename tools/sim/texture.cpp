@@ -153,15 +153,19 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
       fbm(c, n / 4, 16, 0.5f, rng.next());
       break;
     case TextureKind::kGrain: {
-      // Fabric, carpet, paint: isotropic mottling at 8-16 texels, a faint finer grain, nothing at
-      // large scale, and sparse faint marks (stains, stitches, screw heads). Isotropic as the real
-      // room's weak surfaces are: in the real V1_01 frames, 7 x 7 windows whose structure tensor's
-      // smaller eigenvalue is 2-5 DN^2/px^2 have a median eigenvalue ratio of 2.4 (5-20: 2.1). The
-      // grain once stretched 8:1 gave ratios of 10-12: edges, on which corners slide along (the
-      // aperture problem) and fail the reference alignment under noise alone.
-      add_value_noise(c, 16, 0.5f, rng.next());
-      add_value_noise(c, 8, 0.25f, rng.next());
-      add_value_noise(c, 2, 0.08f, rng.next());
+      // Fabric, carpet, paint: a fine speckle at 2 texels as strong as the mottling at 8-16 texels
+      // (the real carpet's weak corners are small and sharp), nothing at large scale, and sparse
+      // faint marks (stains, stitches, screw heads). With the mottling 6x the speckle, as until
+      // version 5 of the record, and the plain contrast refitted to the gradient shares (0.18, now
+      // 0.21), the realism table's stereo 'KLT lost' was 0.69 of the real, its temporal KLT losses
+      // 0.30 and its tracks of 16-31 frames 0.51 of the real share, against 0.97, 0.47 and 0.70 now.
+      // Isotropic as the real room's weak surfaces are: in the real V1_01 frames, 7 x 7 windows
+      // whose structure tensor's smaller eigenvalue is 2-5 DN^2/px^2 have a median eigenvalue ratio
+      // of 2.4 (5-20: 2.1). The grain once stretched 8:1 gave ratios of 10-12: edges, on which
+      // corners slide along (the aperture problem) and fail the reference alignment under noise alone.
+      add_value_noise(c, 16, 0.3f, rng.next());
+      add_value_noise(c, 8, 0.15f, rng.next());
+      add_value_noise(c, 2, 0.3f, rng.next());
       // One mark per 128 x 128 texels, 2-8 texels across, 0.15-0.3 from the mean.
       const int marks = n * n / 16384;
       for (int k = 0; k < marks; ++k) {

@@ -31,10 +31,10 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
   app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}));
   app.add_option("--without", o->without,
-                 "Switch causes of the preset off (ablation): lights, plain-surfaces, auto-exposure, exposure-steps (continuous exposure, "
+                 "Switch causes of the preset off (ablation): lights, plain-surfaces, markings, auto-exposure, exposure-steps (continuous exposure, "
                  "corrected by 30% every frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, blur, psf, vehicle-body, pixel-area (one ray per "
                  "pixel, isotropic texture footprint)")
-      ->check(CLI::IsMember({"lights", "plain-surfaces", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
+      ->check(CLI::IsMember({"lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -74,6 +74,7 @@ Action register_simulate(CLI::App& app) {
       sim::Preset& p = so.preset;
       if (w == "lights") p.materials.light_share = 0.0;
       if (w == "plain-surfaces") p.materials.plain_share = 0.0;
+      if (w == "markings") p.materials.marking_share = 0.0;
       if (w == "auto-exposure") p.auto_exposure.enabled = false;
       if (w == "exposure-steps") {  // the continuous controller of the other presets: every frame, its default rate
         const sim::AutoExposureOptions continuous;
