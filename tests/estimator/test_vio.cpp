@@ -31,7 +31,10 @@ const fs::path kData = SULVIO_DATA_DIR;
 /// rendered once per test process into a folder of its own (ctest runs test cases in parallel
 /// processes; `tag` names the folder).
 const fs::path& sequence(const char* tag) {
-  static const fs::path dir = [tag] {
+  static std::map<std::string, fs::path> folders;  // one per tag, also when one process runs every test case
+  const auto [it, fresh] = folders.try_emplace(tag);
+  if (!fresh) return it->second;
+  it->second = [tag] {
     const fs::path out = fs::path(SULVIO_TEST_TMP) / (std::string("vio_e2e_MH_04_20s_") + tag);
     std::vector<std::size_t> lines;
     const fs::path gt = kData / "euroc" / "MH_04_difficult" / "groundtruth_19s-41s.txt";
@@ -43,7 +46,7 @@ const fs::path& sequence(const char* tag) {
     sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o).write(out, /*overwrite=*/true);
     return out;
   }();
-  return dir;
+  return it->second;
 }
 
 struct Run {

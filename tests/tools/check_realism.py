@@ -16,7 +16,7 @@ its cause is switched off (--without, checked once each):
   - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 40%
     of the real ones (real 21.8 per frame, 22.2 here, 6.7 without the body: cam1 cannot see what
     it hides);
-  - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.5 tracks per
+  - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.3 tracks per
     frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.05,
     3.0 with one ray per pixel; 0.94 before the plain surfaces took 85% of the regions). Simulated
     at 20 Hz, this bound is absolute, not against REAL_DIR;
@@ -65,8 +65,8 @@ def main():
     if lost["sim"] is None or not lost["real"] or not lost["sim"] >= 0.4 * lost["real"]:
         failures.append("stereo failures per frame: KLT lost: sim %s, below 0.4 x the real %s" % (num(lost["sim"]), num(lost["real"])))
     align = rows["temporal losses per frame: reference alignment"]["sim"]
-    if align is None or not align <= 1.5:
-        failures.append("temporal losses per frame: reference alignment %s, above 1.5 (real frames at 20 Hz: 0.65)" % num(align))
+    if align is None or not align <= 1.3:
+        failures.append("temporal losses per frame: reference alignment %s, above 1.3 (real frames at 20 Hz: 0.65)" % num(align))
     strong = rows["detector score, 90th percentile"]
     if strong["sim"] is None or not strong["real"] or not strong["sim"] >= 0.35 * strong["real"]:
         failures.append("detector score, 90th percentile: sim %s, below 0.35 x the real %s" % (num(strong["sim"]), num(strong["real"])))

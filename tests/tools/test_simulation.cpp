@@ -706,6 +706,11 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     text.replace(at, from.size(), to);
     std::ofstream(record, std::ios::binary) << text;
   };
+  auto erase_line = [](std::string* text, const std::string& key) {
+    const std::size_t a = text->find(key), b = text->find('\n', a);
+    REQUIRE(a != std::string::npos);
+    text->erase(a, b - a + 1);
+  };
   damaged("focal_scale: [", "focal_scale: [0, ");  // 3 numbers
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("focal_scale"));
   damaged("focal_scale: [", "focal_scale: [0.01, 1] #");  // a focal length of 1%
@@ -730,8 +735,23 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 6"));
   damaged("format_version: 5", "format_version: 4");  // with the layout and the markings: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'layout' needs format_version 5"));
+  {
+    std::string v4_with_markings = good;
+    erase_line(&v4_with_markings, "  layout: {");
+    v4_with_markings.replace(v4_with_markings.find("format_version: 5"), 17, "format_version: 4");
+    std::ofstream(record, std::ios::binary) << v4_with_markings;
+    CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'markings' need format_version 5"));
+    std::string markings_alone = good;
+    erase_line(&markings_alone, "  materials: {");
+    std::ofstream(record, std::ios::binary) << markings_alone;
+    CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'markings' need 'materials'"));
+  }
+  damaged("floor_m2_per_box: 12", "floor_m2_per_box: -12");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("floor_m2_per_box must be a positive number"));
+  damaged("marking_max_m: 0.59999999999999998", "marking_max_m: 1e9");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("scene markings out of range"));
   damaged("marking_share: 0.5", "marking_share: 1.5");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("materials"));
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("scene markings out of range"));
   damaged("marking_contrast_max: ", "was_marking_contrast_max: ");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("marking_contrast_max"));
   damaged("format_version: 5", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
@@ -740,11 +760,6 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
   damaged("light_rel: ", "light_rel: 0.5, was_light_rel: ");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("jitter"));
-  auto erase_line = [](std::string* text, const std::string& key) {
-    const std::size_t a = text->find(key), b = text->find('\n', a);
-    REQUIRE(a != std::string::npos);
-    text->erase(a, b - a + 1);
-  };
   auto as_v4 = [&](std::string text) {
     // The record as version 4 wrote it: no layout, no markings.
     erase_line(&text, "  layout: {");

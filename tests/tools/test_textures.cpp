@@ -292,15 +292,47 @@ TEST_CASE("Scene: markings sit inside their patch, on the plain material they le
         const double r_in = marked.radiance(bank, 5, Vec3(uc, vc, z), down, 0.003), r_plain = plain.radiance(bank, 5, Vec3(uc, vc, z), down, 0.003);
         ++inside;
         if (std::abs(r_in - r_plain) > 1e-3) ++differ;
-        // A point of the cell outside the rectangle.
-        const double uo = p.mark_u0 - static_cast<double>(i) * d.patch_m > 0.02 ? static_cast<double>(i) * d.patch_m + 0.01 : p.mark_u1 + 0.01;
-        if (uo >= static_cast<double>(i + 1) * d.patch_m) continue;
-        ++outside;
-        CHECK(&p.at(uo, vc) == static_cast<const sim::Surface*>(&p));
-        CHECK(marked.radiance(bank, 5, Vec3(uo, vc, z), down, 0.003) == plain.radiance(bank, 5, Vec3(uo, vc, z), down, 0.003));
+        // Points of the cell outside the rectangle, beside it in u and in v.
+        const double u_lo = static_cast<double>(i) * d.patch_m, v_lo = static_cast<double>(j) * d.patch_m;
+        const double uo = p.mark_u0 - u_lo > 0.02 ? u_lo + 0.01 : p.mark_u1 + 0.01;
+        const double vo = p.mark_v0 - v_lo > 0.02 ? v_lo + 0.01 : p.mark_v1 + 0.01;
+        for (const auto& [pu, pv] : {std::pair{uo, vc}, std::pair{uc, vo}}) {
+          if (pu >= u_lo + d.patch_m || pv >= v_lo + d.patch_m) continue;
+          ++outside;
+          CHECK(&p.at(pu, pv) == static_cast<const sim::Surface*>(&p));
+          CHECK(marked.radiance(bank, 5, Vec3(pu, pv, z), down, 0.003) == plain.radiance(bank, 5, Vec3(pu, pv, z), down, 0.003));
+        }
       }
   INFO(inside << " markings probed, " << differ << " differ from the plain material at their centre; " << outside << " points outside");
   CHECK(inside == 24);
-  CHECK(outside >= 12);
+  CHECK(outside >= 24);
   CHECK(differ >= 18);
+  // Each patch draws its own rectangle (the patches of one 3 m region share the material, not the marking).
+  std::vector<double> offsets;
+  for (std::int64_t i = 0; i < 3; ++i)
+    for (std::int64_t j = 0; j < 3; ++j) {
+      const sim::Patch p = marked.patch_cell(5, i, j);
+      offsets.push_back(p.mark_u0 - static_cast<double>(i) * d.patch_m);
+    }
+  std::sort(offsets.begin(), offsets.end());
+  CHECK(std::adjacent_find(offsets.begin(), offsets.end()) == offsets.end());
+  // The share is the probability of a marking; a side never exceeds the patch.
+  d.materials.marking_share = 0.5;
+  d.patch_m = 0.4;  // below marking_max_m
+  const sim::Scene half(d);
+  int cells = 0, with = 0;
+  for (int face = 0; face < 6; ++face)
+    for (std::int64_t i = -10; i < 10; ++i)
+      for (std::int64_t j = -5; j < 5; ++j) {
+        const sim::Patch p = half.patch_cell(face, i, j);
+        ++cells;
+        if (!p.marked) continue;
+        ++with;
+        CHECK(p.mark_u1 - p.mark_u0 <= 0.4 + 1e-12);
+        CHECK(p.mark_v1 - p.mark_v0 <= 0.4 + 1e-12);
+        CHECK(p.mark_u0 >= static_cast<double>(i) * 0.4 - 1e-12);
+        CHECK(p.mark_u1 <= static_cast<double>(i + 1) * 0.4 + 1e-12);
+      }
+  INFO(with << " of " << cells << " patches marked at a share of 0.5");
+  CHECK(std::abs(static_cast<double>(with) / cells - 0.5) < 0.06);  // 1200 draws: 4 sigma is 0.058
 }

@@ -130,9 +130,11 @@ Scene::Scene(SceneDescription description) : d_(std::move(description)) {
   const SceneMaterials& mt = d_.materials;
   if (!(mt.region_m >= 0.0 && mt.region_m <= 1e3 && mt.plain_share >= 0.0 && mt.plain_share <= 1.0 && mt.light_share >= 0.0 && mt.light_share <= 1.0 &&
         mt.light_radiance_min > 0.0 && mt.light_radiance_max >= mt.light_radiance_min && mt.light_radiance_max <= 100.0 &&
-        mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0 && mt.marking_share >= 0.0 && mt.marking_share <= 1.0 &&
-        mt.marking_min_m > 0.0 && mt.marking_max_m >= mt.marking_min_m && mt.marking_contrast_min >= 0.0 && mt.marking_contrast_max >= mt.marking_contrast_min && mt.marking_contrast_max <= 4.0))
+        mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0))
     throw std::invalid_argument("scene materials out of range (shares in [0, 1], radiances positive)");
+  if (!(mt.marking_share >= 0.0 && mt.marking_share <= 1.0 && mt.marking_min_m > 0.0 && mt.marking_max_m >= mt.marking_min_m &&
+        mt.marking_max_m <= 1e3 && mt.marking_contrast_min >= 0.0 && mt.marking_contrast_max >= mt.marking_contrast_min && mt.marking_contrast_max <= 4.0))
+    throw std::invalid_argument("scene markings out of range (share in [0, 1], sides 0 < min <= max <= 1000 m, contrasts 0 <= min <= max <= 4)");
   for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
     const Box& b = d_.boxes[k];
     if (!((b.hi - b.lo).minCoeff() > 0.0)) throw std::invalid_argument("every box must have a positive size");

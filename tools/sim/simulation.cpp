@@ -248,6 +248,8 @@ Preset preset(const std::string& name) {
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
     p.materials.marking_share = 0.5;
+    p.materials.marking_min_m = 0.05;
+    p.materials.marking_max_m = 0.6;
     p.materials.marking_contrast_min = 1.2;
     p.materials.marking_contrast_max = 2.5;
     p.layout.floor_m2_per_box = 12.0;
@@ -268,9 +270,11 @@ Preset preset(const std::string& name) {
     p.auto_exposure.enabled = true;
     p.auto_exposure.target_dn[0] = 146.0;  // the real frames' means, cam0 and cam1
     p.auto_exposure.target_dn[1] = 131.0;
-    // The real frames' exposure steps: 1.4-1.9% of the mid-tones, on frames 3 apart (docs/simulator.md).
+    // The real frames' exposure steps: 1.4-1.9% of the mid-tones (mean 1.63%), on frames 3 apart
+    // (docs/simulator.md). Rendered, a step_rel of 0.015 gave 1.2-1.7% (mean 1.45%), 0.017 gave
+    // 1.45-2.04% (1.72%), 0.016 gives 1.47-1.81% (1.59%; the 73 frames of the realism table, 4 rooms).
     p.auto_exposure.update_frames = 3;
-    p.auto_exposure.step_rel = 0.015;
+    p.auto_exposure.step_rel = 0.016;
     p.auto_exposure.rate = 0.6;
     // Their frame-to-frame brightness change (mid-tones, steps left out): std 0.09% in cam0, 0.17%
     // in cam1, correlated 0.56 between the cameras: the light's share 0.066%, cam1's own 0.10%,
@@ -1126,7 +1130,10 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
   }
   if (const YAML::Node l = p["layout"]) {  // the boxes are in the scene; the layout that placed them, for readers and re-use
     if (version < kFormatVersionEuroc) throw IoError(record, l.Mark().line + 1, "'layout' needs format_version " + std::to_string(kFormatVersionEuroc));
-    for (const auto& [k, v] : fields(pr.layout)) *v = get<double>(l, k, record);
+    for (const auto& [k, v] : fields(pr.layout)) {
+      *v = get<double>(l, k, record);
+      if (!(std::isfinite(*v) && *v > 0.0)) throw IoError(record, l.Mark().line + 1, std::string("'layout': ") + k + " must be a positive number");
+    }
   }
   auto read_list = [&](const YAML::Node& n, const char* key, double* out, int count) {
     const YAML::Node c = n[key];

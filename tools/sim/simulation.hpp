@@ -139,8 +139,9 @@ class Simulation {
   static Simulation create(const Trajectory& trajectory, const std::filesystem::path& trajectory_file,
                            const std::vector<std::size_t>& source_lines, const std::filesystem::path& calibration_dir,
                            const SimulationOptions& options);
-  /// Rebuild from a folder written by write(): mav0/sim/ and the cameras' sensor.yaml. A version-2 record (euroc, before
-  /// 2026-12-17) rebuilds the same truth, but its plain surfaces and edges re-render differently from its images.
+  /// Rebuild from a folder written by write(): mav0/sim/ and the cameras' sensor.yaml. A record of version 2, 3 or 4 (euroc,
+  /// before the changes of 2026-12-17) rebuilds the same truth, but its plain surfaces (and a version 2's edges) re-render
+  /// differently from its images.
   static Simulation load(const std::filesystem::path& dataset_root);
   /// The format_version of a folder's record (0: no mav0/sim/scene.yaml); IoError if unreadable.
   static int record_format_version(const std::filesystem::path& dataset_root);
