@@ -294,9 +294,9 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
         std::uint64_t k = cell_hash(hash_combine(d_.seed, 0x3a4b1), i, j);
         auto mark = [&k] { k = mix64(k); return to_unit(k); };
         if (mark() < m.marking_share) {
-          const double size = std::min(m.marking_max_m, d_.patch_m);
-          const double su = std::min(size, m.marking_min_m * std::pow(m.marking_max_m / m.marking_min_m, mark()));
-          const double sv = std::min(size, m.marking_min_m * std::pow(m.marking_max_m / m.marking_min_m, mark()));
+          auto side = [&] { return std::min(d_.patch_m, m.marking_min_m * std::pow(m.marking_max_m / m.marking_min_m, mark())); };
+          const double su = side();  // one draw per statement: u's side first
+          const double sv = side();
           p.marked = true;
           p.mark_u0 = (static_cast<double>(i) * d_.patch_m) + mark() * (d_.patch_m - su);
           p.mark_v0 = (static_cast<double>(j) * d_.patch_m) + mark() * (d_.patch_m - sv);

@@ -804,10 +804,11 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     e << YAML::Comment("sulvio simulation record: rebuilds the truth (and the images) of this folder");
     e << YAML::BeginMap;
     const bool pixel_area = preset_.photometric.edge_samples > 1 || preset_.photometric.anisotropic_samples > 1;
+    const bool layout = custom_layout(preset_.layout);
     const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
-                    preset_.vehicle_body.enabled() || preset_.jitter.any() || custom_layout(preset_.layout);
+                    preset_.vehicle_body.enabled() || preset_.jitter.any() || layout;
     e << YAML::Key << "format_version" << YAML::Value << current_format_version(euroc_keys);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
@@ -875,7 +876,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
         << YAML::Key << "rim_from" << YAML::Value << fmt17(vb.rim_from);
       e << YAML::EndMap;
     }
-    if (custom_layout(preset_.layout)) {
+    if (layout) {
       SceneGenerationOptions l = preset_.layout;
       e << YAML::Key << "layout" << YAML::Value << YAML::Flow << YAML::BeginMap;
       for (const auto& [k, v] : fields(l)) e << YAML::Key << k << YAML::Value << fmt17(*v);
