@@ -14,14 +14,14 @@ its cause is switched off (--without, checked once each):
   - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
   - sensor noise: the median KLT residual within 30%;
   - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 40%
-    of the real ones (real 21.8 per frame, 22.2 here, 6.7 without the body: cam1 cannot see what
+    of the real ones (real 21.8 per frame, 19.8 here, 5.5 without the body: cam1 cannot see what
     it hides);
   - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.3 tracks per
-    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.05,
-    3.0 with one ray per pixel; 0.94 before the plain surfaces took 85% of the regions). Simulated
+    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.06,
+    1.13 with the edge step of 0.15, 3.1 with one ray per pixel). Simulated
     at 20 Hz, this bound is absolute, not against REAL_DIR;
   - the markings (tape, posters, a checkerboard on the plain surfaces): the detector score's 90th
-    percentile at least 0.35 of the real one (real 778; here 410, 131 without the markings);
+    percentile at least 0.35 of the real one (real 778; here 395, 129 without the markings);
   - the auto-exposure's steps (whole rows, every 3rd frame): at least one frame-to-frame brightness
     step of 0.6% or more over the four rooms and both cameras (here 3; 0 with a continuous
     exposure; the real 73 frames of the realism table: 2 in cam0, 5 in cam1). Absolute too: REAL_DIR

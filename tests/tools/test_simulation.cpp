@@ -500,6 +500,7 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(vb_again.rim_from == vb.rim_from);
   const sim::PhotometricOptions &ph = s.preset().photometric, &ph_again = again.preset().photometric;
   CHECK(ph.edge_samples == 3);
+  CHECK(ph.edge_radiance_step == 0.05);  // preset euroc: the grain's edges integrate the pixel's area too
   CHECK(ph_again.edge_samples == ph.edge_samples);
   CHECK(ph_again.edge_radiance_step == ph.edge_radiance_step);
   CHECK(ph_again.edge_depth_step == ph.edge_depth_step);
@@ -698,7 +699,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 5") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 6") != std::string::npos);  // older readers refuse it
   auto damaged = [&](const std::string& from, const std::string& to) {
     std::string text = good;
     const std::size_t at = text.find(from);
@@ -731,14 +732,23 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 5", "format_version: 6");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 6"));
-  damaged("format_version: 5", "format_version: 4");  // with the layout and the markings: inconsistent
+  damaged("format_version: 6", "format_version: 7");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 7"));
+  {
+    // Version 5 has the same keys (its preset's edge step was 0.15, which its record holds): read as it is.
+    damaged("format_version: 6", "format_version: 5");
+    const sim::Simulation v5 = sim::Simulation::load(dir);
+    CHECK(v5.scene().description().materials.markings());
+    CHECK(v5.preset().photometric.edge_radiance_step == made.preset().photometric.edge_radiance_step);
+    const int64_t t = made.frame_times()[3];
+    CHECK(v5.T_w_c(1, t).translation() == made.T_w_c(1, t).translation());
+  }
+  damaged("format_version: 6", "format_version: 4");  // with the layout and the markings: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'layout' needs format_version 5"));
   {
     std::string v4_with_markings = good;
     erase_line(&v4_with_markings, "  layout: {");
-    v4_with_markings.replace(v4_with_markings.find("format_version: 5"), 17, "format_version: 4");
+    v4_with_markings.replace(v4_with_markings.find("format_version: 6"), 17, "format_version: 4");
     std::ofstream(record, std::ios::binary) << v4_with_markings;
     CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'markings' need format_version 5"));
     std::string markings_alone = good;
@@ -754,7 +764,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("scene markings out of range"));
   damaged("marking_contrast_max: ", "was_marking_contrast_max: ");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("marking_contrast_max"));
-  damaged("format_version: 5", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
+  damaged("format_version: 6", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("need format_version 4"));
   damaged("update_frames: 3", "update_frames: 0");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
@@ -764,7 +774,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     // The record as version 4 wrote it: no layout, no markings.
     erase_line(&text, "  layout: {");
     erase_line(&text, "  markings: {");
-    text.replace(text.find("format_version: 5"), 17, "format_version: 4");
+    text.replace(text.find("format_version: 6"), 17, "format_version: 4");
     return text;
   };
   {
@@ -818,7 +828,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     CHECK(old.project(1, t, p->p_w) == made.project(1, t, p->p_w));
   }
   // The steps are read back, not left at their defaults.
-  damaged("edge_radiance_step: 0.14999999999999999, edge_depth_step: 0.029999999999999999", "edge_radiance_step: 0.5, edge_depth_step: 0.25");
+  damaged("edge_radiance_step: 0.050000000000000003, edge_depth_step: 0.029999999999999999", "edge_radiance_step: 0.5, edge_depth_step: 0.25");
   {
     const sim::Simulation s2 = sim::Simulation::load(dir);
     CHECK(s2.preset().photometric.edge_radiance_step == 0.5);

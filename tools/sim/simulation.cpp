@@ -27,15 +27,19 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 5: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// Version 6: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
 // materials, markings, layout, calibration_error, imu_errors, vehicle_body, jitter, true_rig,
 // true_imu), so that an older reader refuses it rather than render other images. Records without
-// them stay version 1, byte for byte. Version 4 is the same record before the markings and the
-// preset's own layout (2026-12-17), version 3 before the auto-exposure's steps and the brightness
-// jitter, version 2 before pixel_area and the isotropic grain of the plain surfaces: all still read,
-// as their truth (poses, geometry, IMU) does not depend on them. Re-rendered, their plain surfaces
-// differ from their images (the grain is finer since version 5), and a version 2 folder's edges too.
-constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEuroc = 5;
+// them stay version 1, byte for byte. Version 5 has the same keys: the preset's edge step was 0.15
+// (its record says so, and renders it again; `--if-missing` refuses it so that a cache of preset
+// euroc is re-rendered with the step of 0.05, 2026-12-17). Version 4 is the same record before the
+// markings and the preset's own layout (2026-12-17), version 3 before the auto-exposure's steps and
+// the brightness jitter, version 2 before pixel_area and the isotropic grain of the plain surfaces:
+// all still read, as their truth (poses, geometry, IMU) does not depend on them. Re-rendered, their
+// plain surfaces differ from their images (the grain is finer since version 5), and a version 2
+// folder's edges too.
+constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEurocV5 = 5,
+              kFormatVersionEuroc = 6;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -264,6 +268,12 @@ Preset preset(const std::string& name) {
     // ray-casting time).
     p.photometric.edge_samples = 3;
     p.photometric.anisotropic_samples = 4;
+    // Which pixels count as edges: a radiance step of 0.05 to a neighbour (white = 1), not the default
+    // 0.15, so that the plain surfaces' grain and the markings' weaker edges integrate the pixel's area
+    // too. Realism table (73 frames, 4 rooms): reference-alignment losses 2.36 -> 1.93 of the real
+    // (0.03: 1.92; 0.005, nearly every pixel: 1.78 at 4 times the rendering time), tracks of 4-7
+    // frames +0.068 -> +0.045; 4 s of V1_01 rendered in 12.0 s instead of 9.3.
+    p.photometric.edge_radiance_step = 0.05;
     p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
     p.photometric.shot_noise_dn = 0.0115; //   0.85 DN at 40 DN, 1.6 DN at 200 DN
@@ -1034,7 +1044,7 @@ Simulation Simulation::load(const fs::path& root) {
   const YAML::Node y = read_record(record);
   const int version = get<int>(y, "format_version", record);
   if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEurocV3 && version != kFormatVersionEurocV4 &&
-      version != kFormatVersionEuroc)
+      version != kFormatVersionEurocV5 && version != kFormatVersionEuroc)
     throw IoError(record, "unsupported format_version " + std::to_string(version));
 
   try {
@@ -1130,7 +1140,7 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     if (!vb.enabled()) throw IoError(record, b.Mark().line + 1, "'vehicle_body' needs a radiance > 0");
   }
   if (const YAML::Node l = p["layout"]) {  // the boxes are in the scene; the layout that placed them, for readers and re-use
-    if (version < kFormatVersionEuroc) throw IoError(record, l.Mark().line + 1, "'layout' needs format_version " + std::to_string(kFormatVersionEuroc));
+    if (version < kFormatVersionEurocV5) throw IoError(record, l.Mark().line + 1, "'layout' needs format_version " + std::to_string(kFormatVersionEurocV5));
     for (const auto& [k, v] : fields(pr.layout)) {
       *v = get<double>(l, k, record);
       if (!(std::isfinite(*v) && *v > 0.0)) throw IoError(record, l.Mark().line + 1, std::string("'layout': ") + k + " must be a positive number");
@@ -1187,7 +1197,7 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
   if (const YAML::Node mt = sc["materials"])
     for (const auto& [k, v] : fields(d.materials)) *v = get<double>(mt, k, record);
   if (const YAML::Node mk = sc["markings"]) {
-    if (version < kFormatVersionEuroc) throw IoError(record, mk.Mark().line + 1, "'markings' need format_version " + std::to_string(kFormatVersionEuroc));
+    if (version < kFormatVersionEurocV5) throw IoError(record, mk.Mark().line + 1, "'markings' need format_version " + std::to_string(kFormatVersionEurocV5));
     if (!sc["materials"]) throw IoError(record, mk.Mark().line + 1, "'markings' need 'materials'");
     for (const auto& [k, v] : marking_fields(d.materials)) *v = get<double>(mk, k, record);
   }

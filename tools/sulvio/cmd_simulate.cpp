@@ -48,7 +48,7 @@ Action register_simulate(CLI::App& app) {
       if (std::filesystem::exists(final_out / "mav0")) {
         // A record of an older format was rendered by an older simulator: its images are not what
         // this one renders (version 2: before the pixel area and the isotropic grain; 3: before the
-        // exposure steps; 4: before the markings, the layout and the finer grain).
+        // exposure steps; 4: before the markings, the layout and the finer grain; 5: the edge step of 0.15).
         const int v = sim::Simulation::record_format_version(final_out);
         if (v != 0 && v != sim::Simulation::current_format_version(false) && v != sim::Simulation::current_format_version(true))
           throw IoError(final_out / "mav0" / "sim" / "scene.yaml", "format_version " + std::to_string(v) +
