@@ -735,13 +735,18 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   damaged("format_version: 6", "format_version: 7");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 7"));
   {
-    // Version 5 has the same keys (its preset's edge step was 0.15, which its record holds): read as it is.
-    damaged("format_version: 6", "format_version: 5");
-    const sim::Simulation v5 = sim::Simulation::load(dir);
-    CHECK(v5.scene().description().materials.markings());
-    CHECK(v5.preset().photometric.edge_radiance_step == made.preset().photometric.edge_radiance_step);
+    // A version-5 record has the same keys, with the preset's edge step of then (0.15): read as it is.
+    std::string v5 = good;
+    v5.replace(v5.find("format_version: 6"), 17, "format_version: 5");
+    const std::string step = "edge_radiance_step: 0.050000000000000003";
+    REQUIRE(v5.find(step) != std::string::npos);
+    v5.replace(v5.find(step), step.size(), "edge_radiance_step: 0.14999999999999999");
+    std::ofstream(record, std::ios::binary) << v5;
+    const sim::Simulation old = sim::Simulation::load(dir);
+    CHECK(old.scene().description().materials.markings());
+    CHECK(old.preset().photometric.edge_radiance_step == 0.15);
     const int64_t t = made.frame_times()[3];
-    CHECK(v5.T_w_c(1, t).translation() == made.T_w_c(1, t).translation());
+    CHECK(old.T_w_c(1, t).translation() == made.T_w_c(1, t).translation());
   }
   damaged("format_version: 6", "format_version: 4");  // with the layout and the markings: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'layout' needs format_version 5"));
