@@ -1043,8 +1043,7 @@ Simulation Simulation::load(const fs::path& root) {
   const fs::path record = require_file(mav0 / "sim" / "scene.yaml", "simulation record (not a folder written by 'sulvio simulate'?)");
   const YAML::Node y = read_record(record);
   const int version = get<int>(y, "format_version", record);
-  if (version != kFormatVersion && version != kFormatVersionEurocV2 && version != kFormatVersionEurocV3 && version != kFormatVersionEurocV4 &&
-      version != kFormatVersionEurocV5 && version != kFormatVersionEuroc)
+  if (version < kFormatVersion || version > kFormatVersionEuroc)  // every version from 1 to the current one is read
     throw IoError(record, "unsupported format_version " + std::to_string(version));
 
   try {
