@@ -18,7 +18,9 @@ draws another, and single rooms differ a lot (stereo matches 88 to 154 per frame
 
 The statistics: stereo matches and stereo failures by check per frame, temporal losses per frame
 (KLT, and the alignment with the reference patch), the share of tracks per length bin, each camera's image mean, standard deviation, saturated
-share and gradient-magnitude shares, and the median and 90th percentile of the quality signals.
+share, gradient-magnitude shares, exposure steps (and those undone at the next update) and brightness drift,
+the median and 90th percentile of the quality signals, and the stereo matches' depth (10th
+percentile, median, 90th).
 """
 import argparse, json, os, subprocess, sys
 
@@ -55,11 +57,17 @@ def rows(j):
             out.append((cam + " gradient below %s DN/px" % e, im["gradient_below_" + e], "rel"))
         out.append((cam + " exposure steps (>= 0.6%) per 100 frames", im.get("exposure_steps_per_100_frames"), "rel"))
         out.append((cam + " frame-to-frame brightness change (no step), std %", im.get("brightness_change_std_pct"), "rel"))
+        out.append((cam + " exposure steps undone 3 frames later, per 100 frames", im.get("exposure_steps_undone_per_100_frames"), "rel"))
+        out.append((cam + " brightness drift over 40 frames (no step), RMS %", im.get("brightness_drift_40_frames_rms_pct"), "rel"))
     for k, name in (("detector_score", "detector score"), ("gradient_dn_px", "gradient strength, DN/px"),
                     ("klt_residual_dn", "KLT residual, DN"), ("epipolar_px", "stereo epipolar error, px")):
         q = j["quality_signals"][k]
         out.append((name + ", median", q["median"], "rel"))
         out.append((name + ", 90th percentile", q["p90"], "rel"))
+    # How far the scene is: the stereo matches' depth (triangulated through each folder's sensor.yaml).
+    d = j.get("stereo_depth_m") or {}
+    for k, name in (("p10", "10th percentile"), ("median", "median"), ("p90", "90th percentile")):
+        out.append(("stereo depth along cam0's axis, m, " + name, d.get(k), "rel"))
     return out
 
 def frame_times(folder):

@@ -12,6 +12,7 @@
 #include "sim/simulation.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/euroc.hpp"
+#include "sulvio/core/geometry.hpp"
 #include "sulvio/core/io_error.hpp"
 #include "sulvio/core/metrics.hpp"
 #include "sulvio/factors/imu_preintegration.hpp"
@@ -46,9 +47,14 @@ struct ImageStats {
   // away from black and saturation) in both images. A change of 0.6% or more counts as an exposure
   // step (the real V1_01 frames: steps of 1.4-1.9%, the rest within +-0.4%).
   static constexpr double kStepLog = 0.006;
+  // The drift: the brightness summed over the changes below a step, its RMS change over 40 frames.
+  // An auto-exposure that over-corrects undoes a step at its next update (3 frames later on EuRoC).
+  static constexpr std::size_t kDriftFrames = 40, kUpdateFrames = 3;
   GrayImage prev;
   std::size_t pairs = 0, steps = 0;
   std::vector<double> small;  // the changes below a step
+  std::vector<double> level{0.0};  // the brightness without the steps, log, one per frame
+  std::vector<std::pair<std::size_t, int>> step_at;  // pair index, sign
   void add_change(const GrayImage& im) {
     if (prev.width == im.width && prev.height == im.height && !im.pixels.empty()) {
       double a = 0, b = 0;
@@ -58,12 +64,15 @@ struct ImageStats {
       }
       if (a > 0 && b > 0) {
         const double d = std::log(b / a);
-        ++pairs;
         if (std::abs(d) >= kStepLog) {
           ++steps;
+          step_at.emplace_back(pairs, d > 0 ? 1 : -1);
+          level.push_back(level.back());
         } else {
           small.push_back(d);
+          level.push_back(level.back() + d);
         }
+        ++pairs;
       }
     }
     prev = im;
@@ -98,6 +107,20 @@ struct ImageStats {
     saturated += static_cast<double>(sat) / n;
     for (int k = 0; k < 3; ++k) grad_below[k] += static_cast<double>(below[k]) / static_cast<double>(inner);
   }
+  double drift_rms() const {
+    if (level.size() <= kDriftFrames) return std::nan("");
+    double sum = 0;
+    for (std::size_t k = kDriftFrames; k < level.size(); ++k) sum += (level[k] - level[k - kDriftFrames]) * (level[k] - level[k - kDriftFrames]);
+    return std::sqrt(sum / static_cast<double>(level.size() - kDriftFrames));
+  }
+  std::size_t steps_undone() const {
+    std::size_t n = 0;
+    for (const auto& [i, sign] : step_at)
+      n += std::any_of(step_at.begin(), step_at.end(), [&](const auto& o) {
+        return o.second == -sign && (o.first == i + kUpdateFrames || o.first + kUpdateFrames == i);
+      });
+    return n;
+  }
   nlohmann::ordered_json json() const {
     const double f = std::max(frames, 1.0);
     return {{"mean_dn", mean / f},
@@ -107,7 +130,9 @@ struct ImageStats {
             {"gradient_below_4", grad_below[1] / f},
             {"gradient_below_16", grad_below[2] / f},
             {"exposure_steps_per_100_frames", pairs ? 100.0 * static_cast<double>(steps) / static_cast<double>(pairs) : std::nan("")},
-            {"brightness_change_std_pct", small.size() > 1 ? 100.0 * compute_stats(small).std : std::nan("")}};
+            {"brightness_change_std_pct", small.size() > 1 ? 100.0 * compute_stats(small).std : std::nan("")},
+            {"exposure_steps_undone_per_100_frames", pairs ? 100.0 * static_cast<double>(steps_undone()) / static_cast<double>(pairs) : std::nan("")},
+            {"brightness_drift_40_frames_rms_pct", 100.0 * drift_rms()}};
   }
 };
 
@@ -181,6 +206,14 @@ Action register_track(CLI::App& app) {
     stream.seek(std::min(o->start, stream.size()));
     const std::size_t end = o->frames ? std::min(stream.size(), stream.position() + o->frames) : stream.size();
     const Mat3 R_b_c0 = ds.cam0().T_b_c.so3().matrix();
+    // A stereo match's depth along cam0's axis, triangulated through the folder's own sensor.yaml.
+    const std::vector<SE3> rig = {SE3(), ds.cam0().T_b_c.inverse() * ds.cam1().T_b_c};
+    auto stereo_depth = [&](const Vec2& px0, const Vec2& px1) {
+      Vec3 b0, b1, p;
+      if (!ds.cam0().model->unproject(px0, &b0) || !ds.cam1().model->unproject(px1, &b1) || !triangulate(rig, {b0.normalized(), b1.normalized()}, &p))
+        return std::nan("");
+      return p.z();
+    };
 
     std::vector<double> ms, stereo_counts, feature_counts, track_err, disp_err;
     FrontendTimings sum;
@@ -189,7 +222,7 @@ Action register_track(CLI::App& app) {
     ImageStats image_stats[2];
     // Quality signals: the detector score at detection, the KLT residual of tracked observations,
     // the epipolar error of stereo matches and the gradient strength of all.
-    std::vector<double> q_score, q_residual, q_epipolar, q_gradient, disparity;
+    std::vector<double> q_score, q_residual, q_epipolar, q_gradient, disparity, depth;
     std::size_t tracked_obs = 0, outliers = 0, stereo_obs = 0, stereo_outliers = 0, failures = 0;
     // Errors against the truth by track age: 1, 2-3, 4-7, ... frames.
     constexpr int kAgeBins = 7;
@@ -240,7 +273,7 @@ Action register_track(CLI::App& app) {
         auto keep = [](std::vector<double>& v, double x) { if (std::isfinite(x)) v.push_back(x); };
         if (f.age == 0) keep(q_score, q[QualitySignal::kDetectorScore]);
         else keep(q_residual, q[QualitySignal::kKltResidual]);
-        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]), keep(disparity, f.px0.x() - f.px1.x());
+        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]), keep(disparity, f.px0.x() - f.px1.x()), keep(depth, stereo_depth(f.px0, f.px1));
         keep(q_gradient, q[QualitySignal::kGradientStrength]);
       }
       ms.push_back(rec.timings.total_ms);
@@ -322,6 +355,7 @@ Action register_track(CLI::App& app) {
                 median(q_score), percentile(q_score, 0.9), median(q_residual), percentile(q_residual, 0.9), median(q_epipolar),
                 percentile(q_epipolar, 0.9), median(q_gradient), percentile(q_gradient, 0.9));
     std::printf("stereo disparity (raw x0 - x1), 10%% / median / 90%%: %.1f / %.1f / %.1f px\n", percentile(disparity, 0.1), median(disparity), percentile(disparity, 0.9));
+    std::printf("stereo depth along cam0's axis, 10%% / median / 90%%: %.2f / %.2f / %.2f m\n", percentile(depth, 0.1), median(depth), percentile(depth, 0.9));
     std::printf("ms per stereo frame: median %.2f, mean %.2f, 95%% %.2f (%d OpenCV thread%s)\n", median(ms), mean(ms), percentile(ms, 0.95),
                 o->threads, o->threads == 1 ? "" : "s");
     std::printf("  pyramids %.2f | temporal KLT %.2f | RANSAC %.2f | detection %.2f | stereo %.2f | records %.2f (mean ms)\n",
@@ -377,6 +411,8 @@ Action register_track(CLI::App& app) {
       // principal points' difference and the distortion). For comparing scenes seen by one rig.
       j["stereo_disparity_px"] = dist(disparity);
       j["stereo_disparity_px"]["p10"] = percentile(disparity, 0.1);
+      j["stereo_depth_m"] = dist(depth);
+      j["stereo_depth_m"]["p10"] = percentile(depth, 0.1);
       if (truth) {
         j["median_track_error_px"] = median(track_err);
         j["outlier_fraction"] = outlier_fraction;
