@@ -13,21 +13,24 @@ its cause is switched off (--without, checked once each):
     vehicle's rim saturate too);
   - plain surfaces: each camera's share of pixels with gradient below 4 DN/px within 20%;
   - sensor noise: the median KLT residual within 30%;
-  - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 40%
-    of the real ones (real 21.8 per frame, 19.8 here, 5.5 without the body: cam1 cannot see what
-    it hides);
-  - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.3 tracks per
-    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.06,
-    1.13 with the edge step of 0.15, 3.1 with one ray per pixel). Simulated
-    at 20 Hz, this bound is absolute, not against REAL_DIR;
+  - the room around the whole trajectory, its walls 1-1.5 m beyond it: the stereo matches' depth
+    along cam0's axis, median and 90th percentile, within 20% of the real ones (real 2.21 and
+    2.75 m; here 2.23 and 2.58; 3.83 and 5.93 without, in a room around the MAV at rest);
+  - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 60%
+    of the real ones (real 21.8 per frame, 25.6 here, 9.4 without the body: cam1 cannot see what
+    it hides; 19.8 and 5.5 in the room of format_version 6);
+  - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.7 tracks per
+    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.37,
+    2.11 with one ray per pixel; 1.06 and 3.1 in the room of format_version 6). Simulated at 20 Hz,
+    this bound is absolute, not against REAL_DIR;
   - the markings (tape, posters, a checkerboard on the plain surfaces): the detector score's 90th
-    percentile at least 0.35 of the real one (real 778; here 395, 129 without the markings);
+    percentile at least 0.35 of the real one (real 778; here 488, 93 without the markings);
   - the auto-exposure's steps (whole rows, every 3rd frame): at least one frame-to-frame brightness
-    step of 0.6% or more over the four rooms and both cameras (here 3; 0 with a continuous
+    step of 0.6% or more over the four rooms and both cameras (here 14; 0 with a continuous
     exposure; the real 73 frames of the realism table: 2 in cam0, 5 in cam1). Absolute too: REAL_DIR
     at 5 Hz holds other frame pairs;
   - the brightness jitter: each camera's frame-to-frame brightness change (steps left out) has a
-    std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.03%
+    std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.01%
     without the jitter).
 """
 import json, os, subprocess, sys
@@ -62,11 +65,13 @@ def main():
             failures.append("%s saturated share %s, below 0.035" % (cam, num(sat)))
     ratio_within("KLT residual, DN, median", 0.3)
     lost = rows["stereo failures per frame: KLT lost"]
-    if lost["sim"] is None or not lost["real"] or not lost["sim"] >= 0.4 * lost["real"]:
-        failures.append("stereo failures per frame: KLT lost: sim %s, below 0.4 x the real %s" % (num(lost["sim"]), num(lost["real"])))
+    if lost["sim"] is None or not lost["real"] or not lost["sim"] >= 0.6 * lost["real"]:
+        failures.append("stereo failures per frame: KLT lost: sim %s, below 0.6 x the real %s" % (num(lost["sim"]), num(lost["real"])))
     align = rows["temporal losses per frame: reference alignment"]["sim"]
-    if align is None or not align <= 1.3:
-        failures.append("temporal losses per frame: reference alignment %s, above 1.3 (real frames at 20 Hz: 0.65)" % num(align))
+    if align is None or not align <= 1.7:
+        failures.append("temporal losses per frame: reference alignment %s, above 1.7 (real frames at 20 Hz: 0.65)" % num(align))
+    for q in ("median", "90th percentile"):
+        ratio_within("stereo depth along cam0's axis, m, " + q, 0.2)
     strong = rows["detector score, 90th percentile"]
     if strong["sim"] is None or not strong["real"] or not strong["sim"] >= 0.35 * strong["real"]:
         failures.append("detector score, 90th percentile: sim %s, below 0.35 x the real %s" % (num(strong["sim"]), num(strong["real"])))

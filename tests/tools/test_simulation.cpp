@@ -518,6 +518,10 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(again.preset().layout.wall_m_per_box == s.preset().layout.wall_m_per_box);
   CHECK(again.preset().layout.floor_m2_per_pillar == s.preset().layout.floor_m2_per_pillar);
   CHECK(again.scene().description().boxes.size() == s.scene().description().boxes.size());
+  CHECK(mt.marking_tape_share == 1.0);
+  CHECK(mt_again.marking_tape_share == mt.marking_tape_share);
+  CHECK(s.preset().room_encloses_trajectory);
+  CHECK(again.preset().room_encloses_trajectory);
   // Same IMU, same images (the auto-exposure's gains are recomputed from the folder alone).
   const sim::SynthesizedImu imu = s.imu(), imu_again = again.imu();
   REQUIRE(imu_again.samples.size() == ds.imu().size());
@@ -542,6 +546,29 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(again.preset().jitter.camera_rel[1] == s.preset().jitter.camera_rel[1]);
   for (int c = 0; c < 2; ++c)
     for (std::size_t f = 0; f < s.frame_times().size(); ++f) CHECK(again.exposure_gain(c, f) == s.exposure_gain(c, f));
+}
+
+TEST_CASE("Simulator: preset euroc's room encloses the whole trajectory, 1-1.5 m beyond it, whatever window is rendered", "[tools][sim]") {
+  sim::SimulationOptions o;
+  o.preset = sim::preset("euroc");
+  const sim::Simulation start = make(0.0, 1.5, 3, o), later = make(60.0, 1.5, 3, o);
+  const sim::Box &a = start.scene().description().room, &b = later.scene().description().room;
+  CHECK(a.lo == b.lo);
+  CHECK(a.hi == b.hi);
+  CHECK(start.scene().description().boxes.size() == later.scene().description().boxes.size());
+  // The walls stand 1-1.5 m beyond the body's path (the cameras' centres reach a few cm further).
+  Vec3 lo = input().traj.front().T_w_b.translation(), hi = lo;
+  for (const StampedPose& p : input().traj) lo = lo.cwiseMin(p.T_w_b.translation()), hi = hi.cwiseMax(p.T_w_b.translation());
+  for (int k = 0; k < 2; ++k) {
+    CHECK(lo[k] - a.lo[k] > 1.0);
+    CHECK(lo[k] - a.lo[k] < 1.5 + 0.15);
+    CHECK(a.hi[k] - hi[k] > 1.0);
+    CHECK(a.hi[k] - hi[k] < 1.5 + 0.15);
+  }
+  // Around the window alone (as the other presets, and `--without room`), the two rooms differ.
+  o.preset.room_encloses_trajectory = false;
+  const sim::Simulation start_w = make(0.0, 1.5, 3, o), later_w = make(60.0, 1.5, 3, o);
+  CHECK_FALSE(start_w.scene().description().room.lo == later_w.scene().description().room.lo);
 }
 
 TEST_CASE("Simulator: preset euroc's exposure moves in whole steps every 3rd frame, and the brightness jitter has its spread", "[tools][sim]") {
@@ -588,9 +615,11 @@ TEST_CASE("Simulator: preset euroc's exposure moves in whole steps every 3rd fra
   const double expected_corr = bj.light_rel * bj.light_rel / (std::hypot(bj.light_rel, bj.camera_rel[0]) * std::hypot(bj.light_rel, bj.camera_rel[1]));
   INFO("correlation " << corr << ", preset " << expected_corr);
   CHECK(std::abs(corr - expected_corr) < 0.15);
-  // Without the steps (the ablation), the exposure follows the metering on every frame.
+  // Without the steps (the ablation: the continuous controller of the other presets, its rate too),
+  // the exposure follows the metering on every frame.
   o.preset.auto_exposure.update_frames = 1;
   o.preset.auto_exposure.step_rel = 0.0;
+  o.preset.auto_exposure.rate = sim::AutoExposureOptions{}.rate;
   const sim::Simulation smooth = make(20.0, 3.0, 7, o);
   const std::vector<double>& g = smooth.auto_exposure(0);
   std::size_t unchanged = 0;
@@ -699,14 +728,26 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 6") != std::string::npos);  // older readers refuse it
-  auto damaged = [&](const std::string& from, const std::string& to) {
-    std::string text = good;
+  CHECK(good.find("format_version: 7") != std::string::npos);  // older readers refuse it
+  auto erase = [](std::string* text, const std::string& part) {
+    const std::size_t at = text->find(part);
+    REQUIRE(at != std::string::npos);
+    text->erase(at, part.size());
+  };
+  // The record as version 6 wrote it: no room around the whole trajectory, no floor tape.
+  std::string good6 = good;
+  erase(&good6, "  room_encloses_trajectory: true\n");
+  erase(&good6, ", marking_tape_share: 1");
+  good6.replace(good6.find("format_version: 7"), 17, "format_version: 6");
+  auto damaged_from = [&](const std::string& base, const std::string& from, const std::string& to) {
+    std::string text = base;
     const std::size_t at = text.find(from);
     REQUIRE(at != std::string::npos);
     text.replace(at, from.size(), to);
     std::ofstream(record, std::ios::binary) << text;
   };
+  auto damaged = [&](const std::string& from, const std::string& to) { damaged_from(good, from, to); };
+  auto damaged6 = [&](const std::string& from, const std::string& to) { damaged_from(good6, from, to); };
   auto erase_line = [](std::string* text, const std::string& key) {
     const std::size_t a = text->find(key), b = text->find('\n', a);
     REQUIRE(a != std::string::npos);
@@ -732,11 +773,26 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 6", "format_version: 7");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 7"));
+  damaged("format_version: 7", "format_version: 8");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 8"));
+  // Version 6 had neither the room around the whole trajectory nor the tape.
+  damaged("format_version: 7", "format_version: 6");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'room_encloses_trajectory' needs format_version 7"));
   {
-    // A version-5 record has the same keys, with the preset's edge step of then (0.15): read as it is.
-    std::string v5 = good;
+    std::string tape_in_v6 = good6;
+    tape_in_v6.replace(tape_in_v6.find("marking_contrast_max: "), 22, "marking_tape_share: 1, marking_contrast_max: ");
+    std::ofstream(record, std::ios::binary) << tape_in_v6;
+    CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'marking_tape_share' needs format_version 7"));
+    // A version-6 record loads as it was: its room (in the record) around the window, no tape.
+    std::ofstream(record, std::ios::binary) << good6;
+    const sim::Simulation old = sim::Simulation::load(dir);
+    CHECK_FALSE(old.preset().room_encloses_trajectory);
+    CHECK(old.scene().description().materials.marking_tape_share == 0.0);
+    CHECK(old.scene().description().room.lo == made.scene().description().room.lo);
+  }
+  {
+    // A version-5 record has the same keys as 6, with the preset's edge step of then (0.15): read as it is.
+    std::string v5 = good6;
     v5.replace(v5.find("format_version: 6"), 17, "format_version: 5");
     const std::string step = "edge_radiance_step: 0.050000000000000003";
     REQUIRE(v5.find(step) != std::string::npos);
@@ -748,15 +804,15 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     const int64_t t = made.frame_times()[3];
     CHECK(old.T_w_c(1, t).translation() == made.T_w_c(1, t).translation());
   }
-  damaged("format_version: 6", "format_version: 4");  // with the layout and the markings: inconsistent
+  damaged6("format_version: 6", "format_version: 4");  // with the layout and the markings: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'layout' needs format_version 5"));
   {
-    std::string v4_with_markings = good;
+    std::string v4_with_markings = good6;
     erase_line(&v4_with_markings, "  layout: {");
     v4_with_markings.replace(v4_with_markings.find("format_version: 6"), 17, "format_version: 4");
     std::ofstream(record, std::ios::binary) << v4_with_markings;
     CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'markings' need format_version 5"));
-    std::string markings_alone = good;
+    std::string markings_alone = good6;
     erase_line(&markings_alone, "  materials: {");
     std::ofstream(record, std::ios::binary) << markings_alone;
     CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'markings' need 'materials'"));
@@ -765,11 +821,13 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("floor_m2_per_box must be a positive number"));
   damaged("marking_max_m: 0.59999999999999998", "marking_max_m: 1e9");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("scene markings out of range"));
-  damaged("marking_share: 0.5", "marking_share: 1.5");
+  damaged("marking_share: 0.8", "marking_share: 1.5");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("scene markings out of range"));
   damaged("marking_contrast_max: ", "was_marking_contrast_max: ");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("marking_contrast_max"));
-  damaged("format_version: 6", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
+  damaged("marking_tape_share: 1", "marking_tape_share: -1");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("scene markings out of range"));
+  damaged6("format_version: 6", "format_version: 3");  // with the exposure steps and the jitter: inconsistent
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("need format_version 4"));
   damaged("update_frames: 3", "update_frames: 0");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
@@ -784,7 +842,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   };
   {
     // A version-4 record (before the markings and the layout) still rebuilds its truth, without markings.
-    std::ofstream(record, std::ios::binary) << as_v4(good);
+    std::ofstream(record, std::ios::binary) << as_v4(good6);
     const sim::Simulation old = sim::Simulation::load(dir);
     CHECK_FALSE(old.scene().description().materials.markings());
     CHECK(old.scene().description().boxes.size() == made.scene().description().boxes.size());
@@ -801,12 +859,12 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     return text;
   };
   // A record of version 4 or later must say how its exposure steps.
-  std::ofstream(record, std::ios::binary) << without_steps(good);
+  std::ofstream(record, std::ios::binary) << without_steps(good6);
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("update_frames"));
   {
     // A version-3 record (before the exposure steps and the jitter) loads with the continuous
     // auto-exposure it was rendered with.
-    std::string v3 = without_steps(good);
+    std::string v3 = without_steps(good6);
     v3.replace(v3.find("format_version: 4"), 17, "format_version: 3");
     std::ofstream(record, std::ios::binary) << v3;
     const sim::Simulation old = sim::Simulation::load(dir);
@@ -817,7 +875,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   }
   {
     // A version-2 record (before the pixel area and the isotropic grain) still rebuilds its truth.
-    std::string v2 = without_steps(good);
+    std::string v2 = without_steps(good6);
     v2.replace(v2.find("format_version: 4"), 17, "format_version: 2");
     std::ofstream(record, std::ios::binary) << v2;
     CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'pixel_area' needs format_version 3"));

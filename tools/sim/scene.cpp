@@ -133,8 +133,10 @@ Scene::Scene(SceneDescription description) : d_(std::move(description)) {
         mt.plain_contrast_max >= 0.0 && mt.plain_contrast_max <= 1.0))
     throw std::invalid_argument("scene materials out of range (shares in [0, 1], radiances positive)");
   if (!(mt.marking_share >= 0.0 && mt.marking_share <= 1.0 && mt.marking_min_m > 0.0 && mt.marking_max_m >= mt.marking_min_m &&
-        mt.marking_max_m <= 1e3 && mt.marking_contrast_min >= 0.0 && mt.marking_contrast_max >= mt.marking_contrast_min && mt.marking_contrast_max <= 4.0))
-    throw std::invalid_argument("scene markings out of range (share in [0, 1], sides 0 < min <= max <= 1000 m, contrasts 0 <= min <= max <= 4)");
+        mt.marking_max_m <= 1e3 && mt.marking_contrast_min >= 0.0 && mt.marking_contrast_max >= mt.marking_contrast_min && mt.marking_contrast_max <= 4.0 &&
+        mt.marking_tape_share >= 0.0 && mt.marking_tape_share <= 1.0))
+    throw std::invalid_argument(
+        "scene markings out of range (share and tape share in [0, 1], sides 0 < min <= max <= 1000 m, contrasts 0 <= min <= max <= 4)");
   for (std::size_t k = 0; k < d_.boxes.size(); ++k) {
     const Box& b = d_.boxes[k];
     if (!((b.hi - b.lo).minCoeff() > 0.0)) throw std::invalid_argument("every box must have a positive size");
@@ -310,6 +312,28 @@ Patch Scene::patch_cell(int face, std::int64_t i, std::int64_t j) const {
           p.mark.mean = 0.3 + 0.4 * mark();
           p.mark.offset_u = mark() * d_.texture_size;
           p.mark.offset_v = mark() * d_.texture_size;
+          if (floor_face && m.marking_tape_share > 0.0) {
+            // Tape, in place of the rectangle: its own stream, so that the draws above are those of a
+            // record without it.
+            std::uint64_t q = cell_hash(hash_combine(d_.seed, 0x7a9e5), i, j);
+            auto tape = [&q] { q = mix64(q); return to_unit(q); };
+            if (tape() < m.marking_tape_share) {
+              const bool along_u = tape() < 0.5;
+              const double width = 0.06 + 0.06 * tape();
+              const double length = std::min(d_.patch_m, 0.5 + 0.5 * tape());
+              const double tu = along_u ? length : std::min(d_.patch_m, width), tv = along_u ? std::min(d_.patch_m, width) : length;
+              p.mark_u0 = (static_cast<double>(i) * d_.patch_m) + tape() * (d_.patch_m - tu);
+              p.mark_v0 = (static_cast<double>(j) * d_.patch_m) + tape() * (d_.patch_m - tv);
+              p.mark_u1 = p.mark_u0 + tu;
+              p.mark_v1 = p.mark_v0 + tv;
+              p.mark.kind = TextureKind::kTape;
+              p.mark.texel_m = width / 32.0;  // the dashes' size follows the tape's width (texture.cpp)
+              // Not the markings' contrast: black at 0.1, white at 0.85-0.97 (V1_01's cam0 at 274.36 s:
+              // the tape 40-50 DN, its dashes up to 190-230, the carpet around it 145-160).
+              p.mark.mean = 0.5;
+              p.mark.contrast = 1.0;
+            }
+          }
         }
       }
       return p;

@@ -47,6 +47,10 @@ struct SceneMaterials {
   double marking_share = 0.0;
   double marking_min_m = 0.05, marking_max_m = 0.6;  ///< its sides, each drawn log-uniformly in this range
   double marking_contrast_min = 0.7, marking_contrast_max = 1.0;  ///< its contrast in this range x the scene's contrast_scale
+  /// On the room's floor, the share of the markings that are tape (TextureKind::kTape) in place of the
+  /// rectangle: a strip 6-12 cm wide and 0.5-1 m long (within its 1 m patch) along u or v, black with
+  /// white dashes. The real V1_01 floor's strong corners are on such strips. 0: none.
+  double marking_tape_share = 0.0;
   bool markings() const { return region_m > 0.0 && marking_share > 0.0; }
 };
 

@@ -27,10 +27,13 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 6: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
-// materials, markings, layout, calibration_error, imu_errors, vehicle_body, jitter, true_rig,
-// true_imu), so that an older reader refuses it rather than render other images. Records without
-// them stay version 1, byte for byte. Version 5 has the same keys: the preset's edge step was 0.15
+// Version 7: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// materials, markings, layout, room_encloses_trajectory, calibration_error, imu_errors, vehicle_body,
+// jitter, true_rig, true_imu), so that an older reader refuses it rather than render other images.
+// Records without them stay version 1, byte for byte. Version 6 is the record before the room around
+// the whole trajectory and the floor tape (the markings' marking_tape_share), with the grain's
+// mottling twice as strong (2026-12-18): re-rendered, its plain surfaces differ from its images.
+// Version 5 has the same keys as 6: the preset's edge step was 0.15
 // (its record says so, and renders it again; `--if-missing` refuses it so that a cache of preset
 // euroc is re-rendered with the step of 0.05, 2026-12-17). Version 4 is the same record before the
 // markings and the preset's own layout (2026-12-17), version 3 before the auto-exposure's steps and
@@ -39,7 +42,7 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 // plain surfaces differ from their images (the grain is finer since version 5), and a version 2
 // folder's edges too.
 constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEurocV5 = 5,
-              kFormatVersionEuroc = 6;
+              kFormatVersionEuroc = 7;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -243,19 +246,42 @@ Preset preset(const std::string& name) {
     p.bias_accel_m_s2 = 0.08;
     p.exposure_s = 0.003;
     p.contrast_scale = 1.3;     // real strong corners (tape, checkerboard) span most of the 8 bits
-    p.gain_amplitude = 0.02;
+    // The light's slow drift: the real frames' brightness (mid-tones, steps left out) moves by 0.47%
+    // (cam0) and 0.25% (cam1) RMS over 40 frames; 0.02, as until version 6 of the record, rendered
+    // 1.57% and 1.58% (the realism table's 8 rooms), and every exposure step was the controller
+    // following it; 0.005 renders 0.40% and 0.49%.
+    p.gain_amplitude = 0.005;
     p.gain_period_s = 10.0;
     p.materials.region_m = 3.0;
     p.materials.plain_share = 0.85;
     p.materials.light_share = 0.25;
-    p.materials.plain_contrast_max = 0.21;  // fitted to the real gradient shares (< 1, 4 DN/px); 0.2 with the grain once stretched 8:1
+    // Fitted to the real gradient shares (< 1, 4 DN/px): 0.27 with the room 2-3 m away and the grain's
+    // weaker mottling (0.21 in the 12 m room until version 6 of the record; 0.2 with the grain once stretched 8:1).
+    p.materials.plain_contrast_max = 0.27;
     p.materials.light_radiance_min = 2.5;
     p.materials.light_radiance_max = 5.0;
-    p.materials.marking_share = 0.5;
+    // A plain patch carries a marking with probability 0.8 (0.5 until version 6 of the record, in the
+    // 12 m room, whose views held 5 times the surface). The detector score's 90th percentile against
+    // the real one, 4 rooms: 0.35 with 0.5, 0.68 with 0.8, 0.88 with 1 (whose median is then 1.82 of
+    // the real); 0.88 with 0.8 over the realism table's 8 rooms.
+    p.materials.marking_share = 0.8;
     p.materials.marking_min_m = 0.05;
     p.materials.marking_max_m = 0.6;
     p.materials.marking_contrast_min = 1.2;
     p.materials.marking_contrast_max = 2.5;
+    // The room: around the whole trajectory, its walls 1-1.5 m beyond the path, at least 6 m wide. The
+    // real V1_01 frames at rest see their scene at 1.64 / 2.20 / 2.76 m (stereo depth along cam0's axis,
+    // 10th percentile / median / 90th; the realism table), the padded mats of a corner 2-3 m away. With
+    // the simulated window's path alone (the MAV at rest) and the default margins (1.5-4 m, a room at
+    // least 12 m wide) the same span saw 2.23 / 4.23 / 6.12 m (the realism table's 8 rooms); with
+    // these, 1.82 / 2.32 / 2.71 m.
+    p.room_encloses_trajectory = true;
+    p.layout.margin_min_m = 1.0;
+    p.layout.margin_max_m = 1.5;
+    p.layout.min_extent_m = 6.0;
+    // The floor's markings are tape (the real floor's strong corners are on its tapes): the detector
+    // score's 90th percentile 0.21 -> 0.36 of the real with the room 2-3 m away and the markings at 0.5.
+    p.materials.marking_tape_share = 1.0;
     p.layout.floor_m2_per_box = 12.0;
     p.layout.floor_m2_per_pillar = 50.0;
     p.layout.wall_m_per_box = 12.0;
@@ -285,7 +311,13 @@ Preset preset(const std::string& name) {
     // 1.45-2.04% (1.72%), 0.016 gives 1.47-1.81% (1.59%; the 73 frames of the realism table, 4 rooms).
     p.auto_exposure.update_frames = 3;
     p.auto_exposure.step_rel = 0.016;
-    p.auto_exposure.rate = 0.6;
+    // The controller over-corrects, by 1.5 times the log error: 6 of the real frames' 7 steps are
+    // undone at the next update (cam0 -1.9/+1.5%, cam1 +1.5/-1.4% and +1.7/-1.6%), which a damped
+    // controller rarely does. tools/realism/exposure_model.py (this controller, the drift and the
+    // jitter below, 73 frames, 3000 rooms per camera): 0.86 and 0.91 of the steps undone, 3.1 and 5.7
+    // steps per 100 frames in cam0 and cam1 (real: 2.8 and 6.9); a rate of 0.6, as until version 6 of
+    // the record, gives 0.40 and 0.55 undone, 1.0 and 1.5 steps with this drift.
+    p.auto_exposure.rate = 1.5;
     // Their frame-to-frame brightness change (mid-tones, steps left out): std 0.09% in cam0, 0.17%
     // in cam1, correlated 0.56 between the cameras: the light's share 0.066%, cam1's own 0.10%,
     // cam0's near none (0.02% here; the renderer's own changes add about 0.03%).
@@ -380,6 +412,13 @@ Simulation Simulation::create(const Trajectory& traj, const fs::path& file, cons
     const SE3 T = s.motion_->evaluate(t).T_w_b;
     path.push_back(T.translation());
     for (int c = 0; c < 2; ++c) path.push_back((T * s.cams_[c].T_b_c).translation());
+  }
+  if (o.preset.room_encloses_trajectory) {
+    path.clear();
+    for (const StampedPose& pose : traj) {
+      path.push_back(pose.T_w_b.translation());
+      for (int c = 0; c < 2; ++c) path.push_back((pose.T_w_b * s.cams_[c].T_b_c).translation());
+    }
   }
   SceneDescription scene;
   if (o.scene_override) {
@@ -477,7 +516,7 @@ void Simulation::finish_setup() {
         ph.edge_depth_step > 0.0 && std::isfinite(ph.edge_radiance_step) && std::isfinite(ph.edge_depth_step)))
     throw std::invalid_argument("pixel-area values out of range (edge_samples 0-8, anisotropic_samples 1-16, steps > 0)");
   const auto& ae = preset_.auto_exposure;
-  if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate <= 1.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
+  if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate < 2.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
     throw std::invalid_argument("auto-exposure values out of range");
   if (!(ae.update_frames >= 1 && ae.update_frames <= 100 && ae.step_rel >= 0.0 && ae.step_rel < 0.5))
     throw std::invalid_argument("auto-exposure update_frames must be in [1, 100], step_rel in [0, 0.5)");
@@ -818,7 +857,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
-                    preset_.vehicle_body.enabled() || preset_.jitter.any() || layout;
+                    preset_.vehicle_body.enabled() || preset_.jitter.any() || layout || preset_.room_encloses_trajectory;
     e << YAML::Key << "format_version" << YAML::Value << current_format_version(euroc_keys);
     e << YAML::Key << "seed" << YAML::Value << std::to_string(seed_);
     e << YAML::Key << "t_start_ns" << YAML::Value << std::to_string(t0_) << YAML::Key << "t_end_ns" << YAML::Value << std::to_string(t1_);
@@ -886,6 +925,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
         << YAML::Key << "rim_from" << YAML::Value << fmt17(vb.rim_from);
       e << YAML::EndMap;
     }
+    if (preset_.room_encloses_trajectory) e << YAML::Key << "room_encloses_trajectory" << YAML::Value << true;
     if (layout) {
       SceneGenerationOptions l = preset_.layout;
       e << YAML::Key << "layout" << YAML::Value << YAML::Flow << YAML::BeginMap;
@@ -945,6 +985,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
       if (mt.markings()) {
         e << YAML::Key << "markings" << YAML::Value << YAML::Flow << YAML::BeginMap;
         for (const auto& [k, v] : marking_fields(mt)) e << YAML::Key << k << YAML::Value << fmt17(*v);
+        if (mt.marking_tape_share > 0.0) e << YAML::Key << "marking_tape_share" << YAML::Value << fmt17(mt.marking_tape_share);
         e << YAML::EndMap;
       }
     }
@@ -1138,6 +1179,11 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     vb.rim_from = get<double>(b, "rim_from", record);
     if (!vb.enabled()) throw IoError(record, b.Mark().line + 1, "'vehicle_body' needs a radiance > 0");
   }
+  if (const YAML::Node r = p["room_encloses_trajectory"]) {
+    if (version < kFormatVersionEuroc)
+      throw IoError(record, r.Mark().line + 1, "'room_encloses_trajectory' needs format_version " + std::to_string(kFormatVersionEuroc));
+    pr.room_encloses_trajectory = get<bool>(p, "room_encloses_trajectory", record);
+  }
   if (const YAML::Node l = p["layout"]) {  // the boxes are in the scene; the layout that placed them, for readers and re-use
     if (version < kFormatVersionEurocV5) throw IoError(record, l.Mark().line + 1, "'layout' needs format_version " + std::to_string(kFormatVersionEurocV5));
     for (const auto& [k, v] : fields(pr.layout)) {
@@ -1199,6 +1245,11 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     if (version < kFormatVersionEurocV5) throw IoError(record, mk.Mark().line + 1, "'markings' need format_version " + std::to_string(kFormatVersionEurocV5));
     if (!sc["materials"]) throw IoError(record, mk.Mark().line + 1, "'markings' need 'materials'");
     for (const auto& [k, v] : marking_fields(d.materials)) *v = get<double>(mk, k, record);
+    if (const YAML::Node t = mk["marking_tape_share"]) {
+      if (version < kFormatVersionEuroc)
+        throw IoError(record, t.Mark().line + 1, "'marking_tape_share' needs format_version " + std::to_string(kFormatVersionEuroc));
+      d.materials.marking_tape_share = get<double>(mk, "marking_tape_share", record);
+    }
   }
   if (!sc["room"]) throw IoError(record, "missing key 'room'");
   d.room = read_box(sc["room"], record);

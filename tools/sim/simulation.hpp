@@ -93,6 +93,10 @@ struct Preset {
   double contrast_scale = 1.0;     ///< multiplies every texture patch's contrast
   SceneMaterials materials;        ///< large plain surfaces and light sources (off by default)
   SceneGenerationOptions layout;   ///< the room and how densely boxes and pillars fill it
+  /// The room encloses the whole input trajectory rather than the simulated window alone, so that a
+  /// render of a sequence's first seconds stands in the room that a render of all of it does (with a
+  /// window, a MAV at rest gets a room of min_extent_m around it, whatever the sequence).
+  bool room_encloses_trajectory = false;
   PhotometricOptions photometric;
   AutoExposureOptions auto_exposure;
   BrightnessJitter jitter;

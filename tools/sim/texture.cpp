@@ -77,7 +77,7 @@ void fbm(Canvas& c, int coarsest, int finest, float persistence, std::uint64_t s
 }  // namespace
 
 std::string to_string(TextureKind k) {
-  static const char* names[kTextureKinds] = {"mondrian", "fbm", "dots", "bricks", "checker", "stripes", "smooth", "flat", "grain"};
+  static const char* names[kTextureKinds] = {"mondrian", "fbm", "dots", "bricks", "checker", "stripes", "smooth", "flat", "grain", "tape"};
   return names[static_cast<int>(k)];
 }
 
@@ -153,18 +153,20 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
       fbm(c, n / 4, 16, 0.5f, rng.next());
       break;
     case TextureKind::kGrain: {
-      // Fabric, carpet, paint: a fine speckle at 2 texels as strong as the mottling at 8-16 texels
-      // (the real carpet's weak corners are small and sharp), nothing at large scale, and sparse
-      // faint marks (stains, stitches, screw heads). With the mottling 6x the speckle, as until
-      // version 5 of the record, and the plain contrast refitted to the gradient shares (0.18, now
-      // 0.21), the realism table's stereo 'KLT lost' was 0.69 of the real, its temporal KLT losses
-      // 0.30 and its tracks of 16-31 frames 0.51 of the real share, against 0.97, 0.47 and 0.70 now.
+      // Fabric, carpet, paint: a fine speckle at 2 texels twice as strong as the mottling at 16
+      // texels (the real carpet's weak corners are small and sharp; seen from 2-3 m, as the real
+      // room's, a stronger mottling is blotches of 10-20 px that the real carpet and mats do not
+      // have), nothing at large scale, and sparse faint marks (stains, stitches, screw heads). With
+      // the mottling 6x the speckle, as until version 5 of the record, and the plain contrast refitted
+      // to the gradient shares (0.18, then 0.21), the realism table's stereo 'KLT lost' was 0.69 of the
+      // real, its temporal KLT losses 0.30 and its tracks of 16-31 frames 0.51 of the real share,
+      // against 0.97, 0.47 and 0.70 with the mottling as strong as the speckle (until version 6).
       // Isotropic as the real room's weak surfaces are: in the real V1_01 frames, 7 x 7 windows
       // whose structure tensor's smaller eigenvalue is 2-5 DN^2/px^2 have a median eigenvalue ratio
       // of 2.4 (5-20: 2.1). The grain once stretched 8:1 gave ratios of 10-12: edges, on which
       // corners slide along (the aperture problem) and fail the reference alignment under noise alone.
-      add_value_noise(c, 16, 0.3f, rng.next());
-      add_value_noise(c, 8, 0.15f, rng.next());
+      add_value_noise(c, 16, 0.15f, rng.next());
+      add_value_noise(c, 8, 0.1f, rng.next());
       add_value_noise(c, 2, 0.3f, rng.next());
       // One mark per 128 x 128 texels, 2-8 texels across, 0.15-0.3 from the mean.
       const int marks = n * n / 16384;
@@ -174,6 +176,36 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
         const double radius = rng.uniform(1.0, 4.0);
         const auto v = static_cast<float>(rng.uniform() < 0.5 ? rng.uniform(0.2, 0.35) : rng.uniform(0.65, 0.8));
         c.disc(x, y, radius, v);
+      }
+      break;
+    }
+    case TextureKind::kTape: {
+      // Black tape with white dashes at every angle, as on the floor of the EuRoC Vicon room (V1_01's
+      // frames: strips about 10 cm wide, dashes of about a third by a tenth of the width, a fifth of
+      // the tape white). Drawn across 32 texels of the tape's width (Scene::patch_cell): dashes 8-14 by
+      // 2.5-4.5 texels, 20% of the area. Every dash end is two strong corners at its own angle, dense
+      // along the strip, where the rest of the room has few. Edges anti-aliased by coverage.
+      c = Canvas(n, 0.1f);
+      add_value_noise(c, 8, 0.02f, rng.next());
+      const int count = static_cast<int>(0.2 * n * n / (11.0 * 3.5));
+      for (int k = 0; k < count; ++k) {
+        const double x = rng.uniform(0, n);
+        const double y = rng.uniform(0, n);
+        const double half_l = 0.5 * rng.uniform(8.0, 14.0);
+        const double half_w = 0.5 * rng.uniform(2.5, 4.5);
+        const double a = rng.uniform(0.0, M_PI);
+        const auto v = static_cast<float>(rng.uniform(0.85, 0.97));
+        const double ca = std::cos(a), sa = std::sin(a);
+        const int r = static_cast<int>(std::ceil(half_l)) + 1;
+        for (int yy = static_cast<int>(y) - r; yy <= static_cast<int>(y) + r; ++yy)
+          for (int xx = static_cast<int>(x) - r; xx <= static_cast<int>(x) + r; ++xx) {
+            int inside = 0;  // of 4 x 4 points in the texel
+            for (int s = 0; s < 16; ++s) {
+              const double dx = xx + (s % 4 + 0.5) / 4.0 - x, dy = yy + (s / 4 + 0.5) / 4.0 - y;
+              inside += std::abs(dx * ca + dy * sa) <= half_l && std::abs(-dx * sa + dy * ca) <= half_w;
+            }
+            if (inside > 0) c.at(xx, yy) += (v - c.at(xx, yy)) * static_cast<float>(inside) / 16.0f;
+          }
       }
       break;
     }

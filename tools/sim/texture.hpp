@@ -18,10 +18,11 @@
 
 namespace sulvio::sim {
 
-enum class TextureKind : int { kMondrian = 0, kFbm, kDots, kBricks, kChecker, kStripes, kSmooth, kFlat, kGrain };
+enum class TextureKind : int { kMondrian = 0, kFbm, kDots, kBricks, kChecker, kStripes, kSmooth, kFlat, kGrain, kTape };
 /// kGrain (isotropic mottling and sparse faint marks, without large-scale structure: fabric, carpet,
-/// paint) is drawn only where materials are on (SceneMaterials); the patch draws choose among the first kPatchKinds.
-inline constexpr int kTextureKinds = 9;
+/// paint) and kTape (black with white dashes at every angle: the floor tape of the EuRoC Vicon room)
+/// are drawn only where materials are on (SceneMaterials); the patch draws choose among the first kPatchKinds.
+inline constexpr int kTextureKinds = 10;
 inline constexpr int kPatchKinds = 8;
 std::string to_string(TextureKind k);
 

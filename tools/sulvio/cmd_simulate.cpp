@@ -31,10 +31,11 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--seed", o->seed, "Seed of the scene, textures and noise (same seed, same bytes)");
   app.add_option("--preset", o->preset, "Noise and photometric preset")->check(CLI::IsMember({"easy", "medium", "hard", "euroc"}));
   app.add_option("--without", o->without,
-                 "Switch causes of the preset off (ablation): lights, plain-surfaces, markings, auto-exposure, exposure-steps (continuous exposure, "
+                 "Switch causes of the preset off (ablation): room (the room around the simulated window only, walls 1.5-4 m beyond it, at least "
+                 "12 m wide), lights, plain-surfaces, markings, auto-exposure, exposure-steps (continuous exposure, "
                  "corrected by 30% every frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, blur, psf, vehicle-body, pixel-area (one ray per "
                  "pixel, isotropic texture footprint)")
-      ->check(CLI::IsMember({"lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
+      ->check(CLI::IsMember({"room", "lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -48,7 +49,8 @@ Action register_simulate(CLI::App& app) {
       if (std::filesystem::exists(final_out / "mav0")) {
         // A record of an older format was rendered by an older simulator: its images are not what
         // this one renders (version 2: before the pixel area and the isotropic grain; 3: before the
-        // exposure steps; 4: before the markings, the layout and the finer grain; 5: the edge step of 0.15).
+        // exposure steps; 4: before the markings, the layout and the finer grain; 5: the edge step of 0.15; 6: before the
+        // room around the whole trajectory, the floor tape and the weaker mottling).
         const int v = sim::Simulation::record_format_version(final_out);
         if (v != 0 && v != sim::Simulation::current_format_version(false) && v != sim::Simulation::current_format_version(true))
           throw IoError(final_out / "mav0" / "sim" / "scene.yaml", "format_version " + std::to_string(v) +
@@ -73,6 +75,11 @@ Action register_simulate(CLI::App& app) {
     so.preset = sim::preset(o->preset);
     for (const std::string& w : o->without) {
       sim::Preset& p = so.preset;
+      if (w == "room") {  // the default layout's room, around the window's path
+        const sim::SceneGenerationOptions d;
+        p.room_encloses_trajectory = false;
+        p.layout.margin_min_m = d.margin_min_m, p.layout.margin_max_m = d.margin_max_m, p.layout.min_extent_m = d.min_extent_m;
+      }
       if (w == "lights") p.materials.light_share = 0.0;
       if (w == "plain-surfaces") p.materials.plain_share = 0.0;
       if (w == "markings") p.materials.marking_share = 0.0;
