@@ -197,12 +197,20 @@ std::vector<float> generate_texture(TextureKind kind, int n, std::uint64_t seed)
         const auto v = static_cast<float>(rng.uniform(0.85, 0.97));
         const double ca = std::cos(a), sa = std::sin(a);
         const int r = static_cast<int>(std::ceil(half_l)) + 1;
+        constexpr double kHalfDiagonal = 0.7072;  // a texel lies within this of its centre
         for (int yy = static_cast<int>(y) - r; yy <= static_cast<int>(y) + r; ++yy)
           for (int xx = static_cast<int>(x) - r; xx <= static_cast<int>(x) + r; ++xx) {
-            int inside = 0;  // of 4 x 4 points in the texel
-            for (int s = 0; s < 16; ++s) {
-              const double dx = xx + (s % 4 + 0.5) / 4.0 - x, dy = yy + (s / 4 + 0.5) / 4.0 - y;
-              inside += std::abs(dx * ca + dy * sa) <= half_l && std::abs(-dx * sa + dy * ca) <= half_w;
+            // The texel's centre in the dash's frame: wholly outside or inside it needs no samples.
+            const double cx = xx + 0.5 - x, cy = yy + 0.5 - y;
+            const double cu = std::abs(cx * ca + cy * sa), cv = std::abs(-cx * sa + cy * ca);
+            if (cu > half_l + kHalfDiagonal || cv > half_w + kHalfDiagonal) continue;
+            int inside = 16;  // of 4 x 4 points in the texel
+            if (cu > half_l - kHalfDiagonal || cv > half_w - kHalfDiagonal) {
+              inside = 0;
+              for (int s = 0; s < 16; ++s) {
+                const double dx = xx + (s % 4 + 0.5) / 4.0 - x, dy = yy + (s / 4 + 0.5) / 4.0 - y;
+                inside += std::abs(dx * ca + dy * sa) <= half_l && std::abs(-dx * sa + dy * ca) <= half_w;
+              }
             }
             if (inside > 0) c.at(xx, yy) += (v - c.at(xx, yy)) * static_cast<float>(inside) / 16.0f;
           }
