@@ -194,9 +194,11 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
     o.seed = 1;
     o.preset = sim::preset("euroc");
     // In the room of the preset before format_version 7 (walls 1.5-4 m beyond the path, at least 12 m
-    // wide). In the preset's room around this one pose (6 m wide, its walls 2-3 m away) the window
-    // wanders 56.7 mm from its start with 3 keyframes (the same with a damped auto-exposure, rate
-    // 0.6), beyond the bound; in this room it stays within it. Not understood yet (docs/estimator.md).
+    // wide). In the preset's room around this one pose (6 m wide, its walls 2-3 m away) one frame's
+    // tracking fails: frame 219 keeps 14 inliers (about 250 before and after), its pose is 56 mm off
+    // and the next frame's is back (the largest distance from the start is then 56.7 mm, beyond the
+    // bound; 3.7 mm at the end), with no exposure step or image change there. Not understood yet
+    // (docs/estimator.md); in this room the test holds.
     const sim::SceneGenerationOptions room_12m;
     o.preset.layout.margin_min_m = room_12m.margin_min_m, o.preset.layout.margin_max_m = room_12m.margin_max_m;
     o.preset.layout.min_extent_m = room_12m.min_extent_m;
