@@ -197,8 +197,8 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
     // wide). In the preset's room around this one pose (6 m wide, its walls 2-3 m away) one frame's
     // tracking fails: frame 219 keeps 14 inliers (about 250 before and after), its pose is 56 mm off
     // and the next frame's is back (the largest distance from the start is then 56.7 mm, beyond the
-    // bound; 3.7 mm at the end), with no exposure step or image change there. Not understood yet
-    // (docs/estimator.md); in this room the test holds.
+    // bound; 3.7 mm at the end): its prediction, from the keyframe 4.95 s before, is 1.2 m off while
+    // its covariance says 0.15 m (docs/estimator.md, "After the room"). In this room the test holds.
     const sim::SceneGenerationOptions room_12m;
     o.preset.layout.margin_min_m = room_12m.margin_min_m, o.preset.layout.margin_max_m = room_12m.margin_max_m;
     o.preset.layout.min_extent_m = room_12m.min_extent_m;
