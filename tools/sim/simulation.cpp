@@ -406,19 +406,16 @@ Simulation Simulation::create(const Trajectory& traj, const fs::path& file, cons
   s.motion_ = std::make_shared<SplineTrajectory>(parse_spline(
       spline_text(fitted.knot0_ns(), fitted.knot_spacing_ns(), fitted.control_positions(), fitted.control_rotations()), file));
 
-  // Scene around the path of both cameras.
+  // Scene around the path of both cameras: the simulated window's, or the whole input trajectory's.
   std::vector<Vec3> path;
-  for (int64_t t = s.t0_; t <= s.t1_; t += 20'000'000) {
-    const SE3 T = s.motion_->evaluate(t).T_w_b;
-    path.push_back(T.translation());
-    for (int c = 0; c < 2; ++c) path.push_back((T * s.cams_[c].T_b_c).translation());
-  }
+  auto enclose = [&](const SE3& T_w_b) {
+    path.push_back(T_w_b.translation());
+    for (int c = 0; c < 2; ++c) path.push_back((T_w_b * s.cams_[c].T_b_c).translation());
+  };
   if (o.preset.room_encloses_trajectory) {
-    path.clear();
-    for (const StampedPose& pose : traj) {
-      path.push_back(pose.T_w_b.translation());
-      for (int c = 0; c < 2; ++c) path.push_back((pose.T_w_b * s.cams_[c].T_b_c).translation());
-    }
+    for (const StampedPose& pose : traj) enclose(pose.T_w_b);
+  } else {
+    for (int64_t t = s.t0_; t <= s.t1_; t += 20'000'000) enclose(s.motion_->evaluate(t).T_w_b);
   }
   SceneDescription scene;
   if (o.scene_override) {
