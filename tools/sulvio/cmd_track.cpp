@@ -206,12 +206,12 @@ Action register_track(CLI::App& app) {
     stream.seek(std::min(o->start, stream.size()));
     const std::size_t end = o->frames ? std::min(stream.size(), stream.position() + o->frames) : stream.size();
     const Mat3 R_b_c0 = ds.cam0().T_b_c.so3().matrix();
-    // A stereo match's depth along cam0's axis, triangulated through the folder's own sensor.yaml.
+    // A stereo match's depth along cam0's axis, triangulated through the folder's own sensor.yaml from
+    // the frontend's undistorted coordinates.
     const std::vector<SE3> rig = {SE3(), ds.cam0().T_b_c.inverse() * ds.cam1().T_b_c};
-    auto stereo_depth = [&](const Vec2& px0, const Vec2& px1) {
-      Vec3 b0, b1, p;
-      if (!ds.cam0().model->unproject(px0, &b0) || !ds.cam1().model->unproject(px1, &b1) || !triangulate(rig, {b0.normalized(), b1.normalized()}, &p))
-        return std::nan("");
+    auto stereo_depth = [&](const FeatureObservation& f) {
+      Vec3 p;
+      if (!triangulate(rig, {f.xy0.homogeneous().normalized(), f.xy1.homogeneous().normalized()}, &p)) return std::nan("");
       return p.z();
     };
 
@@ -273,7 +273,7 @@ Action register_track(CLI::App& app) {
         auto keep = [](std::vector<double>& v, double x) { if (std::isfinite(x)) v.push_back(x); };
         if (f.age == 0) keep(q_score, q[QualitySignal::kDetectorScore]);
         else keep(q_residual, q[QualitySignal::kKltResidual]);
-        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]), keep(disparity, f.px0.x() - f.px1.x()), keep(depth, stereo_depth(f.px0, f.px1));
+        if (f.stereo) keep(q_epipolar, q[QualitySignal::kStereoEpipolarError]), keep(disparity, f.px0.x() - f.px1.x()), keep(depth, stereo_depth(f));
         keep(q_gradient, q[QualitySignal::kGradientStrength]);
       }
       ms.push_back(rec.timings.total_ms);
