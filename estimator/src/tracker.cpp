@@ -14,12 +14,6 @@
 #include "sulvio/solver/solver.hpp"
 
 namespace sulvio::estimator {
-namespace {
-using Mat9 = Eigen::Matrix<double, 9, 9>;
-using Mat69 = Eigen::Matrix<double, 6, 9>;
-
-}  // namespace
-
 Tracker::Tracker(const EstimatorOptions& options, std::shared_ptr<const learning::Rig> rig, const ImuNoise& noise,
                  const learning::UncertaintyLearner* learner, std::shared_mutex* learner_mutex)
     : o_(options),
@@ -33,48 +27,61 @@ Tracker::Tracker(const EstimatorOptions& options, std::shared_ptr<const learning
 }
 
 void Tracker::set_reference(std::uint64_t seq, const NavState& ref, const Mat15& covariance) {
-  ref_seq_ = seq;
-  ref_ = ref;
-  ref_cov_ = covariance;
-  pre_ = std::make_unique<ImuPreintegration>(ref.b_g, ref.b_a, noise_);
-  pre_end_ns_ = ref.t_ns;
-  sent_[seq] = ref.T_w_b;
+  attach(seq, ref.T_w_b);
+  restart_from(ref, covariance);
+}
+
+void Tracker::attach(std::uint64_t seq, const SE3& T_w_b) {
+  kf_seq_ = seq;
+  sent_[seq] = T_w_b;
   // Keep the record short: only keyframes a lagging map can still refer to.
   for (auto it = sent_.begin(); it != sent_.end();) it = it->first + 64 < seq ? sent_.erase(it) : std::next(it);
 }
 
+void Tracker::restart_from(const NavState& state, const Mat15& covariance) {
+  ref_ = state;
+  ref_cov_ = covariance;
+  pre_ = std::make_unique<ImuPreintegration>(state.b_g, state.b_a, noise_);
+  pre_end_ns_ = state.t_ns;
+}
+
 void Tracker::rebase(std::uint64_t seq, const NavState& state) {
-  Mat15 C = Mat15::Zero();
-  C.topLeftCorner<9, 9>() = last_pred_cov_;
-  C.bottomRightCorner<6, 6>() = ref_cov_.bottomRightCorner<6, 6>();
-  set_reference(seq, state, C);
+  if (state.t_ns == ref_.t_ns) {
+    attach(seq, state.T_w_b);  // the last tracked frame: already the reference, with its covariance
+    return;
+  }
+  set_reference(seq, state, last_pred_cov_);
 }
 
 void Tracker::set_map(std::shared_ptr<const MapSnapshot> map, const Mat15& newest_covariance) {
   map_ = std::move(map);
-  if (map_->keyframe_seq == ref_seq_) {
-    // The reference itself was optimized: restart the preintegration at its new biases.
-    ref_ = map_->newest;
-    ref_cov_ = newest_covariance;
-    if (pre_) pre_->reintegrate(ref_.b_g, ref_.b_a);
-    return;
-  }
-  // An older keyframe: move the reference by the correction the BA made to that keyframe.
-  const auto sent = sent_.find(map_->keyframe_seq);
-  if (sent == sent_.end()) return;
-  const SE3 correction = map_->newest.T_w_b * sent->second.inverse();
+  const auto kf = sent_.find(map_->keyframe_seq);
+  if (kf == sent_.end()) return;
+  const NavState& newest = map_->newest;
+  const SE3 correction = newest.T_w_b * kf->second.inverse();
   // The keyframes sent after it were tracked in the uncorrected frame: they move with the reference,
-  // so that the BA's result for them, which will contain this correction, is not applied twice.
+  // so that the BA's result for them, which will contain this correction, is not applied twice; and
+  // the keyframe's own record becomes the BA's pose, so that a second result for it moves nothing.
   for (auto& [seq, T] : sent_)
     if (seq > map_->keyframe_seq) T = correction * T;
+  kf->second = newest.T_w_b;
+  if (map_->keyframe_seq == kf_seq_ && ref_.t_ns == newest.t_ns) {
+    // No frame tracked since the keyframe: the reference is the keyframe, as the BA solved it.
+    restart_from(newest, newest_covariance);
+    return;
+  }
   ref_.T_w_b = correction * ref_.T_w_b;
   ref_.v_w = correction.so3() * ref_.v_w;
-  ref_.b_g = map_->newest.b_g;
-  ref_.b_a = map_->newest.b_a;
+  ref_.b_g = newest.b_g;
+  ref_.b_a = newest.b_a;
+  // The biases are the BA's now, with its covariance, and no longer correlated with the frame's.
+  ref_cov_.bottomRightCorner<6, 6>() = newest_covariance.bottomRightCorner<6, 6>();
+  ref_cov_.topRightCorner<9, 6>().setZero();
+  ref_cov_.bottomLeftCorner<6, 9>().setZero();
   if (pre_) pre_->reintegrate(ref_.b_g, ref_.b_a);
 }
 
-NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Eigen::Matrix<double, 9, 9>* covariance) {
+NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Mat15* covariance) {
   SULVIO_ASSERT(pre_ != nullptr, "tracking has no reference");
   if (t_ns > pre_end_ns_ && imu.covers(pre_end_ns_, t_ns)) {
     imu.integrate(pre_end_ns_, t_ns, pre_.get());
@@ -89,10 +96,11 @@ NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Eigen::Matrix<doub
   s.T_w_b = SE3(R, p);
   s.v_w = ref_.v_w + gravity_ * dt + Rk * pre_->delta_v();
   if (covariance) {
-    // State of the prediction: [rho; theta; v] (9); reference [rho; theta; v; b_g; b_a] (15);
-    // preintegration noise [theta; v; p] (9).
+    // State [rho; theta; v; b_g; b_a] (15), of the prediction and of the reference; preintegration
+    // noise [theta; v; p] (9). The biases are constant over the interval (their random walk is the
+    // window's business).
     const Mat3 Rj_t = R.matrix().transpose();
-    Eigen::Matrix<double, 9, 15> A = Eigen::Matrix<double, 9, 15>::Zero();
+    Mat15 A = Mat15::Zero();
     A.block<3, 3>(0, 0) = Rj_t * Rk;
     A.block<3, 3>(0, 3) = -Rj_t * Rk * hat(pre_->delta_p());
     A.block<3, 3>(0, 6) = Rj_t * dt;
@@ -104,7 +112,8 @@ NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Eigen::Matrix<doub
     A.block<3, 3>(6, 6) = Mat3::Identity();
     A.block<3, 3>(6, 9) = Rk * pre_->d_v_d_bg();
     A.block<3, 3>(6, 12) = Rk * pre_->d_v_d_ba();
-    Mat9 B = Mat9::Zero();
+    A.bottomRightCorner<6, 6>().setIdentity();
+    Eigen::Matrix<double, 15, 9> B = Eigen::Matrix<double, 15, 9>::Zero();
     B.block<3, 3>(0, 6) = Rj_t * Rk;  // n_p
     B.block<3, 3>(3, 0) = Mat3::Identity();  // n_theta
     B.block<3, 3>(6, 3) = Rk;  // n_v
@@ -115,7 +124,7 @@ NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Eigen::Matrix<doub
 }
 
 bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE3& T_pred, const Eigen::Matrix<double, 6, 6>& cov_T, SE3* T,
-                       std::vector<std::uint64_t>* inlier_ids, int* inliers) {
+                       std::vector<std::uint64_t>* inlier_ids, int* inliers, Eigen::Matrix<double, 6, 6>* cov_post) {
   solver::Values values;
   solver::Problem problem;
   const solver::VarId pose = values.add_se3(*T);
@@ -197,6 +206,11 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
     if (removed == 0) break;
   }
   *T = values.se3(pose);
+  if (cov_post) {
+    Eigen::MatrixXd C;
+    if (!solver.marginal_covariance(pose, &C) || !C.allFinite()) return false;
+    *cov_post = 0.5 * (C + C.transpose());
+  }
   inlier_ids->clear();
   *inliers = 0;
   for (const auto& e : entries) {
@@ -211,7 +225,7 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
 TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation>& features, const ImuBuffer& imu) {
   TrackingOutput out;
   learner_ms_ = 0.0;
-  Mat9 P;
+  Mat15 P;
   const NavState pred = predict(t_ns, imu, &P);
   last_pred_cov_ = P;
   out.state = pred;
@@ -225,7 +239,8 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
   const Eigen::Matrix<double, 6, 6> P_T = P.topLeftCorner<6, 6>();
   SE3 T = pred.T_w_b;
   int inliers = 0;
-  bool ok = optimize(t_ns, matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers) && inliers >= o_.tracking.min_inliers;
+  Eigen::Matrix<double, 6, 6> S_T;
+  bool ok = optimize(t_ns, matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers, &S_T) && inliers >= o_.tracking.min_inliers;
   if (!ok && matches.size() >= 6) {
     // Re-localize: P3P RANSAC on cam0 bearings, the predicted rotation as a prior.
     std::vector<Vec3> pw, bc;
@@ -243,23 +258,36 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
     if (pnp_ransac(pw, bc, po, &pr)) {
       T = pr.T_c_w.inverse() * T_b_c0.inverse();
       // The prediction failed: a weak prior around the RANSAC pose, so the vision decides.
-      ok = optimize(t_ns, matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers) &&
+      ok = optimize(t_ns, matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers, &S_T) &&
            inliers >= o_.tracking.min_inliers;
       out.relocalized = ok;
     }
   }
   out.inliers = inliers;
   out.learner_ms = learner_ms_;
-  if (!ok) return out;
+  if (!ok) return out;  // the reference stays: the next prediction starts from it again
   out.ok = true;
   out.state.T_w_b = T;
-  // Velocity by conditioning on the pose: v = v^ + P_vT P_TT^-1 d, d = Log(T^^-1 T).
-  const Vec6 d = T.minus(pred.T_w_b);
+  Mat15 cov = P;
   const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(P_T);
   if (ldlt.info() == Eigen::Success && !out.relocalized) {
-    const Vec3 dv = P.block<3, 6>(6, 0) * ldlt.solve(d);
-    if (dv.allFinite()) out.state.v_w = pred.v_w + dv;
+    // The rest of the state by conditioning on the pose: x = x^ + G d, G = P_xT P_TT^-1,
+    // d = Log(T^^-1 T); P+ = P - G (P_TT - S_TT) G'.
+    const Eigen::Matrix<double, 15, 6> G = ldlt.solve(P.topRows<6>()).transpose();
+    const Eigen::Matrix<double, 15, 1> dx = G * T.minus(pred.T_w_b);
+    if (dx.allFinite() && G.allFinite()) {
+      out.state.v_w = pred.v_w + dx.segment<3>(6);
+      out.state.b_g = pred.b_g + dx.segment<3>(9);
+      out.state.b_a = pred.b_a + dx.segment<3>(12);
+      cov = P - G * (P_T - S_T) * G.transpose();
+    }
+  } else {
+    // Re-localized: the pose from the vision alone, the rest of the prediction as it was, uncorrelated.
+    cov.topRows<6>().setZero();
+    cov.leftCols<6>().setZero();
   }
+  cov.topLeftCorner<6, 6>() = S_T;
+  restart_from(out.state, 0.5 * (cov + cov.transpose()));
   return out;
 }
 

@@ -462,14 +462,14 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
   lost_frames_ = 0;
   last_good_ = tr.state;
 
-  // The rotation since the keyframe from the two poses in the same map: tracking's reference is the
-  // keyframe as the window solved it, or (two threads, before its own solve is back) as tracked,
+  // The rotation since the keyframe from the two poses in the same map: tracking's record of the
+  // keyframe is its pose as the window solved it, or (two threads, before its own solve is back) as tracked,
   // moved with the window's corrections of older keyframes; this frame was tracked against the same
   // window's landmarks. The gyro's rotation drifts with the bias error (the euroc preset's bias
   // instability: 1.5-2 px per second at a standstill, a keyframe for time every 1-2 s); a pose made
   // before the window's corrections (the keyframe as it was sent) adds those, 1-2 px.
   const Mat3 R_b_c = rig_->T_b_c[0].rotation_matrix();
-  const Mat3 R_cnow_ckf = R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * tracker_->reference().T_w_b.rotation_matrix() * R_b_c;
+  const Mat3 R_cnow_ckf = R_b_c.transpose() * tr.state.T_w_b.rotation_matrix().transpose() * tracker_->keyframe_pose().rotation_matrix() * R_b_c;
   const double parallax = median_parallax_px(last_kf_features_, rec.features, R_cnow_ckf, pixels_per_radian(*rig_->camera[0]));
   const int tracked = static_cast<int>(tr.inlier_ids.size());
   const KeyframeDecision d = decide_keyframe(o_.keyframe, dt_s(last_kf_ns_, t_ns), parallax, tracked, tracked_at_kf_);

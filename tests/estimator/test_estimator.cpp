@@ -490,3 +490,99 @@ TEST_CASE("Tracking reference: a lagging map's correction is applied once", "[es
   tr.set_map(map2, Mat15::Identity());
   CHECK(tr.reference().T_w_b.minus(state(2, Vec3(2, 0, 0)).T_w_b).norm() < 1e-12);
 }
+
+TEST_CASE("Tracking predicts from the last tracked frame: 5 s without a keyframe, under an accelerometer error", "[estimator][tracking]") {
+  // Noise-free stereo features of 1500 landmarks around a body that moves and turns; the IMU's
+  // accelerometer reads 0.1 m/s^2 more along body x than the reference's bias says (what a scale
+  // factor makes of gravity). No keyframe for 5 s at 20 Hz: a prediction from the keyframe would be
+  // 0.5 a t^2 = 1.25 m off at the end (the failure of the still camera in the near room). Tracking
+  // predicts from the last tracked frame and learns the bias error from the poses.
+  auto rig = std::make_shared<learning::Rig>();
+  for (int c = 0; c < 2; ++c) {
+    const std::string name = c == 0 ? "cam0" : "cam1";
+    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
+    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
+  }
+  const Vec3 g(0.0, 0.0, -9.81), w_b(0.1, -0.2, 0.3), ba_error(0.1, 0.0, 0.0);
+  const SO3 R0 = SO3::exp(Vec3(0.3, -0.2, 0.5));
+  auto pose = [&](double t) { return SE3(R0 * SO3::exp(w_b * t), Vec3(0.4 * std::sin(0.8 * t), 0.3 * std::sin(1.1 * t), 0.1 * std::cos(0.5 * t))); };
+  auto velocity = [](double t) { return Vec3(0.32 * std::cos(0.8 * t), 0.33 * std::cos(1.1 * t), -0.05 * std::sin(0.5 * t)); };
+  auto acceleration = [](double t) { return Vec3(-0.256 * std::sin(0.8 * t), -0.363 * std::sin(1.1 * t), -0.025 * std::cos(0.5 * t)); };
+  const int64_t t0 = 1'000'000'000'000LL;
+  auto at = [&](double t) { return t0 + static_cast<int64_t>(std::llround(t * 1e9)); };
+  ImuBuffer imu;
+  for (int k = 0; k <= 200 * 6; ++k) {
+    const double t = k / 200.0;
+    ImuSample s;
+    s.t_ns = at(t);
+    s.gyro_rad_s = w_b;
+    s.accel_m_s2 = pose(t).so3().inverse() * (acceleration(t) - g) + ba_error;
+    REQUIRE(imu.add(s));
+  }
+  auto map = std::make_shared<MapSnapshot>();
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (std::uint64_t id = 1; map->landmarks.size() < 1500; ++id) {
+    const Vec3 d(u(rng), u(rng), u(rng));
+    if (d.norm() < 0.2 || d.norm() > 1.0) continue;
+    learning::Landmark lm;
+    lm.id = id;
+    lm.p_w = d.normalized() * (3.0 + 3.0 * (0.5 + 0.5 * u(rng)));
+    map->landmarks[id] = lm;
+  }
+  auto features = [&](double t) {
+    std::vector<FeatureObservation> fs;
+    for (const auto& [id, lm] : map->landmarks) {
+      FeatureObservation f;
+      f.id = id;
+      bool seen[2] = {false, false};
+      for (int c = 0; c < 2; ++c) {
+        const Vec3 p_c = (pose(t) * rig->T_b_c[c]).inverse() * lm.p_w;
+        Vec2 uv;
+        seen[c] = p_c.z() > 0.2 && rig->camera[c]->project(p_c, &uv) && rig->camera[c]->in_image(uv, 2.0);
+        (c == 0 ? f.px0 : f.px1) = uv;
+        (c == 0 ? f.xy0 : f.xy1) = p_c.head<2>() / p_c.z();
+      }
+      f.stereo = seen[1];
+      if (seen[0]) fs.push_back(f);
+    }
+    return fs;
+  };
+  NavState s0;
+  s0.t_ns = at(0.0), s0.T_w_b = pose(0.0), s0.v_w = velocity(0.0);
+  Mat15 C0 = Mat15::Zero();
+  C0.diagonal() << Vec3::Constant(1e-6), Vec3::Constant(1e-6), Vec3::Constant(1e-4), Vec3::Constant(1e-6), Vec3::Constant(1e-2);
+  map->keyframe_seq = 1;
+  map->newest = s0;
+  std::shared_mutex m;
+  std::map<std::string, std::string> eff;
+  auto learner = learning::make_learner("uniform", {}, &eff);
+  Tracker tr(EstimatorOptions{}, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3}, learner.get(), &m);
+  tr.set_reference(1, s0, C0);
+  tr.set_map(map, C0);
+  double worst_prediction = 0.0, worst_pose = 0.0, worst_velocity_late = 0.0;
+  int fewest_inliers = 1 << 30;
+  for (int k = 1; k <= 100; ++k) {
+    const double t = k / 20.0;
+    const NavState pred = tr.predict(at(t), imu);
+    worst_prediction = std::max(worst_prediction, (pred.T_w_b.translation() - pose(t).translation()).norm());
+    const std::vector<FeatureObservation> fs = features(t);
+    REQUIRE(fs.size() >= 100);
+    const TrackingOutput out = tr.track(at(t), fs, imu);
+    REQUIRE(out.ok);
+    CHECK(!out.relocalized);
+    fewest_inliers = std::min(fewest_inliers, static_cast<int>(out.inlier_ids.size()) * 100 / static_cast<int>(fs.size()));
+    worst_pose = std::max(worst_pose, out.state.T_w_b.minus(pose(t)).norm());
+    if (t >= 1.0) worst_velocity_late = std::max(worst_velocity_late, (out.state.v_w - velocity(t)).norm());
+    // The tracked frame is the next reference.
+    CHECK(tr.reference().t_ns == at(t));
+  }
+  INFO("prediction " << worst_prediction * 1e3 << " mm, pose " << worst_pose * 1e3 << " mm|mrad, velocity after 1 s " << worst_velocity_late * 1e3
+                     << " mm/s, inliers " << fewest_inliers << "% at least, b_a " << tr.reference().b_a.transpose());
+  CHECK(worst_prediction < 2e-3);
+  CHECK(worst_pose < 1e-3);
+  CHECK(worst_velocity_late < 0.02);
+  CHECK(fewest_inliers == 100);
+  CHECK((tr.reference().b_a - ba_error).norm() < 0.03);  // the error learned, as a bias
+  CHECK(tr.keyframe_seq() == 1);
+}

@@ -179,8 +179,8 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
   // errors make the window's drift show): a static start, then nothing moves. A keyframe every 0.5 s
   // regardless (keyframe.still_parallax_px 0) marginalizes the oldest keyframe each time and drops
   // its observations of the tracks, all still alive: the window keeps only what the IMU chain knows
-  // of its position, and wanders (measured: 22 keyframes and 43.9 mm from the start within 12 s; with
-  // the rule 3 keyframes and 5.0 mm).
+  // of its position, and wanders (measured in the preset's room: 22 keyframes and 221 mm from the
+  // start within 12 s; with the rule 3 keyframes and 4.9 mm).
   static const fs::path dir = [] {
     const fs::path out = fs::path(SULVIO_TEST_TMP) / "vio_e2e_still_12s";
     const fs::path gt = out.string() + ".groundtruth.txt";
@@ -193,15 +193,10 @@ TEST_CASE("VIO end to end: a still camera stays put (no keyframes for time alone
     sim::SimulationOptions o;
     o.seed = 1;
     o.preset = sim::preset("euroc");
-    // In the room of the preset before format_version 7 (walls 1.5-4 m beyond the path, at least 12 m
-    // wide). In the preset's room around this one pose (6 m wide, its walls 2-3 m away) one frame's
-    // tracking fails: frame 219 keeps 14 inliers (about 250 before and after), its pose is 56 mm off
-    // and the next frame's is back (the largest distance from the start is then 56.7 mm, beyond the
-    // bound; 3.7 mm at the end): its prediction, from the keyframe 4.95 s before, is 1.2 m off while
-    // its covariance says 0.15 m (docs/estimator.md, "After the room"). In this room the test holds.
-    const sim::SceneGenerationOptions room_12m;
-    o.preset.layout.margin_min_m = room_12m.margin_min_m, o.preset.layout.margin_max_m = room_12m.margin_max_m;
-    o.preset.layout.min_extent_m = room_12m.min_extent_m;
+    // In the preset's room around this one pose (6 m wide, its walls 2-3 m away). When tracking
+    // predicted from the keyframe, 4.95 s back for a still camera, the prediction was 1.2 m off (its
+    // covariance 0.15 m) and frame 219 kept 14 inliers of about 250: 56.7 mm from the start. From the
+    // last tracked frame: 248 at least (docs/estimator.md, "After the room").
     sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o).write(out, /*overwrite=*/true);
     return out;
   }();
