@@ -84,6 +84,7 @@ tracking:
   min_inliers: 12
   lost_frames_to_reset: 20
   ransac_threshold_px: 2.0
+  reference_horizon_s: 0.5  # the prediction starts from the last tracked frame once its reference is older (0: always)
 
 # The sliding-window bundle adjustment and its marginalization.
 mapping:

@@ -46,6 +46,7 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (tracking.min_inliers < 4) return fail("tracking.min_inliers must be >= 4");
   if (tracking.lost_frames_to_reset < 1) return fail("tracking.lost_frames_to_reset must be >= 1");
   if (!(tracking.ransac_threshold_px > 0.0)) return fail("tracking.ransac_threshold_px must be > 0");
+  if (!(tracking.reference_horizon_s >= 0.0)) return fail("tracking.reference_horizon_s must be >= 0");
   if (mapping.window_keyframes < 2) return fail("mapping.window_keyframes must be >= 2");
   if (mapping.window_keyframes > 40) return fail("mapping.window_keyframes must be <= 40 (the solver's variables per factor)");
   if (!(mapping.function_tolerance > 0.0 && mapping.function_tolerance < 1.0)) return fail("mapping.function_tolerance must be in (0, 1)");

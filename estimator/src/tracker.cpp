@@ -8,6 +8,7 @@
 #include "sulvio/core/assert.hpp"
 #include "weights.hpp"
 #include "sulvio/core/geometry.hpp"
+#include "sulvio/core/time.hpp"
 #include "sulvio/factors/imu_factor.hpp"
 #include "sulvio/factors/priors.hpp"
 #include "sulvio/factors/reprojection.hpp"
@@ -26,9 +27,11 @@ Tracker::Tracker(const EstimatorOptions& options, std::shared_ptr<const learning
   focal_px_ = pixels_per_radian(*rig_->camera[0]);  // thresholds given in pixels, applied to angles
 }
 
-void Tracker::set_reference(std::uint64_t seq, const NavState& ref, const Mat15& covariance) {
+void Tracker::set_reference(std::uint64_t seq, const NavState& ref, const std::optional<Mat15>& covariance) {
   attach(seq, ref.T_w_b);
-  restart_from(ref, covariance);
+  Mat15 fallback = Mat15::Zero();
+  fallback.topLeftCorner<9, 9>().setIdentity();
+  restart_from(ref, covariance ? *covariance : fallback);
 }
 
 void Tracker::attach(std::uint64_t seq, const SE3& T_w_b) {
@@ -53,7 +56,7 @@ void Tracker::rebase(std::uint64_t seq, const NavState& state) {
   set_reference(seq, state, last_pred_cov_);
 }
 
-void Tracker::set_map(std::shared_ptr<const MapSnapshot> map, const Mat15& newest_covariance) {
+void Tracker::set_map(std::shared_ptr<const MapSnapshot> map, const std::optional<Mat15>& newest_covariance) {
   map_ = std::move(map);
   const auto kf = sent_.find(map_->keyframe_seq);
   if (kf == sent_.end()) return;
@@ -67,17 +70,26 @@ void Tracker::set_map(std::shared_ptr<const MapSnapshot> map, const Mat15& newes
   kf->second = newest.T_w_b;
   if (map_->keyframe_seq == kf_seq_ && ref_.t_ns == newest.t_ns) {
     // No frame tracked since the keyframe: the reference is the keyframe, as the BA solved it.
-    restart_from(newest, newest_covariance);
+    restart_from(newest, newest_covariance ? *newest_covariance : ref_cov_);
     return;
   }
   ref_.T_w_b = correction * ref_.T_w_b;
   ref_.v_w = correction.so3() * ref_.v_w;
   ref_.b_g = newest.b_g;
   ref_.b_a = newest.b_a;
-  // The biases are the BA's now, with its covariance, and no longer correlated with the frame's.
-  ref_cov_.bottomRightCorner<6, 6>() = newest_covariance.bottomRightCorner<6, 6>();
-  ref_cov_.topRightCorner<9, 6>().setZero();
-  ref_cov_.bottomLeftCorner<6, 9>().setZero();
+  if (newest_covariance) {
+    // The keyframe's covariance at the reference's pose, T_ref = T_kf D: a right perturbation d of
+    // the keyframe is Adj(D^-1) d of the reference (the IMU's own noise since is left out). As the
+    // deterministic mode's reference, which is the keyframe itself, whatever the mapping's lag.
+    Mat15 J = Mat15::Identity();
+    J.topLeftCorner<6, 6>() = (newest.T_w_b.inverse() * ref_.T_w_b).inverse().adjoint();
+    ref_cov_ = J * *newest_covariance * J.transpose();
+  } else {
+    // Its own covariance, the velocity's rotated with it (the pose's is in the body frame).
+    Mat15 J = Mat15::Identity();
+    J.block<3, 3>(6, 6) = correction.rotation_matrix();
+    ref_cov_ = J * ref_cov_ * J.transpose();
+  }
   if (pre_) pre_->reintegrate(ref_.b_g, ref_.b_a);
 }
 
@@ -97,8 +109,7 @@ NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Mat15* covariance)
   s.v_w = ref_.v_w + gravity_ * dt + Rk * pre_->delta_v();
   if (covariance) {
     // State [rho; theta; v; b_g; b_a] (15), of the prediction and of the reference; preintegration
-    // noise [theta; v; p] (9). The biases are constant over the interval (their random walk is the
-    // window's business).
+    // noise [theta; v; p] (9). The biases are constant over the interval but for their random walk.
     const Mat3 Rj_t = R.matrix().transpose();
     Mat15 A = Mat15::Zero();
     A.block<3, 3>(0, 0) = Rj_t * Rk;
@@ -118,6 +129,8 @@ NavState Tracker::predict(int64_t t_ns, const ImuBuffer& imu, Mat15* covariance)
     B.block<3, 3>(3, 0) = Mat3::Identity();  // n_theta
     B.block<3, 3>(6, 3) = Rk;  // n_v
     *covariance = A * ref_cov_ * A.transpose() + B * pre_->covariance() * B.transpose();
+    covariance->block<3, 3>(9, 9).diagonal().array() += noise_.gyro_random_walk * noise_.gyro_random_walk * dt;
+    covariance->block<3, 3>(12, 12).diagonal().array() += noise_.accel_random_walk * noise_.accel_random_walk * dt;
     *covariance = 0.5 * (*covariance + covariance->transpose());
   }
   return s;
@@ -207,9 +220,9 @@ bool Tracker::optimize(int64_t t_ns, const std::vector<Match>& matches, const SE
   }
   *T = values.se3(pose);
   if (cov_post) {
+    // Without it (a singular system, which the prior should prevent) the solve taught nothing.
     Eigen::MatrixXd C;
-    if (!solver.marginal_covariance(pose, &C) || !C.allFinite()) return false;
-    *cov_post = 0.5 * (C + C.transpose());
+    *cov_post = solver.marginal_covariance(pose, &C) && C.allFinite() ? Eigen::Matrix<double, 6, 6>(0.5 * (C + C.transpose())) : cov_T;
   }
   inlier_ids->clear();
   *inliers = 0;
@@ -269,6 +282,7 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
   out.ok = true;
   out.state.T_w_b = T;
   Mat15 cov = P;
+  bool conditioned = false;
   const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(P_T);
   if (ldlt.info() == Eigen::Success && !out.relocalized) {
     // The rest of the state by conditioning on the pose: x = x^ + G d, G = P_xT P_TT^-1,
@@ -280,14 +294,19 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
       out.state.b_g = pred.b_g + dx.segment<3>(9);
       out.state.b_a = pred.b_a + dx.segment<3>(12);
       cov = P - G * (P_T - S_T) * G.transpose();
+      conditioned = true;
     }
-  } else {
-    // Re-localized: the pose from the vision alone, the rest of the prediction as it was, uncorrelated.
+  }
+  if (!conditioned) {
+    // Re-localized (or no usable gain): the pose from the vision alone, the rest of the prediction
+    // as it was, uncorrelated with it.
     cov.topRows<6>().setZero();
     cov.leftCols<6>().setZero();
   }
   cov.topLeftCorner<6, 6>() = S_T;
-  restart_from(out.state, 0.5 * (cov + cov.transpose()));
+  // Past the horizon the tracked frame becomes the reference (otherwise the reference, the keyframe
+  // or a frame within the horizon, stays, and the state is conditioned for this frame only).
+  if (dt_s(ref_.t_ns, t_ns) > o_.tracking.reference_horizon_s) restart_from(out.state, 0.5 * (cov + cov.transpose()));
   return out;
 }
 

@@ -440,7 +440,7 @@ void SlidingWindow::compute_diagnostics(WindowResult* res) {
     res->events.push_back({kn.t_ns, EstimatorEvent::Level::kWarning, "window covariance unavailable (singular system)"});
     return;
   }
-  res->newest_covariance = C.topLeftCorner(15, 15);
+  res->newest_covariance = Eigen::Matrix<double, 15, 15>(C.topLeftCorner(15, 15));
   if (diag) {
     // Order [oldest pose; newest pose].
     d->covariance.topLeftCorner<6, 6>() = C.block(15, 15, 6, 6);

@@ -13,6 +13,7 @@
 #include "common/numeric.hpp"
 #include "sim/simulation.hpp"
 #include "sulvio/core/geometry.hpp"
+#include "sulvio/core/time.hpp"
 #include "sulvio/core/trajectory_io.hpp"
 #include "sulvio/estimator/imu_buffer.hpp"
 #include "sulvio/estimator/initializer.hpp"
@@ -453,7 +454,7 @@ TEST_CASE("Window marginalization equals the dense Schur complement of the full 
   CHECK_MATRIX_CLOSE(prior->information_vector(), bs, 1e-7);
 }
 
-TEST_CASE("Tracking reference: a lagging map's correction is applied once", "[estimator][tracking]") {
+TEST_CASE("Tracking reference: a lagging map's correction is applied once, and its covariance carried to the reference", "[estimator][tracking]") {
   auto rig = std::make_shared<learning::Rig>();
   for (int c = 0; c < 2; ++c) {
     const std::string name = c == 0 ? "cam0" : "cam1";
@@ -478,9 +479,32 @@ TEST_CASE("Tracking reference: a lagging map's correction is applied once", "[es
   map1->keyframe_seq = 1;
   map1->newest = state(0, Vec3(0, 0, 0));
   map1->newest.T_w_b = C * map1->newest.T_w_b;
-  tr.set_map(map1, Mat15::Identity());
+  // The BA's covariance of keyframe 1, carried to the reference (keyframe 2's pose, T_ref = T_kf D):
+  // against the numeric Jacobian of d -> Log(T_ref^-1 T_kf Exp(d) D).
+  Mat15 S = Mat15::Zero();
+  {
+    std::mt19937 rng(3);
+    std::normal_distribution<double> n;
+    Eigen::Matrix<double, 15, 15> L;
+    for (int i = 0; i < 15 * 15; ++i) L.data()[i] = n(rng);
+    S = L * L.transpose() * 1e-4 + Mat15::Identity() * 1e-6;
+  }
+  tr.set_map(map1, S);
   const SE3 expected = C * state(1, Vec3(1, 0, 0)).T_w_b;
   CHECK(tr.reference().T_w_b.minus(expected).norm() < 1e-12);
+  {
+    const SE3 T_kf = map1->newest.T_w_b, D = T_kf.inverse() * expected;
+    Eigen::Matrix<double, 6, 6> J;
+    for (int k = 0; k < 6; ++k) {
+      Vec6 d = Vec6::Zero();
+      d(k) = 1e-6;
+      J.col(k) = ((T_kf * SE3::exp(d) * D).minus(expected) - (T_kf * SE3::exp(-d) * D).minus(expected)) / 2e-6;
+    }
+    const Eigen::Matrix<double, 6, 6> want = J * S.topLeftCorner<6, 6>() * J.transpose();
+    CHECK((tr.reference_covariance().topLeftCorner<6, 6>() - want).norm() < 1e-8 * want.norm());
+    CHECK((tr.reference_covariance().topRightCorner<6, 9>() - J * S.topRightCorner<6, 9>()).norm() < 1e-8 * S.norm());
+    CHECK((tr.reference_covariance().bottomRightCorner<9, 9>() - S.bottomRightCorner<9, 9>()).norm() < 1e-12);
+  }
   tr.rebase(3, state(2, Vec3(2, 0, 0)));  // keyframe 3, tracked in the corrected frame
   // The map for keyframe 2 arrives, consistent with the correction: the reference must not move again.
   auto map2 = std::make_shared<MapSnapshot>();
@@ -491,12 +515,13 @@ TEST_CASE("Tracking reference: a lagging map's correction is applied once", "[es
   CHECK(tr.reference().T_w_b.minus(state(2, Vec3(2, 0, 0)).T_w_b).norm() < 1e-12);
 }
 
-TEST_CASE("Tracking predicts from the last tracked frame: 5 s without a keyframe, under an accelerometer error", "[estimator][tracking]") {
+TEST_CASE("Tracking moves its reference to the last tracked frame: 5 s without a keyframe, under an accelerometer error", "[estimator][tracking]") {
   // Noise-free stereo features of 1500 landmarks around a body that moves and turns; the IMU's
   // accelerometer reads 0.1 m/s^2 more along body x than the reference's bias says (what a scale
   // factor makes of gravity). No keyframe for 5 s at 20 Hz: a prediction from the keyframe would be
   // 0.5 a t^2 = 1.25 m off at the end (the failure of the still camera in the near room). Tracking
-  // predicts from the last tracked frame and learns the bias error from the poses.
+  // moves its reference to the last tracked frame once it is older than reference_horizon_s, and
+  // learns the bias error from the poses.
   auto rig = std::make_shared<learning::Rig>();
   for (int c = 0; c < 2; ++c) {
     const std::string name = c == 0 ? "cam0" : "cam1";
@@ -557,32 +582,39 @@ TEST_CASE("Tracking predicts from the last tracked frame: 5 s without a keyframe
   std::shared_mutex m;
   std::map<std::string, std::string> eff;
   auto learner = learning::make_learner("uniform", {}, &eff);
-  Tracker tr(EstimatorOptions{}, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3}, learner.get(), &m);
-  tr.set_reference(1, s0, C0);
-  tr.set_map(map, C0);
-  double worst_prediction = 0.0, worst_pose = 0.0, worst_velocity_late = 0.0;
-  int fewest_inliers = 1 << 30;
-  for (int k = 1; k <= 100; ++k) {
-    const double t = k / 20.0;
-    const NavState pred = tr.predict(at(t), imu);
-    worst_prediction = std::max(worst_prediction, (pred.T_w_b.translation() - pose(t).translation()).norm());
-    const std::vector<FeatureObservation> fs = features(t);
-    REQUIRE(fs.size() >= 100);
-    const TrackingOutput out = tr.track(at(t), fs, imu);
-    REQUIRE(out.ok);
-    CHECK(!out.relocalized);
-    fewest_inliers = std::min(fewest_inliers, static_cast<int>(out.inlier_ids.size()) * 100 / static_cast<int>(fs.size()));
-    worst_pose = std::max(worst_pose, out.state.T_w_b.minus(pose(t)).norm());
-    if (t >= 1.0) worst_velocity_late = std::max(worst_velocity_late, (out.state.v_w - velocity(t)).norm());
-    // The tracked frame is the next reference.
-    CHECK(tr.reference().t_ns == at(t));
+  for (const double horizon : {0.0, 0.5}) {
+    EstimatorOptions o;
+    o.tracking.reference_horizon_s = horizon;
+    Tracker tr(o, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3}, learner.get(), &m);
+    tr.set_reference(1, s0, C0);
+    tr.set_map(map, C0);
+    double worst_prediction = 0.0, worst_pose = 0.0, worst_velocity_late = 0.0, oldest_reference = 0.0;
+    int fewest_inliers = 1 << 30;
+    for (int k = 1; k <= 100; ++k) {
+      const double t = k / 20.0;
+      const NavState pred = tr.predict(at(t), imu);
+      worst_prediction = std::max(worst_prediction, (pred.T_w_b.translation() - pose(t).translation()).norm());
+      oldest_reference = std::max(oldest_reference, dt_s(tr.reference().t_ns, at(t)));
+      const std::vector<FeatureObservation> fs = features(t);
+      REQUIRE(fs.size() >= 100);
+      const TrackingOutput out = tr.track(at(t), fs, imu);
+      REQUIRE(out.ok);
+      CHECK(!out.relocalized);
+      fewest_inliers = std::min(fewest_inliers, static_cast<int>(out.inlier_ids.size()) * 100 / static_cast<int>(fs.size()));
+      worst_pose = std::max(worst_pose, out.state.T_w_b.minus(pose(t)).norm());
+      if (t >= 1.0) worst_velocity_late = std::max(worst_velocity_late, (out.state.v_w - velocity(t)).norm());
+    }
+    INFO("horizon " << horizon << " s: prediction " << worst_prediction * 1e3 << " mm, pose " << worst_pose * 1e3 << " mm|mrad, velocity after 1 s "
+                    << worst_velocity_late * 1e3 << " mm/s, inliers " << fewest_inliers << "% at least, reference " << oldest_reference
+                    << " s old at most, b_a " << tr.reference().b_a.transpose());
+    // One frame, or the horizon plus one frame; the prediction over 0.55 s before the error is
+    // learned: 0.5 * 0.1 * 0.55^2 = 15 mm.
+    CHECK(oldest_reference < horizon + 0.05 + 1e-6);
+    CHECK(worst_prediction < (horizon == 0.0 ? 2e-3 : 0.02));
+    CHECK(worst_pose < 1e-3);
+    CHECK(worst_velocity_late < 0.02);
+    CHECK(fewest_inliers == 100);
+    CHECK((tr.reference().b_a - ba_error).norm() < 0.03);  // the error learned, as a bias
+    CHECK(tr.keyframe_seq() == 1);
   }
-  INFO("prediction " << worst_prediction * 1e3 << " mm, pose " << worst_pose * 1e3 << " mm|mrad, velocity after 1 s " << worst_velocity_late * 1e3
-                     << " mm/s, inliers " << fewest_inliers << "% at least, b_a " << tr.reference().b_a.transpose());
-  CHECK(worst_prediction < 2e-3);
-  CHECK(worst_pose < 1e-3);
-  CHECK(worst_velocity_late < 0.02);
-  CHECK(fewest_inliers == 100);
-  CHECK((tr.reference().b_a - ba_error).norm() < 0.03);  // the error learned, as a bias
-  CHECK(tr.keyframe_seq() == 1);
 }

@@ -175,6 +175,7 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(int, "tracking.min_inliers", tracking.min_inliers),
       SULVIO_FIELD(int, "tracking.lost_frames_to_reset", tracking.lost_frames_to_reset),
       SULVIO_FIELD(double, "tracking.ransac_threshold_px", tracking.ransac_threshold_px),
+      SULVIO_FIELD(double, "tracking.reference_horizon_s", tracking.reference_horizon_s),
 
       SULVIO_FIELD(int, "mapping.window_keyframes", mapping.window_keyframes),
       SULVIO_FIELD(int, "mapping.max_iterations", mapping.max_iterations),

@@ -80,6 +80,11 @@ struct TrackingOptions {
   int min_inliers = 12;              ///< fewer: the frame is bridged by the IMU alone
   int lost_frames_to_reset = 20;     ///< after this many bridged frames in a row the estimator restarts
   double ransac_threshold_px = 2.0;  ///< PnP RANSAC (re-localization when the IMU prediction fails)
+  /// The reference (the keyframe, or a tracked frame) moves to the last tracked frame when it is
+  /// older than this: a still camera's keyframes come 5 s apart, and an IMU prediction over 5 s was
+  /// 1.2 m off. 0: every tracked frame becomes the reference (a filter; its translation
+  /// frame-to-frame error measured 1.2-1.5x, docs/estimator.md).
+  double reference_horizon_s = 0.5;
 };
 
 struct MappingOptions {

@@ -33,6 +33,7 @@
 #include <deque>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <shared_mutex>
 #include <unordered_map>
 #include <vector>
@@ -71,8 +72,9 @@ struct KeyframeInput {
 struct WindowResult {
   bool ok = true;              ///< false: the BA failed (the estimator restarts)
   WindowDiagnostics diagnostics;
-  /// Covariance of the newest keyframe's [rho; theta; v; b_g; b_a] (the tracking prior's start).
-  Eigen::Matrix<double, 15, 15> newest_covariance = Eigen::Matrix<double, 15, 15>::Identity();
+  /// Covariance of the newest keyframe's [rho; theta; v; b_g; b_a] (the tracking prior's start);
+  /// empty when the window's system was singular.
+  std::optional<Eigen::Matrix<double, 15, 15>> newest_covariance;
   std::vector<FinishedKeyframe> finished;  ///< keyframes that left the window
   std::shared_ptr<const MapSnapshot> snapshot;
   std::vector<EstimatorEvent> events;
