@@ -53,6 +53,17 @@ std::shared_ptr<learning::Rig> rig_of(const sim::Simulation& s) {
   return r;
 }
 
+/// The stereo rig of EuRoC's calibration.
+std::shared_ptr<learning::Rig> euroc_rig() {
+  auto rig = std::make_shared<learning::Rig>();
+  for (int c = 0; c < 2; ++c) {
+    const std::string name = c == 0 ? "cam0" : "cam1";
+    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
+    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
+  }
+  return rig;
+}
+
 double angle_deg(const Vec3& a, const Vec3& b) { return std::atan2(a.cross(b).norm(), a.dot(b)) * 180.0 / M_PI; }
 
 }  // namespace
@@ -164,12 +175,7 @@ TEST_CASE("Static start: gravity direction, gyro bias and the accelerometer bias
     features.push_back(f);
   }
   EstimatorOptions o;
-  auto rig = std::make_shared<learning::Rig>();
-  for (int c = 0; c < 2; ++c) {
-    const std::string name = c == 0 ? "cam0" : "cam1";
-    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
-    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
-  }
+  const auto rig = euroc_rig();
   Initializer init(o, rig, ImuNoise{1.7e-4, 2e-3, 2e-5, 3e-3});
   Initializer::Result r;
   int frames = 0;
@@ -455,12 +461,7 @@ TEST_CASE("Window marginalization equals the dense Schur complement of the full 
 }
 
 TEST_CASE("Tracking reference: a lagging map's correction is applied once, and its covariance carried to the reference", "[estimator][tracking]") {
-  auto rig = std::make_shared<learning::Rig>();
-  for (int c = 0; c < 2; ++c) {
-    const std::string name = c == 0 ? "cam0" : "cam1";
-    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
-    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
-  }
+  const auto rig = euroc_rig();
   std::shared_mutex m;
   std::map<std::string, std::string> eff;
   auto learner = learning::make_learner("uniform", {}, &eff);
@@ -522,12 +523,7 @@ TEST_CASE("Tracking moves its reference to the last tracked frame: 5 s without a
   // 0.5 a t^2 = 1.25 m off at the end (the failure of the still camera in the near room). Tracking
   // moves its reference to the last tracked frame once it is older than reference_horizon_s, and
   // learns the bias error from the poses.
-  auto rig = std::make_shared<learning::Rig>();
-  for (int c = 0; c < 2; ++c) {
-    const std::string name = c == 0 ? "cam0" : "cam1";
-    const CameraCalibration cal = load_euroc_camera(kData / "euroc" / "calibration" / "mav0" / name / "sensor.yaml", name);
-    rig->camera[c] = cal.model, rig->T_b_c[c] = cal.T_b_c;
-  }
+  const auto rig = euroc_rig();
   const Vec3 g(0.0, 0.0, -9.81), w_b(0.1, -0.2, 0.3), ba_error(0.1, 0.0, 0.0);
   const SO3 R0 = SO3::exp(Vec3(0.3, -0.2, 0.5));
   auto pose = [&](double t) { return SE3(R0 * SO3::exp(w_b * t), Vec3(0.4 * std::sin(0.8 * t), 0.3 * std::sin(1.1 * t), 0.1 * std::cos(0.5 * t))); };
