@@ -8,7 +8,7 @@
 //   d theta_j = dR' d theta_k + J_Rbg d b_g + n_theta
 //   d rho_j   = R_j' (R_k d rho_k - R_k [dp]x d theta_k + dt d v_k + R_k (dp/db) d b + R_k n_p)
 //   d v_j     = -R_k [dv]x d theta_k + d v_k + R_k (dv/db) d b + R_k n_v
-// (right perturbations of SE3 as the solver's, n the preintegration noise; the biases random walks).
+// (right perturbations of SE3 as the solver's, n the preintegration noise; each bias a random walk).
 // The pose is then refined against the landmarks it sees (pose-only reprojection factors with the
 // learner's information and a Huber loss) under that prior (Se3PriorFactor with the predicted 6x6
 // covariance); observations past the chi^2 gate are removed and the pose solved again. The rest of
