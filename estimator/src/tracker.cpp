@@ -252,8 +252,11 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
   const Eigen::Matrix<double, 6, 6> P_T = P.topLeftCorner<6, 6>();
   SE3 T = pred.T_w_b;
   int inliers = 0;
+  // Past the horizon this frame becomes the reference: only then are its covariances needed.
+  const bool new_reference = dt_s(ref_.t_ns, t_ns) > o_.tracking.reference_horizon_s;
   Eigen::Matrix<double, 6, 6> S_T;
-  bool ok = optimize(t_ns, matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers, &S_T) && inliers >= o_.tracking.min_inliers;
+  Eigen::Matrix<double, 6, 6>* S_T_wanted = new_reference ? &S_T : nullptr;
+  bool ok = optimize(t_ns, matches, pred.T_w_b, P_T, &T, &out.inlier_ids, &inliers, S_T_wanted) && inliers >= o_.tracking.min_inliers;
   if (!ok && matches.size() >= 6) {
     // Re-localize: P3P RANSAC on cam0 bearings, the predicted rotation as a prior.
     std::vector<Vec3> pw, bc;
@@ -271,7 +274,7 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
     if (pnp_ransac(pw, bc, po, &pr)) {
       T = pr.T_c_w.inverse() * T_b_c0.inverse();
       // The prediction failed: a weak prior around the RANSAC pose, so the vision decides.
-      ok = optimize(t_ns, matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers, &S_T) &&
+      ok = optimize(t_ns, matches, T, 100.0 * P_T + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity(), &T, &out.inlier_ids, &inliers, S_T_wanted) &&
            inliers >= o_.tracking.min_inliers;
       out.relocalized = ok;
     }
@@ -293,10 +296,11 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
       out.state.v_w = pred.v_w + dx.segment<3>(6);
       out.state.b_g = pred.b_g + dx.segment<3>(9);
       out.state.b_a = pred.b_a + dx.segment<3>(12);
-      cov = P - G * (P_T - S_T) * G.transpose();
+      if (new_reference) cov = P - G * (P_T - S_T) * G.transpose();
       conditioned = true;
     }
   }
+  if (!new_reference) return out;  // the reference (the keyframe, or a frame within the horizon) stays
   if (!conditioned) {
     // Re-localized (or no usable gain): the pose from the vision alone, the rest of the prediction
     // as it was, uncorrelated with it.
@@ -304,9 +308,7 @@ TrackingOutput Tracker::track(int64_t t_ns, const std::vector<FeatureObservation
     cov.leftCols<6>().setZero();
   }
   cov.topLeftCorner<6, 6>() = S_T;
-  // Past the horizon the tracked frame becomes the reference (otherwise the reference, the keyframe
-  // or a frame within the horizon, stays, and the state is conditioned for this frame only).
-  if (dt_s(ref_.t_ns, t_ns) > o_.tracking.reference_horizon_s) restart_from(out.state, 0.5 * (cov + cov.transpose()));
+  restart_from(out.state, 0.5 * (cov + cov.transpose()));
   return out;
 }
 
