@@ -45,9 +45,12 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (tracking.max_iterations < 1) return fail("tracking.max_iterations must be >= 1");
   if (tracking.min_inliers < 4) return fail("tracking.min_inliers must be >= 4");
   if (tracking.lost_frames_to_reset < 1) return fail("tracking.lost_frames_to_reset must be >= 1");
+  if (tracking.lost_keyframe_min_stereo < 3) return fail("tracking.lost_keyframe_min_stereo must be >= 3");
   if (!(tracking.ransac_threshold_px > 0.0)) return fail("tracking.ransac_threshold_px must be > 0");
   if (!(tracking.reference_horizon_s >= 0.0)) return fail("tracking.reference_horizon_s must be >= 0");
   if (mapping.window_keyframes < 2) return fail("mapping.window_keyframes must be >= 2");
+  if (!(mapping.divergence_speed_m_s >= 0.0) || !(mapping.divergence_accel_bias_m_s2 >= 0.0) || !(mapping.divergence_gyro_bias_rad_s >= 0.0))
+    return fail("mapping.divergence_* must be >= 0 (0: no check)");
   if (mapping.window_keyframes > 40) return fail("mapping.window_keyframes must be <= 40 (the solver's variables per factor)");
   if (!(mapping.function_tolerance > 0.0 && mapping.function_tolerance < 1.0)) return fail("mapping.function_tolerance must be in (0, 1)");
   if (mapping.max_iterations < 1 || mapping.refine_iterations < 0) return fail("mapping.max_iterations >= 1, mapping.refine_iterations >= 0");

@@ -200,6 +200,21 @@ void VioSystem::handle(const WindowResult& r, std::uint64_t seq) {
   }
   diagnostics_.push_back(r.diagnostics);
   (void)seq;
+  if (r.snapshot) {
+    const NavState& x = r.snapshot->newest;
+    const MappingOptions& m = o_.mapping;
+    char buf[160] = "";
+    if (m.divergence_speed_m_s > 0.0 && !(x.v_w.norm() <= m.divergence_speed_m_s))
+      std::snprintf(buf, sizeof buf, "the window diverged: speed %.1f m/s (more than %.1f)", x.v_w.norm(), m.divergence_speed_m_s);
+    else if (m.divergence_accel_bias_m_s2 > 0.0 && !(x.b_a.norm() <= m.divergence_accel_bias_m_s2))
+      std::snprintf(buf, sizeof buf, "the window diverged: accelerometer bias %.2f m/s^2 (more than %.2f)", x.b_a.norm(), m.divergence_accel_bias_m_s2);
+    else if (m.divergence_gyro_bias_rad_s > 0.0 && !(x.b_g.norm() <= m.divergence_gyro_bias_rad_s))
+      std::snprintf(buf, sizeof buf, "the window diverged: gyro bias %.2f rad/s (more than %.2f)", x.b_g.norm(), m.divergence_gyro_bias_rad_s);
+    if (buf[0]) {
+      restart(x.t_ns, buf);
+      return;
+    }
+  }
   if (tracker_ && r.snapshot) tracker_->set_map(r.snapshot, r.newest_covariance);
 }
 
@@ -442,7 +457,7 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
     res.status = FrameStatus::kImuOnly;
     // Too few matches (the tracks were lost, not rejected): a keyframe at the IMU prediction lets the
     // window triangulate the new tracks, and tracking has landmarks again at the next frame.
-    if (tr.matched < o_.tracking.min_inliers && dt_s(last_kf_ns_, t_ns) >= o_.keyframe.min_interval_s && res.stereo >= o_.init.min_stereo_landmarks &&
+    if (tr.matched < o_.tracking.min_inliers && dt_s(last_kf_ns_, t_ns) >= o_.keyframe.min_interval_s && res.stereo >= o_.tracking.lost_keyframe_min_stereo &&
         imu_.covers(last_kf_ns_, t_ns)) {
       event(t_ns, EstimatorEvent::Level::kInfo, "tracking found " + std::to_string(tr.matched) + " landmarks: a keyframe at the IMU prediction");
       res.timings.mapping_ms = make_keyframe(tr.state, rec.features, res.stereo);

@@ -64,9 +64,10 @@ struct Run {
   int windows = 0, windows_with_covariance = 0;  ///< BAs, and those whose window covariance exists
 };
 
-/// drop_imu: IMU samples for which it returns true are never given to the VIO (gaps).
+/// drop_imu: IMU samples for which it returns true are never given to the VIO (gaps); black_images:
+/// frames for which it returns true reach it black in both cameras.
 Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(CameraCalibration&)>& mutate_cam1 = {}, bool drop_prior = false,
-        const std::function<bool(int64_t)>& drop_imu = {}) {
+        const std::function<bool(int64_t)>& drop_imu = {}, const std::function<bool(int64_t)>& black_images = {}) {
   EurocOptions eo;
   eo.allow_missing_images = true;
   const EurocDataset ds = EurocDataset::open(folder, eo);
@@ -85,6 +86,8 @@ Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(Cam
       const ImuSample& s = ds.imu()[next_imu++];
       if (!drop_imu || !drop_imu(s.t_ns)) vio.add_imu(s);
     }
+    if (black_images && black_images(im.t_ns))
+      for (GrayImage* g : {&im.cam0, &im.cam1}) std::fill(g->pixels.begin(), g->pixels.end(), std::uint8_t{0});
     const FrameResult f = vio.process(im.t_ns, im.cam0, im.cam1);
     r.keyframes += f.keyframe;
     if (f.keyframe) r.keyframe_reasons.emplace_back(f.t_ns, f.keyframe_reason);
@@ -322,4 +325,44 @@ TEST_CASE("VIO on real EuRoC frames: a static start with the real IMU, the pose 
   INFO("largest motion from the start: " << worst_t << " m, " << worst_r << " deg");
   CHECK(worst_t < 0.02);
   CHECK(worst_r < 0.5);
+}
+
+TEST_CASE("VIO end to end: 2 s of black frames are bridged by the IMU (no restart)", "[estimator][vio][sim]") {
+  const fs::path& seq = sequence("black");
+  const EurocDataset ds = EurocDataset::open(seq);
+  const int64_t t0 = ds.stereo_frames().front().t_ns;
+  auto black = [&](int64_t t) { return t > t0 + 8'000'000'000 && t < t0 + 10'000'000'000; };
+  auto has = [](const Run& r, const char* text) {
+    for (const auto& e : r.events)
+      if (e.message.find(text) != std::string::npos) return true;
+    return false;
+  };
+  // The defaults bridge 100 frames (5 s): the 40 black ones go by on the IMU, tracking picks up the
+  // old landmarks after them, and every frame has a pose.
+  const Run bridged = run(seq, deterministic(), {}, false, {}, black);
+  INFO("bridged: ATE " << bridged.ate_m << ", " << bridged.est.size() << " poses");
+  CHECK(has(bridged, "bridging by the IMU"));
+  CHECK(bridged.restarts == 0);
+  CHECK(bridged.ate_m < 0.015);  // measured 6.1 mm (the restart below: 20.4 mm, 39 poses fewer)
+  // Until 2026-12-23 the estimator restarted after 20 bridged frames (1 s), and lost poses.
+  EstimatorOptions o = deterministic();
+  o.tracking.lost_frames_to_reset = 20;
+  const Run restarted = run(seq, o, {}, false, {}, black);
+  INFO("restarted: ATE " << restarted.ate_m << ", " << restarted.est.size() << " poses");
+  CHECK(restarted.restarts == 1);
+  CHECK(restarted.est.size() + 20 < bridged.est.size());
+}
+
+TEST_CASE("VIO end to end: a window faster than mapping.divergence_speed_m_s restarts the estimator", "[estimator][vio][sim]") {
+  // MH_04 flies at 0.5-2 m/s: a bound of 0.3 m/s takes every window for diverged, the default (10)
+  // none (the two-thread and deterministic tests above run without a restart).
+  EstimatorOptions o = deterministic();
+  o.mapping.divergence_speed_m_s = 0.3;
+  const Run r = run(sequence("divergence"), o);
+  bool said = false;
+  for (const auto& e : r.events) said = said || e.message.find("restart: the window diverged: speed") != std::string::npos;
+  CHECK(said);
+  CHECK(r.restarts >= 1);
+  for (const auto& p : r.est)
+    for (int k = 0; k < 3; ++k) REQUIRE(std::isfinite(p.T_w_b.translation()[k]));
 }

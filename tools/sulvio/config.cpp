@@ -174,6 +174,7 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(int, "tracking.max_iterations", tracking.max_iterations),
       SULVIO_FIELD(int, "tracking.min_inliers", tracking.min_inliers),
       SULVIO_FIELD(int, "tracking.lost_frames_to_reset", tracking.lost_frames_to_reset),
+      SULVIO_FIELD(int, "tracking.lost_keyframe_min_stereo", tracking.lost_keyframe_min_stereo),
       SULVIO_FIELD(double, "tracking.ransac_threshold_px", tracking.ransac_threshold_px),
       SULVIO_FIELD(double, "tracking.reference_horizon_s", tracking.reference_horizon_s),
 
@@ -190,6 +191,9 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(bool, "mapping.marginalize_ended_tracks", mapping.marginalize_ended_tracks),
       SULVIO_FIELD(int, "mapping.solver_threads", mapping.solver_threads),
       SULVIO_FIELD(bool, "mapping.window_covariance", mapping.window_covariance),
+      SULVIO_FIELD(double, "mapping.divergence_speed_m_s", mapping.divergence_speed_m_s),
+      SULVIO_FIELD(double, "mapping.divergence_accel_bias_m_s2", mapping.divergence_accel_bias_m_s2),
+      SULVIO_FIELD(double, "mapping.divergence_gyro_bias_rad_s", mapping.divergence_gyro_bias_rad_s),
 
       SULVIO_FIELD(std::string, "learner.name", learner.name),
       SULVIO_FIELD(bool, "deterministic", deterministic),

@@ -78,7 +78,14 @@ struct TrackingOptions {
   double chi2_threshold = 5.991;     ///< 95% of chi^2(2): observations beyond are outliers
   int max_iterations = 8;
   int min_inliers = 12;              ///< fewer: the frame is bridged by the IMU alone
-  int lost_frames_to_reset = 20;     ///< after this many bridged frames in a row the estimator restarts
+  /// After this many bridged frames in a row the estimator restarts: 100 (5 s at EuRoC's 20 Hz, as
+  /// ORB-SLAM3's time_recently_lost) bridges a bright light or a plain wall filling the view for
+  /// seconds, with keyframes from the few stereo matches left (below); 20 (1 s, until 2026-12-23)
+  /// restarted there, and a restart costs seconds of re-initialization (docs/estimator.md).
+  int lost_frames_to_reset = 100;
+  /// Stereo matches a keyframe made while tracking is lost needs (InitOptions::min_stereo_landmarks
+  /// for the first keyframe): the new tracks it triangulates give tracking landmarks again.
+  int lost_keyframe_min_stereo = 8;
   double ransac_threshold_px = 2.0;  ///< PnP RANSAC (re-localization when the IMU prediction fails)
   /// The reference (the keyframe, or a tracked frame) moves to the last tracked frame when it is
   /// older than this: a still camera's keyframes come 5 s apart, and an IMU prediction over 5 s was
@@ -109,6 +116,13 @@ struct MappingOptions {
   /// Relative pose of the oldest and newest keyframe with its covariance after every BA (one extra
   /// factorization), for the consistency (NEES) check.
   bool window_covariance = false;
+  /// The window has diverged, and the estimator restarts, when its newest keyframe moves faster than
+  /// this or a bias grows beyond its bound (VINS-Mono's failure detection uses 2.5 m/s^2 and 1 rad/s
+  /// for the biases). With a 2 degree error in cam1's rotation the window ran away at 15-30 m/s for
+  /// 25 s (docs/benchmarks/faults.md). 0: no check.
+  double divergence_speed_m_s = 10.0;
+  double divergence_accel_bias_m_s2 = 2.5;
+  double divergence_gyro_bias_rad_s = 1.0;
 };
 
 struct LearnerSelection {

@@ -82,7 +82,8 @@ tracking:
   chi2_threshold: 5.991  # 95% of chi^2(2): outlier gate
   max_iterations: 8
   min_inliers: 12
-  lost_frames_to_reset: 20
+  lost_frames_to_reset: 100
+  lost_keyframe_min_stereo: 8
   ransac_threshold_px: 2.0
 
 # The sliding-window bundle adjustment and its marginalization.
@@ -100,6 +101,9 @@ mapping:
   marginalize_ended_tracks: true
   solver_threads: 1
   window_covariance: false  # oldest/newest covariance per BA (sulvio run turns it on with ground truth)
+  divergence_speed_m_s: 10.0  # the newest keyframe faster than this: the window diverged, restart (0: off)
+  divergence_accel_bias_m_s2: 2.5  # or an accelerometer bias beyond this
+  divergence_gyro_bias_rad_s: 1.0  # or a gyro bias beyond this
 
 # The uncertainty learner (learning/; `sulvio run --learner NAME` overrides the name): uniform,
 # geometric, multiview, quality, oracle (simulated folders only). docs/learning.md lists every option.
