@@ -195,30 +195,18 @@ void VioSystem::handle(const WindowResult& r, std::uint64_t seq) {
   for (const auto& e : r.events) events_.push_back(e);
   for (const auto& f : r.finished) finished_.push_back(f);
   if (!r.ok) {
-    restart(r.events.empty() ? 0 : r.events.back().t_ns, "the window BA failed");
+    // The window's own warning says why (a failed solve, or a divergence).
+    restart(r.events.empty() ? 0 : r.events.back().t_ns, r.events.empty() ? "the window BA failed" : r.events.back().message,
+            /*carry_state=*/!r.diverged);
     return;
   }
   diagnostics_.push_back(r.diagnostics);
   (void)seq;
-  if (r.snapshot) {
-    const NavState& x = r.snapshot->newest;
-    const MappingOptions& m = o_.mapping;
-    char buf[160] = "";
-    if (m.divergence_speed_m_s > 0.0 && !(x.v_w.norm() <= m.divergence_speed_m_s))
-      std::snprintf(buf, sizeof buf, "the window diverged: speed %.1f m/s (more than %.1f)", x.v_w.norm(), m.divergence_speed_m_s);
-    else if (m.divergence_accel_bias_m_s2 > 0.0 && !(x.b_a.norm() <= m.divergence_accel_bias_m_s2))
-      std::snprintf(buf, sizeof buf, "the window diverged: accelerometer bias %.2f m/s^2 (more than %.2f)", x.b_a.norm(), m.divergence_accel_bias_m_s2);
-    else if (m.divergence_gyro_bias_rad_s > 0.0 && !(x.b_g.norm() <= m.divergence_gyro_bias_rad_s))
-      std::snprintf(buf, sizeof buf, "the window diverged: gyro bias %.2f rad/s (more than %.2f)", x.b_g.norm(), m.divergence_gyro_bias_rad_s);
-    if (buf[0]) {
-      restart(x.t_ns, buf);
-      return;
-    }
-  }
   if (tracker_ && r.snapshot) tracker_->set_map(r.snapshot, r.newest_covariance);
 }
 
-void VioSystem::restart(int64_t t_ns, const std::string& why) {
+void VioSystem::restart(int64_t t_ns, const std::string& why, bool carry_state) {
+  carry_state_ = carry_state;
   event(t_ns, EstimatorEvent::Level::kWarning, "restart: " + why + "; initializing again");
   if (!o_.deterministic) {
     std::unique_lock<std::mutex> lk(map_m_);
@@ -263,7 +251,7 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
     // Carried to the oldest new keyframe, the nearest in time.
     constexpr double kMaxCarryS = 3.0;
     const NavState* oldest = &kfs.front().state;
-    if (last_good_->t_ns < oldest->t_ns && static_cast<double>(oldest->t_ns - last_good_->t_ns) * 1e-9 <= kMaxCarryS &&
+    if (carry_state_ && last_good_->t_ns < oldest->t_ns && static_cast<double>(oldest->t_ns - last_good_->t_ns) * 1e-9 <= kMaxCarryS &&
         imu_.covers(last_good_->t_ns, oldest->t_ns) && imu_.longest_gap_s(last_good_->t_ns, oldest->t_ns) <= o_.imu.max_gap_s) {
       x = oldest;
       ImuPreintegration pre(last_good_->b_g, last_good_->b_a, noise_);
@@ -340,6 +328,8 @@ void VioSystem::start_window(const Initializer::Result& init, int64_t t_ns) {
   tracked_at_kf_ = 0;
   for (const auto& f : last_kf_features_) tracked_at_kf_ += last.snapshot->landmarks.count(f.id) > 0;
   state_ = State::kRunning;
+  lost_frames_ = 0;
+  carry_state_ = true;
   if (!initialized_at_) initialized_at_ = t_ns;
   event(t_ns, EstimatorEvent::Level::kInfo, "initialized: " + init.message);
 }
@@ -463,6 +453,10 @@ FrameResult VioSystem::process(int64_t t_ns, const GrayImage& cam0, const GrayIm
       res.timings.mapping_ms = make_keyframe(tr.state, rec.features, res.stereo);
       res.keyframe = true;
       res.keyframe_reason = "lost";
+      if (state_ != State::kRunning) {  // its BA failed or diverged: restarted
+        res.timings.total_ms = ms_since(t_start);
+        return res;
+      }
     }
     if (++lost_frames_ >= o_.tracking.lost_frames_to_reset) {
       restart(t_ns, "tracking lost for " + std::to_string(lost_frames_) + " frames");

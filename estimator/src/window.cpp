@@ -574,9 +574,30 @@ bool SlidingWindow::marginalize_oldest(std::vector<EstimatorEvent>* events) {
   return true;
 }
 
-const SlidingWindow::Kf* SlidingWindow::diverged() const {
-  for (const Kf& kf : kfs_)
-    if (!values_.vector(kf.vel).allFinite() || values_.vector(kf.vel).norm() > 50.0 || !values_.se3(kf.pose).translation().allFinite()) return &kf;
+const SlidingWindow::Kf* SlidingWindow::diverged(std::string* why) const {
+  const MappingOptions& m = o_.mapping;
+  char buf[128];
+  auto beyond = [&](double x, double bound, const char* what, const char* unit) {
+    if (!(bound > 0.0) || x <= bound) return false;
+    std::snprintf(buf, sizeof buf, "%s %.2f %s (more than %.2f)", what, x, unit, bound);
+    return true;
+  };
+  for (const Kf& kf : kfs_) {
+    const Vec6 b = values_.vector(kf.bias);
+    bool bad = false;
+    if (!values_.vector(kf.vel).allFinite() || !values_.se3(kf.pose).translation().allFinite() || !b.allFinite()) {
+      std::snprintf(buf, sizeof buf, "a state that is not finite");
+      bad = true;
+    } else {
+      bad = beyond(values_.vector(kf.vel).norm(), m.divergence_speed_m_s, "speed", "m/s") ||
+            beyond(b.tail<3>().norm(), m.divergence_accel_bias_m_s2, "accelerometer bias", "m/s^2") ||
+            beyond(b.head<3>().norm(), m.divergence_gyro_bias_rad_s, "gyro bias", "rad/s");
+    }
+    if (bad) {
+      if (why) *why = buf;
+      return &kf;
+    }
+  }
   return nullptr;
 }
 
@@ -656,8 +677,13 @@ WindowResult SlidingWindow::add_keyframe(const KeyframeInput& in) {
     res.diagnostics.iterations += sum.iterations;
     if (!sum.usable()) return fail("window BA failed after outlier removal: " + sum.brief(), kfs_.back().t_ns);
   }
-  // A diverged window (a velocity no MAV reaches) is a failure, not a state to publish.
-  if (const Kf* kf = diverged()) return fail("window BA diverged (velocity beyond 50 m/s)", kf->t_ns);
+  // A diverged window (a speed or a bias beyond MappingOptions' bounds) is a failure, not a state to
+  // publish: the values go back to before the solve, and the estimator restarts.
+  std::string why;
+  if (const Kf* kf = diverged(&why)) {
+    res.diverged = true;
+    return fail("window BA diverged: " + why, kf->t_ns);
+  }
   t_phase = Clock::now();
   double landmark_cov_ms = learner_backward();
   dg.learner_ms = ms_since(t_phase) - landmark_cov_ms;

@@ -353,16 +353,31 @@ TEST_CASE("VIO end to end: 2 s of black frames are bridged by the IMU (no restar
   CHECK(restarted.est.size() + 20 < bridged.est.size());
 }
 
-TEST_CASE("VIO end to end: a window faster than mapping.divergence_speed_m_s restarts the estimator", "[estimator][vio][sim]") {
-  // MH_04 flies at 0.5-2 m/s: a bound of 0.3 m/s takes every window for diverged, the default (10)
-  // none (the two-thread and deterministic tests above run without a restart).
+TEST_CASE("VIO end to end: a window beyond the divergence bounds restarts the estimator", "[estimator][vio][sim]") {
+  // This stretch of MH_04 starts at 0.25-0.6 m/s (the first 2 s, where it initializes) and flies at
+  // 0.8-1.6 m/s later (the simulator's truth): with a bound of 0.8 m/s the first window passes and a
+  // later one diverges. The default (10) never fires (the tests above run without a restart).
+  auto said = [](const Run& r, const char* text) {
+    for (const auto& e : r.events)
+      if (e.message.find(text) != std::string::npos) return true;
+    return false;
+  };
   EstimatorOptions o = deterministic();
-  o.mapping.divergence_speed_m_s = 0.3;
+  o.mapping.divergence_speed_m_s = 0.8;
   const Run r = run(sequence("divergence"), o);
-  bool said = false;
-  for (const auto& e : r.events) said = said || e.message.find("restart: the window diverged: speed") != std::string::npos;
-  CHECK(said);
+  INFO("speed bound: " << r.restarts << " restarts, " << r.est.size() << " poses");
+  REQUIRE(r.initialized_at);
+  CHECK(said(r, "restart: window BA diverged: speed"));
   CHECK(r.restarts >= 1);
   for (const auto& p : r.est)
     for (int k = 0; k < 3; ++k) REQUIRE(std::isfinite(p.T_w_b.translation()[k]));
+  // A bound on the accelerometer bias below any estimate (the truth: 0.05 m/s^2): the first window
+  // itself diverges, so the estimator never starts (and never publishes a pose).
+  EstimatorOptions ob = deterministic();
+  ob.mapping.divergence_accel_bias_m_s2 = 1e-4;
+  const Run b = run(sequence("divergence"), ob);
+  CHECK(said(b, "window BA diverged: accelerometer bias"));
+  CHECK(said(b, "initialization rejected"));
+  CHECK_FALSE(b.initialized_at);
+  CHECK(b.est.empty());
 }

@@ -116,10 +116,11 @@ struct MappingOptions {
   /// Relative pose of the oldest and newest keyframe with its covariance after every BA (one extra
   /// factorization), for the consistency (NEES) check.
   bool window_covariance = false;
-  /// The window has diverged, and the estimator restarts, when its newest keyframe moves faster than
-  /// this or a bias grows beyond its bound (VINS-Mono's failure detection uses 2.5 m/s^2 and 1 rad/s
-  /// for the biases). With a 2 degree error in cam1's rotation the window ran away at 15-30 m/s for
-  /// 25 s (docs/benchmarks/faults.md). 0: no check.
+  /// A window BA has diverged when a keyframe of the window moves faster than this or a bias grows
+  /// beyond its bound (VINS-Mono's failure detection uses 2.5 m/s^2 and 1 rad/s for the biases): its
+  /// values go back to before the solve and the estimator restarts. With a 2 degree error in cam1's
+  /// rotation the window ran away at 15-30 m/s for 25 s (docs/benchmarks/faults.md); the bound on the
+  /// speed was a fixed 50 m/s until 2026-12-23. 0: no bound (a state that is not finite still fails).
   double divergence_speed_m_s = 10.0;
   double divergence_accel_bias_m_s2 = 2.5;
   double divergence_gyro_bias_rad_s = 1.0;

@@ -9,9 +9,10 @@
 // in the caller's thread right away, so the output depends on the input only.
 //
 // A restart (IMU gap beyond ImuOptions::max_gap_s, tracking lost for lost_frames_to_reset frames, a
-// failed window BA) clears the window and initializes again; the new world frame is placed (position
-// and yaw) where the last map sees the new segment's newest keyframe (P3P against the landmarks the
-// frontend still tracks), or else at the last good pose, so the trajectory continues.
+// failed or diverged window BA: MappingOptions::divergence_*) clears the window and initializes again;
+// the new world frame is placed (position and yaw) where the last map sees the new segment's newest
+// keyframe (P3P against the landmarks the frontend still tracks), or else at the last good pose
+// (carried by the IMU, but after a divergence), so the trajectory continues.
 #pragma once
 
 #include <condition_variable>
@@ -96,7 +97,9 @@ class VioSystem {
   double make_keyframe(const NavState& state, const std::vector<FeatureObservation>& features, int tracked);
   void apply_map_outputs();
   void handle(const WindowResult& r, std::uint64_t seq);
-  void restart(int64_t t_ns, const std::string& why);
+  /// carry_state false (a diverged window): the new segment is not placed by the last good state
+  /// carried by the IMU, whose velocity and biases came from that window.
+  void restart(int64_t t_ns, const std::string& why, bool carry_state = true);
   void mapping_loop();
   void stop_mapping();
   std::optional<Mat3> gyro_rotation_c0(int64_t t0_ns, int64_t t1_ns, const Vec3& b_g) const;
@@ -135,6 +138,7 @@ class VioSystem {
   int tracked_at_kf_ = 0;
   NavState last_kf_state_;
   int lost_frames_ = 0;
+  bool carry_state_ = true;  ///< false after a diverged window's restart, until the next start
   int no_imu_frames_ = 0;  ///< frames in a row without IMU samples around them
   int restarts_ = 0;
   bool drop_prior_ = false;

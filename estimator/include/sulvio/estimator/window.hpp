@@ -71,6 +71,7 @@ struct KeyframeInput {
 
 struct WindowResult {
   bool ok = true;              ///< false: the BA failed (the estimator restarts)
+  bool diverged = false;       ///< it failed as diverged (a state beyond the divergence bounds)
   WindowDiagnostics diagnostics;
   /// Covariance of the newest keyframe's [rho; theta; v; b_g; b_a] (the tracking prior's start);
   /// empty when the window's system was singular.
@@ -158,7 +159,8 @@ class SlidingWindow {
   /// The learner's forward pass over every observation (their views refreshed first); returns the ms.
   double reweight();
   /// The first keyframe whose state is beyond belief (non-finite, faster than 50 m/s), or null.
-  const Kf* diverged() const;
+  /// The first keyframe whose state is not finite or beyond MappingOptions' divergence bounds (why: the reason).
+  const Kf* diverged(std::string* why = nullptr) const;
   /// Both cameras' poses T_w_c of every keyframe, by keyframe seq, from the current values.
   struct CameraPoses {
     std::vector<std::uint64_t> seq;
