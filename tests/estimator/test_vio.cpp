@@ -64,10 +64,10 @@ struct Run {
   int windows = 0, windows_with_covariance = 0;  ///< BAs, and those whose window covariance exists
 };
 
-/// drop_imu: IMU samples for which it returns true are never given to the VIO (gaps); black_images:
-/// frames for which it returns true reach it black in both cameras.
+/// drop_imu: IMU samples for which it returns true are never given to the VIO (gaps); edit_images:
+/// changes a frame's images before the VIO sees them (black frames, a mask).
 Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(CameraCalibration&)>& mutate_cam1 = {}, bool drop_prior = false,
-        const std::function<bool(int64_t)>& drop_imu = {}, const std::function<bool(int64_t)>& black_images = {}) {
+        const std::function<bool(int64_t)>& drop_imu = {}, const std::function<void(StereoImages&)>& edit_images = {}) {
   EurocOptions eo;
   eo.allow_missing_images = true;
   const EurocDataset ds = EurocDataset::open(folder, eo);
@@ -86,8 +86,7 @@ Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(Cam
       const ImuSample& s = ds.imu()[next_imu++];
       if (!drop_imu || !drop_imu(s.t_ns)) vio.add_imu(s);
     }
-    if (black_images && black_images(im.t_ns))
-      for (GrayImage* g : {&im.cam0, &im.cam1}) std::fill(g->pixels.begin(), g->pixels.end(), std::uint8_t{0});
+    if (edit_images) edit_images(im);
     const FrameResult f = vio.process(im.t_ns, im.cam0, im.cam1);
     r.keyframes += f.keyframe;
     if (f.keyframe) r.keyframe_reasons.emplace_back(f.t_ns, f.keyframe_reason);
@@ -331,7 +330,10 @@ TEST_CASE("VIO end to end: 2 s of black frames are bridged by the IMU (no restar
   const fs::path& seq = sequence("black");
   const EurocDataset ds = EurocDataset::open(seq);
   const int64_t t0 = ds.stereo_frames().front().t_ns;
-  auto black = [&](int64_t t) { return t > t0 + 8'000'000'000 && t < t0 + 10'000'000'000; };
+  auto black = [&](StereoImages& im) {
+    if (im.t_ns > t0 + 8'000'000'000 && im.t_ns < t0 + 10'000'000'000)
+      for (GrayImage* g : {&im.cam0, &im.cam1}) std::fill(g->pixels.begin(), g->pixels.end(), std::uint8_t{0});
+  };
   auto has = [](const Run& r, const char* text) {
     for (const auto& e : r.events)
       if (e.message.find(text) != std::string::npos) return true;
@@ -344,6 +346,8 @@ TEST_CASE("VIO end to end: 2 s of black frames are bridged by the IMU (no restar
   CHECK(has(bridged, "bridging by the IMU"));
   CHECK(bridged.restarts == 0);
   CHECK(bridged.ate_m < 0.015);  // measured 6.1 mm (the restart below: 20.4 mm, 39 poses fewer)
+  REQUIRE(bridged.est.size() > 300);
+  for (std::size_t k = 1; k < bridged.est.size(); ++k) REQUIRE(bridged.est[k].t_ns - bridged.est[k - 1].t_ns < 60'000'000);  // 20 Hz, none missing
   // Until 2026-12-23 the estimator restarted after 20 bridged frames (1 s), and lost poses.
   EstimatorOptions o = deterministic();
   o.tracking.lost_frames_to_reset = 20;
@@ -380,4 +384,39 @@ TEST_CASE("VIO end to end: a window beyond the divergence bounds restarts the es
   CHECK(said(b, "initialization rejected"));
   CHECK_FALSE(b.initialized_at);
   CHECK(b.est.empty());
+}
+
+TEST_CASE("VIO end to end: keyframes while tracking is lost need tracking.lost_keyframe_min_stereo stereo matches", "[estimator][vio][sim]") {
+  // 1 s of black frames (every track ends), then 1 s in which both cameras see only a square in the
+  // middle of the image: new tracks, few stereo matches, tracking finds no landmark of the window.
+  const fs::path& seq = sequence("masked");
+  const EurocDataset ds = EurocDataset::open(seq);
+  const int64_t t0 = ds.stereo_frames().front().t_ns;
+  const int64_t a = t0 + 8'000'000'000, b = t0 + 9'000'000'000, c = t0 + 10'000'000'000;
+  constexpr int kHalf = 50;
+  auto edit = [&](StereoImages& im) {
+    if (im.t_ns <= a || im.t_ns >= c) return;
+    for (GrayImage* g : {&im.cam0, &im.cam1})
+      for (int y = 0; y < g->height; ++y)
+        for (int x = 0; x < g->width; ++x)
+          if (im.t_ns < b || std::abs(x - g->width / 2) > kHalf || std::abs(y - g->height / 2) > kHalf)
+            g->pixels[static_cast<std::size_t>(y) * static_cast<std::size_t>(g->width) + static_cast<std::size_t>(x)] = 0;
+  };
+  auto lost_keyframes = [&](const Run& r) {
+    int n = 0;
+    for (const auto& [t, why] : r.keyframe_reasons) n += why == "lost" && t >= b && t < c;
+    return n;
+  };
+  const Run r8 = run(seq, deterministic(), {}, false, {}, edit);
+  EstimatorOptions o = deterministic();
+  o.tracking.lost_keyframe_min_stereo = 20;
+  const Run r20 = run(seq, o, {}, false, {}, edit);
+  INFO("lost keyframes in the masked second: " << lost_keyframes(r8) << " (8 stereo matches), " << lost_keyframes(r20) << " (20); ATE "
+       << r8.ate_m << " / " << r20.ate_m << ", restarts " << r8.restarts << " / " << r20.restarts);
+  // Measured: 4 keyframes from the square's stereo matches with the default 8, none with 20 (the
+  // first "lost" keyframe then comes with the whole images again); ATE 5.8 and 6.0 mm.
+  CHECK(lost_keyframes(r8) >= 1);
+  CHECK(lost_keyframes(r20) == 0);
+  CHECK(r8.restarts == 0);
+  CHECK(r8.ate_m < 0.015);
 }
