@@ -50,7 +50,7 @@ bool EstimatorOptions::is_valid(std::string* why) const {
   if (!(tracking.reference_horizon_s >= 0.0)) return fail("tracking.reference_horizon_s must be >= 0");
   if (mapping.window_keyframes < 2) return fail("mapping.window_keyframes must be >= 2");
   if (!(mapping.divergence_speed_m_s >= 0.0) || !(mapping.divergence_accel_bias_m_s2 >= 0.0) || !(mapping.divergence_gyro_bias_rad_s >= 0.0))
-    return fail("mapping.divergence_* must be >= 0 (0: no check)");
+    return fail("mapping.divergence_* must be >= 0 (0: no bound)");
   if (mapping.window_keyframes > 40) return fail("mapping.window_keyframes must be <= 40 (the solver's variables per factor)");
   if (!(mapping.function_tolerance > 0.0 && mapping.function_tolerance < 1.0)) return fail("mapping.function_tolerance must be in (0, 1)");
   if (mapping.max_iterations < 1 || mapping.refine_iterations < 0) return fail("mapping.max_iterations >= 1, mapping.refine_iterations >= 0");

@@ -158,8 +158,8 @@ class SlidingWindow {
   bool try_multiview_landmark(std::uint64_t id, Candidate& c);
   /// The learner's forward pass over every observation (their views refreshed first); returns the ms.
   double reweight();
-  /// The first keyframe whose state is beyond belief (non-finite, faster than 50 m/s), or null.
-  /// The first keyframe whose state is not finite or beyond MappingOptions' divergence bounds (why: the reason).
+  /// The first keyframe whose state is not finite or beyond MappingOptions' divergence bounds, or
+  /// null; why: what was beyond.
   const Kf* diverged(std::string* why = nullptr) const;
   /// Both cameras' poses T_w_c of every keyframe, by keyframe seq, from the current values.
   struct CameraPoses {
