@@ -127,6 +127,13 @@ Run run(const fs::path& folder, EstimatorOptions o, const std::function<void(Cam
   return r;
 }
 
+/// Whether an event of the run says `text`.
+bool has(const Run& r, const char* text) {
+  for (const auto& e : r.events)
+    if (e.message.find(text) != std::string::npos) return true;
+  return false;
+}
+
 EstimatorOptions deterministic() {
   EstimatorOptions o;
   o.deterministic = true;
@@ -275,11 +282,6 @@ TEST_CASE("VIO end to end: IMU gaps are bridged or restart the estimator, never 
   const fs::path& seq = sequence("imu_gaps");
   const EurocDataset ds = EurocDataset::open(seq);
   const int64_t t0 = ds.stereo_frames().front().t_ns;
-  auto has = [](const Run& r, const char* text) {
-    for (const auto& e : r.events)
-      if (e.message.find(text) != std::string::npos) return true;
-    return false;
-  };
   // 50 ms without samples 8 s in: interpolated across, with a warning.
   const Run short_gap = run(seq, deterministic(), {}, false, [&](int64_t t) { return t > t0 + 8'000'000'000 && t < t0 + 8'050'000'000; });
   INFO("short gap: ATE " << short_gap.ate_m);
@@ -334,11 +336,6 @@ TEST_CASE("VIO end to end: 2 s of black frames are bridged by the IMU (no restar
     if (im.t_ns > t0 + 8'000'000'000 && im.t_ns < t0 + 10'000'000'000)
       for (GrayImage* g : {&im.cam0, &im.cam1}) std::fill(g->pixels.begin(), g->pixels.end(), std::uint8_t{0});
   };
-  auto has = [](const Run& r, const char* text) {
-    for (const auto& e : r.events)
-      if (e.message.find(text) != std::string::npos) return true;
-    return false;
-  };
   // The defaults bridge 100 frames (5 s): the 40 black ones go by on the IMU, tracking picks up the
   // old landmarks after them, and every frame has a pose.
   const Run bridged = run(seq, deterministic(), {}, false, {}, black);
@@ -361,17 +358,12 @@ TEST_CASE("VIO end to end: a window beyond the divergence bounds restarts the es
   // This stretch of MH_04 starts at 0.25-0.6 m/s (the first 2 s, where it initializes) and flies at
   // 0.8-1.6 m/s later (the simulator's truth): with a bound of 0.8 m/s the first window passes and a
   // later one diverges. The default (10) never fires (the tests above run without a restart).
-  auto said = [](const Run& r, const char* text) {
-    for (const auto& e : r.events)
-      if (e.message.find(text) != std::string::npos) return true;
-    return false;
-  };
   EstimatorOptions o = deterministic();
   o.mapping.divergence_speed_m_s = 0.8;
   const Run r = run(sequence("divergence"), o);
   INFO("speed bound: " << r.restarts << " restarts, " << r.est.size() << " poses");
   REQUIRE(r.initialized_at);
-  CHECK(said(r, "restart: window BA diverged: speed"));
+  CHECK(has(r, "restart: window BA diverged: speed"));
   CHECK(r.restarts >= 1);
   for (const auto& p : r.est)
     for (int k = 0; k < 3; ++k) REQUIRE(std::isfinite(p.T_w_b.translation()[k]));
@@ -380,8 +372,8 @@ TEST_CASE("VIO end to end: a window beyond the divergence bounds restarts the es
   EstimatorOptions ob = deterministic();
   ob.mapping.divergence_accel_bias_m_s2 = 1e-4;
   const Run b = run(sequence("divergence"), ob);
-  CHECK(said(b, "window BA diverged: accelerometer bias"));
-  CHECK(said(b, "initialization rejected"));
+  CHECK(has(b, "window BA diverged: accelerometer bias"));
+  CHECK(has(b, "initialization rejected"));
   CHECK_FALSE(b.initialized_at);
   CHECK(b.est.empty());
 }

@@ -101,7 +101,7 @@ mapping:
   marginalize_ended_tracks: true
   solver_threads: 1
   window_covariance: false  # oldest/newest covariance per BA (sulvio run turns it on with ground truth)
-  divergence_speed_m_s: 10.0  # the newest keyframe faster than this: the window diverged, restart (0: off)
+  divergence_speed_m_s: 10.0  # a keyframe faster than this: the window BA diverged, restart (0: no bound)
   divergence_accel_bias_m_s2: 2.5  # or an accelerometer bias beyond this
   divergence_gyro_bias_rad_s: 1.0  # or a gyro bias beyond this
 
