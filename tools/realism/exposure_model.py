@@ -54,6 +54,9 @@ def main():
     ap.add_argument("--saturated", type=float, nargs="+", default=[0.0], help="share of the metered pixels clipped at 255 DN")
     ap.add_argument("--seed", type=int, default=5)
     a = ap.parse_args()
+    for sat in a.saturated:
+        if not 0.0 <= sat < 146.0 / 255.0:
+            ap.error("--saturated %g: a share in [0, %.3f) (at or above it the clipped pixels alone exceed the 146 DN target)" % (sat, 146.0 / 255.0))
     rng = np.random.default_rng(a.seed)
     print("rate  saturated  camera  steps per 100 frames  share undone")
     for sat in a.saturated:
