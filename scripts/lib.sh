@@ -7,9 +7,10 @@ SULVIO_BUILD="${SULVIO_BUILD:-$SULVIO_ROOT/build}"
 
 # Eigen 3.4, SuiteSparse (CHOLMOD), OpenCV 4.6, spdlog, CLI11, nlohmann-json, Catch2 v2, yaml-cpp,
 # Ceres (benchmarks only), numpy for the independent evaluation reference in tests/reference,
-# matplotlib for `sulvio report`'s plots, GNU parallel for the sweep test (`sulvio batch --emit-jobs`).
+# matplotlib for `sulvio report`'s plots, Pillow for tools/realism/gain_probe.py (its test), GNU parallel for the sweep
+# test (`sulvio batch --emit-jobs`).
 SULVIO_PACKAGES=(cmake g++ make pkg-config libeigen3-dev libsuitesparse-dev libopencv-dev zlib1g-dev libdeflate-dev libspdlog-dev
-  libcli11-dev nlohmann-json3-dev catch2 libyaml-cpp-dev libceres-dev python3 python3-numpy python3-matplotlib parallel)
+  libcli11-dev nlohmann-json3-dev catch2 libyaml-cpp-dev libceres-dev python3 python3-numpy python3-matplotlib python3-pil parallel)
 
 sulvio_install_deps() {
   local missing=()

@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""How many tracks a pure exposure step kills: the same probe on real and simulated EuRoC folders.
+
+  gain_probe.py SULVIO --folder NAME=DIR[@START] [...] [--at K] [--gain G ...] [--json OUT] [--markdown OUT]
+
+The real V1_01 frames lose 40 tracks at cam0's exposure step of -1.86% (frame 68) and 21 at its step
+back; the simulated steps kill fewer, and whether a room steps at all is a lottery of where its exposure
+sits on the grid of steps. This probe takes the lottery out: for each folder, frame START + K of both
+cameras is replaced by frame START + K - 1 times G (rounded, clipped at 255: no new noise, no motion),
+and `sulvio track --gyro zero-bias` runs from START to that frame, once with G and once with 1. The
+difference of their temporal losses is what the step alone did, by check (KLT or forward-backward,
+alignment with the reference patch, RANSAC). START is where the folder's span starts (the realism
+table's: 22 for the real V1_01 frames, 0 for a simulated span); K defaults to 36, the middle of its
+73 frames. The folder itself is not modified: the probe works on a copy made of symbolic links but for
+the two replaced images.
+"""
+import argparse, json, os, subprocess, sys, tempfile
+
+import numpy as np
+from PIL import Image
+
+
+def frame_names(folder, cam):
+    d = os.path.join(folder, "mav0", cam, "data")
+    if not os.path.isdir(d):
+        sys.exit("%s: no %s image folder" % (folder, d))
+    return d, sorted(n for n in os.listdir(d) if n.endswith(".png"))
+
+
+def probe_folder(folder, at, gain, work):
+    """A copy of folder (symbolic links) whose frame `at` is frame at - 1 times gain, in both cameras."""
+    copy = tempfile.mkdtemp(prefix="g%.4f_" % gain, dir=work)
+    for root, dirs, files in os.walk(folder):
+        rel = os.path.relpath(root, folder)
+        os.makedirs(os.path.join(copy, rel), exist_ok=True)
+        for f in files:
+            os.symlink(os.path.abspath(os.path.join(root, f)), os.path.join(copy, rel, f))
+    for cam in ("cam0", "cam1"):
+        d, names = frame_names(folder, cam)
+        if at < 1 or at >= len(names):
+            sys.exit("%s: frame %d is not inside its %d %s images" % (folder, at, len(names), cam))
+        prev = np.asarray(Image.open(os.path.join(d, names[at - 1])), dtype=np.float64)
+        out = os.path.join(copy, "mav0", cam, "data", names[at])
+        os.remove(out)
+        Image.fromarray(np.clip(prev * gain + 0.5, 0, 255).astype(np.uint8)).save(out)
+    return copy
+
+
+def losses(sulvio, folder, start, frames, out_json):
+    cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias", "--start", str(start), "--frames", str(frames)]
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if r.returncode != 0:
+        sys.exit("sulvio track failed on %s:\n%s" % (folder, r.stdout))
+    with open(out_json) as f:
+        j = json.load(f)
+    n = j["frames"]
+    return {k: v * n for k, v in j["temporal_losses_per_frame"].items()}, j["mean_features"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("sulvio")
+    ap.add_argument("--folder", action="append", required=True, help="NAME=DIR[@START] (repeatable)")
+    ap.add_argument("--at", type=int, default=36, help="frames after START of the replaced frame")
+    ap.add_argument("--gain", type=float, nargs="+", default=[0.981], help="the step (0.981: the real cam0 step of -1.9%%)")
+    ap.add_argument("--json")
+    ap.add_argument("--markdown")
+    a = ap.parse_args()
+    for g in a.gain:
+        if not 0.5 <= g <= 2.0:
+            ap.error("--gain %g: a factor in [0.5, 2]" % g)
+    if a.at < 1:
+        ap.error("--at must be at least 1")
+    results = []
+    for spec in a.folder:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or not path:
+            ap.error("--folder %s: NAME=DIR[@START]" % spec)
+        path, _, start = path.partition("@")
+        start = int(start) if start else 0
+        if not os.path.isdir(os.path.join(path, "mav0")):
+            sys.exit("%s: not an EuRoC folder (no mav0/)" % path)
+        with tempfile.TemporaryDirectory(prefix="gain_probe_") as work:
+            base, features = losses(a.sulvio, probe_folder(path, start + a.at, 1.0, work), start, a.at + 1, os.path.join(work, "g1.json"))
+            for g in a.gain:
+                lost, _ = losses(a.sulvio, probe_folder(path, start + a.at, g, work), start, a.at + 1, os.path.join(work, "g.json"))
+                d = {k: round(lost[k] - base[k]) for k in lost}
+                results.append({"folder": name, "path": path, "start": start, "at": a.at, "gain": g, "features": features,
+                                "lost_klt": d["klt"], "lost_refinement": d["refinement"], "lost_ransac": d["ransac"],
+                                "lost": d["klt"] + d["refinement"] + d["ransac"]})
+    lines = ["| folder | step | tracks lost at the step | of them: KLT or forward-backward | reference alignment | RANSAC |", "|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append("| %s | %+.1f%% | %d | %d | %d | %d |" % (r["folder"], 100 * (r["gain"] - 1), r["lost"], r["lost_klt"], r["lost_refinement"], r["lost_ransac"]))
+    text = "\n".join(lines) + "\n"
+    sys.stdout.write(text)
+    if a.markdown:
+        with open(a.markdown, "w") as f:
+            f.write(text)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(results, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
