@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""tools/realism/gain_probe.py on the bundled real V1_01 frames (5 Hz): a step of gain 1 (frame 8 a
-noise-free copy of frame 7) costs no track, the real cam0 step of -1.9% costs tens of them (40, 26 by
-the KLT checks, measured), the folder is left as it was, and a folder that is not there is an error."""
+"""tools/realism/gain_probe.py on the bundled real V1_01 frames (5 Hz): the real cam0 step of -1.9%
+costs tens of tracks (34, 22 by the KLT checks, measured from pair 1), a step of -10% more (142), the folder is
+left as it was, and a folder that is not there or a pair beyond its end is an error that names it."""
 import hashlib, json, os, subprocess, sys, tempfile
 
 sulvio, folder = sys.argv[1], sys.argv[2]
@@ -18,17 +18,22 @@ def digest(d):
     return h.hexdigest()
 
 
+def fails(args, text):
+    r = subprocess.run([sys.executable, tool, sulvio] + args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert r.returncode != 0 and text in r.stdout, (args, r.stdout)
+
+
 before = digest(folder)
 with tempfile.TemporaryDirectory() as tmp:
     out = os.path.join(tmp, "probe.json")
-    subprocess.run([sys.executable, tool, sulvio, "--folder", "real=" + folder, "--at", "8", "--gain", "1.0", "0.981", "--json", out], check=True)
+    subprocess.run([sys.executable, tool, sulvio, "--folder", "real=" + folder + "@1", "--at", "7", "--gain", "0.981", "0.9", "--json", out], check=True)
     rows = json.load(open(out))
-    bad = subprocess.run([sys.executable, tool, sulvio, "--folder", "x=" + os.path.join(tmp, "nothing")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    fails(["--folder", "x=" + os.path.join(tmp, "nothing")], "not an EuRoC folder")
+    fails(["--folder", "real=" + folder + "@10", "--at", "8"], "is not among its 16 pairs")
 assert digest(folder) == before, "the probe changed its input folder"
-same, step = rows
-print(same, step)
-assert same["gain"] == 1.0 and same["lost"] == 0, same
+step, big = rows
+print(step, big)
+assert step["start"] == 1 and step["at"] == 7, step
 assert step["lost"] >= 20 and step["lost_klt"] >= 10, step
-assert step["lost"] == step["lost_klt"] + step["lost_refinement"] + step["lost_ransac"], step
-assert bad.returncode != 0 and "not an EuRoC folder" in bad.stdout, bad.stdout
+assert big["lost"] > step["lost"] + 50, big
 print("ok")

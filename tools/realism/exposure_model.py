@@ -17,6 +17,12 @@ the sensor applies that exposure rounded to steps of 1.6% on a grid offset per r
 mean, settled at the target of 146 DN). Those pixels do not answer a change of exposure or
 brightness, so the metered log error is (1 - 255 S / 146) times that of an unclipped room, and so is
 the controller's loop gain. The real frames saturate 10.6% (cam0) and 11.0% (cam1).
+
+Every configuration (rate, saturated share, camera) draws the same rooms. Until 2026-12-24 one random
+stream served them in turn, so that a figure depended on the arguments before it: the figures quoted
+on 2026-12-18 (docs/simulator.md, tools/sim/simulation.cpp: 3.1 and 5.7 steps per 100 frames, 0.86
+and 0.91 undone at rate 1.5; 1.0 and 1.5 steps, 0.40 and 0.55 undone at 0.6) are now 3.18 and 5.78,
+0.87 and 0.91; 0.97 and 1.59, 0.40 and 0.58.
 """
 import argparse
 import numpy as np
@@ -57,11 +63,13 @@ def main():
     for sat in a.saturated:
         if not 0.0 <= sat < 146.0 / 255.0:
             ap.error("--saturated %g: a share in [0, %.3f) (at or above it the clipped pixels alone exceed the 146 DN target)" % (sat, 146.0 / 255.0))
-    rng = np.random.default_rng(a.seed)
     print("rate  saturated  camera  steps per 100 frames  share undone")
     for sat in a.saturated:
         for rate in a.rate:
-            for cam, jitter in (("cam0", 0.0002), ("cam1", 0.001)):
+            for k, (cam, jitter) in enumerate((("cam0", 0.0002), ("cam1", 0.001))):
+                # The same rooms for every rate and saturated share (one stream per camera): the figures
+                # do not depend on the order of the arguments, and their differences are not sampling noise.
+                rng = np.random.default_rng([a.seed, k])
                 r = np.array([room(rng, rate, jitter, a.drift, a.frames, saturated=sat) for _ in range(a.rooms)])
                 steps, undone = r[:, 0].sum(), r[:, 1].sum()
                 print("%4.2f  %9.3f  %-6s  %20.2f  %12.2f" % (rate, sat, cam, 100.0 * steps / (a.rooms * (a.frames - 1)), undone / max(1, steps)))

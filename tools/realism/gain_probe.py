@@ -5,9 +5,10 @@
 
 The real V1_01 frames lose 40 tracks at cam0's exposure step of -1.86% (frame 68) and 21 at its step
 back; the simulated steps kill fewer, and whether a room steps at all is a lottery of where its exposure
-sits on the grid of steps. This probe takes the lottery out: for each folder, frame START + K of both
-cameras is replaced by frame START + K - 1 times G (rounded, clipped at 255: no new noise, no motion),
-and `sulvio track --gyro zero-bias` runs from START to that frame, once with G and once with 1. The
+sits on the grid of steps. This probe takes the lottery out: for each folder, stereo pair START + K
+(the pairs as `sulvio` makes them: the stamps that both cameras' data.csv list) is replaced, in both
+cameras, by pair START + K - 1 times G (rounded, clipped at 255: no new noise, no motion), and
+`sulvio track --gyro zero-bias` runs from START to that pair, once with G and once with 1. The
 difference of their temporal losses is what the step alone did, by check (KLT or forward-backward,
 alignment with the reference patch, RANSAC). START is where the folder's span starts (the realism
 table's: 22 for the real V1_01 frames, 0 for a simulated span); K defaults to 36, the middle of its
@@ -20,37 +21,54 @@ import numpy as np
 from PIL import Image
 
 
-def frame_names(folder, cam):
-    d = os.path.join(folder, "mav0", cam, "data")
-    if not os.path.isdir(d):
-        sys.exit("%s: no %s image folder" % (folder, d))
-    return d, sorted(n for n in os.listdir(d) if n.endswith(".png"))
+def stereo_pairs(folder):
+    """(cam0 image, cam1 image) paths of the stereo pairs in time order: the stamps that both cameras'
+    data.csv list (as `sulvio` pairs them) and whose two images exist."""
+    rows = []
+    for cam in ("cam0", "cam1"):
+        csv = os.path.join(folder, "mav0", cam, "data.csv")
+        if not os.path.isfile(csv):
+            sys.exit("%s: missing (an EuRoC folder lists each camera's images there)" % csv)
+        listed = {}
+        with open(csv) as f:
+            for n, line in enumerate(f, 1):
+                line = line.strip()
+                if not line or line.startswith("#"):
+                    continue
+                parts = [x.strip() for x in line.split(",")]
+                try:
+                    listed[int(parts[0])] = os.path.join(folder, "mav0", cam, "data", parts[1])
+                except (ValueError, IndexError):
+                    sys.exit("%s:%d: not 'timestamp_ns,filename'" % (csv, n))
+        rows.append(listed)
+    stamps = sorted(set(rows[0]) & set(rows[1]))
+    return [(rows[0][t], rows[1][t]) for t in stamps if os.path.isfile(rows[0][t]) and os.path.isfile(rows[1][t])]
 
 
-def probe_folder(folder, at, gain, work):
-    """A copy of folder (symbolic links) whose frame `at` is frame at - 1 times gain, in both cameras."""
+def probe_folder(folder, pairs, at, gain, work):
+    """A copy of folder (symbolic links) whose stereo pair `at` is pair at - 1 times gain, in both cameras."""
     copy = tempfile.mkdtemp(prefix="g%.4f_" % gain, dir=work)
-    for root, dirs, files in os.walk(folder):
+    for root, dirs, files in os.walk(folder, followlinks=True):
         rel = os.path.relpath(root, folder)
         os.makedirs(os.path.join(copy, rel), exist_ok=True)
         for f in files:
             os.symlink(os.path.abspath(os.path.join(root, f)), os.path.join(copy, rel, f))
-    for cam in ("cam0", "cam1"):
-        d, names = frame_names(folder, cam)
-        if at < 1 or at >= len(names):
-            sys.exit("%s: frame %d is not inside its %d %s images" % (folder, at, len(names), cam))
-        prev = np.asarray(Image.open(os.path.join(d, names[at - 1])), dtype=np.float64)
-        out = os.path.join(copy, "mav0", cam, "data", names[at])
-        os.remove(out)
-        Image.fromarray(np.clip(prev * gain + 0.5, 0, 255).astype(np.uint8)).save(out)
+    for prev_path, path in zip(pairs[at - 1], pairs[at]):
+        try:
+            prev = np.asarray(Image.open(prev_path), dtype=np.float64)
+        except OSError as e:
+            sys.exit("%s: not readable as an image (%s)" % (prev_path, e))
+        out = os.path.join(copy, os.path.relpath(path, folder))
+        os.remove(out)  # the link: writing through it would change the source
+        Image.fromarray(np.clip(prev * gain + 0.5, 0, 255).astype(np.uint8)).save(out, format="PNG")
     return copy
 
 
-def losses(sulvio, folder, start, frames, out_json):
+def losses(sulvio, folder, start, frames, out_json, name):
     cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias", "--start", str(start), "--frames", str(frames)]
     r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     if r.returncode != 0:
-        sys.exit("sulvio track failed on %s:\n%s" % (folder, r.stdout))
+        sys.exit("sulvio track failed on (a copy of) %s:\n%s" % (name, r.stdout))
     with open(out_json) as f:
         j = json.load(f)
     n = j["frames"]
@@ -76,14 +94,20 @@ def main():
         name, sep, path = spec.partition("=")
         if not sep or not name or not path:
             ap.error("--folder %s: NAME=DIR[@START]" % spec)
-        path, _, start = path.partition("@")
-        start = int(start) if start else 0
+        start = 0
+        if "@" in path:
+            head, _, tail = path.rpartition("@")
+            if tail.isdigit():
+                path, start = head, int(tail)
         if not os.path.isdir(os.path.join(path, "mav0")):
             sys.exit("%s: not an EuRoC folder (no mav0/)" % path)
+        pairs = stereo_pairs(path)
+        if start + a.at >= len(pairs):
+            sys.exit("%s: stereo pair %d (START %d + %d) is not among its %d pairs" % (path, start + a.at, start, a.at, len(pairs)))
         with tempfile.TemporaryDirectory(prefix="gain_probe_") as work:
-            base, features = losses(a.sulvio, probe_folder(path, start + a.at, 1.0, work), start, a.at + 1, os.path.join(work, "g1.json"))
+            base, features = losses(a.sulvio, probe_folder(path, pairs, start + a.at, 1.0, work), start, a.at + 1, os.path.join(work, "g1.json"), path)
             for g in a.gain:
-                lost, _ = losses(a.sulvio, probe_folder(path, start + a.at, g, work), start, a.at + 1, os.path.join(work, "g.json"))
+                lost, _ = losses(a.sulvio, probe_folder(path, pairs, start + a.at, g, work), start, a.at + 1, os.path.join(work, "g.json"), path)
                 d = {k: round(lost[k] - base[k]) for k in lost}
                 results.append({"folder": name, "path": path, "start": start, "at": a.at, "gain": g, "features": features,
                                 "lost_klt": d["klt"], "lost_refinement": d["refinement"], "lost_ransac": d["ransac"],
