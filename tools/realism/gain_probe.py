@@ -20,29 +20,7 @@ import argparse, json, os, subprocess, sys, tempfile
 import numpy as np
 from PIL import Image
 
-
-def stereo_pairs(folder):
-    """(cam0 image, cam1 image) paths of the stereo pairs in time order: the stamps that both cameras'
-    data.csv list (as `sulvio` pairs them) and whose two images exist."""
-    rows = []
-    for cam in ("cam0", "cam1"):
-        csv = os.path.join(folder, "mav0", cam, "data.csv")
-        if not os.path.isfile(csv):
-            sys.exit("%s: missing (an EuRoC folder lists each camera's images there)" % csv)
-        listed = {}
-        with open(csv) as f:
-            for n, line in enumerate(f, 1):
-                line = line.strip()
-                if not line or line.startswith("#"):
-                    continue
-                parts = [x.strip() for x in line.split(",")]
-                try:
-                    listed[int(parts[0])] = os.path.join(folder, "mav0", cam, "data", parts[1])
-                except (ValueError, IndexError):
-                    sys.exit("%s:%d: not 'timestamp_ns,filename'" % (csv, n))
-        rows.append(listed)
-    stamps = sorted(set(rows[0]) & set(rows[1]))
-    return [(rows[0][t], rows[1][t]) for t in stamps if os.path.isfile(rows[0][t]) and os.path.isfile(rows[1][t])]
+from realism import stereo_pairs  # this script's folder is on the path
 
 
 def probe_folder(folder, pairs, at, gain, work):
@@ -101,7 +79,7 @@ def main():
                 path, start = head, int(tail)
         if not os.path.isdir(os.path.join(path, "mav0")):
             sys.exit("%s: not an EuRoC folder (no mav0/)" % path)
-        pairs = stereo_pairs(path)
+        pairs = [(c0, c1) for _, c0, c1 in stereo_pairs(path)]
         if start + a.at >= len(pairs):
             sys.exit("%s: stereo pair %d (START %d + %d) is not among its %d pairs" % (path, start + a.at, start, a.at, len(pairs)))
         with tempfile.TemporaryDirectory(prefix="gain_probe_") as work:

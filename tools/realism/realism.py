@@ -70,14 +70,16 @@ def rows(j):
         out.append(("stereo depth along cam0's axis, m, " + name, d.get(k), "rel"))
     return out
 
-def frame_times(folder):
-    """The stereo frames' timestamps (ns) of an EuRoC folder (DIR or DIR/mav0), sorted: those listed
-    by both cameras' data.csv whose images are there, as `sulvio track` pairs them (its --start
-    counts these)."""
+def stereo_pairs(folder):
+    """The stereo pairs of an EuRoC folder (DIR or DIR/mav0) as `sulvio track` makes them (its --start
+    counts these): (timestamp ns, cam0 image, cam1 image) for the stamps that both cameras' data.csv
+    list and whose images are there, sorted."""
     base = folder if os.path.isdir(os.path.join(folder, "cam0")) else os.path.join(folder, "mav0")
     listed = []
     for cam in ("cam0", "cam1"):
         path = os.path.join(base, cam, "data.csv")
+        if not os.path.isfile(path):
+            sys.exit("%s: missing (an EuRoC folder lists each camera's images there)" % path)
         stamps = {}
         with open(path) as f:
             for n, line in enumerate(f, 1):
@@ -89,14 +91,18 @@ def frame_times(folder):
                     t = int(fields[0])
                 except ValueError:
                     sys.exit("%s:%d: not a timestamp: %s" % (path, n, line[:60]))
-                name = fields[1] if len(fields) > 1 else "%d.png" % t
-                if os.path.isfile(os.path.join(base, cam, "data", name)):
-                    stamps[t] = name
+                image = os.path.join(base, cam, "data", fields[1] if len(fields) > 1 else "%d.png" % t)
+                if os.path.isfile(image):
+                    stamps[t] = image
         listed.append(stamps)
-    out = sorted(set(listed[0]) & set(listed[1]))
+    out = [(t, listed[0][t], listed[1][t]) for t in sorted(set(listed[0]) & set(listed[1]))]
     if not out:
         sys.exit("%s: no stereo frames (cam0 and cam1 with the same timestamp, images present)" % base)
     return out
+
+def frame_times(folder):
+    """The stereo frames' timestamps (ns) of an EuRoC folder, sorted (stereo_pairs)."""
+    return [t for t, _, _ in stereo_pairs(folder)]
 
 def first_pose_ns(gt):
     """The first timestamp (ns) of a trajectory: TUM text (seconds) or EuRoC csv (ns)."""
