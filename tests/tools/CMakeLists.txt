@@ -144,8 +144,9 @@ add_test(NAME cli.realism_euroc
                  ${PROJECT_SOURCE_DIR}/data/euroc/calibration ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz ${CMAKE_CURRENT_BINARY_DIR}/realism)
 set_tests_properties(cli.realism_euroc PROPERTIES TIMEOUT 300)
 
-# tools/realism/gain_probe.py: tracks lost at a pure exposure step on the bundled real frames (none at
-# gain 1, tens at the real cam0 step of -1.9%), its input untouched, a missing folder an error.
+# tools/realism/gain_probe.py: tracks lost at a pure exposure step on the bundled real frames (tens at
+# the real cam0 step of -1.9%, more at -10%), its input untouched, a missing folder or a pair beyond
+# the end an error.
 add_test(NAME cli.gain_probe
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_gain_probe.py $<TARGET_FILE:sulvio> ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz)
 set_tests_properties(cli.gain_probe PROPERTIES TIMEOUT 300)

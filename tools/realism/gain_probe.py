@@ -23,23 +23,27 @@ from PIL import Image
 from realism import stereo_pairs  # this script's folder is on the path
 
 
-def probe_folder(folder, pairs, at, gain, work):
-    """A copy of folder (symbolic links) whose stereo pair `at` is pair at - 1 times gain, in both cameras."""
-    copy = tempfile.mkdtemp(prefix="g%.4f_" % gain, dir=work)
+def link_copy(folder, work):
+    """A copy of folder made of symbolic links, in work."""
+    copy = os.path.join(work, "copy")
     for root, dirs, files in os.walk(folder, followlinks=True):
         rel = os.path.relpath(root, folder)
         os.makedirs(os.path.join(copy, rel), exist_ok=True)
         for f in files:
             os.symlink(os.path.abspath(os.path.join(root, f)), os.path.join(copy, rel, f))
+    return copy
+
+
+def set_step(folder, copy, pairs, at, gain):
+    """In the copy, stereo pair `at` becomes pair at - 1 times gain, in both cameras."""
     for prev_path, path in zip(pairs[at - 1], pairs[at]):
         try:
             prev = np.asarray(Image.open(prev_path), dtype=np.float64)
         except OSError as e:
             sys.exit("%s: not readable as an image (%s)" % (prev_path, e))
         out = os.path.join(copy, os.path.relpath(path, folder))
-        os.remove(out)  # the link: writing through it would change the source
+        os.remove(out)  # the link (first time) or the last gain's image: writing through a link would change the source
         Image.fromarray(np.clip(prev * gain + 0.5, 0, 255).astype(np.uint8)).save(out, format="PNG")
-    return copy
 
 
 def losses(sulvio, folder, start, frames, out_json, name):
@@ -83,9 +87,13 @@ def main():
         if start + a.at >= len(pairs):
             sys.exit("%s: stereo pair %d (START %d + %d) is not among its %d pairs" % (path, start + a.at, start, a.at, len(pairs)))
         with tempfile.TemporaryDirectory(prefix="gain_probe_") as work:
-            base, features = losses(a.sulvio, probe_folder(path, pairs, start + a.at, 1.0, work), start, a.at + 1, os.path.join(work, "g1.json"), path)
+            copy = link_copy(path, work)
+            out = os.path.join(work, "track.json")
+            set_step(path, copy, pairs, start + a.at, 1.0)
+            base, features = losses(a.sulvio, copy, start, a.at + 1, out, path)
             for g in a.gain:
-                lost, _ = losses(a.sulvio, probe_folder(path, pairs, start + a.at, g, work), start, a.at + 1, os.path.join(work, "g.json"), path)
+                set_step(path, copy, pairs, start + a.at, g)
+                lost, _ = losses(a.sulvio, copy, start, a.at + 1, out, path)
                 d = {k: round(lost[k] - base[k]) for k in lost}
                 results.append({"folder": name, "path": path, "start": start, "at": a.at, "gain": g, "features": features,
                                 "lost_klt": d["klt"], "lost_refinement": d["refinement"], "lost_ransac": d["ransac"],
