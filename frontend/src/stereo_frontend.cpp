@@ -141,7 +141,7 @@ struct StereoFrontend::State {
   struct Stereo {
     std::vector<char> matched;
     std::vector<cv::Point2f> right;
-    std::vector<double> epi;
+    std::vector<double> epi;  ///< the epipolar distance, px in cam1, wherever that check was reached
     std::vector<char> why;  ///< Failure
   };
 
@@ -570,6 +570,7 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
     if (!a.allFinite() || !b.allFinite()) continue;
     const Vec3 x0 = a.homogeneous(), x1 = b.homogeneous();
     const double e = epipolar_distance(E_c1_c0, x0, x1) * f1;
+    st.epi[i] = e;
     if (e > o.stereo_max_epipolar_px) {
       st.why[i] = kEpipolar;
       continue;
@@ -583,7 +584,6 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
     }
     st.matched[i] = 1;
     st.why[i] = kMatched;
-    st.epi[i] = e;
   }
   return st;
 }
@@ -627,11 +627,23 @@ void StereoFrontend::State::select_candidates(const std::vector<int>& cell_want,
   st->right.resize(w);
   st->epi.resize(w);
   st->why.resize(w);
-  for (char f : st->why) {
+  static constexpr StereoCheck kCheck[] = {StereoCheck::kKltLost, StereoCheck::kKltLost, StereoCheck::kRightToLeft, StereoCheck::kEpipolar,
+                                           StereoCheck::kDepth};
+  for (std::size_t i = 0; i < w; ++i) {
+    const char f = st->why[i];
     rec->stereo_lost += f == kLost;
     rec->stereo_lr += f == kLeftRight;
     rec->stereo_epipolar += f == kEpipolar;
     rec->stereo_depth += f == kDepth;
+    if (f == kMatched) continue;
+    StereoFailure sf;
+    sf.id = cur[i].track.id;
+    sf.is_new = cur[i].is_new;
+    sf.check = kCheck[static_cast<int>(f)];
+    sf.px0 = Vec2(cur[i].track.px0.x, cur[i].track.px0.y);
+    sf.px1 = Vec2(st->right[i].x, st->right[i].y);
+    sf.epipolar_px = st->epi[i];
+    rec->stereo_failures.push_back(sf);
   }
 }
 
@@ -674,7 +686,7 @@ void StereoFrontend::State::emit(const Frame& f, const FrontendOptions& o, const
     ob.quality[QualitySignal::kKltResidual] = cur[i].klt_residual;
     ob.quality[QualitySignal::kForwardBackwardError] = cur[i].fb_error;
     ob.quality[QualitySignal::kPyramidLevel] = tr.level;
-    ob.quality[QualitySignal::kStereoEpipolarError] = st.epi[i];
+    ob.quality[QualitySignal::kStereoEpipolarError] = st.matched[i] ? st.epi[i] : std::nan("");
     ob.quality[QualitySignal::kGradientStrength] = grad;
     ob.quality[QualitySignal::kTrackAge] = tr.age;
     rec->features.push_back(ob);
@@ -705,6 +717,15 @@ void StereoFrontend::write_debug_image(const std::filesystem::path& png) const {
       cv::circle(canvas, q, 3, colour, 1, cv::LINE_AA);
       cv::line(canvas, p, q, cv::Scalar(90, 90, 90), 1, cv::LINE_AA);
     }
+  }
+  // Stereo matches refused by the epipolar or depth check: red, to where cam1's KLT ended.
+  for (const StereoFailure& sf : s.last.stereo_failures) {
+    if (sf.check != StereoCheck::kEpipolar && sf.check != StereoCheck::kDepth) continue;
+    const cv::Point2f p(static_cast<float>(sf.px0.x()), static_cast<float>(sf.px0.y()));
+    const cv::Point2f q(static_cast<float>(sf.px1.x()) + off, static_cast<float>(sf.px1.y()));
+    cv::drawMarker(canvas, p, cv::Scalar(0, 0, 255), cv::MARKER_TILTED_CROSS, 7, 1, cv::LINE_AA);
+    cv::drawMarker(canvas, q, cv::Scalar(0, 0, 255), cv::MARKER_TILTED_CROSS, 7, 1, cv::LINE_AA);
+    cv::line(canvas, p, q, cv::Scalar(0, 0, 200), 1, cv::LINE_AA);
   }
   const std::string text = std::to_string(s.last.features.size()) + " features, " + std::to_string(s.last.stereo_matches) +
                            " stereo, " + std::to_string(s.last.detected) + " new";

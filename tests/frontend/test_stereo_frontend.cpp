@@ -214,6 +214,34 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
     ++checked;
   }
   CHECK(checked >= 100);
+  // The refused stereo matches, one per failure counted: kept features only (their ids among the
+  // frame's), and an epipolar failure is beyond the gate by the rig's own epipolar geometry.
+  const Mat3 E = hat(T_c1_c0.translation()) * T_c1_c0.so3().matrix();
+  Eigen::Matrix<double, 2, 3> J1;
+  Vec2 centre;
+  REQUIRE(ds.cam1().model->project(Vec3(0, 0, 1), &centre, &J1));
+  const double f1 = std::sqrt(std::abs(J1(0, 0) * J1(1, 1)));  // pixels per normalized unit at cam1's axis
+  std::size_t epipolar_seen = 0;
+  for (const auto& r : recs) {
+    CHECK(r.stereo_failures.size() == r.stereo_lost + r.stereo_lr + r.stereo_epipolar + r.stereo_depth);
+    std::size_t epi = 0;
+    for (const StereoFailure& sf : r.stereo_failures) {
+      const bool kept = std::any_of(r.features.begin(), r.features.end(), [&](const FeatureObservation& o) { return o.id == sf.id && !o.stereo; });
+      CHECK(kept);
+      if (sf.check != StereoCheck::kEpipolar) continue;
+      ++epi;
+      Vec2 a, b;
+      REQUIRE(ds.cam0().model->undistort_normalized(sf.px0, &a));
+      REQUIRE(ds.cam1().model->undistort_normalized(sf.px1, &b));
+      const Vec3 line = E * a.homogeneous();
+      const double d_px = std::abs(line.dot(b.homogeneous())) / line.head<2>().norm() * f1;
+      CHECK(d_px == Approx(sf.epipolar_px).epsilon(1e-6));
+      CHECK(d_px > FrontendOptions{}.stereo_max_epipolar_px);
+    }
+    CHECK(epi == r.stereo_epipolar);
+    epipolar_seen += epi;
+  }
+  CHECK(epipolar_seen > 0);  // the real frames refuse a few (9.5 per frame on the realism table's span)
   // The debug image: both cameras side by side, the features drawn over cam0's pixels.
   const fs::path dbg = fs::path(SULVIO_TEST_TMP) / "frontend_debug.png";
   fs::create_directories(dbg.parent_path());

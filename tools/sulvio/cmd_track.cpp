@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <map>
+#include <memory>
 #include <numeric>
 
 #include "common/json_io.hpp"
@@ -140,7 +141,7 @@ struct ImageStats {
 
 Action register_track(CLI::App& app) {
   struct Opts {
-    std::string dataset, debug_dir, json, gyro = "auto", ransac = "auto", equalize = "none";
+    std::string dataset, debug_dir, json, failures_csv, gyro = "auto", ransac = "auto", equalize = "none";
     std::size_t frames = 0, start = 0;
     int features = 200, threads = 1, klt_window = FrontendOptions{}.klt_window, levels = FrontendOptions{}.pyramid_levels;
     double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score;
@@ -153,6 +154,9 @@ Action register_track(CLI::App& app) {
   app.add_option("--start", o->start, "Skip the first N stereo frames");
   app.add_option("--debug-images", o->debug_dir, "Write an image of features, tracks and stereo matches per frame into DIR");
   app.add_option("--json", o->json, "Write the summary as JSON");
+  app.add_option("--stereo-failures", o->failures_csv,
+                 "Write every refused stereo match as CSV: frame time, feature id, new or tracked, check, cam0 pixel, where cam1's KLT "
+                 "ended, epipolar distance (px)");
   app.add_option("--features", o->features, "Target number of features")->check(CLI::PositiveNumber);
   app.add_option("--klt-window", o->klt_window, "KLT window side (odd, px)");
   app.add_option("--pyramid-levels", o->levels, "KLT pyramid levels above the base");
@@ -201,6 +205,12 @@ Action register_track(CLI::App& app) {
     if (use_gyro && !gt_bias && fo.ransac == RansacModel::kAuto) fo.ransac = RansacModel::kEssential5pt;
     StereoFrontend frontend(ds.cam0(), ds.cam1(), fo);
     if (!o->debug_dir.empty()) std::filesystem::create_directories(o->debug_dir);
+    std::unique_ptr<std::FILE, int (*)(std::FILE*)> failures_out(nullptr, &std::fclose);
+    if (!o->failures_csv.empty()) {
+      failures_out.reset(std::fopen(o->failures_csv.c_str(), "w"));
+      if (!failures_out) throw IoError(o->failures_csv, "cannot be written");
+      std::fprintf(failures_out.get(), "t_ns,id,new,check,x0,y0,x1,y1,epipolar_px\n");
+    }
 
     StereoImageStream stream(ds);
     stream.seek(std::min(o->start, stream.size()));
@@ -265,6 +275,13 @@ Action register_track(CLI::App& app) {
       prev_t = images.t_ns;
       ++processed;
       st_lost += rec.stereo_lost, st_lr += rec.stereo_lr, st_epi += rec.stereo_epipolar, st_depth += rec.stereo_depth;
+      if (failures_out) {
+        static constexpr const char* kCheckName[] = {"klt_lost", "right_to_left", "epipolar", "depth"};
+        for (const StereoFailure& sf : rec.stereo_failures)
+          std::fprintf(failures_out.get(), "%lld,%llu,%d,%s,%.3f,%.3f,%.3f,%.3f,%.4f\n", static_cast<long long>(rec.t_ns),
+                       static_cast<unsigned long long>(sf.id), sf.is_new ? 1 : 0, kCheckName[static_cast<int>(sf.check)], sf.px0.x(),
+                       sf.px0.y(), sf.px1.x(), sf.px1.y(), sf.epipolar_px);
+      }
       lost_klt += rec.rejected_fb, lost_refinement += rec.rejected_refinement, lost_ransac += rec.rejected_ransac;
       image_stats[0].add(images.cam0);
       image_stats[1].add(images.cam1);
@@ -334,6 +351,7 @@ Action register_track(CLI::App& app) {
                     rec.tracked, rec.detected, rec.stereo_matches, rec.rejected_fb, rec.rejected_ransac, rec.timings.total_ms);
       if (!o->debug_dir.empty()) frontend.write_debug_image(std::filesystem::path(o->debug_dir) / (std::to_string(rec.t_ns) + ".png"));
     }
+    if (failures_out && (std::fflush(failures_out.get()) != 0 || std::ferror(failures_out.get()))) throw IoError(o->failures_csv, "write failed");
     if (processed == 0) throw IoError(o->dataset, "no frame could be processed");
     for (const auto& [id, len] : alive_length) lengths.push_back(len);
 

@@ -46,6 +46,19 @@ struct FrontendTimings {
   double pyramid_ms = 0, temporal_ms = 0, ransac_ms = 0, detect_ms = 0, stereo_ms = 0, signals_ms = 0, total_ms = 0;
 };
 
+/// The check that refused a feature's stereo match (FrameRecord::stereo_failures).
+enum class StereoCheck { kKltLost, kRightToLeft, kEpipolar, kDepth };
+
+/// One feature of the frame whose stereo match failed: where cam1's KLT ended and why it was refused.
+struct StereoFailure {
+  std::uint64_t id = 0;
+  bool is_new = false;   ///< detected in this frame (its cam1 guess from the default depth), else tracked
+  StereoCheck check = StereoCheck::kKltLost;
+  Vec2 px0 = Vec2::Zero();
+  Vec2 px1 = Vec2::Zero();  ///< where cam1's KLT ended (meaningless when lost)
+  double epipolar_px = 0.0; ///< distance to the epipolar line, px in cam1; NaN when the check was not reached
+};
+
 struct FrameRecord {
   int64_t t_ns = 0;
   std::vector<FeatureObservation> features;
@@ -58,6 +71,7 @@ struct FrameRecord {
   /// Stereo failures by check: KLT lost or outside cam1, right-to-left check, epipolar distance,
   /// depth out of range.
   std::size_t stereo_lost = 0, stereo_lr = 0, stereo_epipolar = 0, stereo_depth = 0;
+  std::vector<StereoFailure> stereo_failures;  ///< one per failure counted above
   FrontendTimings timings;
 };
 
@@ -132,7 +146,8 @@ class StereoFrontend {
   void reset();
 
   /// Write a colour image of the last frame: tracks (previous -> current position, colour by age),
-  /// stereo matches (cam1 beside cam0), detections. Throws IoError if it cannot be written.
+  /// stereo matches (cam1 beside cam0), detections, and in red the matches the epipolar or depth
+  /// check refused. Throws IoError if it cannot be written.
   void write_debug_image(const std::filesystem::path& png) const;
 
   const FrontendOptions& options() const { return opt_; }
