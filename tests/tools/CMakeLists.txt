@@ -150,3 +150,10 @@ set_tests_properties(cli.realism_euroc PROPERTIES TIMEOUT 300)
 add_test(NAME cli.gain_probe
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_gain_probe.py $<TARGET_FILE:sulvio> ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz)
 set_tests_properties(cli.gain_probe PROPERTIES TIMEOUT 300)
+
+# tools/realism/stereo_failures.py and `sulvio track --stereo-failures`: the epipolar failures of the
+# bundled real frames listed as counted, in classes that add up, the real causes present; bad input an
+# error naming it.
+add_test(NAME cli.stereo_failures
+         COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_stereo_failures.py $<TARGET_FILE:sulvio> ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz)
+set_tests_properties(cli.stereo_failures PROPERTIES TIMEOUT 300)

@@ -20,7 +20,7 @@ import argparse, json, os, subprocess, sys, tempfile
 import numpy as np
 from PIL import Image
 
-from realism import stereo_pairs  # this script's folder is on the path
+from realism import folder_spec, stereo_pairs, write_report  # this script's folder is on the path
 
 
 def link_copy(folder, work):
@@ -73,16 +73,7 @@ def main():
         ap.error("--at must be at least 1")
     results = []
     for spec in a.folder:
-        name, sep, path = spec.partition("=")
-        if not sep or not name or not path:
-            ap.error("--folder %s: NAME=DIR[@START]" % spec)
-        start = 0
-        if "@" in path:
-            head, _, tail = path.rpartition("@")
-            if tail.isdigit():
-                path, start = head, int(tail)
-        if not os.path.isdir(os.path.join(path, "mav0")):
-            sys.exit("%s: not an EuRoC folder (no mav0/)" % path)
+        name, path, start = folder_spec(spec)
         pairs = [(c0, c1) for _, c0, c1 in stereo_pairs(path)]
         if start + a.at >= len(pairs):
             sys.exit("%s: stereo pair %d (START %d + %d) is not among its %d pairs" % (path, start + a.at, start, a.at, len(pairs)))
@@ -101,14 +92,7 @@ def main():
     lines = ["| folder | step | tracks lost at the step | of them: KLT or forward-backward | reference alignment | RANSAC |", "|---|---|---|---|---|---|"]
     for r in results:
         lines.append("| %s | %+.1f%% | %d | %d | %d | %d |" % (r["folder"], 100 * (r["gain"] - 1), r["lost"], r["lost_klt"], r["lost_refinement"], r["lost_ransac"]))
-    text = "\n".join(lines) + "\n"
-    sys.stdout.write(text)
-    if a.markdown:
-        with open(a.markdown, "w") as f:
-            f.write(text)
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(results, f, indent=1)
+    write_report("\n".join(lines) + "\n", results, a.markdown, a.json)
 
 
 if __name__ == "__main__":

@@ -24,8 +24,10 @@ percentile, median, 90th).
 """
 import argparse, json, os, subprocess, sys
 
-def track(sulvio, folder, out_json, frames, start=0):
-    cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias"]
+def track(sulvio, folder, out_json, frames, start=0, extra=()):
+    """`sulvio track --gyro zero-bias` over FRAMES stereo pairs (0: all) from START, with EXTRA
+    arguments; its JSON summary. Exits with its output when it fails."""
+    cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias"] + list(extra)
     if start:
         cmd += ["--start", str(start)]
     if frames:
@@ -99,6 +101,31 @@ def stereo_pairs(folder):
     if not out:
         sys.exit("%s: no stereo frames (cam0 and cam1 with the same timestamp, images present)" % base)
     return out
+
+def write_report(text, results, markdown=None, json_out=None):
+    """The probes' output: the markdown table on stdout and in MARKDOWN, the rows as JSON in JSON_OUT."""
+    sys.stdout.write(text)
+    if markdown:
+        with open(markdown, "w") as f:
+            f.write(text)
+    if json_out:
+        with open(json_out, "w") as f:
+            json.dump(results, f, indent=1)
+
+def folder_spec(spec):
+    """NAME=DIR[@START] (the probes' --folder): (name, dir, start); exits naming the spec or the folder
+    when it is malformed or DIR holds no mav0/."""
+    name, sep, path = spec.partition("=")
+    if not sep or not name or not path:
+        sys.exit("--folder %s: NAME=DIR[@START]" % spec)
+    start = 0
+    if "@" in path:
+        head, _, tail = path.rpartition("@")
+        if tail.isdigit():
+            path, start = head, int(tail)
+    if not os.path.isdir(os.path.join(path, "mav0")):
+        sys.exit("%s: not an EuRoC folder (no mav0/)" % path)
+    return name, path, start
 
 def frame_times(folder):
     """The stereo frames' timestamps (ns) of an EuRoC folder, sorted (stereo_pairs)."""
