@@ -32,6 +32,8 @@ its cause is switched off (--without, checked once each):
   - the brightness jitter: each camera's frame-to-frame brightness change (steps left out) has a
     std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.01%
     without the jitter).
+And the table's noise columns, recomputed from the rooms' values: each mean's standard error, the
+rooms below the real figure, and no row called clearly out within its bound or 2 standard errors of it.
 """
 import json, os, subprocess, sys
 
@@ -82,6 +84,20 @@ def main():
         jit = rows[cam + " frame-to-frame brightness change (no step), std %"]["sim"]
         if jit is None or not jit >= 0.05:
             failures.append("%s frame-to-frame brightness change std %s%%, below 0.05%%" % (cam, num(jit)))
+    # The table's noise columns, recomputed from the per-room values: the mean's standard error, the
+    # rooms below the real figure, and "clearly out" only where the mean +-2 standard errors misses the bound.
+    for name, x in rows.items():
+        v, rv = x["sim_per_seed"], x["real"]
+        if x["sim"] is None or rv is None:
+            continue
+        m = sum(v) / len(v)
+        se = (sum((y - m) ** 2 for y in v) / (len(v) - 1) / len(v)) ** 0.5
+        if x["standard_error"] is None or abs(x["standard_error"] - se) > 1e-9 * max(1.0, abs(se)):
+            failures.append("%s: standard error %s, recomputed %s" % (name, num(x["standard_error"]), num(se)))
+        if x["rooms_below_real"] != sum(y < rv for y in v):
+            failures.append("%s: %s rooms below the real, recomputed %d" % (name, x["rooms_below_real"], sum(y < rv for y in v)))
+        if x["clearly_out"] and (x["within"] or x["bound"].startswith("+-0.") and abs(m - rv) - 2 * se <= float(x["bound"][2:])):
+            failures.append("%s: clearly out, but within its bound or 2 standard errors of it" % name)
     if failures:
         print("FAILED:\n  " + "\n  ".join(failures))
         sys.exit(1)

@@ -13,8 +13,11 @@ sequence, so that the track lengths are cut off by the end alike and neither hol
 lacks (the real V1_01 frames end at rest 0.5 s before the MAV takes off; 4.5 s from GT's start
 included the take-off).
 --seed takes a list (1,2,3,4): one simulated folder per seed (DIR_seedN), and the table compares
-the real figure with the mean over the seeds, with their range. The real room is one room; each seed
-draws another, and single rooms differ a lot (stereo matches 88 to 154 per frame over seeds 1-4).
+the real figure with the mean over the seeds, with their range, the mean's standard error and the
+number of rooms whose figure is below the real one. The real room is one room; each seed draws
+another, and single rooms differ a lot (stereo matches 88 to 154 per frame over seeds 1-4): a row
+out of bounds by less than two standard errors may be the draw of rooms, and a real figure beyond
+every room is what no draw explains.
 
 The statistics: stereo matches and stereo failures by check per frame, temporal losses per frame
 (KLT, and the alignment with the reference patch), the share of tracks per length bin, each camera's image mean, standard deviation, saturated
@@ -145,6 +148,17 @@ def first_pose_ns(gt):
                 sys.exit("%s:%d: not a timestamp: %s" % (gt, n, field[:40]))
     sys.exit("%s: no poses" % gt)
 
+def bound(real, kind, tol):
+    """The interval within() accepts, (lo, hi); (None, None) where it is not one (no real figure, or 0
+    for a ratio)."""
+    if real is None:
+        return None, None
+    if kind.startswith("abs:"):
+        return real - float(kind[4:]), real + float(kind[4:])
+    if real <= 0:
+        return None, None
+    return real * (1.0 - tol), real * (1.0 + tol)
+
 def within(real, sim, kind, tol):
     if real is None or sim is None:  # an empty statistic (JSON null)
         return False
@@ -210,7 +224,8 @@ def main():
     per_seed = [rows(j) for j in sims]
     multi = len(sims) > 1
     if multi:
-        lines = ["| statistic | real | sim, mean of %d seeds | sim / real | within | sim range over the seeds |" % len(sims), "|---|---|---|---|---|---|"]
+        lines = ["| statistic | real | sim, mean of %d seeds | sim / real | within | sim range over the seeds | standard error of the mean, / real | rooms below the real |" % len(sims),
+                 "|---|---|---|---|---|---|---|---|"]
     else:
         lines = ["| statistic | real | sim | sim / real | within |", "|---|---|---|---|---|"]
     report, bad = [], []
@@ -218,22 +233,40 @@ def main():
         vals = [r[i][1] for r in per_seed]
         sv = None if any(v is None for v in vals) else sum(vals) / len(vals)
         ok = within(rv, sv, kind, a.tol)
+        # The mean's standard error over the rooms: a row out by less than two of it may be the draw of
+        # rooms, not the scene (seeds 1-8 and 9-16 of preset euroc: 34 and 31 of 44 within).
+        se, clear = None, not ok
+        if multi and sv is not None:
+            se = (sum((v - sv) ** 2 for v in vals) / (len(vals) - 1) / len(vals)) ** 0.5
+            lo, hi = bound(rv, kind, a.tol)
+            if not ok and lo is not None:
+                clear = sv - 2 * se > hi or sv + 2 * se < lo
         checked = not a.only or any(s in name for s in a.only)
         if checked and not ok:
             bad.append(name)
         ratio = "%.2f" % (sv / rv) if rv and sv is not None else "-"
         tol = ("+-%.2f" % float(kind[4:])) if kind.startswith("abs:") else ("+-%d%%" % round(100 * a.tol))
         num = lambda v: "-" if v is None else "%.4g" % v
-        row = "| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, "yes" if ok else "**no**", tol)
+        verdict = "yes" if ok else ("**no**" if clear else "**no**, within 2 standard errors")
+        row = "| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, verdict, tol)
         if multi:
             row += " %s |" % ("-" if sv is None else "%s to %s" % (num(min(vals)), num(max(vals))))
+            row += " %s |" % ("-" if se is None else (("%.3f" % se) if kind.startswith("abs:") or not rv else "%.2f" % (se / rv)))
+            # Where the real frames fall among the single rooms: the real room is one draw too, and one
+            # beyond every simulated room is what no draw of rooms explains.
+            row += " %s |" % ("-" if rv is None or sv is None else "%d of %d" % (sum(v < rv for v in vals), len(vals)))
         lines.append(row)
-        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "bound": tol, "sim_per_seed": vals})
+        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "clearly_out": bool(clear), "bound": tol, "sim_per_seed": vals,
+                       "standard_error": se, "rooms_below_real": None if rv is None or sv is None else sum(v < rv for v in vals)})
     sim_desc = a.sim if not multi else "%s_seed{%s}" % (a.sim, ",".join(seeds))
     real_desc = "%d frames" % real["frames"] if not real_start else "%d frames from frame %d" % (real["frames"], real_start)
     text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %s; sim: %s, %d frames%s)\n" % (
         len(report) - sum(not r["within"] for r in report), len(report), a.real, real_desc, sim_desc, sims[0]["frames"],
         " each" if multi else "")
+    if multi:
+        beyond = sum(r["rooms_below_real"] in (0, len(sims)) and not r["within"] for r in report)
+        text += "%d out by more than two standard errors of the mean over the seeds; %d out with the real beyond every room\n" % (
+            sum(r["clearly_out"] for r in report), beyond)
     print(text, end="")
     if a.markdown:
         with open(a.markdown, "w") as f:
