@@ -94,10 +94,24 @@ def main():
         se = (sum((y - m) ** 2 for y in v) / (len(v) - 1) / len(v)) ** 0.5
         if x["standard_error"] is None or abs(x["standard_error"] - se) > 1e-9 * max(1.0, abs(se)):
             failures.append("%s: standard error %s, recomputed %s" % (name, num(x["standard_error"]), num(se)))
-        if x["rooms_below_real"] != sum(y < rv for y in v):
-            failures.append("%s: %s rooms below the real, recomputed %d" % (name, x["rooms_below_real"], sum(y < rv for y in v)))
-        if x["clearly_out"] and (x["within"] or x["bound"].startswith("+-0.") and abs(m - rv) - 2 * se <= float(x["bound"][2:])):
-            failures.append("%s: clearly out, but within its bound or 2 standard errors of it" % name)
+        below, above = sum(y < rv for y in v), sum(y > rv for y in v)
+        if (x["rooms_below_real"], x["rooms_above_real"]) != (below, above):
+            failures.append("%s: %s / %s rooms below / above the real, recomputed %d / %d" % (name, x["rooms_below_real"], x["rooms_above_real"], below, above))
+        if x["beyond_every_room"] != (below == len(v) or above == len(v)):
+            failures.append("%s: beyond every room %s, recomputed otherwise" % (name, x["beyond_every_room"]))
+        # The bound recomputed from the real figure: +-20% of it, or +-X for the track shares.
+        tol = float(x["bound"][2:-1]) / 100 if x["bound"].endswith("%") else float(x["bound"][2:])
+        if x["bound"].endswith("%") and rv <= 0:  # no interval for a ratio to 0: nothing called clearly out
+            if x["bound_lo"] is not None or x["clearly_out"] is not None:
+                failures.append("%s: real figure %s, yet a bound or a verdict of clearly out" % (name, num(rv)))
+            continue
+        lo, hi = (rv * (1 - tol), rv * (1 + tol)) if x["bound"].endswith("%") else (rv - tol, rv + tol)
+        if x["bound_lo"] is None or abs(x["bound_lo"] - lo) > 1e-9 * max(1.0, abs(lo)) or abs(x["bound_hi"] - hi) > 1e-9 * max(1.0, abs(hi)):
+            failures.append("%s: bound %s to %s, recomputed %s to %s" % (name, num(x["bound_lo"]), num(x["bound_hi"]), num(lo), num(hi)))
+            continue
+        clear = not x["within"] and (m - 2 * se > hi or m + 2 * se < lo)
+        if x["clearly_out"] is not clear:
+            failures.append("%s: clearly out %s, recomputed %s" % (name, x["clearly_out"], clear))
     if failures:
         print("FAILED:\n  " + "\n  ".join(failures))
         sys.exit(1)

@@ -224,7 +224,7 @@ def main():
     per_seed = [rows(j) for j in sims]
     multi = len(sims) > 1
     if multi:
-        lines = ["| statistic | real | sim, mean of %d seeds | sim / real | within | sim range over the seeds | standard error of the mean, / real | rooms below the real |" % len(sims),
+        lines = ["| statistic | real | sim, mean of %d seeds | sim / real | within | sim range over the seeds | standard error of the mean (/ real; absolute for +-X rows) | rooms below the real |" % len(sims),
                  "|---|---|---|---|---|---|---|---|"]
     else:
         lines = ["| statistic | real | sim | sim / real | within |", "|---|---|---|---|---|"]
@@ -234,39 +234,46 @@ def main():
         sv = None if any(v is None for v in vals) else sum(vals) / len(vals)
         ok = within(rv, sv, kind, a.tol)
         # The mean's standard error over the rooms: a row out by less than two of it may be the draw of
-        # rooms, not the scene (seeds 1-8 and 9-16 of preset euroc: 34 and 31 of 44 within).
-        se, clear = None, not ok
+        # rooms, not the scene (seeds 1-8 and 9-16 of preset euroc: 34 and 31 of 44 within). Clearly out
+        # (True or False) only where there are a mean, a standard error and a bound; else None.
+        se, clear = None, None
+        lo, hi = bound(rv, kind, a.tol)
         if multi and sv is not None:
             se = (sum((v - sv) ** 2 for v in vals) / (len(vals) - 1) / len(vals)) ** 0.5
-            lo, hi = bound(rv, kind, a.tol)
-            if not ok and lo is not None:
-                clear = sv - 2 * se > hi or sv + 2 * se < lo
+            if lo is not None:
+                clear = not ok and (sv - 2 * se > hi or sv + 2 * se < lo)
+        # Where the real frames fall among the single rooms: the real room is one draw too, and a real
+        # figure beyond every simulated room (strictly: a tie with the lowest or highest is not beyond)
+        # is what no draw of rooms explains.
+        below = above = None
+        if rv is not None and sv is not None:
+            below, above = sum(v < rv for v in vals), sum(v > rv for v in vals)
+        beyond = below is not None and len(vals) > 1 and (below == len(vals) or above == len(vals))
         checked = not a.only or any(s in name for s in a.only)
         if checked and not ok:
             bad.append(name)
         ratio = "%.2f" % (sv / rv) if rv and sv is not None else "-"
         tol = ("+-%.2f" % float(kind[4:])) if kind.startswith("abs:") else ("+-%d%%" % round(100 * a.tol))
         num = lambda v: "-" if v is None else "%.4g" % v
-        verdict = "yes" if ok else ("**no**" if clear else "**no**, within 2 standard errors")
+        verdict = "yes" if ok else ("**no**, within 2 standard errors" if clear is False else "**no**")
         row = "| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, verdict, tol)
         if multi:
             row += " %s |" % ("-" if sv is None else "%s to %s" % (num(min(vals)), num(max(vals))))
             row += " %s |" % ("-" if se is None else (("%.3f" % se) if kind.startswith("abs:") or not rv else "%.2f" % (se / rv)))
-            # Where the real frames fall among the single rooms: the real room is one draw too, and one
-            # beyond every simulated room is what no draw of rooms explains.
-            row += " %s |" % ("-" if rv is None or sv is None else "%d of %d" % (sum(v < rv for v in vals), len(vals)))
+            ties = 0 if below is None else len(vals) - below - above
+            row += " %s |" % ("-" if below is None else "%d%s of %d" % (below, " (+%d equal)" % ties if ties else "", len(vals)))
         lines.append(row)
-        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "clearly_out": bool(clear), "bound": tol, "sim_per_seed": vals,
-                       "standard_error": se, "rooms_below_real": None if rv is None or sv is None else sum(v < rv for v in vals)})
+        report.append({"statistic": name, "real": rv, "sim": sv, "within": ok, "clearly_out": clear, "bound": tol, "bound_lo": lo, "bound_hi": hi,
+                       "sim_per_seed": vals, "standard_error": se, "rooms_below_real": below, "rooms_above_real": above,
+                       "beyond_every_room": beyond})
     sim_desc = a.sim if not multi else "%s_seed{%s}" % (a.sim, ",".join(seeds))
     real_desc = "%d frames" % real["frames"] if not real_start else "%d frames from frame %d" % (real["frames"], real_start)
     text = "\n".join(lines) + "\n\n%d of %d statistics within bounds (real: %s, %s; sim: %s, %d frames%s)\n" % (
         len(report) - sum(not r["within"] for r in report), len(report), a.real, real_desc, sim_desc, sims[0]["frames"],
         " each" if multi else "")
     if multi:
-        beyond = sum(r["rooms_below_real"] in (0, len(sims)) and not r["within"] for r in report)
         text += "%d out by more than two standard errors of the mean over the seeds; %d out with the real beyond every room\n" % (
-            sum(r["clearly_out"] for r in report), beyond)
+            sum(r["clearly_out"] is True for r in report), sum(r["beyond_every_room"] and not r["within"] for r in report))
     print(text, end="")
     if a.markdown:
         with open(a.markdown, "w") as f:

@@ -14,9 +14,9 @@ every epipolar failure is put in one class by the 11 x 11 pixels around it:
     of these, "one camera only" when the other camera's patch has none;
   - dark marking: else, when 30% of cam0's patch lies below 90 DN (the floor's black tape);
   - elsewhere.
-It also counts the distinct features among the failures: at rest, a feature refused once is refused
-again at every frame (its cam1 guess is the default depth each time), so failures per frame are
-mostly features that never match.
+It also counts the distinct features among the failures: at rest, a feature refused once is mostly
+refused again (its cam1 guess is the default depth each time), so failures per frame are mostly a few
+features refused frame after frame.
 """
 import argparse, csv, os, sys, tempfile
 
@@ -30,9 +30,9 @@ CLIP_DN, DARK_DN, DARK_SHARE = 250, 90, 0.3
 
 
 def patch(im, x, y):
-    xi, yi = int(round(x)), int(round(y))
     if not (np.isfinite(x) and np.isfinite(y)):
         return None
+    xi, yi = int(round(x)), int(round(y))
     p = im[max(0, yi - HALF):max(0, yi + HALF + 1), max(0, xi - HALF):max(0, xi + HALF + 1)]
     return p if p.size else None
 
@@ -47,7 +47,7 @@ def census(sulvio, name, path, start, frames, work):
     with open(out_csv) as f:
         rows = list(csv.DictReader(f))
     # The census must be the counts the summary gives, check by check.
-    for check, key in (("klt_lost", "klt_lost"), ("right_to_left", "right_to_left"), ("epipolar", "epipolar")):
+    for check, key in (("klt_lost", "klt_lost"), ("right_to_left", "right_to_left"), ("epipolar", "epipolar"), ("depth", "depth")):
         listed = sum(1 for x in rows if x["check"] == check)
         if abs(listed - j["stereo_failures_per_frame"][key] * n) > 0.5:
             sys.exit("%s: %d %s failures listed, the summary counts %.1f" % (path, listed, check, j["stereo_failures_per_frame"][key] * n))
@@ -57,6 +57,8 @@ def census(sulvio, name, path, start, frames, work):
     cache = {}
     for x in epi:
         t = int(x["t_ns"])
+        if t not in by_t:
+            sys.exit("%s: sulvio track reported a frame at %d ns that is not among its stereo pairs" % (path, t))
         if t not in cache:
             cache = {t: [np.asarray(Image.open(p).convert("L")) for p in by_t[t]]}
         im0, im1 = cache[t]
@@ -91,7 +93,7 @@ def main():
     ap.add_argument("sulvio")
     ap.add_argument("--folder", action="append", required=True, help="NAME=DIR[@START] (repeatable)")
     ap.add_argument("--frames", type=int, default=73, help="stereo pairs from START (0: to the end)")
-    ap.add_argument("--mean-after-first", action="store_true", help="a last row: the mean over the folders after the first")
+    ap.add_argument("--mean-after-first", action="store_true", help="a last row of the table (not in --json): the mean over the folders after the first, when there are two or more")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
     a = ap.parse_args()
@@ -103,7 +105,7 @@ def main():
         with tempfile.TemporaryDirectory(prefix="stereo_failures_") as work:
             results.append(census(a.sulvio, name, path, start, a.frames, work))
     table = list(results)
-    if a.mean_after_first and len(results) > 2:
+    if a.mean_after_first and len(results) >= 3:
         rest = results[1:]
         mean = {"folder": "mean of %s-%s" % (rest[0]["folder"], rest[-1]["folder"])}
         for k, _, _ in COLUMNS:

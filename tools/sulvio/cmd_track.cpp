@@ -351,7 +351,10 @@ Action register_track(CLI::App& app) {
                     rec.tracked, rec.detected, rec.stereo_matches, rec.rejected_fb, rec.rejected_ransac, rec.timings.total_ms);
       if (!o->debug_dir.empty()) frontend.write_debug_image(std::filesystem::path(o->debug_dir) / (std::to_string(rec.t_ns) + ".png"));
     }
-    if (failures_out && (std::fflush(failures_out.get()) != 0 || std::ferror(failures_out.get()))) throw IoError(o->failures_csv, "write failed");
+    if (failures_out) {
+      const bool bad = std::ferror(failures_out.get()) != 0;
+      if (std::fclose(failures_out.release()) != 0 || bad) throw IoError(o->failures_csv, "write failed");
+    }
     if (processed == 0) throw IoError(o->dataset, "no frame could be processed");
     for (const auto& [id, len] : alive_length) lengths.push_back(len);
 

@@ -56,7 +56,7 @@ struct StereoFailure {
   StereoCheck check = StereoCheck::kKltLost;
   Vec2 px0 = Vec2::Zero();
   Vec2 px1 = Vec2::Zero();  ///< where cam1's KLT ended (meaningless when lost)
-  double epipolar_px = 0.0; ///< distance to the epipolar line, px in cam1; NaN when the check was not reached
+  double epipolar_px = std::numeric_limits<double>::quiet_NaN();  ///< distance to the epipolar line, px in cam1; NaN when the check was not reached
 };
 
 struct FrameRecord {
