@@ -15,12 +15,12 @@ table's: 22 for the real V1_01 frames, 0 for a simulated span); K defaults to 36
 73 frames. The folder itself is not modified: the probe works on a copy made of symbolic links but for
 the two replaced images.
 """
-import argparse, json, os, subprocess, sys, tempfile
+import argparse, os, sys, tempfile
 
 import numpy as np
 from PIL import Image
 
-from realism import folder_spec, stereo_pairs, write_report  # this script's folder is on the path
+from realism import folder_spec, stereo_pairs, track, write_report  # this script's folder is on the path
 
 
 def link_copy(folder, work):
@@ -46,13 +46,8 @@ def set_step(folder, copy, pairs, at, gain):
         Image.fromarray(np.clip(prev * gain + 0.5, 0, 255).astype(np.uint8)).save(out, format="PNG")
 
 
-def losses(sulvio, folder, start, frames, out_json, name):
-    cmd = [sulvio, "track", folder, "--no-per-frame", "--json", out_json, "--gyro", "zero-bias", "--start", str(start), "--frames", str(frames)]
-    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    if r.returncode != 0:
-        sys.exit("sulvio track failed on (a copy of) %s:\n%s" % (name, r.stdout))
-    with open(out_json) as f:
-        j = json.load(f)
+def losses(sulvio, folder, start, frames, out_json):
+    j = track(sulvio, folder, out_json, frames, start)  # on the probe's copy: its error names the copy
     n = j["frames"]
     return {k: v * n for k, v in j["temporal_losses_per_frame"].items()}, j["mean_features"]
 
@@ -81,10 +76,10 @@ def main():
             copy = link_copy(path, work)
             out = os.path.join(work, "track.json")
             set_step(path, copy, pairs, start + a.at, 1.0)
-            base, features = losses(a.sulvio, copy, start, a.at + 1, out, path)
+            base, features = losses(a.sulvio, copy, start, a.at + 1, out)
             for g in a.gain:
                 set_step(path, copy, pairs, start + a.at, g)
-                lost, _ = losses(a.sulvio, copy, start, a.at + 1, out, path)
+                lost, _ = losses(a.sulvio, copy, start, a.at + 1, out)
                 d = {k: round(lost[k] - base[k]) for k in lost}
                 results.append({"folder": name, "path": path, "start": start, "at": a.at, "gain": g, "features": features,
                                 "lost_klt": d["klt"], "lost_refinement": d["refinement"], "lost_ransac": d["ransac"],

@@ -149,24 +149,23 @@ def first_pose_ns(gt):
     sys.exit("%s: no poses" % gt)
 
 def bound(real, kind, tol):
-    """The interval within() accepts, (lo, hi); (None, None) where it is not one (no real figure, or 0
-    for a ratio)."""
+    """The interval within() accepts, (lo, hi): real +-X for 'abs:X', real x (1 +-tol) for a ratio;
+    (None, None) where it is not one (no real figure, or 0 for a ratio)."""
     if real is None:
         return None, None
     if kind.startswith("abs:"):
         return real - float(kind[4:]), real + float(kind[4:])
-    if real <= 0:
+    if real == 0:
         return None, None
-    return real * (1.0 - tol), real * (1.0 + tol)
+    return tuple(sorted((real * (1.0 - tol), real * (1.0 + tol))))
 
 def within(real, sim, kind, tol):
     if real is None or sim is None:  # an empty statistic (JSON null)
         return False
-    if kind.startswith("abs:"):
-        return abs(sim - real) <= float(kind[4:])
-    if real == 0:
+    lo, hi = bound(real, kind, tol)
+    if lo is None:  # a ratio to 0
         return sim == 0
-    return abs(sim / real - 1.0) <= tol
+    return lo <= sim <= hi
 
 def main():
     ap = argparse.ArgumentParser()
@@ -274,13 +273,7 @@ def main():
     if multi:
         text += "%d out by more than two standard errors of the mean over the seeds; %d out with the real beyond every room\n" % (
             sum(r["clearly_out"] is True for r in report), sum(r["beyond_every_room"] and not r["within"] for r in report))
-    print(text, end="")
-    if a.markdown:
-        with open(a.markdown, "w") as f:
-            f.write(text)
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump({"real": a.real, "sim": folders, "seeds": [int(x) for x in seeds], "rows": report}, f, indent=1)
+    write_report(text, {"real": a.real, "sim": folders, "seeds": [int(x) for x in seeds], "rows": report}, a.markdown, a.json)
     if a.check and bad:
         print("out of bounds: " + "; ".join(bad), file=sys.stderr)
         sys.exit(1)
