@@ -32,6 +32,8 @@ frontend:
   stereo_min_depth_m: 0.1
   stereo_max_depth_m: 100.0
   stereo_default_depth_m: 3.0
+  stereo_guess_radius_px: 60.0
+  stereo_guess_min_neighbours: 3
   stereo_max_lr_error_px: 0.7
   stereo_gain_compensation: true
   ransac: auto

@@ -76,6 +76,7 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (!(stereo_min_depth_m > 0.0 && stereo_max_depth_m > stereo_min_depth_m)) return fail("bad stereo depth range");
   if (border_px < 1) return fail("border_px must be >= 1");
   if (detection_candidates < 1) return fail("detection_candidates must be >= 1");
+  if (!(stereo_guess_radius_px >= 0.0) || stereo_guess_min_neighbours < 1) return fail("stereo_guess_radius_px must be >= 0, stereo_guess_min_neighbours >= 1");
   return true;
 }
 
@@ -540,18 +541,46 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
   if (cur.empty()) return st;
   std::vector<cv::Point2f>& right = st.right;
   std::vector<cv::Point2f> left(cur.size());
+  // The features with a disparity of their own: tracked, stereo-matched in the last frame.
+  std::vector<std::size_t> own;
   for (std::size_t i = 0; i < cur.size(); ++i) {
     left[i] = cur[i].track.px0;
     const Track& tr = cur[i].track;
     if (!cur[i].is_new && tr.stereo) {
       right[i] = tr.px1 + (tr.px0 - cur[i].prev_px);  // last disparity, moved with the left point
-    } else {
-      Vec3 b;
-      Vec2 uv;
-      right[i] = left[i];
-      if (m0.unproject(Vec2(left[i].x, left[i].y), &b) && b.z() > 1e-6 && m1.project(R_c1_c0 * (b * (o.stereo_default_depth_m / b.z())) + t_c1_c0, &uv))
-        right[i] = cv::Point2f(static_cast<float>(uv.x()), static_cast<float>(uv.y()));
+      own.push_back(i);
     }
+  }
+  const double r2 = o.stereo_guess_radius_px * o.stereo_guess_radius_px;
+  std::vector<float> dx, dy;
+  for (std::size_t i = 0; i < cur.size(); ++i) {
+    const Track& tr = cur[i].track;
+    if (!cur[i].is_new && tr.stereo) continue;
+    // A tracked feature without a disparity of its own: the median disparity of the neighbours that
+    // have one (the surface around it is likely at about its depth). A new feature, or one with fewer
+    // than stereo_guess_min_neighbours that close: the default depth. (New features seeded from their
+    // neighbours too: MH_01 of preset euroc, 800 frames, 1.3 fewer stereo matches per frame and 5%
+    // more stereo outliers against the truth; V2_01 0.6 more.)
+    dx.clear(), dy.clear();
+    if (r2 > 0.0 && !cur[i].is_new)
+      for (std::size_t j : own) {
+        const float ex = left[j].x - left[i].x, ey = left[j].y - left[i].y;
+        if (ex * ex + ey * ey > r2) continue;
+        dx.push_back(right[j].x - left[j].x);
+        dy.push_back(right[j].y - left[j].y);
+      }
+    if (!dx.empty() && static_cast<int>(dx.size()) >= o.stereo_guess_min_neighbours) {
+      const std::size_t h = dx.size() / 2;
+      std::nth_element(dx.begin(), dx.begin() + static_cast<std::ptrdiff_t>(h), dx.end());
+      std::nth_element(dy.begin(), dy.begin() + static_cast<std::ptrdiff_t>(h), dy.end());
+      right[i] = left[i] + cv::Point2f(dx[h], dy[h]);
+      continue;
+    }
+    Vec3 b;
+    Vec2 uv;
+    right[i] = left[i];
+    if (m0.unproject(Vec2(left[i].x, left[i].y), &b) && b.z() > 1e-6 && m1.project(R_c1_c0 * (b * (o.stereo_default_depth_m / b.z())) + t_c1_c0, &uv))
+      right[i] = cv::Point2f(static_cast<float>(uv.x()), static_cast<float>(uv.y()));
   }
   std::vector<uchar> status, status_back;
   std::vector<float> err, err_back;

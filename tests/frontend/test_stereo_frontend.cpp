@@ -255,6 +255,56 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
   CHECK(changed > 200 * 8);  // 200 markers of a few pixels each
 }
 
+TEST_CASE("A tracked feature without a stereo match is re-guessed from its neighbours' disparity", "[frontend][real]") {
+  // 16 real V1_01 frames at 5 Hz. From the default depth (3 m; the tape and mats are 1.5-2.5 m away)
+  // cam1's KLT starts 8-17 px off and ends on the next alike pattern, frame after frame; from the
+  // median disparity of the stereo-matched tracks around it, it starts near the match.
+  struct Count {
+    std::size_t matches = 0, epipolar = 0, retried = 0, recovered = 0;
+  };
+  auto run = [](double radius_px) {
+    const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_real_5hz");
+    FrontendOptions o;
+    o.stereo_guess_radius_px = radius_px;
+    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
+    StereoImageStream stream(ds);
+    StereoImages im;
+    Count c;
+    std::map<std::uint64_t, bool> stereo_before;
+    while (stream.next(&im)) {
+      const FrameRecord r = fe.process(im.t_ns, im.cam0, im.cam1);
+      c.matches += r.stereo_matches;
+      c.epipolar += r.stereo_epipolar;
+      std::map<std::uint64_t, bool> now;
+      for (const FeatureObservation& f : r.features) {
+        now[f.id] = f.stereo;
+        const auto it = stereo_before.find(f.id);
+        if (it == stereo_before.end() || it->second) continue;
+        ++c.retried;  // tracked, without a stereo match in the last frame
+        c.recovered += f.stereo;
+      }
+      stereo_before.swap(now);
+    }
+    return c;
+  };
+  const Count off = run(0.0), on = run(FrontendOptions{}.stereo_guess_radius_px);
+  INFO("stereo matches " << off.matches << " -> " << on.matches << ", epipolar failures " << off.epipolar << " -> " << on.epipolar
+                         << ", re-tried features matched " << off.recovered << " of " << off.retried << " -> " << on.recovered << " of "
+                         << on.retried);
+  // Measured: 2130 -> 2208 matches, 146 -> 116 epipolar failures. A feature matched once keeps its
+  // own disparity, so the few more recovered at their first retry (38 -> 43) carry their match on.
+  CHECK(on.matches >= off.matches + 40);
+  CHECK(on.epipolar + 15 <= off.epipolar);
+  CHECK(on.recovered > off.recovered);
+  // Bad options.
+  FrontendOptions bad;
+  bad.stereo_guess_radius_px = -1.0;
+  CHECK_FALSE(bad.is_valid(nullptr));
+  bad.stereo_guess_radius_px = 60.0;
+  bad.stereo_guess_min_neighbours = 0;
+  CHECK_FALSE(bad.is_valid(nullptr));
+}
+
 TEST_CASE("Frontend goes on across a corrupt image, and bad options are rejected", "[frontend][io]") {
   const fs::path tmp = fs::path(SULVIO_TEST_TMP) / "frontend_corrupt";
   fs::remove_all(tmp);

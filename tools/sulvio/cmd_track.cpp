@@ -144,7 +144,7 @@ Action register_track(CLI::App& app) {
     std::string dataset, debug_dir, json, failures_csv, gyro = "auto", ransac = "auto", equalize = "none";
     std::size_t frames = 0, start = 0;
     int features = 200, threads = 1, klt_window = FrontendOptions{}.klt_window, levels = FrontendOptions{}.pyramid_levels;
-    double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score;
+    double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score, stereo_guess_px = FrontendOptions{}.stereo_guess_radius_px;
     bool per_frame = true;
     double outlier_px = 2.0;
   };
@@ -163,6 +163,10 @@ Action register_track(CLI::App& app) {
   app.add_option("--max-fb-px", o->fb, "Forward-backward check threshold, px");
   app.add_option("--ransac-px", o->ransac_px, "RANSAC threshold, px");
   app.add_option("--min-score", o->min_score, "Weakest corner accepted (Shi-Tomasi min eigenvalue, mean over 7x7, DN^2/px^2)");
+  app.add_option("--stereo-guess-px", o->stereo_guess_px,
+                 "A tracked feature without a stereo match seeds cam1's KLT with its stereo-matched neighbours' median disparity "
+                 "within this radius (0: from the default depth of 3 m)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--threads", o->threads, "OpenCV threads (the frontend's figures are single-threaded)")->check(CLI::PositiveNumber);
   app.add_option("--gyro", o->gyro,
                  "Gyro prediction and 2-point RANSAC: auto (bias from the ground truth when present, else 0), zero-bias, off")
@@ -186,6 +190,7 @@ Action register_track(CLI::App& app) {
     fo.max_fb_error_px = o->fb;
     fo.ransac_threshold_px = o->ransac_px;
     fo.min_detector_score = o->min_score;
+    fo.stereo_guess_radius_px = o->stereo_guess_px;
     fo.ransac = o->ransac == "2pt" ? RansacModel::kTwoPointGyro : o->ransac == "5pt" ? RansacModel::kEssential5pt
               : o->ransac == "none" ? RansacModel::kNone : RansacModel::kAuto;
     fo.equalization = o->equalize == "hist" ? FrontendOptions::Equalization::kHistogram

@@ -129,6 +129,8 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(double, "frontend.stereo_min_depth_m", frontend.stereo_min_depth_m),
       SULVIO_FIELD(double, "frontend.stereo_max_depth_m", frontend.stereo_max_depth_m),
       SULVIO_FIELD(double, "frontend.stereo_default_depth_m", frontend.stereo_default_depth_m),
+      SULVIO_FIELD(double, "frontend.stereo_guess_radius_px", frontend.stereo_guess_radius_px),
+      SULVIO_FIELD(int, "frontend.stereo_guess_min_neighbours", frontend.stereo_guess_min_neighbours),
       SULVIO_FIELD(double, "frontend.stereo_max_lr_error_px", frontend.stereo_max_lr_error_px),
       SULVIO_FIELD(bool, "frontend.stereo_gain_compensation", frontend.stereo_gain_compensation),
       enum_field<RansacModel>("frontend.ransac", +[](EstimatorOptions& o) -> RansacModel& { return o.frontend.ransac; },

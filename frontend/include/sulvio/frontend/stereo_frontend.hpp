@@ -110,7 +110,12 @@ struct FrontendOptions {
   // Stereo.
   double stereo_max_epipolar_px = 1.5;
   double stereo_min_depth_m = 0.1, stereo_max_depth_m = 100.0;
-  double stereo_default_depth_m = 3.0;  ///< seeds the right KLT of a new feature
+  double stereo_default_depth_m = 3.0;  ///< seeds the right KLT of a feature without a disparity guess
+  /// A tracked feature that lost its stereo match seeds the right KLT with the median disparity of
+  /// the stereo-matched tracks within this radius (0: always the default depth), when there are at
+  /// least stereo_guess_min_neighbours of them.
+  double stereo_guess_radius_px = 60.0;
+  int stereo_guess_min_neighbours = 3;
   double stereo_max_lr_error_px = 0.7;  ///< right-to-left check
   /// Match cam1's brightness to cam0's (mean and standard deviation) before the stereo KLT: EuRoC's
   /// two cameras expose independently, and brightness constancy is KLT's assumption.
