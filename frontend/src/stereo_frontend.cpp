@@ -528,8 +528,9 @@ std::vector<int> StereoFrontend::State::detect(const Frame& f, const FrontendOpt
   return cell_want;
 }
 
-/// Stereo: KLT into cam1 from the last disparity or a default depth through T_c1_c0, then the
-/// right-to-left, epipolar and depth checks.
+/// Stereo: KLT into cam1 from the feature's last disparity, else its stereo-matched neighbours'
+/// median disparity, else a default depth through T_c1_c0; then the right-to-left, epipolar and
+/// depth checks.
 StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f, const FrontendOptions& o, const std::vector<Current>& cur) const {
   const CameraModel& m0 = *cam0.model;
   const CameraModel& m1 = *cam1.model;
@@ -559,8 +560,8 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
     // A tracked feature without a disparity of its own: the median disparity of the neighbours that
     // have one (the surface around it is likely at about its depth). A new feature, or one with fewer
     // than stereo_guess_min_neighbours that close: the default depth. (New features seeded from their
-    // neighbours too: MH_01 of preset euroc, 800 frames, 1.3 fewer stereo matches per frame and 5%
-    // more stereo outliers against the truth; V2_01 0.6 more.)
+    // neighbours too, 800 frames of preset euroc: MH_01 1.3 fewer stereo matches per frame and stereo
+    // outliers against the truth 1.73% -> 1.82%; V2_01 0.6 more matches, outliers the same.)
     dx.clear(), dy.clear();
     if (r2 > 0.0 && !cur[i].is_new)
       for (std::size_t j : own) {
@@ -569,7 +570,7 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
         dx.push_back(right[j].x - left[j].x);
         dy.push_back(right[j].y - left[j].y);
       }
-    if (!dx.empty() && static_cast<int>(dx.size()) >= o.stereo_guess_min_neighbours) {
+    if (static_cast<int>(dx.size()) >= o.stereo_guess_min_neighbours) {
       const std::size_t h = dx.size() / 2;
       std::nth_element(dx.begin(), dx.begin() + static_cast<std::ptrdiff_t>(h), dx.end());
       std::nth_element(dy.begin(), dy.begin() + static_cast<std::ptrdiff_t>(h), dy.end());

@@ -193,7 +193,7 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
   CHECK(same >= 150);
   // Every stereo match triangulates (independent midpoint triangulation) in front of both cameras,
   // inside the room (0.3 to 20 m), with rays that nearly meet: their gap, over the depth, within
-  // 3 px of angle (the frontend's epipolar gate is 2 px).
+  // 3 px of angle (the frontend's epipolar gate is 1.5 px).
   const SE3 T_c1_c0 = ds.cam1().T_b_c.inverse() * ds.cam0().T_b_c;
   const double f0 = 458.0;  // cam0's focal length, px
   int checked = 0;
@@ -241,7 +241,7 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
     CHECK(epi == r.stereo_epipolar);
     epipolar_seen += epi;
   }
-  CHECK(epipolar_seen > 0);  // the real frames refuse a few (9.5 per frame on the realism table's span)
+  CHECK(epipolar_seen > 0);  // the real frames refuse a few (7.5 per frame on the realism table's span)
   // The debug image: both cameras side by side, the features drawn over cam0's pixels.
   const fs::path dbg = fs::path(SULVIO_TEST_TMP) / "frontend_debug.png";
   fs::create_directories(dbg.parent_path());
@@ -291,8 +291,9 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
   INFO("stereo matches " << off.matches << " -> " << on.matches << ", epipolar failures " << off.epipolar << " -> " << on.epipolar
                          << ", re-tried features matched " << off.recovered << " of " << off.retried << " -> " << on.recovered << " of "
                          << on.retried);
-  // Measured: 2130 -> 2208 matches, 146 -> 116 epipolar failures. A feature matched once keeps its
-  // own disparity, so the few more recovered at their first retry (38 -> 43) carry their match on.
+  // Measured: 2130 -> 2208 matches, 146 -> 116 epipolar failures; matches of a feature unmatched in
+  // the frame before, 38 -> 43. Once matched, a feature keeps its own disparity in the frames after,
+  // so each such match is carried on (the 16 frames' counts are not the retries' alone).
   CHECK(on.matches >= off.matches + 40);
   CHECK(on.epipolar + 15 <= off.epipolar);
   CHECK(on.recovered > off.recovered);

@@ -17,7 +17,8 @@ its cause is switched off (--without, checked once each):
     along cam0's axis, median and 90th percentile, within 20% of the real ones (real 2.21 and
     2.75 m; here 2.23 and 2.58; 3.83 and 5.93 without, in a room around the MAV at rest);
   - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 60%
-    of the real ones (real 21.8 per frame, 25.6 here, 9.4 without the body: cam1 cannot see what
+    of the real ones (real 22.4 per frame, 25.5 here; before the frontend's neighbour guess 21.8 and
+    25.6, 9.4 without the body: cam1 cannot see what
     it hides; 19.8 and 5.5 in the room of format_version 6);
   - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.7 tracks per
     frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.37,

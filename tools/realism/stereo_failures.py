@@ -4,8 +4,9 @@
   stereo_failures.py SULVIO --folder NAME=DIR[@START] [...] [--frames N] [--mean-after-first]
                      [--json OUT] [--markdown OUT]
 
-The real V1_01 frames refuse 9.5 stereo matches per frame by the epipolar check (cam1's KLT ended more
-than 1.5 px off the epipolar line), the simulated rooms about 2: the one statistic of the realism table
+The real V1_01 frames refuse 7.5 stereo matches per frame by the epipolar check (cam1's KLT ended more
+than 1.5 px off the epipolar line; 9.5 before the frontend seeded a tracked feature without a match from
+its neighbours' disparity), the simulated rooms about 2.4: the one statistic of the realism table
 that no variant of the scene brought within bounds. This census says which matches they are. For each
 folder, `sulvio track --gyro zero-bias --stereo-failures` runs over N stereo pairs from START (the
 realism table's span: START 22 and 73 pairs for the real V1_01 frames, 0 for a simulated span), and
@@ -15,8 +16,8 @@ every epipolar failure is put in one class by the 11 x 11 pixels around it:
   - dark marking: else, when 30% of cam0's patch lies below 90 DN (the floor's black tape);
   - elsewhere.
 It also counts the distinct features among the failures: at rest, a feature refused once is mostly
-refused again (its cam1 guess is the default depth each time), so failures per frame are mostly a few
-features refused frame after frame.
+refused again (its cam1 guess, from its neighbours' disparity or the default depth, is about the same
+each time), so failures per frame are mostly a few features refused frame after frame.
 """
 import argparse, csv, os, sys, tempfile
 

@@ -111,8 +111,8 @@ struct FrontendOptions {
   double stereo_max_epipolar_px = 1.5;
   double stereo_min_depth_m = 0.1, stereo_max_depth_m = 100.0;
   double stereo_default_depth_m = 3.0;  ///< seeds the right KLT of a feature without a disparity guess
-  /// A tracked feature that lost its stereo match seeds the right KLT with the median disparity of
-  /// the stereo-matched tracks within this radius (0: always the default depth), when there are at
+  /// A tracked feature without a stereo match in the last frame (lost, or never matched) seeds the
+  /// right KLT with the median disparity of the stereo-matched tracks within this radius (0: always the default depth), when there are at
   /// least stereo_guess_min_neighbours of them.
   double stereo_guess_radius_px = 60.0;
   int stereo_guess_min_neighbours = 3;
