@@ -22,6 +22,8 @@ frontend:
   stereo_klt_iterations: 20
   stereo_klt_epsilon: 0.003
   max_fb_error_px: 0.5
+  temporal_gain_compensation: true
+  temporal_gain_min_change: 0.008
   reference_refinement: true
   reference_max_age: 1000
   refinement_max_shift_px: 0.5

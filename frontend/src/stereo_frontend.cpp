@@ -58,6 +58,36 @@ double epipolar_distance(const Mat3& E, const Vec3& x1, const Vec3& x2) {
   return n > 0.0 ? std::abs(x2.dot(l)) / n : std::numeric_limits<double>::infinity();
 }
 
+/// The brightness change cur / prev over the tracks that passed KLT's checks: the median of their
+/// 7 x 7 patches' mean ratios (patches away from black and clipping, 20-235 DN), and the median
+/// absolute deviation of their logs from it; 0 with fewer than 20 such tracks.
+double exposure_ratio(const cv::Mat& prev_im, const cv::Mat& cur_im, const std::vector<cv::Point2f>& prev, const std::vector<cv::Point2f>& next,
+                      const std::vector<uchar>& st, const std::vector<uchar>& st_back, const std::vector<cv::Point2f>& back, double max_fb_px,
+                      double* mad_log) {
+  constexpr int r = 3;
+  auto patch_mean = [](const cv::Mat& im, cv::Point2f p, double* m) {
+    const int x = static_cast<int>(std::lround(p.x)), y = static_cast<int>(std::lround(p.y));
+    if (x < r || y < r || x + r >= im.cols || y + r >= im.rows) return false;
+    *m = cv::mean(im(cv::Rect(x - r, y - r, 2 * r + 1, 2 * r + 1)))[0];
+    return *m > 20.0 && *m < 235.0;
+  };
+  std::vector<double> lr;
+  for (std::size_t i = 0; i < prev.size(); ++i) {
+    double a = 0.0, b = 0.0;
+    if (st[i] && st_back[i] && std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y) <= max_fb_px && patch_mean(prev_im, prev[i], &a) &&
+        patch_mean(cur_im, next[i], &b))
+      lr.push_back(std::log(b / a));
+  }
+  if (lr.size() < 20) return 0.0;
+  const auto mid = lr.begin() + static_cast<std::ptrdiff_t>(lr.size() / 2);
+  std::nth_element(lr.begin(), mid, lr.end());
+  const double med = *mid;
+  for (double& x : lr) x = std::abs(x - med);
+  std::nth_element(lr.begin(), mid, lr.end());
+  *mad_log = *mid;
+  return std::exp(med);
+}
+
 }  // namespace
 
 bool FrontendOptions::is_valid(std::string* why) const {
@@ -76,6 +106,7 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (!(stereo_min_depth_m > 0.0 && stereo_max_depth_m > stereo_min_depth_m)) return fail("bad stereo depth range");
   if (border_px < 1) return fail("border_px must be >= 1");
   if (detection_candidates < 1) return fail("detection_candidates must be >= 1");
+  if (!(temporal_gain_min_change >= 0.0 && temporal_gain_min_change < 0.5)) return fail("temporal_gain_min_change must be in [0, 0.5)");
   if (!(stereo_guess_radius_px >= 0.0) || stereo_guess_min_neighbours < 1) return fail("stereo_guess_radius_px must be >= 0, stereo_guess_min_neighbours >= 1");
   return true;
 }
@@ -381,9 +412,36 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
   }
   std::vector<uchar> st, st_back;
   std::vector<float> err, err_back;
-  cv::calcOpticalFlowPyrLK(prev_pyr, f.pyr0, prev, next, st, err, win, o.pyramid_levels, crit, flags);
-  back = prev;
-  cv::calcOpticalFlowPyrLK(f.pyr0, prev_pyr, next, back, st_back, err_back, win, o.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  const std::vector<cv::Mat>* from = &prev_pyr;
+  const std::vector<cv::Point2f> guess = next;
+  auto klt = [&] {
+    next = guess;
+    cv::calcOpticalFlowPyrLK(*from, f.pyr0, prev, next, st, err, win, o.pyramid_levels, crit, flags);
+    back = prev;
+    cv::calcOpticalFlowPyrLK(f.pyr0, *from, next, back, st_back, err_back, win, o.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  };
+  klt();
+  // An exposure step (EuRoC's auto-exposure: 1.4-1.9% at once) breaks KLT's brightness constancy,
+  // and weak features fail the forward-backward check: the real V1_01 frames lost 40 of 200 tracks
+  // at one step. The change is measured on the tracks that passed, as the median ratio of their
+  // patches' means at both ends; beyond temporal_gain_min_change the previous image is scaled by it
+  // and KLT runs again.
+  std::vector<cv::Mat> scaled_pyr;
+  if (o.temporal_gain_compensation && !last0.empty()) {
+    // An exposure change moves every patch alike: it must also exceed the patches' own spread (under
+    // fast motion, vignetting and content move single patches by 1-2%, their median by up to 1%).
+    double mad = 0.0;
+    const double g = exposure_ratio(last0, f.im0, prev, next, st, st_back, back, o.max_fb_error_px, &mad);
+    if (g > 0.0 && std::abs(std::log(g)) >= std::max(o.temporal_gain_min_change, mad)) {
+      cv::Mat scaled;
+      last0.convertTo(scaled, CV_8U, g, 0.0);
+      const int wmax = std::max(o.klt_window, o.stereo_klt_window);
+      cv::buildOpticalFlowPyramid(scaled, scaled_pyr, cv::Size(wmax, wmax), o.pyramid_levels, true);
+      from = &scaled_pyr;
+      rec->temporal_gain = g;
+      klt();
+    }
+  }
   for (std::size_t i = 0; i < prev.size(); ++i) {
     const double fb = std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y);
     if (!st[i] || !st_back[i] || fb > o.max_fb_error_px || !inside(next[i], m0, o.border_px)) {

@@ -306,6 +306,43 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
   CHECK_FALSE(bad.is_valid(nullptr));
 }
 
+TEST_CASE("An exposure step between frames is compensated before the temporal KLT", "[frontend][real]") {
+  // A real V1_01 frame, then the same frame 1.9% darker (the real frames' step at frame 67 of the
+  // 95): nothing moved, so every track should survive.
+  const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_micro");
+  StereoImageStream stream(ds);
+  StereoImages im;
+  REQUIRE(stream.next(&im));
+  auto scaled = [](const GrayImage& g, double k) {
+    GrayImage out = g;
+    for (auto& p : out.pixels) p = static_cast<std::uint8_t>(std::min(255.0, std::round(p * k)));
+    return out;
+  };
+  struct Result {
+    std::size_t lost = 0, tracked = 0;
+    double gain = 1.0, gain_same = 1.0;
+  };
+  auto run = [&](bool compensate) {
+    FrontendOptions o;
+    o.temporal_gain_compensation = compensate;
+    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
+    fe.process(im.t_ns, im.cam0, im.cam1, Mat3::Identity());
+    const FrameRecord same = fe.process(im.t_ns + 50'000'000, im.cam0, im.cam1, Mat3::Identity());
+    const FrameRecord r = fe.process(im.t_ns + 100'000'000, scaled(im.cam0, 0.981), scaled(im.cam1, 0.981), Mat3::Identity());
+    return Result{r.rejected_fb, r.tracked, r.temporal_gain, same.temporal_gain};
+  };
+  const Result off = run(false), on = run(true);
+  INFO("KLT losses at the step: " << off.lost << " without, " << on.lost << " with the compensation (gain " << on.gain << ")");
+  CHECK(off.gain == 1.0);
+  CHECK(on.gain_same == 1.0);  // no change, nothing compensated
+  CHECK(on.gain == Approx(0.981).margin(0.002));
+  CHECK(on.lost <= 2);
+  CHECK(off.lost >= on.lost + 10);  // measured: 20 without, 0 with (the gain measured 0.9808)
+  FrontendOptions bad;
+  bad.temporal_gain_min_change = -0.01;
+  CHECK_FALSE(bad.is_valid(nullptr));
+}
+
 TEST_CASE("Frontend goes on across a corrupt image, and bad options are rejected", "[frontend][io]") {
   const fs::path tmp = fs::path(SULVIO_TEST_TMP) / "frontend_corrupt";
   fs::remove_all(tmp);

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """How many tracks a pure exposure step kills: the same probe on real and simulated EuRoC folders.
 
-  gain_probe.py SULVIO --folder NAME=DIR[@START] [...] [--at K] [--gain G ...] [--json OUT] [--markdown OUT]
+  gain_probe.py SULVIO --folder NAME=DIR[@START] [...] [--at K] [--gain G ...] [--no-temporal-gain]
+                [--json OUT] [--markdown OUT]
 
 The real V1_01 frames lose 40 tracks at cam0's exposure step of -1.86% (frame 68) and 21 at its step
 back; the simulated steps kill fewer, and whether a room steps at all is a lottery of where its exposure
@@ -14,6 +15,11 @@ alignment with the reference patch, RANSAC). START is where the folder's span st
 table's: 22 for the real V1_01 frames, 0 for a simulated span); K defaults to 36, the middle of its
 73 frames. The folder itself is not modified: the probe works on a copy made of symbolic links but for
 the two replaced images.
+
+Since 2026-12-24 the frontend compensates an exposure change between frames before its temporal KLT,
+and such a step costs the real frames no track (0 of 200 at -1.9%). --no-temporal-gain runs `sulvio
+track --no-temporal-gain`: the scene's own fragility, what the probe measured before (the real frames:
+40 tracks at the step).
 """
 import argparse, os, sys, tempfile
 
@@ -46,8 +52,8 @@ def set_step(folder, copy, pairs, at, gain):
         Image.fromarray(np.clip(prev * gain + 0.5, 0, 255).astype(np.uint8)).save(out, format="PNG")
 
 
-def losses(sulvio, folder, start, frames, out_json):
-    j = track(sulvio, folder, out_json, frames, start)  # on the probe's copy: its error names the copy
+def losses(sulvio, folder, start, frames, out_json, extra=()):
+    j = track(sulvio, folder, out_json, frames, start, extra)  # on the probe's copy: its error names the copy
     n = j["frames"]
     return {k: v * n for k, v in j["temporal_losses_per_frame"].items()}, j["mean_features"]
 
@@ -58,9 +64,11 @@ def main():
     ap.add_argument("--folder", action="append", required=True, help="NAME=DIR[@START] (repeatable)")
     ap.add_argument("--at", type=int, default=36, help="frames after START of the replaced frame")
     ap.add_argument("--gain", type=float, nargs="+", default=[0.981], help="the step (0.981: the real cam0 step of -1.9%%)")
+    ap.add_argument("--no-temporal-gain", action="store_true", help="track without the frontend's exposure compensation")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
     a = ap.parse_args()
+    extra = ["--no-temporal-gain"] if a.no_temporal_gain else []
     for g in a.gain:
         if not 0.5 <= g <= 2.0:
             ap.error("--gain %g: a factor in [0.5, 2]" % g)
@@ -76,12 +84,13 @@ def main():
             copy = link_copy(path, work)
             out = os.path.join(work, "track.json")
             set_step(path, copy, pairs, start + a.at, 1.0)
-            base, features = losses(a.sulvio, copy, start, a.at + 1, out)
+            base, features = losses(a.sulvio, copy, start, a.at + 1, out, extra)
             for g in a.gain:
                 set_step(path, copy, pairs, start + a.at, g)
-                lost, _ = losses(a.sulvio, copy, start, a.at + 1, out)
+                lost, _ = losses(a.sulvio, copy, start, a.at + 1, out, extra)
                 d = {k: round(lost[k] - base[k]) for k in lost}
-                results.append({"folder": name, "path": path, "start": start, "at": a.at, "gain": g, "features": features,
+                results.append({"folder": name, "path": path, "start": start, "at": a.at, "gain": g, "temporal_gain": not a.no_temporal_gain,
+                                "features": features,
                                 "lost_klt": d["klt"], "lost_refinement": d["refinement"], "lost_ransac": d["ransac"],
                                 "lost": d["klt"] + d["refinement"] + d["ransac"]})
     lines = ["| folder | step | tracks lost at the step | of them: KLT or forward-backward | reference alignment | RANSAC |", "|---|---|---|---|---|---|"]

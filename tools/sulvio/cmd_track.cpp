@@ -145,7 +145,7 @@ Action register_track(CLI::App& app) {
     std::size_t frames = 0, start = 0;
     int features = 200, threads = 1, klt_window = FrontendOptions{}.klt_window, levels = FrontendOptions{}.pyramid_levels;
     double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score, stereo_guess_px = FrontendOptions{}.stereo_guess_radius_px;
-    bool per_frame = true;
+    bool per_frame = true, temporal_gain = true;
     double outlier_px = 2.0;
   };
   auto o = std::make_shared<Opts>();
@@ -167,6 +167,7 @@ Action register_track(CLI::App& app) {
                  "A tracked feature without a stereo match seeds cam1's KLT with its stereo-matched neighbours' median disparity "
                  "within this radius (0: from the default depth of 3 m)")
       ->check(CLI::NonNegativeNumber);
+  app.add_flag("!--no-temporal-gain", o->temporal_gain, "Do not compensate exposure changes between frames before the temporal KLT");
   app.add_option("--threads", o->threads, "OpenCV threads (the frontend's figures are single-threaded)")->check(CLI::PositiveNumber);
   app.add_option("--gyro", o->gyro,
                  "Gyro prediction and 2-point RANSAC: auto (bias from the ground truth when present, else 0), zero-bias, off")
@@ -191,6 +192,7 @@ Action register_track(CLI::App& app) {
     fo.ransac_threshold_px = o->ransac_px;
     fo.min_detector_score = o->min_score;
     fo.stereo_guess_radius_px = o->stereo_guess_px;
+    fo.temporal_gain_compensation = o->temporal_gain;
     fo.ransac = o->ransac == "2pt" ? RansacModel::kTwoPointGyro : o->ransac == "5pt" ? RansacModel::kEssential5pt
               : o->ransac == "none" ? RansacModel::kNone : RansacModel::kAuto;
     fo.equalization = o->equalize == "hist" ? FrontendOptions::Equalization::kHistogram
@@ -233,7 +235,7 @@ Action register_track(CLI::App& app) {
     std::vector<double> ms, stereo_counts, feature_counts, track_err, disp_err;
     FrontendTimings sum;
     std::size_t st_lost = 0, st_lr = 0, st_epi = 0, st_depth = 0;
-    std::size_t lost_klt = 0, lost_refinement = 0, lost_ransac = 0;
+    std::size_t lost_klt = 0, lost_refinement = 0, lost_ransac = 0, gain_compensated = 0;
     ImageStats image_stats[2];
     // Quality signals: the detector score at detection, the KLT residual of tracked observations,
     // the epipolar error of stereo matches and the gradient strength of all.
@@ -288,6 +290,7 @@ Action register_track(CLI::App& app) {
                        sf.px0.y(), sf.px1.x(), sf.px1.y(), sf.epipolar_px);
       }
       lost_klt += rec.rejected_fb, lost_refinement += rec.rejected_refinement, lost_ransac += rec.rejected_ransac;
+      gain_compensated += rec.temporal_gain != 1.0;
       image_stats[0].add(images.cam0);
       image_stats[1].add(images.cam1);
       for (const auto& f : rec.features) {
@@ -371,6 +374,7 @@ Action register_track(CLI::App& app) {
                 st_epi / n, st_depth / n);
     std::printf("temporal losses per frame: KLT or forward-backward %.1f, reference alignment %.1f, RANSAC %.1f\n", lost_klt / n,
                 lost_refinement / n, lost_ransac / n);
+    std::printf("exposure changes compensated before the temporal KLT: %zu frames\n", gain_compensated);
     for (int c = 0; c < 2; ++c) {
       const auto j = image_stats[c].json();
       std::printf("cam%d images: mean %.1f DN, std %.1f DN, saturated %.2f%%, gradient below 1 / 4 / 16 DN/px: %.3f / %.3f / %.3f\n", c,
@@ -429,6 +433,7 @@ Action register_track(CLI::App& app) {
       j["track_length_histogram"] = hist;
       j["stereo_failures_per_frame"] = {{"klt_lost", st_lost / n}, {"right_to_left", st_lr / n}, {"epipolar", st_epi / n}, {"depth", st_depth / n}};
       j["temporal_losses_per_frame"] = {{"klt", lost_klt / n}, {"refinement", lost_refinement / n}, {"ransac", lost_ransac / n}};
+      j["temporal_gain_compensated_frames"] = gain_compensated;
       j["images"] = {{"cam0", image_stats[0].json()}, {"cam1", image_stats[1].json()}};
       auto dist = [&](const std::vector<double>& v) { return nlohmann::ordered_json{{"median", median(v)}, {"p90", percentile(v, 0.9)}, {"count", v.size()}}; };
       j["quality_signals"] = {{"detector_score", dist(q_score)}, {"klt_residual_dn", dist(q_residual)}, {"epipolar_px", dist(q_epipolar)},

@@ -119,6 +119,8 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(int, "frontend.stereo_klt_iterations", frontend.stereo_klt_iterations),
       SULVIO_FIELD(double, "frontend.stereo_klt_epsilon", frontend.stereo_klt_epsilon),
       SULVIO_FIELD(double, "frontend.max_fb_error_px", frontend.max_fb_error_px),
+      SULVIO_FIELD(bool, "frontend.temporal_gain_compensation", frontend.temporal_gain_compensation),
+      SULVIO_FIELD(double, "frontend.temporal_gain_min_change", frontend.temporal_gain_min_change),
       SULVIO_FIELD(bool, "frontend.reference_refinement", frontend.reference_refinement),
       SULVIO_FIELD(int, "frontend.reference_max_age", frontend.reference_max_age),
       SULVIO_FIELD(double, "frontend.refinement_max_shift_px", frontend.refinement_max_shift_px),

@@ -67,6 +67,8 @@ struct FrameRecord {
   std::size_t rejected_fb = 0;     ///< lost to the forward-backward check or KLT failure
   std::size_t rejected_ransac = 0;
   std::size_t rejected_refinement = 0;  ///< alignment with the reference patch failed
+  /// The brightness ratio to the previous frame that the temporal KLT compensated (1: none).
+  double temporal_gain = 1.0;
   std::size_t stereo_matches = 0;
   /// Stereo failures by check: KLT lost or outside cam1, right-to-left check, epipolar distance,
   /// depth out of range.
@@ -99,6 +101,12 @@ struct FrontendOptions {
   int stereo_klt_iterations = 20;   ///< stereo KLT
   double stereo_klt_epsilon = 0.003;
   double max_fb_error_px = 0.5;
+  /// Compensate an exposure change between frames before the temporal KLT: when the tracks' median
+  /// patch brightness ratio differs from 1 by temporal_gain_min_change or more (in log), the previous
+  /// image is scaled by it and KLT runs again (EuRoC's steps are 1.4-1.9%; the light's drift and
+  /// the frames' jitter stay below 0.2% per frame).
+  bool temporal_gain_compensation = true;
+  double temporal_gain_min_change = 0.008;
   /// Align tracked features with their reference patch (affine, gain and bias; patch_refiner.hpp),
   /// re-anchored every reference_max_age frames or when an alignment fails or is implausible.
   bool reference_refinement = true;
