@@ -140,7 +140,8 @@ struct StereoFrontend::State {
   std::vector<Track> tracks;
   std::uint64_t next_id = 1;
 
-  // For the debug image.
+  // The last frame's images: last0 (after equalization, as prev_pyr) for the temporal KLT's exposure
+  // compensation, both for the debug image.
   cv::Mat last0, last1;
   std::vector<cv::Point2f> last_prev_px;  ///< per current feature: previous position (NaN if new)
   FrameRecord last;
@@ -421,11 +422,12 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
     cv::calcOpticalFlowPyrLK(f.pyr0, *from, next, back, st_back, err_back, win, o.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
   };
   klt();
-  // An exposure step (EuRoC's auto-exposure: 1.4-1.9% at once) breaks KLT's brightness constancy,
-  // and weak features fail the forward-backward check: the real V1_01 frames lost 40 of 200 tracks
-  // at one step. The change is measured on the tracks that passed, as the median ratio of their
-  // patches' means at both ends; beyond temporal_gain_min_change the previous image is scaled by it
-  // and KLT runs again.
+  // An exposure step (EuRoC's auto-exposure: 1.4-1.9% at once) breaks KLT's brightness constancy:
+  // the real V1_01 frames lost 40 of 200 tracks at one step, 26 by the KLT checks and 13 by the
+  // reference alignment after. The change is measured on the tracks that passed, as the median ratio
+  // of their patches' means at both ends; beyond temporal_gain_min_change and the patches' own
+  // spread, the previous image is scaled by it and KLT runs again (its residuals are then against the
+  // scaled image). The second pass is kept whole, not compared with the first.
   std::vector<cv::Mat> scaled_pyr;
   if (o.temporal_gain_compensation && !last0.empty()) {
     // An exposure change moves every patch alike: it must also exceed the patches' own spread (under

@@ -307,8 +307,9 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
 }
 
 TEST_CASE("An exposure step between frames is compensated before the temporal KLT", "[frontend][real]") {
-  // A real V1_01 frame, then the same frame 1.9% darker (the real frames' step at frame 67 of the
-  // 95): nothing moved, so every track should survive.
+  // A real V1_01 frame, then the same frame 1.9% darker (the real frames' step at frame 68 of the
+  // 95): nothing moved, so every track should survive. (A static step, scaled pixel by pixel: the
+  // case the compensation models exactly; the real frames' own steps are in the realism table.)
   const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_micro");
   StereoImageStream stream(ds);
   StereoImages im;

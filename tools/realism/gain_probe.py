@@ -4,8 +4,8 @@
   gain_probe.py SULVIO --folder NAME=DIR[@START] [...] [--at K] [--gain G ...] [--no-temporal-gain]
                 [--json OUT] [--markdown OUT]
 
-The real V1_01 frames lose 40 tracks at cam0's exposure step of -1.86% (frame 68) and 21 at its step
-back; the simulated steps kill fewer, and whether a room steps at all is a lottery of where its exposure
+Without the frontend's exposure compensation, the real V1_01 frames lost 40 tracks at cam0's exposure
+step of -1.86% (frame 68) and 21 at its step back; the simulated steps kill fewer, and whether a room steps at all is a lottery of where its exposure
 sits on the grid of steps. This probe takes the lottery out: for each folder, stereo pair START + K
 (the pairs as `sulvio` makes them: the stamps that both cameras' data.csv list) is replaced, in both
 cameras, by pair START + K - 1 times G (rounded, clipped at 255: no new noise, no motion), and
@@ -19,7 +19,7 @@ the two replaced images.
 Since 2026-12-24 the frontend compensates an exposure change between frames before its temporal KLT,
 and such a step costs the real frames no track (0 of 200 at -1.9%). --no-temporal-gain runs `sulvio
 track --no-temporal-gain`: the scene's own fragility, what the probe measured before (the real frames:
-40 tracks at the step).
+39 tracks at a -1.9% step, docs/benchmarks/gain_probe_V1_01.md).
 """
 import argparse, os, sys, tempfile
 

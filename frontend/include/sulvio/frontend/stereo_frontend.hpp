@@ -101,10 +101,11 @@ struct FrontendOptions {
   int stereo_klt_iterations = 20;   ///< stereo KLT
   double stereo_klt_epsilon = 0.003;
   double max_fb_error_px = 0.5;
-  /// Compensate an exposure change between frames before the temporal KLT: when the tracks' median
-  /// patch brightness ratio differs from 1 by temporal_gain_min_change or more (in log), the previous
-  /// image is scaled by it and KLT runs again (EuRoC's steps are 1.4-1.9%; the light's drift and
-  /// the frames' jitter stay below 0.2% per frame).
+  /// Compensate an exposure change between frames before the temporal KLT: when the median brightness
+  /// ratio of the tracks' patches (those that passed the KLT checks, at least 20) differs from 1 by
+  /// temporal_gain_min_change or more and by more than the patches' median absolute deviation (both
+  /// in log), the previous image is scaled by it and KLT runs again (EuRoC's steps are 1.4-1.9%; the
+  /// light's drift and the frames' jitter stay below 0.2% per frame).
   bool temporal_gain_compensation = true;
   double temporal_gain_min_change = 0.008;
   /// Align tracked features with their reference patch (affine, gain and bias; patch_refiner.hpp),
