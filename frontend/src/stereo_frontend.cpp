@@ -58,6 +58,13 @@ double epipolar_distance(const Mat3& E, const Vec3& x1, const Vec3& x2) {
   return n > 0.0 ? std::abs(x2.dot(l)) / n : std::numeric_limits<double>::infinity();
 }
 
+/// The KLT pyramid of an image, with derivatives; its borders fit the larger of the two KLT windows.
+/// Returns the levels built (fewer than asked for small images).
+int build_pyramid(const cv::Mat& im, const FrontendOptions& o, std::vector<cv::Mat>* pyr) {
+  const int wmax = std::max(o.klt_window, o.stereo_klt_window);
+  return cv::buildOpticalFlowPyramid(im, *pyr, cv::Size(wmax, wmax), o.pyramid_levels, true);
+}
+
 /// The brightness change cur / prev over the tracks that passed KLT's checks: the median of their
 /// 7 x 7 patches' mean ratios (patches away from black and clipping, 20-235 DN), and the median
 /// absolute deviation of their logs from it; 0 with fewer than 20 such tracks.
@@ -369,10 +376,7 @@ StereoFrontend::State::Frame StereoFrontend::State::prepare(const GrayImage& ima
     clahe->apply(f.im1, b);
     f.im0 = a, f.im1 = b;
   }
-  // The pyramids' borders must fit the larger of the two KLT windows.
-  const int wmax = std::max(o.klt_window, o.stereo_klt_window);
-  const cv::Size pyr_win(wmax, wmax);
-  f.levels0 = cv::buildOpticalFlowPyramid(f.im0, f.pyr0, pyr_win, o.pyramid_levels, true);  // may be fewer for small images
+  f.levels0 = build_pyramid(f.im0, o, &f.pyr0);  // may be fewer for small images
   if (o.stereo_gain_compensation) {
     cv::Scalar m0, s0, m1, s1;
     cv::meanStdDev(f.im0, m0, s0);
@@ -384,7 +388,7 @@ StereoFrontend::State::Frame StereoFrontend::State::prepare(const GrayImage& ima
       f.im1 = adjusted;
     }
   }
-  cv::buildOpticalFlowPyramid(f.im1, f.pyr1, pyr_win, o.pyramid_levels, true);
+  build_pyramid(f.im1, o, &f.pyr1);
   return f;
 }
 
@@ -437,8 +441,7 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
     if (g > 0.0 && std::abs(std::log(g)) >= std::max(o.temporal_gain_min_change, mad)) {
       cv::Mat scaled;
       last0.convertTo(scaled, CV_8U, g, 0.0);
-      const int wmax = std::max(o.klt_window, o.stereo_klt_window);
-      cv::buildOpticalFlowPyramid(scaled, scaled_pyr, cv::Size(wmax, wmax), o.pyramid_levels, true);
+      build_pyramid(scaled, o, &scaled_pyr);
       from = &scaled_pyr;
       rec->temporal_gain = g;
       klt();
