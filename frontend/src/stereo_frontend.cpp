@@ -65,12 +65,19 @@ int build_pyramid(const cv::Mat& im, const FrontendOptions& o, std::vector<cv::M
   return cv::buildOpticalFlowPyramid(im, *pyr, cv::Size(wmax, wmax), o.pyramid_levels, true);
 }
 
-/// The brightness change cur / prev over the tracks that passed KLT's checks: the median of their
-/// 7 x 7 patches' mean ratios (patches away from black and clipping, 20-235 DN), and the median
-/// absolute deviation of their logs from it; 0 with fewer than 20 such tracks.
+/// The upper of the two middle values of v (reordered); v not empty.
+template <typename T>
+T upper_median(std::vector<T>* v) {
+  const auto mid = v->begin() + static_cast<std::ptrdiff_t>(v->size() / 2);
+  std::nth_element(v->begin(), mid, v->end());
+  return *mid;
+}
+
+/// The brightness change cur / prev over the tracks that passed KLT's checks (passed[i]): the median
+/// of their 7 x 7 patches' mean ratios (patches away from black and clipping, 20-235 DN), and the
+/// median absolute deviation of their logs from it; 0 with fewer than 20 such tracks.
 double exposure_ratio(const cv::Mat& prev_im, const cv::Mat& cur_im, const std::vector<cv::Point2f>& prev, const std::vector<cv::Point2f>& next,
-                      const std::vector<uchar>& st, const std::vector<uchar>& st_back, const std::vector<cv::Point2f>& back, double max_fb_px,
-                      double* mad_log) {
+                      const std::vector<char>& passed, double* mad_log) {
   constexpr int r = 3;
   auto patch_mean = [](const cv::Mat& im, cv::Point2f p, double* m) {
     const int x = static_cast<int>(std::lround(p.x)), y = static_cast<int>(std::lround(p.y));
@@ -81,17 +88,12 @@ double exposure_ratio(const cv::Mat& prev_im, const cv::Mat& cur_im, const std::
   std::vector<double> lr;
   for (std::size_t i = 0; i < prev.size(); ++i) {
     double a = 0.0, b = 0.0;
-    if (st[i] && st_back[i] && std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y) <= max_fb_px && patch_mean(prev_im, prev[i], &a) &&
-        patch_mean(cur_im, next[i], &b))
-      lr.push_back(std::log(b / a));
+    if (passed[i] && patch_mean(prev_im, prev[i], &a) && patch_mean(cur_im, next[i], &b)) lr.push_back(std::log(b / a));
   }
   if (lr.size() < 20) return 0.0;
-  const auto mid = lr.begin() + static_cast<std::ptrdiff_t>(lr.size() / 2);
-  std::nth_element(lr.begin(), mid, lr.end());
-  const double med = *mid;
+  const double med = upper_median(&lr);
   for (double& x : lr) x = std::abs(x - med);
-  std::nth_element(lr.begin(), mid, lr.end());
-  *mad_log = *mid;
+  *mad_log = upper_median(&lr);
   return std::exp(med);
 }
 
@@ -425,6 +427,9 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
     back = prev;
     cv::calcOpticalFlowPyrLK(f.pyr0, *from, next, back, st_back, err_back, win, o.pyramid_levels, crit, cv::OPTFLOW_USE_INITIAL_FLOW);
   };
+  // Whether track i passed KLT and the forward-backward check (in the last pass run).
+  auto fb_error = [&](std::size_t i) { return std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y); };
+  auto passed = [&](std::size_t i) { return st[i] && st_back[i] && fb_error(i) <= o.max_fb_error_px; };
   klt();
   // An exposure step (EuRoC's auto-exposure: 1.4-1.9% at once) breaks KLT's brightness constancy:
   // the real V1_01 frames lost 40 of 200 tracks at one step, 26 by the KLT checks and 13 by the
@@ -436,8 +441,10 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
   if (o.temporal_gain_compensation && !last0.empty()) {
     // An exposure change moves every patch alike: it must also exceed the patches' own spread (under
     // fast motion, vignetting and content move single patches by 1-2%, their median by up to 1%).
+    std::vector<char> ok(prev.size());
+    for (std::size_t i = 0; i < prev.size(); ++i) ok[i] = passed(i);
     double mad = 0.0;
-    const double g = exposure_ratio(last0, f.im0, prev, next, st, st_back, back, o.max_fb_error_px, &mad);
+    const double g = exposure_ratio(last0, f.im0, prev, next, ok, &mad);
     if (g > 0.0 && std::abs(std::log(g)) >= std::max(o.temporal_gain_min_change, mad)) {
       cv::Mat scaled;
       last0.convertTo(scaled, CV_8U, g, 0.0);
@@ -448,8 +455,7 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
     }
   }
   for (std::size_t i = 0; i < prev.size(); ++i) {
-    const double fb = std::hypot(back[i].x - prev[i].x, back[i].y - prev[i].y);
-    if (!st[i] || !st_back[i] || fb > o.max_fb_error_px || !inside(next[i], m0, o.border_px)) {
+    if (!passed(i) || !inside(next[i], m0, o.border_px)) {
       ++rec->rejected_fb;
       continue;
     }
@@ -460,7 +466,7 @@ void StereoFrontend::State::track_temporal(const Frame& f, const std::optional<M
     c.prev_px = prev[i];
     c.is_new = false;
     c.klt_residual = err[i];
-    c.fb_error = fb;
+    c.fb_error = fb_error(i);
     cur->push_back(c);
   }
 }
@@ -634,10 +640,7 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
         dy.push_back(right[j].y - left[j].y);
       }
     if (static_cast<int>(dx.size()) >= o.stereo_guess_min_neighbours) {
-      const std::size_t h = dx.size() / 2;
-      std::nth_element(dx.begin(), dx.begin() + static_cast<std::ptrdiff_t>(h), dx.end());
-      std::nth_element(dy.begin(), dy.begin() + static_cast<std::ptrdiff_t>(h), dy.end());
-      right[i] = left[i] + cv::Point2f(dx[h], dy[h]);
+      right[i] = left[i] + cv::Point2f(upper_median(&dx), upper_median(&dy));
       continue;
     }
     Vec3 b;
