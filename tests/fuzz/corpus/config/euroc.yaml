@@ -22,6 +22,8 @@ frontend:
   stereo_klt_iterations: 20
   stereo_klt_epsilon: 0.003
   max_fb_error_px: 0.5
+  temporal_gain_compensation: true
+  temporal_gain_min_change: 0.008
   reference_refinement: true
   reference_max_age: 1000
   refinement_max_shift_px: 0.5
@@ -32,6 +34,8 @@ frontend:
   stereo_min_depth_m: 0.1
   stereo_max_depth_m: 100.0
   stereo_default_depth_m: 3.0
+  stereo_guess_radius_px: 60.0
+  stereo_guess_min_neighbours: 3
   stereo_max_lr_error_px: 0.7
   stereo_gain_compensation: true
   ransac: auto
@@ -82,9 +86,10 @@ tracking:
   chi2_threshold: 5.991  # 95% of chi^2(2): outlier gate
   max_iterations: 8
   min_inliers: 12
-  lost_frames_to_reset: 100
-  lost_keyframe_min_stereo: 8
+  lost_frames_to_reset: 100  # bridged frames (IMU only, keyframes from few stereo matches) before a restart
+  lost_keyframe_min_stereo: 8  # stereo matches a keyframe made while tracking is lost needs
   ransac_threshold_px: 2.0
+  reference_horizon_s: 0.5  # the prediction starts from the last tracked frame once its reference is older (0: always)
 
 # The sliding-window bundle adjustment and its marginalization.
 mapping:
