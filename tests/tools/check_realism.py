@@ -32,7 +32,10 @@ its cause is switched off (--without, checked once each):
     at 5 Hz holds other frame pairs;
   - the brightness jitter: each camera's frame-to-frame brightness change (steps left out) has a
     std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.01%
-    without the jitter).
+    without the jitter);
+  - the cameras' vignetting centres (cam1's displaced): cam1's brightness over cam0's at the stereo
+    matches rises from left to right by at least 0.6 of the real slope (real 0.085 per image width;
+    here 0.080, 0.030 with both centred).
 And the table's noise columns, recomputed from the rooms' values: each mean's standard error, the
 rooms below the real figure, and no row called clearly out within its bound or 2 standard errors of it.
 """
@@ -78,6 +81,9 @@ def main():
     strong = rows["detector score, 90th percentile"]
     if strong["sim"] is None or not strong["real"] or not strong["sim"] >= 0.35 * strong["real"]:
         failures.append("detector score, 90th percentile: sim %s, below 0.35 x the real %s" % (num(strong["sim"]), num(strong["real"])))
+    tilt = rows["cam1 / cam0 brightness, log, slope left to right per width"]
+    if tilt["sim"] is None or not tilt["real"] or not tilt["sim"] >= 0.6 * tilt["real"]:
+        failures.append("cam1 / cam0 brightness slope left to right: sim %s, below 0.6 x the real %s" % (num(tilt["sim"]), num(tilt["real"])))
     steps = [rows[cam + " exposure steps (>= 0.6%) per 100 frames"]["sim"] for cam in ("cam0", "cam1")]
     if any(x is None for x in steps) or not sum(steps) > 0:
         failures.append("no exposure step (>= 0.6%%) in either camera over the four rooms (per 100 frames: %s)" % ", ".join(map(num, steps)))
@@ -102,11 +108,11 @@ def main():
             failures.append("%s: beyond every room %s, recomputed otherwise" % (name, x["beyond_every_room"]))
         # The bound recomputed from the real figure: +-20% of it, or +-X for the track shares.
         tol = float(x["bound"][2:-1]) / 100 if x["bound"].endswith("%") else float(x["bound"][2:])
-        if x["bound"].endswith("%") and rv <= 0:  # no interval for a ratio to 0: nothing called clearly out
+        if x["bound"].endswith("%") and rv == 0:  # no interval for a ratio to 0: nothing called clearly out
             if x["bound_lo"] is not None or x["clearly_out"] is not None:
                 failures.append("%s: real figure %s, yet a bound or a verdict of clearly out" % (name, num(rv)))
             continue
-        lo, hi = (rv * (1 - tol), rv * (1 + tol)) if x["bound"].endswith("%") else (rv - tol, rv + tol)
+        lo, hi = tuple(sorted((rv * (1 - tol), rv * (1 + tol)))) if x["bound"].endswith("%") else (rv - tol, rv + tol)  # a negative real figure too
         if x["bound_lo"] is None or abs(x["bound_lo"] - lo) > 1e-9 * max(1.0, abs(lo)) or abs(x["bound_hi"] - hi) > 1e-9 * max(1.0, abs(hi)):
             failures.append("%s: bound %s to %s, recomputed %s to %s" % (name, num(x["bound_lo"]), num(x["bound_hi"]), num(lo), num(hi)))
             continue

@@ -522,6 +522,10 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(mt_again.marking_tape_share == mt.marking_tape_share);
   CHECK(s.preset().room_encloses_trajectory);
   CHECK(again.preset().room_encloses_trajectory);
+  // The cameras' vignetting centres (cam1's displaced in preset euroc).
+  CHECK(s.preset().vignetting_displaced());
+  for (int c = 0; c < 2; ++c)
+    for (int k = 0; k < 2; ++k) CHECK(again.preset().vignetting_centre_px[c][k] == s.preset().vignetting_centre_px[c][k]);
   // Same IMU, same images (the auto-exposure's gains are recomputed from the folder alone).
   const sim::SynthesizedImu imu = s.imu(), imu_again = again.imu();
   REQUIRE(imu_again.samples.size() == ds.imu().size());
@@ -728,14 +732,20 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 7") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 8") != std::string::npos);  // older readers refuse it
   auto erase = [](std::string* text, const std::string& part) {
     const std::size_t at = text->find(part);
     REQUIRE(at != std::string::npos);
     text->erase(at, part.size());
   };
-  // The record as version 6 wrote it: no room around the whole trajectory, no floor tape.
-  std::string good6 = good;
+  // The record as version 7 wrote it: no vignetting centres.
+  std::string good7 = good;
+  const std::string centres = "  vignetting_centre_px: [[0, 0], [30, -7]]\n";
+  REQUIRE(made.preset().vignetting_centre_px[1][0] == 30.0);
+  erase(&good7, centres);
+  good7.replace(good7.find("format_version: 8"), 17, "format_version: 7");
+  // As version 6 wrote it: no room around the whole trajectory, no floor tape either.
+  std::string good6 = good7;
   erase(&good6, "  room_encloses_trajectory: true\n");
   erase(&good6, ", marking_tape_share: 1");
   good6.replace(good6.find("format_version: 7"), 17, "format_version: 6");
@@ -773,10 +783,23 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 7", "format_version: 8");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 8"));
+  damaged("format_version: 8", "format_version: 9");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 9"));
+  // Version 7 had no vignetting centres; a version-7 record loads as it was, centred.
+  damaged("format_version: 8", "format_version: 7");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'vignetting_centre_px' needs format_version 8"));
+  damaged("vignetting_centre_px: [[0, 0], [30, -7]]", "vignetting_centre_px: [[0, 0], [30]]");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("two pairs of numbers"));
+  damaged("vignetting_centre_px: [[0, 0], [30, -7]]", "vignetting_centre_px: [[0, 0], [300, -7]]");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("within 100 px"));
+  {
+    std::ofstream(record, std::ios::binary) << good7;
+    const sim::Simulation v7 = sim::Simulation::load(dir);
+    CHECK_FALSE(v7.preset().vignetting_displaced());
+    CHECK(v7.preset().room_encloses_trajectory);
+  }
   // Version 6 had neither the room around the whole trajectory nor the tape.
-  damaged("format_version: 7", "format_version: 6");
+  damaged_from(good7, "format_version: 7", "format_version: 6");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'room_encloses_trajectory' needs format_version 7"));
   {
     std::string tape_in_v6 = good6;

@@ -336,3 +336,55 @@ TEST_CASE("Scene: markings sit inside their patch, on the plain material they le
   INFO(with << " of " << cells << " patches marked at a share of 0.5");
   CHECK(std::abs(static_cast<double>(with) / cells - 0.5) < 0.06);  // 1200 draws: 4 sigma is 0.058
 }
+
+TEST_CASE("Renderer: a displaced vignetting centre moves the brightest point of a uniform wall there", "[tools][sim]") {
+  // One untextured patch over the whole far wall (patch_m 100 m, the wall's face coordinates all
+  // positive): uniform radiance, so the image is the vignette times a constant.
+  sim::SceneDescription d;
+  d.seed = 3;
+  d.room = {Vec3(-4.0, 0.5, 0.5), Vec3(6.0, 8.0, 4.0)};
+  d.patch_m = 100.0;
+  d.contrast_scale = 0.0;
+  d.texture_size = 64;
+  const sim::Scene scene(d);
+  static const sim::TextureBank bank(3, 64);
+  const int w = 640, h = 480;
+  const PinholeCamera cam(w, h, Vec4(600.0, 600.0, 0.5 * (w - 1), 0.5 * (h - 1)), DistortionModel::kNone, Vec4::Zero());
+  SE3 T_w_c = looking_along_x(0.0);
+  T_w_c = SE3(T_w_c.so3(), Vec3(0.0, 4.25, 2.25));
+  // The brightest point: the centre of a quadratic fitted to log DN over a window around where it is
+  // expected (the cos^4 law is nearly symmetric about its centre, so a symmetric window hardly
+  // biases it).
+  const int kHalf = 60;  // px; over +-120 the off-axis asymmetry of the law moves the fitted centre by 1 px, within +-40 the 8-bit steps do
+  auto centre_of = [&](double dx, double dy) {
+    sim::PhotometricOptions o;
+    o.vignetting = 0.28;
+    o.vignetting_centre_px[0] = dx, o.vignetting_centre_px[1] = dy;
+    GrayImage im;
+    sim::CameraRenderer(cam, o).render(scene, bank, {T_w_c, T_w_c, T_w_c}, 1.0, 1, &im);
+    const double cx = 0.5 * (w - 1) + dx, cy = 0.5 * (h - 1) + dy;
+    Eigen::Matrix<double, 5, 5> A = Eigen::Matrix<double, 5, 5>::Zero();
+    Eigen::Matrix<double, 5, 1> b = Eigen::Matrix<double, 5, 1>::Zero();
+    int used = 0;
+    for (int y = static_cast<int>(cy) - kHalf; y <= static_cast<int>(cy) + kHalf; ++y)
+      for (int x = static_cast<int>(cx) - kHalf; x <= static_cast<int>(cx) + kHalf; ++x) {
+        const int p = im.pixels[static_cast<std::size_t>(y * w + x)];
+        REQUIRE(p > 20);
+        REQUIRE(p < 250);
+        const double u = x - cx, v = y - cy;
+        Eigen::Matrix<double, 5, 1> row;
+        row << 1.0, u, v, u * u, v * v;
+        A += row * row.transpose();
+        b += row * std::log(static_cast<double>(p));
+        ++used;
+      }
+    const Eigen::Matrix<double, 5, 1> c = A.ldlt().solve(b);
+    REQUIRE(c(3) < 0.0);
+    REQUIRE(c(4) < 0.0);
+    return Vec2(cx - 0.5 * c(1) / c(3), cy - 0.5 * c(2) / c(4));
+  };
+  const Vec2 centred = centre_of(0.0, 0.0), displaced = centre_of(30.0, -7.0);
+  INFO("brightest point centred " << centred.transpose() << ", displaced " << displaced.transpose() << ", principal point 319.5 239.5");
+  CHECK((centred - Vec2(319.5, 239.5)).norm() < 1.0);
+  CHECK((displaced - Vec2(349.5, 232.5)).norm() < 1.0);
+}

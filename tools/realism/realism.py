@@ -69,6 +69,11 @@ def rows(j):
         q = j["quality_signals"][k]
         out.append((name + ", median", q["median"], "rel"))
         out.append((name + ", 90th percentile", q["p90"], "rel"))
+    # The two cameras' photometric difference across the image: cam1's brightness over cam0's at the
+    # stereo matches, its log fitted linearly (the vignettes' centres).
+    r = j.get("stereo_brightness_ratio") or {}
+    out.append(("cam1 / cam0 brightness, log, slope left to right per width", r.get("x_slope_per_width"), "rel"))
+    out.append(("cam1 / cam0 brightness, log, slope top to bottom per width", r.get("y_slope_per_width"), "rel"))
     # How far the scene is: the stereo matches' depth (triangulated through each folder's sensor.yaml).
     d = j.get("stereo_depth_m") or {}
     for k, name in (("p10", "10th percentile"), ("median", "median"), ("p90", "90th percentile")):

@@ -33,6 +33,17 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
   pixel_angle_.assign(n, 0.0f);
   std::vector<float> extent(n, 0.0f);  // the pixel's larger angular side, for the tiles' margin
   vignette_.assign(n, 1.0f);
+  // The vignetting's axis: the optical axis, or the ray through the displaced centre.
+  Vec3 vig_axis(0.0, 0.0, 1.0);
+  const bool displaced = opt_.vignetting_centre_px[0] != 0.0 || opt_.vignetting_centre_px[1] != 0.0;
+  if (displaced) {
+    Vec2 pp;
+    Vec3 a;
+    SULVIO_ASSERT(cam_.project(vig_axis, &pp) && cam_.unproject(pp + Vec2(opt_.vignetting_centre_px[0], opt_.vignetting_centre_px[1]), &a),
+                  "the vignetting's centre is outside the camera's image");
+    vig_axis = a.normalized();
+  }
+  auto cos_axis = [&](const Vec3& b) { return displaced ? b.dot(vig_axis) : b.z(); };  // b.z() exactly, as before the centre could move
   double cos4_min = 1.0;
   for (int y = 0; y < h_; ++y)
     for (int x = 0; x < w_; ++x) {
@@ -42,11 +53,11 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
       const double ay = (B(x, y + 1) - B(x, y - 1)).norm() / (y == 0 || y == h_ - 1 ? 1.0 : 2.0);
       pixel_angle_[static_cast<std::size_t>(y * w_ + x)] = static_cast<float>(std::sqrt(ax * ay));
       extent[static_cast<std::size_t>(y * w_ + x)] = static_cast<float>(std::max(ax, ay));
-      cos4_min = std::min(cos4_min, std::pow(b.z(), 4));
+      cos4_min = std::min(cos4_min, std::pow(cos_axis(b), 4));
     }
   for (std::size_t i = 0; i < n; ++i)
     if (!bearing_[i].isZero() && cos4_min < 1.0)
-      vignette_[i] = static_cast<float>(1.0 - opt_.vignetting * (1.0 - std::pow(bearing_[i].z(), 4)) / (1.0 - cos4_min));
+      vignette_[i] = static_cast<float>(1.0 - opt_.vignetting * (1.0 - std::pow(cos_axis(bearing_[i]), 4)) / (1.0 - cos4_min));
   if (body.enabled()) {
     body_range_.assign(n, 0.0f);
     body_radiance_.assign(n, 0.0f);

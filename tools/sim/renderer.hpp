@@ -25,6 +25,10 @@ namespace sulvio::sim {
 struct PhotometricOptions {
   double white_dn = 215.0;        ///< DN of radiance 1 at gain 1, no vignetting
   double vignetting = 0.0;        ///< fraction of brightness lost at the image's most oblique pixel (cos^4 law)
+  /// Where the vignetting is centred, px from the principal point (x right, y down): the cos^4 law
+  /// then holds about the ray through that pixel. A lens or sensor mounted slightly off-centre; two
+  /// cameras whose centres differ see the same point's brightness in a ratio that varies across the image.
+  double vignetting_centre_px[2] = {0.0, 0.0};
   double read_noise_dn = 0.0;     ///< sensor noise: variance = read^2 + shot * DN
   double shot_noise_dn = 0.0;     ///< DN per unit of shot-noise variance
   double psf_sigma_px = 0.0;       ///< the lens: Gaussian point-spread function (0: none)

@@ -27,10 +27,11 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 7: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
-// materials, markings, layout, room_encloses_trajectory, calibration_error, imu_errors, vehicle_body,
-// jitter, true_rig, true_imu), so that an older reader refuses it rather than render other images.
-// Records without them stay version 1, byte for byte. Version 6 is the record before the room around
+// Version 8: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// vignetting_centre_px, materials, markings, layout, room_encloses_trajectory, calibration_error,
+// imu_errors, vehicle_body, jitter, true_rig, true_imu), so that an older reader refuses it rather
+// than render other images. Records without them stay version 1, byte for byte. Version 7 is the same
+// record before the cameras' vignetting centres (2026-12-24): read as it is, centred. Version 6 is the record before the room around
 // the whole trajectory and the floor tape (the markings' marking_tape_share), with the grain's
 // mottling twice as strong (2026-12-18): re-rendered, its plain surfaces differ from its images.
 // Version 5 has the same keys as 6: the preset's edge step was 0.15
@@ -42,7 +43,7 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 // plain surfaces differ from their images (the grain is finer since version 5), and a version 2
 // folder's edges too.
 constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEurocV5 = 5,
-              kFormatVersionEuroc = 7;
+              kFormatVersionEurocV7 = 7, kFormatVersionEuroc = 8;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -301,6 +302,15 @@ Preset preset(const std::string& name) {
     // frames +0.068 -> +0.045; 4 s of V1_01 rendered in 12.0 s instead of 9.3.
     p.photometric.edge_radiance_step = 0.05;
     p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
+    // cam1's brightness over cam0's at the same point (`sulvio track`'s stereo_brightness_ratio: the
+    // log ratio of 7 x 7 patch means at stereo matches, fitted linearly over the image) rises by 0.084
+    // per image width from left to right and falls by 0.019 per width from top to bottom in the real
+    // V1_01 frames (the realism table's span); two vignettes centred on their principal points give
+    // 0.029 and -0.003 (the table's rooms 1-8), cam1's centre 24 px right and 10 px up 0.074 and
+    // -0.026 (0.0019 and 0.0023 per px), so 30 px right and 7 px up. The ratio sees only the
+    // difference between the cameras: put on cam1.
+    p.vignetting_centre_px[1][0] = 30.0;
+    p.vignetting_centre_px[1][1] = -7.0;
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
     p.photometric.shot_noise_dn = 0.0115; //   0.85 DN at 40 DN, 1.6 DN at 200 DN
     p.auto_exposure.enabled = true;
@@ -512,6 +522,8 @@ void Simulation::finish_setup() {
   if (!(ph.edge_samples >= 0 && ph.edge_samples <= 8 && ph.anisotropic_samples >= 1 && ph.anisotropic_samples <= 16 && ph.edge_radiance_step > 0.0 &&
         ph.edge_depth_step > 0.0 && std::isfinite(ph.edge_radiance_step) && std::isfinite(ph.edge_depth_step)))
     throw std::invalid_argument("pixel-area values out of range (edge_samples 0-8, anisotropic_samples 1-16, steps > 0)");
+  for (const auto& c : preset_.vignetting_centre_px)
+    if (!(std::abs(c[0]) <= 100.0 && std::abs(c[1]) <= 100.0)) throw std::invalid_argument("the vignetting's centre must be within 100 px of the principal point");
   const auto& ae = preset_.auto_exposure;
   if (ae.enabled && !(ae.target_dn[0] > 0.0 && ae.target_dn[1] > 0.0 && ae.rate > 0.0 && ae.rate < 2.0 && ae.min_gain > 0.0 && ae.max_gain >= ae.min_gain))
     throw std::invalid_argument("auto-exposure values out of range");
@@ -706,7 +718,12 @@ std::optional<VehicleBody::Hit> Simulation::body_hit(int cam, const Vec3& d_c) c
 const CameraRenderer& Simulation::renderer(int cam) const {
   static std::mutex m;
   std::lock_guard<std::mutex> lock(m);
-  if (!renderers_[cam]) renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, preset_.photometric, preset_.vehicle_body, cams_[cam].T_b_c);
+  if (!renderers_[cam]) {
+    PhotometricOptions ph = preset_.photometric;
+    ph.vignetting_centre_px[0] = preset_.vignetting_centre_px[cam][0];
+    ph.vignetting_centre_px[1] = preset_.vignetting_centre_px[cam][1];
+    renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, ph, preset_.vehicle_body, cams_[cam].T_b_c);
+  }
   return *renderers_[cam];
 }
 
@@ -851,7 +868,7 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     e << YAML::BeginMap;
     const bool pixel_area = preset_.photometric.edge_samples > 1 || preset_.photometric.anisotropic_samples > 1;
     const bool layout = custom_layout(preset_.layout);
-    const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || d.materials.region_m > 0.0 ||
+    const bool euroc_keys = preset_.auto_exposure.enabled || preset_.photometric.psf_sigma_px > 0.0 || pixel_area || preset_.vignetting_displaced() || d.materials.region_m > 0.0 ||
                     preset_.calibration_error.any() || !gyro_matrix_.isIdentity(0.0) || !accel_matrix_.isIdentity(0.0) || imu_offset_ns_ != 0 ||
                     preset_.imu_errors.gyro_instability_rad_s > 0.0 || preset_.imu_errors.accel_instability_m_s2 > 0.0 ||
                     preset_.vehicle_body.enabled() || preset_.jitter.any() || layout || preset_.room_encloses_trajectory;
@@ -877,6 +894,11 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
                                                      {"blur_step_px", preset_.photometric.blur_step_px}};
     for (const auto& [k, v] : values) e << YAML::Key << k << YAML::Value << fmt17(v);
     if (preset_.photometric.psf_sigma_px > 0.0) e << YAML::Key << "psf_sigma_px" << YAML::Value << fmt17(preset_.photometric.psf_sigma_px);
+    if (preset_.vignetting_displaced()) {
+      e << YAML::Key << "vignetting_centre_px" << YAML::Value << YAML::Flow << YAML::BeginSeq;
+      for (const auto& c : preset_.vignetting_centre_px) e << YAML::Flow << YAML::BeginSeq << fmt17(c[0]) << fmt17(c[1]) << YAML::EndSeq;
+      e << YAML::EndSeq;
+    }
     e << YAML::Key << "max_blur_samples" << YAML::Value << preset_.photometric.max_blur_samples;
     if (pixel_area) {
       const PhotometricOptions& ph = preset_.photometric;
@@ -1127,6 +1149,14 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
   pr.photometric.blur_step_px = get<double>(p, "blur_step_px", record);
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
+  if (const YAML::Node v = p["vignetting_centre_px"]) {
+    if (version < kFormatVersionEuroc)
+      throw IoError(record, v.Mark().line + 1, "'vignetting_centre_px' needs format_version " + std::to_string(kFormatVersionEuroc));
+    if (!v.IsSequence() || v.size() != 2 || !v[0].IsSequence() || v[0].size() != 2 || !v[1].IsSequence() || v[1].size() != 2)
+      throw IoError(record, v.Mark().line + 1, "'vignetting_centre_px' must be two pairs of numbers (cam0, cam1), px");
+    for (int c = 0; c < 2; ++c)
+      for (int k = 0; k < 2; ++k) pr.vignetting_centre_px[c][k] = v[c][k].as<double>();
+  }
   if (const YAML::Node a = p["pixel_area"]) {
     if (version < kFormatVersionEurocV3)
       throw IoError(record, a.Mark().line + 1, "'pixel_area' needs format_version " + std::to_string(kFormatVersionEurocV3));
@@ -1177,8 +1207,8 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     if (!vb.enabled()) throw IoError(record, b.Mark().line + 1, "'vehicle_body' needs a radiance > 0");
   }
   if (const YAML::Node r = p["room_encloses_trajectory"]) {
-    if (version < kFormatVersionEuroc)
-      throw IoError(record, r.Mark().line + 1, "'room_encloses_trajectory' needs format_version " + std::to_string(kFormatVersionEuroc));
+    if (version < kFormatVersionEurocV7)
+      throw IoError(record, r.Mark().line + 1, "'room_encloses_trajectory' needs format_version " + std::to_string(kFormatVersionEurocV7));
     pr.room_encloses_trajectory = get<bool>(p, "room_encloses_trajectory", record);
   }
   if (const YAML::Node l = p["layout"]) {  // the boxes are in the scene; the layout that placed them, for readers and re-use
@@ -1243,8 +1273,8 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     if (!sc["materials"]) throw IoError(record, mk.Mark().line + 1, "'markings' need 'materials'");
     for (const auto& [k, v] : marking_fields(d.materials)) *v = get<double>(mk, k, record);
     if (const YAML::Node t = mk["marking_tape_share"]) {
-      if (version < kFormatVersionEuroc)
-        throw IoError(record, t.Mark().line + 1, "'marking_tape_share' needs format_version " + std::to_string(kFormatVersionEuroc));
+      if (version < kFormatVersionEurocV7)
+        throw IoError(record, t.Mark().line + 1, "'marking_tape_share' needs format_version " + std::to_string(kFormatVersionEurocV7));
       d.materials.marking_tape_share = get<double>(mk, "marking_tape_share", record);
     }
   }

@@ -33,9 +33,9 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--without", o->without,
                  "Switch causes of the preset off (ablation): room (the room around the simulated window only, walls 1.5-4 m beyond it, at least "
                  "12 m wide), lights, plain-surfaces, markings, auto-exposure, exposure-steps (continuous exposure, "
-                 "corrected by 30% every frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, blur, psf, vehicle-body, pixel-area (one ray per "
-                 "pixel, isotropic texture footprint)")
-      ->check(CLI::IsMember({"room", "lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "blur", "psf", "vehicle-body", "pixel-area"}));
+                 "corrected by 30% every frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, vignetting-centre (both cameras' "
+                 "vignetting centred on their principal points), blur, psf, vehicle-body, pixel-area (one ray per pixel, isotropic texture footprint)")
+      ->check(CLI::IsMember({"room", "lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "vignetting-centre", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -50,7 +50,7 @@ Action register_simulate(CLI::App& app) {
         // A record of an older format was rendered by an older simulator: its images are not what
         // this one renders (version 2: before the pixel area and the isotropic grain; 3: before the
         // exposure steps; 4: before the markings, the layout and the finer grain; 5: the edge step of 0.15; 6: before the
-        // room around the whole trajectory, the floor tape and the weaker mottling).
+        // room around the whole trajectory, the floor tape and the weaker mottling; 7: before the vignetting centres).
         const int v = sim::Simulation::record_format_version(final_out);
         if (v != 0 && v != sim::Simulation::current_format_version(false) && v != sim::Simulation::current_format_version(true))
           throw IoError(final_out / "mav0" / "sim" / "scene.yaml", "format_version " + std::to_string(v) +
@@ -93,6 +93,7 @@ Action register_simulate(CLI::App& app) {
       if (w == "imu-errors") p.imu_errors = {};
       if (w == "noise") p.photometric.read_noise_dn = p.photometric.shot_noise_dn = 0.0;
       if (w == "vignetting") p.photometric.vignetting = 0.0;
+      if (w == "vignetting-centre") for (auto& c : p.vignetting_centre_px) c[0] = c[1] = 0.0;
       if (w == "blur") p.exposure_s = 0.0;
       if (w == "psf") p.photometric.psf_sigma_px = 0.0;
       if (w == "vehicle-body") p.vehicle_body = {};
