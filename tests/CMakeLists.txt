@@ -47,7 +47,7 @@ target_include_directories(test_solver PRIVATE ${PROJECT_SOURCE_DIR}/solver/src)
 target_link_libraries(test_solver PRIVATE sulvio::solver sulvio::factors sulvio_test_main sulvio_warnings)
 catch_discover_tests(test_solver)
 
-add_executable(test_tools tools/test_imu_synthesis.cpp tools/test_simulation.cpp tools/test_textures.cpp)
+add_executable(test_tools tools/test_imu_synthesis.cpp tools/test_simulation.cpp tools/test_textures.cpp tools/test_stereo_brightness.cpp)
 target_link_libraries(test_tools PRIVATE sulvio_sim sulvio::frontend sulvio_test_main sulvio_warnings)
 target_compile_definitions(test_tools PRIVATE
   SULVIO_DATA_DIR="${PROJECT_SOURCE_DIR}/data"

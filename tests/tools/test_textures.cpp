@@ -385,6 +385,6 @@ TEST_CASE("Renderer: a displaced vignetting centre moves the brightest point of 
   };
   const Vec2 centred = centre_of(0.0, 0.0), displaced = centre_of(30.0, -7.0);
   INFO("brightest point centred " << centred.transpose() << ", displaced " << displaced.transpose() << ", principal point 319.5 239.5");
-  CHECK((centred - Vec2(319.5, 239.5)).norm() < 1.0);
-  CHECK((displaced - Vec2(349.5, 232.5)).norm() < 1.0);
+  CHECK((centred - Vec2(319.5, 239.5)).norm() < 0.3);  // 0.15 px (2026-12-24)
+  CHECK((displaced - Vec2(349.5, 232.5)).norm() < 0.3);  // 0.19 px
 }

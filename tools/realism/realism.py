@@ -22,8 +22,9 @@ every room is what no draw explains.
 The statistics: stereo matches and stereo failures by check per frame, temporal losses per frame
 (KLT, and the alignment with the reference patch), the share of tracks per length bin, each camera's image mean, standard deviation, saturated
 share, gradient-magnitude shares, exposure steps (and those undone at the next update) and brightness drift,
-the median and 90th percentile of the quality signals, and the stereo matches' depth (10th
-percentile, median, 90th).
+the median and 90th percentile of the quality signals, the stereo matches' depth (10th
+percentile, median, 90th), and cam1's brightness over cam0's at the stereo matches: its log's slope
+left to right and top to bottom per image width (the cameras' vignetting centres).
 """
 import argparse, json, os, subprocess, sys
 
@@ -263,7 +264,7 @@ def main():
         row = "| %s | %s | %s | %s | %s %s |" % (name, num(rv), num(sv), ratio, verdict, tol)
         if multi:
             row += " %s |" % ("-" if sv is None else "%s to %s" % (num(min(vals)), num(max(vals))))
-            row += " %s |" % ("-" if se is None else (("%.3f" % se) if kind.startswith("abs:") or not rv else "%.2f" % (se / rv)))
+            row += " %s |" % ("-" if se is None else (("%.3f" % se) if kind.startswith("abs:") or not rv else "%.2f" % (se / abs(rv))))
             ties = 0 if below is None else len(vals) - below - above
             row += " %s |" % ("-" if below is None else "%d%s of %d" % (below, " (+%d equal)" % ties if ties else "", len(vals)))
         lines.append(row)

@@ -306,9 +306,10 @@ Preset preset(const std::string& name) {
     // log ratio of 7 x 7 patch means at stereo matches, fitted linearly over the image) rises by 0.084
     // per image width from left to right and falls by 0.019 per width from top to bottom in the real
     // V1_01 frames (the realism table's span); two vignettes centred on their principal points give
-    // 0.029 and -0.003 (the table's rooms 1-8), cam1's centre 24 px right and 10 px up 0.074 and
-    // -0.026 (0.0019 and 0.0023 per px), so 30 px right and 7 px up. The ratio sees only the
-    // difference between the cameras: put on cam1.
+    // 0.029 +- 0.004 and -0.003 +- 0.004 (the table's rooms 1-8, mean and standard error), cam1's
+    // centre 24 px right and 10 px up adds 0.0019 +- 0.0001 and 0.0023 +- 0.0003 per px (room by
+    // room), so 30 +- 2 px right and 7 +- 2 px up. The ratio sees only the difference between the
+    // cameras: put on cam1.
     p.vignetting_centre_px[1][0] = 30.0;
     p.vignetting_centre_px[1][1] = -7.0;
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
@@ -522,6 +523,8 @@ void Simulation::finish_setup() {
   if (!(ph.edge_samples >= 0 && ph.edge_samples <= 8 && ph.anisotropic_samples >= 1 && ph.anisotropic_samples <= 16 && ph.edge_radiance_step > 0.0 &&
         ph.edge_depth_step > 0.0 && std::isfinite(ph.edge_radiance_step) && std::isfinite(ph.edge_depth_step)))
     throw std::invalid_argument("pixel-area values out of range (edge_samples 0-8, anisotropic_samples 1-16, steps > 0)");
+  if (ph.vignetting_centre_px[0] != 0.0 || ph.vignetting_centre_px[1] != 0.0)
+    throw std::invalid_argument("set the vignetting's centre per camera (the preset's vignetting_centre_px), not in its photometric options");
   for (const auto& c : preset_.vignetting_centre_px)
     if (!(std::abs(c[0]) <= 100.0 && std::abs(c[1]) <= 100.0)) throw std::invalid_argument("the vignetting's centre must be within 100 px of the principal point");
   const auto& ae = preset_.auto_exposure;

@@ -3,7 +3,6 @@
 // folder (mav0/sim/) the errors against the simulator's truth.
 #include <spdlog/spdlog.h>
 
-#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -12,6 +11,7 @@
 #include <numeric>
 
 #include "common/json_io.hpp"
+#include "common/stereo_brightness.hpp"
 #include "sim/simulation.hpp"
 #include "sulvio/commands.hpp"
 #include "sulvio/core/euroc.hpp"
@@ -139,44 +139,6 @@ struct ImageStats {
   }
 };
 
-/// cam1's brightness over cam0's at the same scene point, across the image: at each stereo match,
-/// the log ratio of the 7 x 7 patch means (cam1 around its match, cam0 around the feature; none
-/// with a pixel at 245 DN or more, or a mean below 30), fitted as a + b_x u + b_y v with u, v the
-/// feature's offset from the image centre over the image's width. Two cameras whose vignetting is
-/// centred alike give b_x, b_y near 0 (a sensor or lens off-centre in one camera tilts it).
-struct StereoBrightnessRatio {
-  static constexpr int kHalf = 3;
-  double n = 0, su = 0, sv = 0, suu = 0, suv = 0, svv = 0, sl = 0, sul = 0, svl = 0;
-  static bool patch_mean(const GrayImage& im, double x, double y, double* m) {
-    const int xi = static_cast<int>(std::lround(x)), yi = static_cast<int>(std::lround(y));
-    if (xi < kHalf || yi < kHalf || xi + kHalf >= im.width || yi + kHalf >= im.height) return false;
-    double s = 0;
-    for (int dy = -kHalf; dy <= kHalf; ++dy)
-      for (int dx = -kHalf; dx <= kHalf; ++dx) {
-        const int p = im.pixels[static_cast<std::size_t>(yi + dy) * static_cast<std::size_t>(im.width) + static_cast<std::size_t>(xi + dx)];
-        if (p >= 245) return false;
-        s += p;
-      }
-    *m = s / ((2 * kHalf + 1) * (2 * kHalf + 1));
-    return *m >= 30.0;
-  }
-  void add(const GrayImage& im0, const GrayImage& im1, const Vec2& px0, const Vec2& px1) {
-    double m0, m1;
-    if (im0.width <= 0 || !patch_mean(im0, px0.x(), px0.y(), &m0) || !patch_mean(im1, px1.x(), px1.y(), &m1)) return;
-    const double u = (px0.x() - 0.5 * im0.width) / im0.width, v = (px0.y() - 0.5 * im0.height) / im0.width, l = std::log(m1 / m0);
-    n += 1, su += u, sv += v, suu += u * u, suv += u * v, svv += v * v, sl += l, sul += u * l, svl += v * l;
-  }
-  nlohmann::ordered_json json() const {
-    Eigen::Matrix3d A;
-    A << n, su, sv, su, suu, suv, sv, suv, svv;
-    const Eigen::Vector3d b(sl, sul, svl);
-    const double nan = std::nan("");
-    if (n < 30) return {{"x_slope_per_width", nan}, {"y_slope_per_width", nan}, {"count", n}};
-    const Eigen::Vector3d c = A.ldlt().solve(b);
-    return {{"x_slope_per_width", c(1)}, {"y_slope_per_width", c(2)}, {"count", n}};
-  }
-};
-
 }  // namespace
 
 Action register_track(CLI::App& app) {
@@ -277,7 +239,7 @@ Action register_track(CLI::App& app) {
     std::size_t st_lost = 0, st_lr = 0, st_epi = 0, st_depth = 0;
     std::size_t lost_klt = 0, lost_refinement = 0, lost_ransac = 0, gain_compensated = 0;
     ImageStats image_stats[2];
-    StereoBrightnessRatio brightness_ratio;
+    tools::StereoBrightnessRatio brightness_ratio;
     // Quality signals: the detector score at detection, the KLT residual of tracked observations,
     // the epipolar error of stereo matches and the gradient strength of all.
     std::vector<double> q_score, q_residual, q_epipolar, q_gradient, disparity, depth;
@@ -479,7 +441,9 @@ Action register_track(CLI::App& app) {
       j["temporal_losses_per_frame"] = {{"klt", lost_klt / n}, {"refinement", lost_refinement / n}, {"ransac", lost_ransac / n}};
       j["temporal_gain_compensated_frames"] = gain_compensated;
       j["images"] = {{"cam0", image_stats[0].json()}, {"cam1", image_stats[1].json()}};
-      j["stereo_brightness_ratio"] = brightness_ratio.json();
+      double bx = std::nan(""), by = std::nan("");
+      brightness_ratio.fit(&bx, &by);
+      j["stereo_brightness_ratio"] = {{"x_slope_per_width", bx}, {"y_slope_per_width", by}, {"count", brightness_ratio.count}};
       auto dist = [&](const std::vector<double>& v) { return nlohmann::ordered_json{{"median", median(v)}, {"p90", percentile(v, 0.9)}, {"count", v.size()}}; };
       j["quality_signals"] = {{"detector_score", dist(q_score)}, {"klt_residual_dn", dist(q_residual)}, {"epipolar_px", dist(q_epipolar)},
                               {"gradient_dn_px", dist(q_gradient)}};
