@@ -797,6 +797,9 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     const sim::Simulation v7 = sim::Simulation::load(dir);
     CHECK_FALSE(v7.preset().vignetting_displaced());
     CHECK(v7.preset().room_encloses_trajectory);
+    // Rendered centred: cam0 as before, cam1 not (its centre is displaced in the version-8 record).
+    CHECK(v7.render(0, 2).pixels == made.render(0, 2).pixels);
+    CHECK(v7.render(1, 2).pixels != made.render(1, 2).pixels);
   }
   // Version 6 had neither the room around the whole trajectory nor the tape.
   damaged_from(good7, "format_version: 7", "format_version: 6");
