@@ -359,9 +359,8 @@ TEST_CASE("Renderer: a displaced vignetting centre moves the brightest point of 
   auto centre_of = [&](double dx, double dy) {
     sim::PhotometricOptions o;
     o.vignetting = 0.28;
-    o.vignetting_centre_px[0] = dx, o.vignetting_centre_px[1] = dy;
     GrayImage im;
-    sim::CameraRenderer(cam, o).render(scene, bank, {T_w_c, T_w_c, T_w_c}, 1.0, 1, &im);
+    sim::CameraRenderer(cam, o, {}, SE3(), Vec2(dx, dy)).render(scene, bank, {T_w_c, T_w_c, T_w_c}, 1.0, 1, &im);
     const double cx = 0.5 * (w - 1) + dx, cy = 0.5 * (h - 1) + dy;
     Eigen::Matrix<double, 5, 5> A = Eigen::Matrix<double, 5, 5>::Zero();
     Eigen::Matrix<double, 5, 1> b = Eigen::Matrix<double, 5, 1>::Zero();

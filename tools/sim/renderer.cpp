@@ -15,7 +15,8 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 
 }  // namespace
 
-CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body, const SE3& T_b_c)
+CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body, const SE3& T_b_c,
+                               const Vec2& vignetting_centre_px)
     : cam_(camera), opt_(options), w_(camera.width()), h_(camera.height()) {
   SULVIO_ASSERT(w_ > 0 && h_ > 0, "camera without an image size");
   SULVIO_ASSERT(opt_.vignetting >= 0.0 && opt_.vignetting < 1.0 && opt_.max_blur_samples >= 1 && opt_.blur_step_px > 0.0 && opt_.edge_samples >= 0 &&
@@ -35,11 +36,11 @@ CameraRenderer::CameraRenderer(const CameraModel& camera, const PhotometricOptio
   vignette_.assign(n, 1.0f);
   // The vignetting's axis: the optical axis, or the ray through the displaced centre.
   Vec3 vig_axis(0.0, 0.0, 1.0);
-  const bool displaced = opt_.vignetting_centre_px[0] != 0.0 || opt_.vignetting_centre_px[1] != 0.0;
+  const bool displaced = !vignetting_centre_px.isZero(0.0);
   if (displaced) {
     Vec2 pp;
     Vec3 a;
-    SULVIO_ASSERT(cam_.project(vig_axis, &pp) && cam_.unproject(pp + Vec2(opt_.vignetting_centre_px[0], opt_.vignetting_centre_px[1]), &a),
+    SULVIO_ASSERT(cam_.project(vig_axis, &pp) && cam_.unproject(pp + vignetting_centre_px, &a),
                   "the vignetting's centre is outside the camera's image");
     vig_axis = a.normalized();
   }

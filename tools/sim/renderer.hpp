@@ -25,10 +25,6 @@ namespace sulvio::sim {
 struct PhotometricOptions {
   double white_dn = 215.0;        ///< DN of radiance 1 at gain 1, no vignetting
   double vignetting = 0.0;        ///< fraction of brightness lost at the image's most oblique pixel (cos^4 law)
-  /// Where the vignetting is centred, px from the principal point (x right, y down): the cos^4 law
-  /// then holds about the ray through that pixel. A lens or sensor mounted slightly off-centre; two
-  /// cameras whose centres differ see the same point's brightness in a ratio that varies across the image.
-  double vignetting_centre_px[2] = {0.0, 0.0};
   double read_noise_dn = 0.0;     ///< sensor noise: variance = read^2 + shot * DN
   double shot_noise_dn = 0.0;     ///< DN per unit of shot-noise variance
   double psf_sigma_px = 0.0;       ///< the lens: Gaussian point-spread function (0: none)
@@ -61,7 +57,12 @@ struct RenderTimings {
 class CameraRenderer {
  public:
   /// body: the vehicle's body in view (off by default), T_b_c: this camera's pose in the body frame.
-  CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body = {}, const SE3& T_b_c = SE3());
+  /// vignetting_centre_px: where this camera's vignetting is centred, px from its principal point (x
+  /// right, y down): the cos^4 law holds about the ray through that pixel. A lens or sensor mounted
+  /// slightly off-centre; two cameras whose centres differ see the same point's brightness in a ratio
+  /// that varies across the image. Zero: about the optical axis.
+  CameraRenderer(const CameraModel& camera, const PhotometricOptions& options, const VehicleBody& body = {}, const SE3& T_b_c = SE3(),
+                 const Vec2& vignetting_centre_px = Vec2::Zero());
 
   /// Render at exposure gain `gain` (1: nominal); noise_seed selects the noise (same seed, same bytes).
   /// range_m, if given, receives the range along each pixel's ray at the middle pose (0: no surface).

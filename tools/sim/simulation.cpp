@@ -523,8 +523,6 @@ void Simulation::finish_setup() {
   if (!(ph.edge_samples >= 0 && ph.edge_samples <= 8 && ph.anisotropic_samples >= 1 && ph.anisotropic_samples <= 16 && ph.edge_radiance_step > 0.0 &&
         ph.edge_depth_step > 0.0 && std::isfinite(ph.edge_radiance_step) && std::isfinite(ph.edge_depth_step)))
     throw std::invalid_argument("pixel-area values out of range (edge_samples 0-8, anisotropic_samples 1-16, steps > 0)");
-  if (ph.vignetting_centre_px[0] != 0.0 || ph.vignetting_centre_px[1] != 0.0)
-    throw std::invalid_argument("set the vignetting's centre per camera (the preset's vignetting_centre_px), not in its photometric options");
   for (const auto& c : preset_.vignetting_centre_px)
     if (!(std::abs(c[0]) <= 100.0 && std::abs(c[1]) <= 100.0)) throw std::invalid_argument("the vignetting's centre must be within 100 px of the principal point");
   const auto& ae = preset_.auto_exposure;
@@ -721,12 +719,9 @@ std::optional<VehicleBody::Hit> Simulation::body_hit(int cam, const Vec3& d_c) c
 const CameraRenderer& Simulation::renderer(int cam) const {
   static std::mutex m;
   std::lock_guard<std::mutex> lock(m);
-  if (!renderers_[cam]) {
-    PhotometricOptions ph = preset_.photometric;
-    ph.vignetting_centre_px[0] = preset_.vignetting_centre_px[cam][0];
-    ph.vignetting_centre_px[1] = preset_.vignetting_centre_px[cam][1];
-    renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, ph, preset_.vehicle_body, cams_[cam].T_b_c);
-  }
+  if (!renderers_[cam])
+    renderers_[cam] = std::make_shared<CameraRenderer>(*rig_[cam].model, preset_.photometric, preset_.vehicle_body, cams_[cam].T_b_c,
+                                                       Vec2(preset_.vignetting_centre_px[cam][0], preset_.vignetting_centre_px[cam][1]));
   return *renderers_[cam];
 }
 

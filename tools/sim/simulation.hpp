@@ -98,8 +98,8 @@ struct Preset {
   /// window, a MAV at rest gets a room of min_extent_m around it, whatever the sequence).
   bool room_encloses_trajectory = false;
   PhotometricOptions photometric;
-  /// Per camera, where its vignetting is centred (PhotometricOptions::vignetting_centre_px, which
-  /// photometric's own is replaced by for each camera); zero in the presets easy to hard.
+  /// Per camera, where its vignetting is centred, px from its principal point (CameraRenderer); zero
+  /// in the presets easy to hard.
   double vignetting_centre_px[2][2] = {{0.0, 0.0}, {0.0, 0.0}};
   bool vignetting_displaced() const {
     return vignetting_centre_px[0][0] != 0.0 || vignetting_centre_px[0][1] != 0.0 || vignetting_centre_px[1][0] != 0.0 || vignetting_centre_px[1][1] != 0.0;
