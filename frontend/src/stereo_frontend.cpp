@@ -117,6 +117,8 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (detection_candidates < 1) return fail("detection_candidates must be >= 1");
   if (!(temporal_gain_min_change >= 0.0 && temporal_gain_min_change < 0.5)) return fail("temporal_gain_min_change must be in [0, 0.5)");
   if (!(stereo_guess_radius_px >= 0.0) || stereo_guess_min_neighbours < 1) return fail("stereo_guess_radius_px must be >= 0, stereo_guess_min_neighbours >= 1");
+  if (stereo_highpass_px < 0 || (stereo_highpass_px > 0 && (stereo_highpass_px < 3 || stereo_highpass_px % 2 == 0)))
+    return fail("stereo_highpass_px must be 0 (off) or odd and >= 3");
   return true;
 }
 
@@ -165,7 +167,9 @@ struct StereoFrontend::State {
   struct Frame {
     cv::Mat im0, im1;
     std::vector<cv::Mat> pyr0, pyr1;
+    std::vector<cv::Mat> pyr0_stereo;  ///< cam0 high-passed for the stereo KLT (stereo_highpass_px); empty: pyr0
     int levels0 = 0;  ///< levels of pyr0 (fewer than asked for small images)
+    const std::vector<cv::Mat>& stereo0() const { return pyr0_stereo.empty() ? pyr0 : pyr0_stereo; }
     detail::ImageView view0() const { return {im0.ptr<std::uint8_t>(0), im0.cols, im0.rows, im0.step[0]}; }
   };
   /// A feature of the frame being processed: a tracked one or a detection candidate.
@@ -390,7 +394,21 @@ StereoFrontend::State::Frame StereoFrontend::State::prepare(const GrayImage& ima
       f.im1 = adjusted;
     }
   }
-  build_pyramid(f.im1, o, &f.pyr1);
+  if (o.stereo_highpass_px > 0) {
+    // The image minus its local mean, around mid-grey (the difference clipped to +-127 DN).
+    auto highpass = [&](const cv::Mat& im) {
+      cv::Mat mean, out;
+      cv::boxFilter(im, mean, CV_16S, cv::Size(o.stereo_highpass_px, o.stereo_highpass_px));
+      cv::Mat d;
+      cv::subtract(im, mean, d, cv::noArray(), CV_16S);
+      d.convertTo(out, CV_8U, 1.0, 128.0);
+      return out;
+    };
+    build_pyramid(highpass(f.im0), o, &f.pyr0_stereo);
+    build_pyramid(highpass(f.im1), o, &f.pyr1);
+  } else {
+    build_pyramid(f.im1, o, &f.pyr1);
+  }
   return f;
 }
 
@@ -653,9 +671,9 @@ StereoFrontend::State::Stereo StereoFrontend::State::match_stereo(const Frame& f
   std::vector<float> err, err_back;
   const cv::TermCriteria scrit(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, o.stereo_klt_iterations, o.stereo_klt_epsilon);
   const cv::Size swin(o.stereo_klt_window, o.stereo_klt_window);
-  cv::calcOpticalFlowPyrLK(f.pyr0, f.pyr1, left, right, status, err, swin, o.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  cv::calcOpticalFlowPyrLK(f.stereo0(), f.pyr1, left, right, status, err, swin, o.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
   std::vector<cv::Point2f> back = left;
-  cv::calcOpticalFlowPyrLK(f.pyr1, f.pyr0, right, back, status_back, err_back, swin, o.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
+  cv::calcOpticalFlowPyrLK(f.pyr1, f.stereo0(), right, back, status_back, err_back, swin, o.pyramid_levels, scrit, cv::OPTFLOW_USE_INITIAL_FLOW);
   for (std::size_t i = 0; i < cur.size(); ++i) {
     if (!status[i] || !status_back[i] || !inside(right[i], m1, o.border_px)) continue;
     if (std::hypot(back[i].x - left[i].x, back[i].y - left[i].y) > o.stereo_max_lr_error_px) {

@@ -306,6 +306,44 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
   CHECK_FALSE(bad.is_valid(nullptr));
 }
 
+TEST_CASE("Stereo matching on high-passed images finds more matches on the real frames, as close to the epipolar line", "[frontend][real]") {
+  // 16 real V1_01 frames at 5 Hz. cam1's brightness over cam0's varies across the real image (it
+  // rises by about 0.08 in log from the left edge to the right); with the images' local means removed
+  // cam1's KLT no longer slides to where the brightness matches.
+  struct Count {
+    std::size_t matches = 0, lost = 0, right_to_left = 0;
+    std::vector<double> epipolar;
+  };
+  auto run = [](int highpass_px) {
+    const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_real_5hz");
+    FrontendOptions o;
+    o.stereo_highpass_px = highpass_px;
+    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
+    StereoImageStream stream(ds);
+    StereoImages im;
+    Count c;
+    while (stream.next(&im)) {
+      const FrameRecord r = fe.process(im.t_ns, im.cam0, im.cam1);
+      c.matches += r.stereo_matches, c.lost += r.stereo_lost, c.right_to_left += r.stereo_lr;
+      for (const FeatureObservation& f : r.features)
+        if (f.stereo) c.epipolar.push_back(f.quality[QualitySignal::kStereoEpipolarError]);
+    }
+    return c;
+  };
+  Count off = run(0), on = run(31);
+  const double med_off = median(off.epipolar), med_on = median(on.epipolar);
+  INFO("stereo matches " << off.matches << " -> " << on.matches << ", KLT lost " << off.lost << " -> " << on.lost << ", right-to-left "
+                         << off.right_to_left << " -> " << on.right_to_left << ", median epipolar error " << med_off << " -> " << med_on << " px");
+  CHECK(on.matches >= off.matches + off.matches / 5);  // measured +30%
+  CHECK(on.lost + on.right_to_left < (off.lost + off.right_to_left) / 2);
+  CHECK(med_on < 1.2 * med_off);
+  FrontendOptions bad;
+  bad.stereo_highpass_px = 30;  // even
+  CHECK_FALSE(bad.is_valid(nullptr));
+  bad.stereo_highpass_px = -1;
+  CHECK_FALSE(bad.is_valid(nullptr));
+}
+
 TEST_CASE("An exposure step between frames is compensated before the temporal KLT", "[frontend][real]") {
   // A real V1_01 frame, then the same frame 1.9% darker (the real frames' step at frame 68 of the
   // 95): nothing moved, so every track should survive. (A static step, scaled pixel by pixel: the

@@ -148,6 +148,7 @@ Action register_track(CLI::App& app) {
     int features = 200, threads = 1, klt_window = FrontendOptions{}.klt_window, levels = FrontendOptions{}.pyramid_levels;
     double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score, stereo_guess_px = FrontendOptions{}.stereo_guess_radius_px;
     bool per_frame = true, temporal_gain = true;
+    int stereo_highpass = FrontendOptions{}.stereo_highpass_px;
     double outlier_px = 2.0;
   };
   auto o = std::make_shared<Opts>();
@@ -170,6 +171,9 @@ Action register_track(CLI::App& app) {
                  "within this radius (0: from the default depth of 3 m)")
       ->check(CLI::NonNegativeNumber);
   app.add_flag("!--no-temporal-gain", o->temporal_gain, "Do not compensate exposure changes between frames before the temporal KLT");
+  app.add_option("--stereo-highpass-px", o->stereo_highpass,
+                 "Match the stereo pair on the images minus their mean over a box of this side (odd px; 0: the images as they are)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--threads", o->threads, "OpenCV threads (the frontend's figures are single-threaded)")->check(CLI::PositiveNumber);
   app.add_option("--gyro", o->gyro,
                  "Gyro prediction and 2-point RANSAC: auto (bias from the ground truth when present, else 0), zero-bias, off")
@@ -195,6 +199,7 @@ Action register_track(CLI::App& app) {
     fo.min_detector_score = o->min_score;
     fo.stereo_guess_radius_px = o->stereo_guess_px;
     fo.temporal_gain_compensation = o->temporal_gain;
+    fo.stereo_highpass_px = o->stereo_highpass;
     fo.ransac = o->ransac == "2pt" ? RansacModel::kTwoPointGyro : o->ransac == "5pt" ? RansacModel::kEssential5pt
               : o->ransac == "none" ? RansacModel::kNone : RansacModel::kAuto;
     fo.equalization = o->equalize == "hist" ? FrontendOptions::Equalization::kHistogram

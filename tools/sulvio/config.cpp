@@ -132,6 +132,7 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(double, "frontend.stereo_max_depth_m", frontend.stereo_max_depth_m),
       SULVIO_FIELD(double, "frontend.stereo_default_depth_m", frontend.stereo_default_depth_m),
       SULVIO_FIELD(double, "frontend.stereo_guess_radius_px", frontend.stereo_guess_radius_px),
+      SULVIO_FIELD(int, "frontend.stereo_highpass_px", frontend.stereo_highpass_px),
       SULVIO_FIELD(int, "frontend.stereo_guess_min_neighbours", frontend.stereo_guess_min_neighbours),
       SULVIO_FIELD(double, "frontend.stereo_max_lr_error_px", frontend.stereo_max_lr_error_px),
       SULVIO_FIELD(bool, "frontend.stereo_gain_compensation", frontend.stereo_gain_compensation),
