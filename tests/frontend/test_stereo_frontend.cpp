@@ -113,6 +113,16 @@ sim::Simulation simulation(const char* preset, double start_s) {
   return sim::Simulation::create(read_trajectory(gt, &lines), gt, lines, kData / "euroc" / "calibration", o);
 }
 
+/// The frontend with options o over the 16 bundled real V1_01 frames (5 Hz), each record to `each`.
+template <typename F>
+void over_real_frames(const FrontendOptions& o, F each) {
+  const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_real_5hz");
+  StereoFrontend fe(ds.cam0(), ds.cam1(), o);
+  StereoImageStream stream(ds);
+  StereoImages im;
+  while (stream.next(&im)) each(fe.process(im.t_ns, im.cam0, im.cam1));
+}
+
 }  // namespace
 
 TEST_CASE("Frontend on the simulator: tracking and stereo against the truth", "[frontend][sim]") {
@@ -263,16 +273,11 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
     std::size_t matches = 0, epipolar = 0, retried = 0, recovered = 0;
   };
   auto run = [](double radius_px) {
-    const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_real_5hz");
     FrontendOptions o;
     o.stereo_guess_radius_px = radius_px;
-    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
-    StereoImageStream stream(ds);
-    StereoImages im;
     Count c;
     std::map<std::uint64_t, bool> stereo_before;
-    while (stream.next(&im)) {
-      const FrameRecord r = fe.process(im.t_ns, im.cam0, im.cam1);
+    over_real_frames(o, [&](const FrameRecord& r) {
       c.matches += r.stereo_matches;
       c.epipolar += r.stereo_epipolar;
       std::map<std::uint64_t, bool> now;
@@ -284,7 +289,7 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
         c.recovered += f.stereo;
       }
       stereo_before.swap(now);
-    }
+    });
     return c;
   };
   const Count off = run(0.0), on = run(FrontendOptions{}.stereo_guess_radius_px);
@@ -315,19 +320,14 @@ TEST_CASE("Stereo matching on high-passed images finds more matches on the real 
     std::vector<double> epipolar;
   };
   auto run = [](int highpass_px) {
-    const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_real_5hz");
     FrontendOptions o;
     o.stereo_highpass_px = highpass_px;
-    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
-    StereoImageStream stream(ds);
-    StereoImages im;
     Count c;
-    while (stream.next(&im)) {
-      const FrameRecord r = fe.process(im.t_ns, im.cam0, im.cam1);
+    over_real_frames(o, [&](const FrameRecord& r) {
       c.matches += r.stereo_matches, c.lost += r.stereo_lost, c.right_to_left += r.stereo_lr;
       for (const FeatureObservation& f : r.features)
         if (f.stereo) c.epipolar.push_back(f.quality[QualitySignal::kStereoEpipolarError]);
-    }
+    });
     return c;
   };
   Count off = run(0), on = run(31);
