@@ -65,6 +65,31 @@ int build_pyramid(const cv::Mat& im, const FrontendOptions& o, std::vector<cv::M
   return cv::buildOpticalFlowPyramid(im, *pyr, cv::Size(wmax, wmax), o.pyramid_levels, true);
 }
 
+/// The stereo KLT's pyramid of high-passed images: every level of the image's pyramid minus its own
+/// mean over a box of `box` px of that level, around mid-grey (the difference clipped to +-127 DN).
+/// Filtering each level, rather than taking the pyramid of the filtered base image, keeps the coarse
+/// levels' texture: a 31 px box at the base is 8 px at level 2, less than the KLT window there, and
+/// that pyramid's coarse levels came out nearly flat (on the simulated easy frames right-to-left
+/// failures rose from 12.2 to 30.4 per frame). No derivatives (the KLT computes them); borders as
+/// build_pyramid's. Returns the levels built above the base.
+int build_highpass_pyramid(const cv::Mat& im, int box, const FrontendOptions& o, std::vector<cv::Mat>* pyr) {
+  const int w = std::max(o.klt_window, o.stereo_klt_window);
+  pyr->clear();
+  cv::Mat level = im;
+  for (int l = 0;; ++l) {
+    cv::Mat mean, diff, out, padded;
+    cv::boxFilter(level, mean, CV_16S, cv::Size(box, box));
+    cv::subtract(level, mean, diff, cv::noArray(), CV_16S);
+    diff.convertTo(out, CV_8U, 1.0, 128.0);
+    cv::copyMakeBorder(out, padded, w, w, w, w, cv::BORDER_REFLECT_101);
+    pyr->push_back(padded(cv::Rect(w, w, level.cols, level.rows)));
+    if (l == o.pyramid_levels || (level.cols + 1) / 2 <= w || (level.rows + 1) / 2 <= w) return l;
+    cv::Mat down;
+    cv::pyrDown(level, down);
+    level = down;
+  }
+}
+
 /// The upper of the two middle values of v (reordered); v not empty.
 template <typename T>
 T upper_median(std::vector<T>* v) {
@@ -395,17 +420,8 @@ StereoFrontend::State::Frame StereoFrontend::State::prepare(const GrayImage& ima
     }
   }
   if (o.stereo_highpass_px > 0) {
-    // The image minus its local mean, around mid-grey (the difference clipped to +-127 DN).
-    auto highpass = [&](const cv::Mat& im) {
-      cv::Mat mean, out;
-      cv::boxFilter(im, mean, CV_16S, cv::Size(o.stereo_highpass_px, o.stereo_highpass_px));
-      cv::Mat d;
-      cv::subtract(im, mean, d, cv::noArray(), CV_16S);
-      d.convertTo(out, CV_8U, 1.0, 128.0);
-      return out;
-    };
-    build_pyramid(highpass(f.im0), o, &f.pyr0_stereo);
-    build_pyramid(highpass(f.im1), o, &f.pyr1);
+    build_highpass_pyramid(f.im0, o.stereo_highpass_px, o, &f.pyr0_stereo);
+    build_highpass_pyramid(f.im1, o.stereo_highpass_px, o, &f.pyr1);
   } else {
     build_pyramid(f.im1, o, &f.pyr1);
   }

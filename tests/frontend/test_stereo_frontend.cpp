@@ -344,6 +344,30 @@ TEST_CASE("Stereo matching on high-passed images finds more matches on the real 
   CHECK_FALSE(bad.is_valid(nullptr));
 }
 
+TEST_CASE("The stereo high-pass keeps the simulated matches, whose cameras differ by no brightness ratio", "[frontend][sim]") {
+  // 40 simulated easy frames from 30 s, both cameras vignetted alike. Each pyramid level is filtered
+  // with its own box: the pyramid of the filtered base image instead (its coarse levels nearly flat
+  // under the 11 px window) measured 5988 matches in all against 6985 without the high-pass,
+  // right-to-left failures 1429 against 508; per level, 6956 and 520.
+  const sim::Simulation s = simulation("easy", 30.0);
+  set_frontend_threads(1);
+  auto run_hp = [&](int highpass_px) {
+    FrontendOptions o;
+    o.stereo_highpass_px = highpass_px;
+    StereoFrontend fe(s.camera(0), s.camera(1), o);
+    std::size_t matches = 0, right_to_left = 0;
+    for (std::size_t f = 0; f < 40; ++f) {
+      const FrameRecord r = fe.process(s.frame_times()[f], s.render(0, f), s.render(1, f));
+      matches += r.stereo_matches, right_to_left += r.stereo_lr;
+    }
+    return std::make_pair(matches, right_to_left);
+  };
+  const auto off = run_hp(0), on = run_hp(31);
+  INFO("stereo matches " << off.first << " -> " << on.first << ", right-to-left " << off.second << " -> " << on.second);
+  CHECK(static_cast<double>(on.first) > 0.96 * static_cast<double>(off.first));
+  CHECK(static_cast<double>(on.second) < 1.5 * static_cast<double>(off.second));
+}
+
 TEST_CASE("An exposure step between frames is compensated before the temporal KLT", "[frontend][real]") {
   // A real V1_01 frame, then the same frame 1.9% darker (the real frames' step at frame 68 of the
   // 95): nothing moved, so every track should survive. (A static step, scaled pixel by pixel: the
@@ -441,3 +465,4 @@ TEST_CASE("Patch alignment recovers a known affine warp, gain and bias", "[front
   // must match across the patch's range.
   for (const double T : {80.0, 130.0, 180.0}) CHECK((1.0 + r.alpha) * T + r.beta == Approx((1.0 + alpha) * T + beta).margin(1.0));
 }
+

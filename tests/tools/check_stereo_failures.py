@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """tools/realism/stereo_failures.py on the bundled real V1_01 frames (5 Hz, 16 pairs): the census lists
-as many epipolar failures as `sulvio track` counts (the tool checks it, check by check), about 7 per
-frame (7.31 measured; 9.19 with cam1's KLT seeded from the default depth alone, before the neighbours'
-disparity), in classes that add up to them, with the real frames' causes present (clipped pixels and
-the dark tape: 0.62 per frame on the tape, 2.44 before); a folder that is not there, START beyond the end and an unwritable
---stereo-failures file are errors that name them."""
+as many epipolar failures as `sulvio track` counts (the tool checks it, check by check), about 2 per
+frame with the default frontend (2.12 measured, 1.00 of them at clipped pixels, 0.12 on the dark tape;
+7.31 before the stereo KLT ran on high-passed images, stereo_highpass_px, with 2.44 on the tape), in
+classes that add up to them, with the real frames' causes present (clipped pixels, the dark tape); a
+folder that is not there, START beyond the end and an unwritable --stereo-failures file are errors
+that name them."""
 import json, os, subprocess, sys, tempfile
 
 sulvio, folder = sys.argv[1], sys.argv[2]
@@ -27,11 +28,11 @@ with tempfile.TemporaryDirectory() as tmp:
     fails([sulvio, "track", folder, "--no-per-frame", "--stereo-failures", bad], bad + ": cannot be written")
 print(row)
 assert row["frames"] == 16, row
-assert 5.0 <= row["epipolar_per_frame"] <= 15.0, row
+assert 1.0 <= row["epipolar_per_frame"] <= 4.0, row
 parts = row["clipped_per_frame"] + row["dark_per_frame"] + row["elsewhere_per_frame"]
 assert abs(parts - row["epipolar_per_frame"]) < 1e-9, row
-assert 0 < row["clipped_one_camera_per_frame"] <= row["clipped_per_frame"], row
-assert row["dark_per_frame"] > 0.3 and row["clipped_per_frame"] > 1.0, row
-assert 5 <= row["distinct_features"] <= row["epipolar_per_frame"] * row["frames"], row
+assert 0 <= row["clipped_one_camera_per_frame"] <= row["clipped_per_frame"], row
+assert row["dark_per_frame"] > 0 and row["clipped_per_frame"] >= 0.5, row
+assert 3 <= row["distinct_features"] <= row["epipolar_per_frame"] * row["frames"], row
 assert row["median_px"] > 1.5, row  # beyond the gate, all of them
 print("ok")

@@ -129,15 +129,13 @@ struct FrontendOptions {
   /// Match cam1's brightness to cam0's (mean and standard deviation) before the stereo KLT: EuRoC's
   /// two cameras expose independently, and brightness constancy is KLT's assumption.
   bool stereo_gain_compensation = true;
-  /// Match the stereo pair on high-passed images: each image minus its mean over a box of this side
-  /// (px, odd), so that a brightness ratio between the cameras that varies across the image (their
-  /// vignettes, which the global gain above cannot match) does not bias cam1's KLT. 0: the images as
-  /// they are (the default, for now). At 31 the real V1_01 span (73 frames) has 184.3 stereo
-  /// matches per frame instead of 139.2, and on preset euroc's 9 sequences every learner's
-  /// frame-to-frame translation is 3-7% better; not the default yet: without the gyro, the temporal
-  /// steps on the simulated easy frames go wrong 1.64% of the time, beyond the test's 1.5%
-  /// (docs/frontend.md, step 7).
-  int stereo_highpass_px = 0;
+  /// Match the stereo pair on high-passed images: each pyramid level minus its mean over a box of
+  /// this side (px of that level, odd), so that a brightness ratio between the cameras that varies
+  /// across the image (their vignettes, which the global gain above cannot match) does not bias
+  /// cam1's KLT. 0: the images as they are. At 31 the real V1_01 span (73 frames) has 180.1 stereo
+  /// matches per frame instead of 137.0, and the simulated easy frames, whose cameras differ by no
+  /// such ratio, about as many as without it (docs/frontend.md, step 7).
+  int stereo_highpass_px = 31;
   // RANSAC.
   RansacModel ransac = RansacModel::kAuto;  ///< auto: 2-point with a gyro rotation, else 5-point
   double ransac_threshold_px = 1.0;
