@@ -34,8 +34,9 @@ its cause is switched off (--without, checked once each):
     std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.01%
     without the jitter);
   - the cameras' vignetting centres (cam1's displaced): cam1's brightness over cam0's at the stereo
-    matches rises from left to right by at least 0.6 of the real slope (real 0.085 per image width;
-    here 0.080, 0.030 with both centred).
+    matches rises from left to right by at least 0.6 of the real slope and falls from top to bottom
+    by at least 0.7 of it (real 0.066 and -0.053 per image width; here 0.065 and -0.065, 0.031 and
+    -0.028 with both centred).
 And the table's noise columns, recomputed from the rooms' values: each mean's standard error, the
 rooms below the real figure, and no row called clearly out within its bound or 2 standard errors of it.
 """
@@ -84,6 +85,9 @@ def main():
     tilt = rows["cam1 / cam0 brightness, log, slope left to right per width"]
     if tilt["sim"] is None or not tilt["real"] or not tilt["sim"] >= 0.6 * tilt["real"]:
         failures.append("cam1 / cam0 brightness slope left to right: sim %s, below 0.6 x the real %s" % (num(tilt["sim"]), num(tilt["real"])))
+    fall = rows["cam1 / cam0 brightness, log, slope top to bottom per width"]
+    if fall["sim"] is None or not fall["real"] or not fall["real"] < 0 or not fall["sim"] <= 0.7 * fall["real"]:
+        failures.append("cam1 / cam0 brightness slope top to bottom: sim %s, not below 0.7 x the real %s" % (num(fall["sim"]), num(fall["real"])))
     steps = [rows[cam + " exposure steps (>= 0.6%) per 100 frames"]["sim"] for cam in ("cam0", "cam1")]
     if any(x is None for x in steps) or not sum(steps) > 0:
         failures.append("no exposure step (>= 0.6%%) in either camera over the four rooms (per 100 frames: %s)" % ", ".join(map(num, steps)))

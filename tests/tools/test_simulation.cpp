@@ -732,7 +732,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 8") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 9") != std::string::npos);  // older readers refuse it
   auto erase = [](std::string* text, const std::string& part) {
     const std::size_t at = text->find(part);
     REQUIRE(at != std::string::npos);
@@ -740,10 +740,10 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   };
   // The record as version 7 wrote it: no vignetting centres.
   std::string good7 = good;
-  const std::string centres = "  vignetting_centre_px: [[0, 0], [30, -7]]\n";
-  REQUIRE(made.preset().vignetting_centre_px[1][0] == 30.0);
+  const std::string centres = "  vignetting_centre_px: [[0, 0], [14, -12]]\n";
+  REQUIRE(made.preset().vignetting_centre_px[1][0] == 14.0);
   erase(&good7, centres);
-  good7.replace(good7.find("format_version: 8"), 17, "format_version: 7");
+  good7.replace(good7.find("format_version: 9"), 17, "format_version: 7");
   // As version 6 wrote it: no room around the whole trajectory, no floor tape either.
   std::string good6 = good7;
   erase(&good6, "  room_encloses_trajectory: true\n");
@@ -783,21 +783,33 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 8", "format_version: 9");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 9"));
+  damaged("format_version: 9", "format_version: 10");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 10"));
   // Version 7 had no vignetting centres; a version-7 record loads as it was, centred.
-  damaged("format_version: 8", "format_version: 7");
+  damaged("format_version: 9", "format_version: 7");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'vignetting_centre_px' needs format_version 8"));
-  damaged("vignetting_centre_px: [[0, 0], [30, -7]]", "vignetting_centre_px: [[0, 0], [30]]");
+  damaged("vignetting_centre_px: [[0, 0], [14, -12]]", "vignetting_centre_px: [[0, 0], [14]]");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("two pairs of numbers"));
-  damaged("vignetting_centre_px: [[0, 0], [30, -7]]", "vignetting_centre_px: [[0, 0], [300, -7]]");
+  damaged("vignetting_centre_px: [[0, 0], [14, -12]]", "vignetting_centre_px: [[0, 0], [300, -12]]");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("within 100 px"));
+  {
+    // Version 8 has the same keys, with the preset's centre of then: read as it is.
+    std::string v8 = good;
+    v8.replace(v8.find("format_version: 9"), 17, "format_version: 8");
+    v8.replace(v8.find("[[0, 0], [14, -12]]"), 19, "[[0, 0], [30, -7]]");
+    std::ofstream(record, std::ios::binary) << v8;
+    const sim::Simulation old = sim::Simulation::load(dir);
+    CHECK(old.preset().vignetting_centre_px[1][0] == 30.0);
+    CHECK(old.preset().vignetting_centre_px[1][1] == -7.0);
+    CHECK(old.render(0, 2).pixels == made.render(0, 2).pixels);
+    CHECK(old.render(1, 2).pixels != made.render(1, 2).pixels);
+  }
   {
     std::ofstream(record, std::ios::binary) << good7;
     const sim::Simulation v7 = sim::Simulation::load(dir);
     CHECK_FALSE(v7.preset().vignetting_displaced());
     CHECK(v7.preset().room_encloses_trajectory);
-    // Rendered centred: cam0 as before, cam1 not (its centre is displaced in the version-8 record).
+    // Rendered centred: cam0 as before, cam1 not (its centre is displaced in the version-9 record).
     CHECK(v7.render(0, 2).pixels == made.render(0, 2).pixels);
     CHECK(v7.render(1, 2).pixels != made.render(1, 2).pixels);
   }

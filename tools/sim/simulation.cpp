@@ -27,10 +27,13 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 8: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// Version 9: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
 // vignetting_centre_px, materials, markings, layout, room_encloses_trajectory, calibration_error,
 // imu_errors, vehicle_body, jitter, true_rig, true_imu), so that an older reader refuses it rather
-// than render other images. Records without them stay version 1, byte for byte. Version 7 is the same
+// than render other images. Records without them stay version 1, byte for byte. Version 8 has the
+// same keys: the preset's cam1 vignetting centre was 30 px right and 7 px up (its record says so,
+// and renders it again; `--if-missing` refuses it so that a cache of preset euroc is re-rendered
+// with the centre fitted through the high-passed stereo, 2026-12-24). Version 7 is the same
 // record before the cameras' vignetting centres (2026-12-24): read as it is, centred. Version 6 is the record before the room around
 // the whole trajectory and the floor tape (the markings' marking_tape_share), with the grain's
 // mottling twice as strong (2026-12-18): re-rendered, its plain surfaces differ from its images.
@@ -43,7 +46,7 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 // plain surfaces differ from their images (the grain is finer since version 5), and a version 2
 // folder's edges too.
 constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEurocV5 = 5,
-              kFormatVersionEurocV7 = 7, kFormatVersionEuroc = 8;
+              kFormatVersionEurocV7 = 7, kFormatVersionEurocV8 = 8, kFormatVersionEuroc = 9;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -303,15 +306,17 @@ Preset preset(const std::string& name) {
     p.photometric.edge_radiance_step = 0.05;
     p.photometric.vignetting = 0.28;      // Basalt's EuRoC vignette model: 0.72 at its outermost valid knot
     // cam1's brightness over cam0's at the same point (`sulvio track`'s stereo_brightness_ratio: the
-    // log ratio of 7 x 7 patch means at stereo matches, fitted linearly over the image) rises by 0.084
-    // per image width from left to right and falls by 0.019 per width from top to bottom in the real
-    // V1_01 frames (the realism table's span); two vignettes centred on their principal points give
-    // 0.029 +- 0.004 and -0.003 +- 0.004 (the table's rooms 1-8, mean and standard error), cam1's
-    // centre 24 px right and 10 px up adds 0.0019 +- 0.0001 and 0.0023 +- 0.0003 per px (room by
-    // room), so 30 +- 2 px right and 7 +- 2 px up. The ratio sees only the difference between the
-    // cameras: put on cam1.
-    p.vignetting_centre_px[1][0] = 30.0;
-    p.vignetting_centre_px[1][1] = -7.0;
+    // log ratio of 7 x 7 patch means at stereo matches, fitted linearly over the image) rises by 0.067
+    // per image width from left to right and falls by 0.069 per width from top to bottom in the real
+    // V1_01 frames (the realism table's span, the frontend's stereo KLT on high-passed pyramids); two
+    // vignettes centred on their principal points give 0.033 and -0.030 (the table's rooms 1-8),
+    // cam1's centre 14 px right and 12 px up 0.067 +- 0.005 and -0.067 +- 0.002 (mean and standard
+    // error over those rooms): 0.0025 and 0.0031 per px, so 14 +- 2 px right and 12 +- 1 px up. The
+    // ratio sees only the difference between the cameras: put on cam1. (Fitted first through the
+    // frontend before the high-pass, whose KLT slid to where the brightness matched and so flattened
+    // the measured ratio where it was steepest: 30 px right, 7 px up.)
+    p.vignetting_centre_px[1][0] = 14.0;
+    p.vignetting_centre_px[1][1] = -12.0;
     p.photometric.read_noise_dn = 0.5;    // fitted to the temporal noise of the static real V1_01 frames:
     p.photometric.shot_noise_dn = 0.0115; //   0.85 DN at 40 DN, 1.6 DN at 200 DN
     p.auto_exposure.enabled = true;
@@ -1148,8 +1153,8 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
   pr.photometric.max_blur_samples = get<int>(p, "max_blur_samples", record);
   if (p["psf_sigma_px"]) pr.photometric.psf_sigma_px = get<double>(p, "psf_sigma_px", record);
   if (const YAML::Node v = p["vignetting_centre_px"]) {
-    if (version < kFormatVersionEuroc)
-      throw IoError(record, v.Mark().line + 1, "'vignetting_centre_px' needs format_version " + std::to_string(kFormatVersionEuroc));
+    if (version < kFormatVersionEurocV8)
+      throw IoError(record, v.Mark().line + 1, "'vignetting_centre_px' needs format_version " + std::to_string(kFormatVersionEurocV8));
     if (!v.IsSequence() || v.size() != 2 || !v[0].IsSequence() || v[0].size() != 2 || !v[1].IsSequence() || v[1].size() != 2)
       throw IoError(record, v.Mark().line + 1, "'vignetting_centre_px' must be two pairs of numbers (cam0, cam1), px");
     for (int c = 0; c < 2; ++c)

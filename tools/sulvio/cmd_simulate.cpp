@@ -50,7 +50,7 @@ Action register_simulate(CLI::App& app) {
         // A record of an older format was rendered by an older simulator: its images are not what
         // this one renders (version 2: before the pixel area and the isotropic grain; 3: before the
         // exposure steps; 4: before the markings, the layout and the finer grain; 5: the edge step of 0.15; 6: before the
-        // room around the whole trajectory, the floor tape and the weaker mottling; 7: before the vignetting centres).
+        // room around the whole trajectory, the floor tape and the weaker mottling; 7: before the vignetting centres; 8: cam1's centre at 30 px right, 7 px up).
         const int v = sim::Simulation::record_format_version(final_out);
         if (v != 0 && v != sim::Simulation::current_format_version(false) && v != sim::Simulation::current_format_version(true))
           throw IoError(final_out / "mav0" / "sim" / "scene.yaml", "format_version " + std::to_string(v) +
