@@ -66,11 +66,11 @@ int build_pyramid(const cv::Mat& im, const FrontendOptions& o, std::vector<cv::M
 }
 
 /// The stereo KLT's pyramid of high-passed images: every level of the image's pyramid minus its own
-/// mean over a box of `box` px of that level, around mid-grey (the difference clipped to +-127 DN).
+/// mean over a box of `box` px of that level, around mid-grey (the difference clipped to -128..+127 DN).
 /// Filtering each level, rather than taking the pyramid of the filtered base image, keeps the coarse
 /// levels' texture: a 31 px box at the base is 8 px at level 2, less than the KLT window there, and
-/// that pyramid's coarse levels came out nearly flat (on the simulated easy frames right-to-left
-/// failures rose from 12.2 to 30.4 per frame). No derivatives (the KLT computes them); borders as
+/// that pyramid's coarse levels came out nearly flat (on 40 simulated easy frames right-to-left
+/// failures rose from 12.7 to 35.7 per frame; per level 13.0). No derivatives (the KLT computes them); borders as
 /// build_pyramid's. Returns the levels built above the base.
 int build_highpass_pyramid(const cv::Mat& im, int box, const FrontendOptions& o, std::vector<cv::Mat>* pyr) {
   const int w = std::max(o.klt_window, o.stereo_klt_window);

@@ -251,7 +251,7 @@ TEST_CASE("Frontend on real EuRoC V1_01 frames", "[frontend][real]") {
     CHECK(epi == r.stereo_epipolar);
     epipolar_seen += epi;
   }
-  CHECK(epipolar_seen > 0);  // the real frames refuse a few (7.5 per frame on the realism table's span)
+  CHECK(epipolar_seen > 0);  // the real frames refuse a few (2.3 per frame on the realism table's span, 7.9 before the stereo high-pass)
   // The debug image: both cameras side by side, the features drawn over cam0's pixels.
   const fs::path dbg = fs::path(SULVIO_TEST_TMP) / "frontend_debug.png";
   fs::create_directories(dbg.parent_path());
@@ -296,8 +296,8 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
   INFO("stereo matches " << off.matches << " -> " << on.matches << ", epipolar failures " << off.epipolar << " -> " << on.epipolar
                          << ", re-tried features matched " << off.recovered << " of " << off.retried << " -> " << on.recovered << " of "
                          << on.retried);
-  // Measured: 2130 -> 2208 matches, 146 -> 116 epipolar failures; matches of a feature unmatched in
-  // the frame before, 38 -> 43. Once matched, a feature keeps its own disparity in the frames after,
+  // Measured: 2799 -> 2888 matches, 68 -> 34 epipolar failures; matches of a feature unmatched in
+  // the frame before, 18 -> 24 (without the stereo high-pass: 2130 -> 2208, 146 -> 116, 38 -> 43). Once matched, a feature keeps its own disparity in the frames after,
   // so each such match is carried on (the 16 frames' counts are not the retries' alone).
   CHECK(on.matches >= off.matches + 40);
   CHECK(on.epipolar + 15 <= off.epipolar);
@@ -313,7 +313,7 @@ TEST_CASE("A tracked feature without a stereo match is re-guessed from its neigh
 
 TEST_CASE("Stereo matching on high-passed images finds more matches on the real frames, as close to the epipolar line", "[frontend][real]") {
   // 16 real V1_01 frames at 5 Hz. cam1's brightness over cam0's varies across the real image (it
-  // rises by about 0.08 in log from the left edge to the right); with the images' local means removed
+  // rises by about 0.07 in log from the left edge to the right); with the images' local means removed
   // cam1's KLT no longer slides to where the brightness matches.
   struct Count {
     std::size_t matches = 0, lost = 0, right_to_left = 0;
@@ -334,7 +334,7 @@ TEST_CASE("Stereo matching on high-passed images finds more matches on the real 
   const double med_off = median(off.epipolar), med_on = median(on.epipolar);
   INFO("stereo matches " << off.matches << " -> " << on.matches << ", KLT lost " << off.lost << " -> " << on.lost << ", right-to-left "
                          << off.right_to_left << " -> " << on.right_to_left << ", median epipolar error " << med_off << " -> " << med_on << " px");
-  CHECK(on.matches >= off.matches + off.matches / 5);  // measured +30%
+  CHECK(on.matches >= off.matches + off.matches / 5);  // measured 2208 -> 2888 (+31%); KLT lost 358 -> 194, right-to-left 518 -> 84
   CHECK(on.lost + on.right_to_left < (off.lost + off.right_to_left) / 2);
   CHECK(med_on < 1.2 * med_off);
   FrontendOptions bad;
@@ -347,8 +347,9 @@ TEST_CASE("Stereo matching on high-passed images finds more matches on the real 
 TEST_CASE("The stereo high-pass keeps the simulated matches, whose cameras differ by no brightness ratio", "[frontend][sim]") {
   // 40 simulated easy frames from 30 s, both cameras vignetted alike. Each pyramid level is filtered
   // with its own box: the pyramid of the filtered base image instead (its coarse levels nearly flat
-  // under the 11 px window) measured 5988 matches in all against 6985 without the high-pass,
-  // right-to-left failures 1429 against 508; per level, 6956 and 520.
+  // under the 11 px window) measured 5988 matches in all against 6985 without the high-pass (149.7
+  // and 174.6 per frame), right-to-left failures 1429 against 508 (35.7 and 12.7); per level, 6956
+  // and 520 (173.9 and 13.0).
   const sim::Simulation s = simulation("easy", 30.0);
   set_frontend_threads(1);
   auto run_hp = [&](int highpass_px) {

@@ -15,17 +15,19 @@ its cause is switched off (--without, checked once each):
   - sensor noise: the median KLT residual within 30%;
   - the room around the whole trajectory, its walls 1-1.5 m beyond it: the stereo matches' depth
     along cam0's axis, median and 90th percentile, within 20% of the real ones (real 2.21 and
-    2.75 m; here 2.23 and 2.58; 3.83 and 5.93 without, in a room around the MAV at rest);
+    2.75 m; here 2.24 and 2.66; 3.83 and 5.93 without, in a room around the MAV at rest, measured
+    before the stereo high-pass);
   - the vehicle's body in view: stereo failures of the kind "KLT lost or outside cam1" at least 60%
-    of the real ones (real 22.4 per frame, 25.5 here; before the frontend's neighbour guess 21.8 and
-    25.6, 9.4 without the body: cam1 cannot see what
-    it hides; 19.8 and 5.5 in the room of format_version 6);
+    of the real ones (real 12.0 per frame, 16.2 here, 1.6 without the body: cam1 cannot see what it
+    hides; before the frontend's stereo high-pass 22.4 and 25.5, before its neighbour guess 21.8
+    and 25.6, 9.4 without the body; 19.8 and 5.5 in the room of format_version 6);
   - the pixel's area (edge supersampling, anisotropic texture filtering): at most 1.7 tracks per
-    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 1.37,
-    2.11 with one ray per pixel; 1.06 and 3.1 in the room of format_version 6). Simulated at 20 Hz,
+    frame lost in the reference-patch alignment (the 95 real frames at 20 Hz: 0.65; here 0.89, 1.37
+    before the stereo high-pass and 2.11 then with one ray per pixel; 1.06 and 3.1 in the room of format_version 6). Simulated at 20 Hz,
     this bound is absolute, not against REAL_DIR;
   - the markings (tape, posters, a checkerboard on the plain surfaces): the detector score's 90th
-    percentile at least 0.35 of the real one (real 778; here 488, 93 without the markings);
+    percentile at least 0.35 of the real one (real 786; here 519; before the stereo high-pass 778
+    and 488, 93 without the markings);
   - the auto-exposure's steps (whole rows, every 3rd frame): at least one frame-to-frame brightness
     step of 0.6% or more over the four rooms and both cameras (here 14; 0 with a continuous
     exposure; the real 73 frames of the realism table: 2 in cam0, 5 in cam1). Absolute too: REAL_DIR

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """`sulvio simulate --if-missing` keeps a folder of the current format and refuses one rendered by an
-older simulator (format_version 2, before the pixel area and the isotropic grain), naming its record.
+older simulator (format_version 2, before the pixel area and the isotropic grain; 8, preset euroc's
+cam1 vignetting centre before it was refitted), naming its record.
 
   check_simulate_stale.py SULVIO SIM_DIR GT CALIB OUT_DIR
 
@@ -12,7 +13,7 @@ def main():
     sulvio, sim, gt, calib, out = sys.argv[1:6]
     cmd = lambda folder: [sulvio, "simulate", "--trajectory", gt, "--calib", calib, "--out", folder, "--seconds", "1.5", "--if-missing"]
     failures = []
-    for name, version in (("current", None), ("stale", 2)):
+    for name, version in (("current", None), ("stale", 2), ("stale8", 8)):
         folder = os.path.join(out, name)
         shutil.rmtree(folder, ignore_errors=True)
         shutil.copytree(os.path.join(sim, "mav0"), os.path.join(folder, "mav0"))
@@ -27,8 +28,8 @@ def main():
         print("== %s: exit %d\n%s" % (name, r.returncode, r.stdout))
         if version is None and (r.returncode != 0 or "kept (--if-missing)" not in r.stdout):
             failures.append("a folder of the current format was not kept")
-        if version is not None and (r.returncode == 0 or "scene.yaml" not in r.stdout or "format_version 2 was rendered by an older simulator" not in r.stdout):
-            failures.append("a format_version 2 folder was not refused with its record named")
+        if version is not None and (r.returncode == 0 or "scene.yaml" not in r.stdout or "format_version %d was rendered by an older simulator" % version not in r.stdout):
+            failures.append("a format_version %d folder was not refused with its record named" % version)
     if failures:
         sys.exit("FAILED: " + "; ".join(failures))
     print("--if-missing: current kept, stale refused")

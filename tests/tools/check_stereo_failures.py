@@ -2,7 +2,7 @@
 """tools/realism/stereo_failures.py on the bundled real V1_01 frames (5 Hz, 16 pairs): the census lists
 as many epipolar failures as `sulvio track` counts (the tool checks it, check by check), about 2 per
 frame with the default frontend (2.12 measured, 1.00 of them at clipped pixels, 0.12 on the dark tape;
-7.31 before the stereo KLT ran on high-passed images, stereo_highpass_px, with 2.44 on the tape), in
+7.31 before the stereo KLT ran on high-passed images, stereo_highpass_px, with 0.62 on the tape), in
 classes that add up to them, with the real frames' causes present (clipped pixels, the dark tape); a
 folder that is not there, START beyond the end and an unwritable --stereo-failures file are errors
 that name them."""
@@ -31,7 +31,7 @@ assert row["frames"] == 16, row
 assert 1.0 <= row["epipolar_per_frame"] <= 4.0, row
 parts = row["clipped_per_frame"] + row["dark_per_frame"] + row["elsewhere_per_frame"]
 assert abs(parts - row["epipolar_per_frame"]) < 1e-9, row
-assert 0 <= row["clipped_one_camera_per_frame"] <= row["clipped_per_frame"], row
+assert row["clipped_one_camera_per_frame"] <= row["clipped_per_frame"], row  # 0 measured
 assert row["dark_per_frame"] > 0 and row["clipped_per_frame"] >= 0.5, row
 assert 3 <= row["distinct_features"] <= row["epipolar_per_frame"] * row["frames"], row
 assert row["median_px"] > 1.5, row  # beyond the gate, all of them

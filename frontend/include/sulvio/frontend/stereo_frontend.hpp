@@ -132,8 +132,8 @@ struct FrontendOptions {
   /// Match the stereo pair on high-passed images: each pyramid level minus its mean over a box of
   /// this side (px of that level, odd), so that a brightness ratio between the cameras that varies
   /// across the image (their vignettes, which the global gain above cannot match) does not bias
-  /// cam1's KLT. 0: the images as they are. At 31 the real V1_01 span (73 frames) has 180.1 stereo
-  /// matches per frame instead of 137.0, and the simulated easy frames, whose cameras differ by no
+  /// cam1's KLT. 0: the images as they are. At 31 the real V1_01 span (the realism table's 73 frames)
+  /// has 181.1 stereo matches per frame instead of 139.2, and the simulated easy frames, whose cameras differ by no
   /// such ratio, about as many as without it (docs/frontend.md, step 7).
   int stereo_highpass_px = 31;
   // RANSAC.

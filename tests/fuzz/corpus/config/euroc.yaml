@@ -36,7 +36,7 @@ frontend:
   stereo_default_depth_m: 3.0
   stereo_guess_radius_px: 60.0
   stereo_guess_min_neighbours: 3
-  stereo_highpass_px: 0  # 31: the stereo KLT on the images minus their mean over a 31 px box (measured, not the default yet: docs/frontend.md)
+  stereo_highpass_px: 31  # the stereo KLT on each pyramid level minus its mean over a 31 px box (0: the images as they are; docs/frontend.md)
   stereo_max_lr_error_px: 0.7
   stereo_gain_compensation: true
   ransac: auto
