@@ -58,11 +58,14 @@ double epipolar_distance(const Mat3& E, const Vec3& x1, const Vec3& x2) {
   return n > 0.0 ? std::abs(x2.dot(l)) / n : std::numeric_limits<double>::infinity();
 }
 
+/// The border of every pyramid level, px: the larger of the two KLT windows.
+int pyramid_border(const FrontendOptions& o) { return std::max(o.klt_window, o.stereo_klt_window); }
+
 /// The KLT pyramid of an image, with derivatives; its borders fit the larger of the two KLT windows.
 /// Returns the levels built (fewer than asked for small images).
 int build_pyramid(const cv::Mat& im, const FrontendOptions& o, std::vector<cv::Mat>* pyr) {
-  const int wmax = std::max(o.klt_window, o.stereo_klt_window);
-  return cv::buildOpticalFlowPyramid(im, *pyr, cv::Size(wmax, wmax), o.pyramid_levels, true);
+  const int w = pyramid_border(o);
+  return cv::buildOpticalFlowPyramid(im, *pyr, cv::Size(w, w), o.pyramid_levels, true);
 }
 
 /// The stereo KLT's pyramid of high-passed images: every level of the image's pyramid minus its own
@@ -73,7 +76,7 @@ int build_pyramid(const cv::Mat& im, const FrontendOptions& o, std::vector<cv::M
 /// failures rose from 12.7 to 35.7 per frame; per level 13.0). No derivatives (the KLT computes them); borders as
 /// build_pyramid's. Returns the levels built above the base.
 int build_highpass_pyramid(const cv::Mat& im, int box, const FrontendOptions& o, std::vector<cv::Mat>* pyr) {
-  const int w = std::max(o.klt_window, o.stereo_klt_window);
+  const int w = pyramid_border(o);
   pyr->clear();
   cv::Mat level = im;
   for (int l = 0;; ++l) {

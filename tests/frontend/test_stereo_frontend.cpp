@@ -31,6 +31,7 @@ struct Score {
   double track_median = 0, stereo_median = 0, bad_step_fraction = 0, mean_stereo = 0, mean_ms = 0;
   double ransac_rejected_fraction = 0, stereo_wrong_fraction = 0;
   std::size_t steps = 0;
+  std::size_t stereo_matches = 0, stereo_right_to_left = 0;  ///< totals over the frames
 };
 
 /// Run the frontend over frames of a simulation, the gyro rotation taken from the truth (optionally
@@ -40,7 +41,7 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
   std::map<std::uint64_t, Vec3> X;
   std::map<std::uint64_t, std::pair<Vec2, Vec2>> last;
   std::vector<double> track_err, stereo_err;
-  std::size_t steps = 0, bad = 0, tracked = 0, rejected = 0, stereo_total = 0, stereo_wrong = 0;
+  std::size_t steps = 0, bad = 0, tracked = 0, rejected = 0, stereo_total = 0, stereo_wrong = 0, matches_total = 0, right_to_left_total = 0;
   double stereo = 0, ms = 0;
   std::map<std::uint64_t, std::size_t> born;  // id -> frame of detection
   for (std::size_t f = 0; f < frames; ++f) {
@@ -52,6 +53,7 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
     tracked += rec.tracked + rec.rejected_ransac;
     rejected += rec.rejected_ransac;
     stereo += static_cast<double>(rec.stereo_matches);
+    matches_total += rec.stereo_matches, right_to_left_total += rec.stereo_lr;
     ms += rec.timings.total_ms;
     std::map<std::uint64_t, std::pair<Vec2, Vec2>> next;
     for (const FeatureObservation& o : rec.features) {
@@ -97,6 +99,7 @@ Score run(const sim::Simulation& s, std::size_t frames, bool gyro, const Fronten
   sc.mean_stereo = stereo / static_cast<double>(frames);
   sc.mean_ms = ms / static_cast<double>(frames);
   sc.steps = steps;
+  sc.stereo_matches = matches_total, sc.stereo_right_to_left = right_to_left_total;
   sc.ransac_rejected_fraction = static_cast<double>(rejected) / static_cast<double>(std::max<std::size_t>(tracked, 1));
   sc.stereo_wrong_fraction = static_cast<double>(stereo_wrong) / static_cast<double>(std::max<std::size_t>(stereo_total, 1));
   return sc;
@@ -355,18 +358,13 @@ TEST_CASE("The stereo high-pass keeps the simulated matches, whose cameras diffe
   auto run_hp = [&](int highpass_px) {
     FrontendOptions o;
     o.stereo_highpass_px = highpass_px;
-    StereoFrontend fe(s.camera(0), s.camera(1), o);
-    std::size_t matches = 0, right_to_left = 0;
-    for (std::size_t f = 0; f < 40; ++f) {
-      const FrameRecord r = fe.process(s.frame_times()[f], s.render(0, f), s.render(1, f));
-      matches += r.stereo_matches, right_to_left += r.stereo_lr;
-    }
-    return std::make_pair(matches, right_to_left);
+    return run(s, 40, false, o);
   };
-  const auto off = run_hp(0), on = run_hp(31);
-  INFO("stereo matches " << off.first << " -> " << on.first << ", right-to-left " << off.second << " -> " << on.second);
-  CHECK(static_cast<double>(on.first) > 0.96 * static_cast<double>(off.first));
-  CHECK(static_cast<double>(on.second) < 1.5 * static_cast<double>(off.second));
+  const Score off = run_hp(0), on = run_hp(31);
+  INFO("stereo matches " << off.stereo_matches << " -> " << on.stereo_matches << ", right-to-left " << off.stereo_right_to_left << " -> "
+                         << on.stereo_right_to_left);
+  CHECK(static_cast<double>(on.stereo_matches) > 0.96 * static_cast<double>(off.stereo_matches));
+  CHECK(static_cast<double>(on.stereo_right_to_left) < 1.5 * static_cast<double>(off.stereo_right_to_left));
 }
 
 TEST_CASE("An exposure step between frames is compensated before the temporal KLT", "[frontend][real]") {

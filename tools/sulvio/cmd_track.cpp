@@ -172,7 +172,8 @@ Action register_track(CLI::App& app) {
       ->check(CLI::NonNegativeNumber);
   app.add_flag("!--no-temporal-gain", o->temporal_gain, "Do not compensate exposure changes between frames before the temporal KLT");
   app.add_option("--stereo-highpass-px", o->stereo_highpass,
-                 "Match the stereo pair on pyramid levels minus their mean over a box of this side (odd px, default 31; 0: the images as they are)")
+                 "Match the stereo pair on pyramid levels minus their mean over a box of this side (odd px; 0: the images as they are)")
+      ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   app.add_option("--threads", o->threads, "OpenCV threads (the frontend's figures are single-threaded)")->check(CLI::PositiveNumber);
   app.add_option("--gyro", o->gyro,
