@@ -138,7 +138,7 @@ set_tests_properties(cli.faults_subset PROPERTIES TIMEOUT 900)
 # 1.5 s span, the mean of 4 rooms): image means, saturation, gradient histogram, KLT residual, stereo
 # losses behind the vehicle's body, reference-alignment losses, strong corners, exposure steps,
 # brightness jitter and the stereo depth within bounds that each fail with its cause switched off (`sulvio simulate --without
-# room|auto-exposure|lights|plain-surfaces|noise|vehicle-body|pixel-area|markings|exposure-steps|brightness-jitter`).
+# room|auto-exposure|lights|plain-surfaces|noise|vehicle-body|pixel-area|markings|exposure-steps|brightness-jitter|body-flicker`).
 add_test(NAME cli.realism_euroc
          COMMAND ${SULVIO_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_realism.py $<TARGET_FILE:sulvio> ${V101}/groundtruth_official.txt
                  ${PROJECT_SOURCE_DIR}/data/euroc/calibration ${PROJECT_SOURCE_DIR}/data/euroc/V1_01_real_5hz ${CMAKE_CURRENT_BINARY_DIR}/realism)

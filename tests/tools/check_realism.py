@@ -35,6 +35,8 @@ its cause is switched off (--without, checked once each):
   - the brightness jitter: each camera's frame-to-frame brightness change (steps left out) has a
     std of at least 0.05% (here 0.09% and 0.17%, the real frames at 20 Hz 0.09% and 0.17%; 0.01%
     without the jitter);
+  - the vehicle body's flicker (the part of the body cam1 sees): cam1's at least 0.13% (here 0.17%,
+    0.11% without the flicker: the light's and the camera's own jitter alone);
   - the cameras' vignetting centres (cam1's displaced): cam1's brightness over cam0's at the stereo
     matches rises from left to right by at least 0.6 of the real slope and falls from top to bottom
     by at least 0.7 of it (real 0.066 and -0.053 per image width; here 0.065 and -0.065, 0.031 and
@@ -93,10 +95,10 @@ def main():
     steps = [rows[cam + " exposure steps (>= 0.6%) per 100 frames"]["sim"] for cam in ("cam0", "cam1")]
     if any(x is None for x in steps) or not sum(steps) > 0:
         failures.append("no exposure step (>= 0.6%%) in either camera over the four rooms (per 100 frames: %s)" % ", ".join(map(num, steps)))
-    for cam in ("cam0", "cam1"):
+    for cam, least in (("cam0", 0.05), ("cam1", 0.13)):
         jit = rows[cam + " frame-to-frame brightness change (no step), std %"]["sim"]
-        if jit is None or not jit >= 0.05:
-            failures.append("%s frame-to-frame brightness change std %s%%, below 0.05%%" % (cam, num(jit)))
+        if jit is None or not jit >= least:
+            failures.append("%s frame-to-frame brightness change std %s%%, below %g%%" % (cam, num(jit), least))
     # The table's noise columns, recomputed from the per-room values: the mean's standard error, the
     # rooms below the real figure, and "clearly out" only where the mean +-2 standard errors misses the bound.
     for name, x in rows.items():

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """`sulvio simulate --if-missing` keeps a folder of the current format and refuses one rendered by an
 older simulator (format_version 2, before the pixel area and the isotropic grain; 8, preset euroc's
-cam1 vignetting centre before it was refitted), naming its record.
+cam1 vignetting centre before it was refitted; 9, before the vehicle body's flicker), naming its record.
 
   check_simulate_stale.py SULVIO SIM_DIR GT CALIB OUT_DIR
 
@@ -13,7 +13,7 @@ def main():
     sulvio, sim, gt, calib, out = sys.argv[1:6]
     cmd = lambda folder: [sulvio, "simulate", "--trajectory", gt, "--calib", calib, "--out", folder, "--seconds", "1.5", "--if-missing"]
     failures = []
-    for name, version in (("current", None), ("stale", 2), ("stale8", 8)):
+    for name, version in (("current", None), ("stale", 2), ("stale8", 8), ("stale9", 9)):
         folder = os.path.join(out, name)
         shutil.rmtree(folder, ignore_errors=True)
         shutil.copytree(os.path.join(sim, "mav0"), os.path.join(folder, "mav0"))

@@ -548,8 +548,14 @@ TEST_CASE("Simulator: preset euroc's calibration and IMU errors are recorded and
   CHECK(ae_again.rate == ae.rate);
   CHECK(again.preset().jitter.light_rel == s.preset().jitter.light_rel);
   CHECK(again.preset().jitter.camera_rel[1] == s.preset().jitter.camera_rel[1]);
+  CHECK(s.preset().jitter.body_rel[1] > 0.0);
+  CHECK(again.preset().jitter.body_rel[0] == s.preset().jitter.body_rel[0]);
+  CHECK(again.preset().jitter.body_rel[1] == s.preset().jitter.body_rel[1]);
   for (int c = 0; c < 2; ++c)
-    for (std::size_t f = 0; f < s.frame_times().size(); ++f) CHECK(again.exposure_gain(c, f) == s.exposure_gain(c, f));
+    for (std::size_t f = 0; f < s.frame_times().size(); ++f) {
+      CHECK(again.exposure_gain(c, f) == s.exposure_gain(c, f));
+      CHECK(again.body_flicker(c, f) == s.body_flicker(c, f));
+    }
 }
 
 TEST_CASE("Simulator: preset euroc's room encloses the whole trajectory, 1-1.5 m beyond it, whatever window is rendered", "[tools][sim]") {
@@ -619,6 +625,30 @@ TEST_CASE("Simulator: preset euroc's exposure moves in whole steps every 3rd fra
   const double expected_corr = bj.light_rel * bj.light_rel / (std::hypot(bj.light_rel, bj.camera_rel[0]) * std::hypot(bj.light_rel, bj.camera_rel[1]));
   INFO("correlation " << corr << ", preset " << expected_corr);
   CHECK(std::abs(corr - expected_corr) < 0.15);
+  // The vehicle body's flicker: log-normal with the preset's spread, in cam1 only (the real cam0's
+  // corner of the body does not flicker).
+  double bm = 0, bv = 0;
+  for (std::size_t f = 0; f < n; ++f) {
+    CHECK(s.body_flicker(0, f) == 1.0);
+    bm += std::log(s.body_flicker(1, f)) / static_cast<double>(n);
+  }
+  for (std::size_t f = 0; f < n; ++f) bv += std::pow(std::log(s.body_flicker(1, f)) - bm, 2) / static_cast<double>(n);
+  INFO("body flicker std " << std::sqrt(bv) << ", preset " << bj.body_rel[1]);
+  CHECK(bj.body_rel[1] > 0.0);
+  CHECK(std::sqrt(bv) == Approx(bj.body_rel[1]).epsilon(0.12));
+  // A stream of its own: uncorrelated with cam1's jitter.
+  double bc = 0;
+  for (std::size_t f = 0; f < n; ++f) bc += (std::log(s.body_flicker(1, f)) - bm) * (std::log(s.jitter(1, f)) - m[1]) / static_cast<double>(n);
+  INFO("correlation of the body's flicker with cam1's jitter " << bc / std::sqrt(bv * v[1]));
+  CHECK(std::abs(bc / std::sqrt(bv * v[1])) < 0.15);
+  // It reaches the metering: cam1's exposure is another without it, cam0's the same.
+  {
+    sim::SimulationOptions still = o;
+    still.preset.jitter.body_rel[1] = 0.0;
+    const sim::Simulation t = make(20.0, 20.0, 7, still);
+    CHECK(t.auto_exposure(0) == s.auto_exposure(0));
+    CHECK(t.auto_exposure(1) != s.auto_exposure(1));
+  }
   // Without the steps (the ablation: the continuous controller of the other presets, its rate too),
   // the exposure follows the metering on every frame.
   o.preset.auto_exposure.update_frames = 1;
@@ -665,6 +695,49 @@ TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images 
   CHECK(share[1] < 0.09);
   CHECK(share[0] > 0.004);
   CHECK(share[0] < 0.02);
+  // The rendered body follows its flicker in cam1, the scene around it the exposure gain alone: the
+  // same frame against the same simulation without the flicker (whose auto-exposure differs), at the
+  // frame of 0-9 whose flicker is farthest from 1. The body's inner pixels (not the rim, 3 px from the
+  // scene), the scene's pixels, both unclipped. In cam0, whose body does not flicker, both the gain's.
+  {
+    sim::SimulationOptions still = o;
+    still.preset.jitter.body_rel[1] = 0.0;
+    const sim::Simulation t = make(12.0, 1.0, 5, still);
+    std::size_t f = 0;
+    for (std::size_t i = 1; i < 10; ++i)
+      if (std::abs(std::log(s.body_flicker(1, i))) > std::abs(std::log(s.body_flicker(1, f)))) f = i;
+    INFO("frame " << f << ": cam1's body flicker " << s.body_flicker(1, f));
+    REQUIRE(std::abs(std::log(s.body_flicker(1, f))) > 0.015);
+    for (int c = 0; c < 2; ++c) {
+      s.render_sharp(c, s.frame_times()[f], &radiance, &range);
+      const GrayImage ia = s.render(c, f), ib = t.render(c, f);
+      const int w = s.camera(c).model->width(), h = s.camera(c).model->height();
+      double body_a = 0, body_b = 0, scene_a = 0, scene_b = 0;
+      std::size_t n_body = 0, n_scene = 0;
+      for (int y = 3; y < h - 3; ++y)
+        for (int x = 3; x < w - 3; ++x) {
+          const std::size_t i = static_cast<std::size_t>(y * w + x);
+          if (ia.pixels[i] >= 250 || ib.pixels[i] >= 250 || ia.pixels[i] < 10 || range[i] <= 0.0f) continue;
+          bool inner = true;  // the body's own radiance over a 7 x 7 neighbourhood
+          for (int dy = -3; dy <= 3 && inner; ++dy)
+            for (int dx = -3; dx <= 3 && inner; ++dx) {
+              const std::size_t k = static_cast<std::size_t>((y + dy) * w + x + dx);
+              inner = range[k] > 0.0f && radiance[k] == static_cast<float>(vb.radiance);
+            }
+          if (inner) {
+            body_a += ia.pixels[i], body_b += ib.pixels[i], ++n_body;
+          } else if (radiance[i] != static_cast<float>(vb.radiance) && radiance[i] != static_cast<float>(vb.rim_radiance)) {
+            scene_a += ia.pixels[i], scene_b += ib.pixels[i], ++n_scene;
+          }
+        }
+      INFO("camera " << c << ": " << n_body << " inner body pixels, " << n_scene << " of the scene");
+      REQUIRE(n_body > 300);
+      REQUIRE(n_scene > 100000);
+      const double gain = s.exposure_gain(c, f) / t.exposure_gain(c, f);
+      CHECK(scene_a / scene_b == Approx(gain).epsilon(0.002));
+      CHECK(body_a / body_b == Approx(gain * s.body_flicker(c, f)).epsilon(0.004));
+    }
+  }
   // What cam0 sees in its lower part and cam1 would see inside its image: hidden from cam1 by the
   // body for some of it, and visible to cam1 without the body.
   o.preset.vehicle_body = {};
@@ -732,14 +805,20 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   const sim::Simulation made = written(dir, "euroc", 12.0, 1.0, 5);
   const fs::path record = dir / "mav0" / "sim" / "scene.yaml";
   const std::string good = read_bytes(record);
-  CHECK(good.find("format_version: 9") != std::string::npos);  // older readers refuse it
+  CHECK(good.find("format_version: 10") != std::string::npos);  // older readers refuse it
   auto erase = [](std::string* text, const std::string& part) {
     const std::size_t at = text->find(part);
     REQUIRE(at != std::string::npos);
     text->erase(at, part.size());
   };
-  // The record as version 7 wrote it: no vignetting centres.
-  std::string good7 = good;
+  // The record as version 9 wrote it: no flicker of the vehicle's body.
+  std::string good9 = good;
+  const std::size_t body_rel = good9.find(", body_rel: [");
+  REQUIRE(body_rel != std::string::npos);
+  good9.erase(body_rel, good9.find(']', body_rel) + 1 - body_rel);
+  good9.replace(good9.find("format_version: 10"), 18, "format_version: 9");
+  // As version 7 wrote it: no vignetting centres either.
+  std::string good7 = good9;
   const std::string centres = "  vignetting_centre_px: [[0, 0], [14, -12]]\n";
   REQUIRE(made.preset().vignetting_centre_px[1][0] == 14.0);
   erase(&good7, centres);
@@ -783,10 +862,32 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("anisotropic_samples"));
   damaged("edge_radiance_step: ", "edge_radiance_step: -");  // a negative step
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("pixel-area"));
-  damaged("format_version: 9", "format_version: 10");
-  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 10"));
+  damaged("format_version: 10", "format_version: 11");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("unsupported format_version 11"));
+  // Version 9 had no flicker of the body; a version-9 record loads as it was, without it.
+  damaged("format_version: 10", "format_version: 9");
+  CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'body_rel' needs format_version 10"));
+  {
+    const std::size_t at = good.find("body_rel: [");
+    REQUIRE(at != std::string::npos);
+    const std::string list = good.substr(at, good.find(']', at) + 1 - at);  // body_rel: [0, 0.0175...]
+    damaged(list, "body_rel: [0]");
+    CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'body_rel' must be a list of 2 numbers"));
+    damaged(list, "body_rel: [0, 0.7]");
+    CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("flicker"));
+  }
+  std::vector<std::uint8_t> v9_cam1;  // cam1's frame 2 as a version-9 record renders it: the reference for versions 8 and 7
+  {
+    std::ofstream(record, std::ios::binary) << good9;
+    const sim::Simulation v9 = sim::Simulation::load(dir);
+    CHECK(v9.preset().jitter.body_rel[1] == 0.0);
+    CHECK(v9.body_flicker(1, 2) == 1.0);
+    CHECK(v9.render(0, 2).pixels == made.render(0, 2).pixels);  // cam0's body does not flicker
+    v9_cam1 = v9.render(1, 2).pixels;
+    CHECK(v9_cam1 != made.render(1, 2).pixels);
+  }
   // Version 7 had no vignetting centres; a version-7 record loads as it was, centred.
-  damaged("format_version: 9", "format_version: 7");
+  damaged_from(good9, "format_version: 9", "format_version: 7");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("'vignetting_centre_px' needs format_version 8"));
   damaged("vignetting_centre_px: [[0, 0], [14, -12]]", "vignetting_centre_px: [[0, 0], [14]]");
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("two pairs of numbers"));
@@ -794,7 +895,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
   CHECK_THROWS_WITH(sim::Simulation::load(dir), Catch::Contains("scene.yaml") && Catch::Contains("within 100 px"));
   {
     // Version 8 has the same keys, with the preset's centre of then: read as it is.
-    std::string v8 = good;
+    std::string v8 = good9;
     v8.replace(v8.find("format_version: 9"), 17, "format_version: 8");
     v8.replace(v8.find("[[0, 0], [14, -12]]"), 19, "[[0, 0], [30, -7]]");
     std::ofstream(record, std::ios::binary) << v8;
@@ -802,7 +903,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     CHECK(old.preset().vignetting_centre_px[1][0] == 30.0);
     CHECK(old.preset().vignetting_centre_px[1][1] == -7.0);
     CHECK(old.render(0, 2).pixels == made.render(0, 2).pixels);
-    CHECK(old.render(1, 2).pixels != made.render(1, 2).pixels);
+    CHECK(old.render(1, 2).pixels != v9_cam1);  // the centre of then, against the same record with today's
   }
   {
     std::ofstream(record, std::ios::binary) << good7;
@@ -811,7 +912,7 @@ TEST_CASE("Simulator: a damaged euroc record is an error naming the file, not a 
     CHECK(v7.preset().room_encloses_trajectory);
     // Rendered centred: cam0 as before, cam1 not (its centre is displaced in the version-9 record).
     CHECK(v7.render(0, 2).pixels == made.render(0, 2).pixels);
-    CHECK(v7.render(1, 2).pixels != made.render(1, 2).pixels);
+    CHECK(v7.render(1, 2).pixels != v9_cam1);
   }
   // Version 6 had neither the room around the whole trajectory nor the tape.
   damaged_from(good7, "format_version: 7", "format_version: 6");

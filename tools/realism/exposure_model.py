@@ -6,7 +6,9 @@ next update, for a controller rate, over many rooms (no rendering).
 
 The model is the simulator's (tools/sim/simulation.cpp, Simulation::exposure_gains): the light drifts
 as 1 + A (0.7 sin(2 pi t / 10 s + p0) + 0.3 sin(2 pi t / 3.7 s + p1)) with random phases, each frame's
-brightness jitters (the light's 0.06%, cam0's own 0.02%, cam1's 0.10%), every 3rd frame the
+brightness jitters (the light's 0.06%, cam0's own 0.02%, cam1's 0.10%: the preset of format_version 9;
+since version 10 cam1's own is 0.047% and the vehicle body's flicker, 1.75% on the few percent of
+the image it covers, takes the rest, which this model does not place), every 3rd frame the
 controller moves its continuous exposure by `rate` times the log error of the frame it meters, and
 the sensor applies that exposure rounded to steps of 1.6% on a grid offset per room. Counted like
 `sulvio track`: a step is a change of the applied exposure; it is undone when the opposite step comes

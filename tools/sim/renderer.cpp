@@ -235,10 +235,13 @@ bool CameraRenderer::bearing_at(double x, double y, Vec3* b) const {
 }
 
 void CameraRenderer::render(const Scene& scene, const TextureBank& bank, const ExposurePoses& poses, double gain, std::uint64_t noise_seed,
-                            GrayImage* image, std::vector<float>* range_out, RenderTimings* timings) const {
+                            GrayImage* image, std::vector<float>* range_out, RenderTimings* timings, double body_gain) const {
   auto t0 = Clock::now();
   std::vector<float> sharp, range;
   render_sharp(scene, bank, poses.mid, &sharp, &range);
+  if (body_gain != 1.0)
+    for (std::size_t i = 0; i < sharp.size(); ++i)
+      if (body_pixel(i)) sharp[i] *= static_cast<float>(body_gain);
   if (timings) timings->raycast_ms += ms_since(t0);
 
   // Motion blur (see the header): per tile, flow = f_rot + f_trans / range.

@@ -65,11 +65,13 @@ class CameraRenderer {
                  const Vec2& vignetting_centre_px = Vec2::Zero());
 
   /// Render at exposure gain `gain` (1: nominal); noise_seed selects the noise (same seed, same bytes).
+  /// body_gain multiplies the vehicle body's radiance alone (its flicker), before the gain.
   /// range_m, if given, receives the range along each pixel's ray at the middle pose (0: no surface).
   void render(const Scene& scene, const TextureBank& bank, const ExposurePoses& poses, double gain, std::uint64_t noise_seed,
-              GrayImage* image, std::vector<float>* range_m = nullptr, RenderTimings* timings = nullptr) const;
+              GrayImage* image, std::vector<float>* range_m = nullptr, RenderTimings* timings = nullptr, double body_gain = 1.0) const;
 
-  /// Radiance before blur and photometric effects (for tests and the blur check).
+  /// Radiance before blur and photometric effects (for tests and the blur check); the vehicle body at
+  /// its own radiance, without render()'s body_gain (its flicker).
   void render_sharp(const Scene& scene, const TextureBank& bank, const SE3& T_w_c, std::vector<float>* radiance,
                     std::vector<float>* range_m) const;
 

@@ -27,10 +27,12 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
-// Version 9: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
+// Version 10: a record with any of the euroc preset's keys (auto_exposure, psf_sigma_px, pixel_area,
 // vignetting_centre_px, materials, markings, layout, room_encloses_trajectory, calibration_error,
 // imu_errors, vehicle_body, jitter, true_rig, true_imu), so that an older reader refuses it rather
-// than render other images. Records without them stay version 1, byte for byte. Version 8 has the
+// than render other images. Records without them stay version 1, byte for byte. Version 9 is the
+// same record before the vehicle body's flicker (the jitter's body_rel, 2026-12-24): read as it is,
+// without it (`--if-missing` refuses it, so that a cache of preset euroc is re-rendered). Version 8 has the
 // same keys: the preset's cam1 vignetting centre was 30 px right and 7 px up (its record says so,
 // and renders it again; `--if-missing` refuses it so that a cache of preset euroc is re-rendered
 // with the centre fitted through the high-passed stereo, 2026-12-24). Version 7 is the same
@@ -46,7 +48,8 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 // plain surfaces differ from their images (the grain is finer since version 5), and a version 2
 // folder's edges too.
 constexpr int kFormatVersion = 1, kFormatVersionEurocV2 = 2, kFormatVersionEurocV3 = 3, kFormatVersionEurocV4 = 4, kFormatVersionEurocV5 = 5,
-              kFormatVersionEurocV7 = 7, kFormatVersionEurocV8 = 8, kFormatVersionEuroc = 9;
+              kFormatVersionEurocV7 = 7, kFormatVersionEurocV8 = 8, kFormatVersionEurocV10 = 10,
+              kFormatVersionEuroc = kFormatVersionEurocV10;
 constexpr int64_t kMaxGapNs = 100'000'000;     // a longer gap in the input trajectory is an error
 constexpr int64_t kEdgeMarginNs = 50'000'000;  // the simulated window keeps this far from the spline's ends
 
@@ -330,16 +333,25 @@ Preset preset(const std::string& name) {
     // The controller over-corrects, by 1.5 times the log error: 6 of the real frames' 7 steps are
     // undone at the next update (cam0 -1.9/+1.5%, cam1 +1.5/-1.4% and +1.7/-1.6%), which a damped
     // controller rarely does. tools/realism/exposure_model.py (this controller, the drift and the
-    // jitter below, 73 frames, 3000 rooms per camera): 0.86 and 0.91 of the steps undone, 3.1 and 5.7
+    // jitter of format_version 9, 73 frames, 3000 rooms per camera): 0.86 and 0.91 of the steps undone, 3.1 and 5.7
     // steps per 100 frames in cam0 and cam1 (real: 2.8 and 6.9); a rate of 0.6, as until version 6 of
     // the record, gives 0.40 and 0.55 undone, 1.0 and 1.5 steps with this drift.
     p.auto_exposure.rate = 1.5;
     // Their frame-to-frame brightness change (mid-tones, steps left out): std 0.09% in cam0, 0.17%
-    // in cam1, correlated 0.56 between the cameras: the light's share 0.066%, cam1's own 0.10%,
-    // cam0's near none (0.02% here; the renderer's own changes add about 0.03%).
+    // in cam1, correlated 0.56 between the cameras: the light's share 0.066%, cam0's own near none
+    // (0.02% here; the renderer's own changes add about 0.03%). Most of cam1's own is not the camera:
+    // it is the part of the MAV's body in the bottom right of cam1's image (3.6% of its pixels, whose
+    // frame-to-frame changes follow that corner's), which flickers by 2.6% from frame to frame (the
+    // motors run; likely the rotors' shadows), while the corner of the body cam0 sees stays within
+    // 0.3%. Without those pixels cam1 changes by 0.108% (correlated 0.78 with cam0; the two differ
+    // by 0.068%): its own 0.047%. The flicker reaches the auto-exposure's metering: of cam1's 5 steps,
+    // the 4 that come after a frame with the body 0.6-1.3 standard deviations off go the way that
+    // corrects it. Version 9 of the record put all of it on cam1's whole image (0.1%).
+    // docs/simulator.md, the causes' table, "brightness jitter"; docs/benchmarks/realism_V1_01.md.
     p.jitter.light_rel = 0.0006;
     p.jitter.camera_rel[0] = 0.0002;
-    p.jitter.camera_rel[1] = 0.001;
+    p.jitter.camera_rel[1] = 0.00047;
+    p.jitter.body_rel[1] = 0.0175;  // fitted to cam1's 0.17%; the body's corner itself: 2.6% from frame to frame, 1.85% in level
     CalibrationErrorOptions& c = p.calibration_error;
     // The stereo part is bounded by the real frames' stereo epipolar error: median 0.168 px, and
     // tracking alone gives 0.162 px (seed 1 without the calibration error), which leaves about
@@ -538,6 +550,8 @@ void Simulation::finish_setup() {
   const BrightnessJitter& bj = preset_.jitter;
   if (!(bj.light_rel >= 0.0 && bj.light_rel < 0.1 && bj.camera_rel[0] >= 0.0 && bj.camera_rel[0] < 0.1 && bj.camera_rel[1] >= 0.0 && bj.camera_rel[1] < 0.1))
     throw std::invalid_argument("brightness jitter must be in [0, 0.1)");
+  if (!(bj.body_rel[0] >= 0.0 && bj.body_rel[0] < 0.5 && bj.body_rel[1] >= 0.0 && bj.body_rel[1] < 0.5))
+    throw std::invalid_argument("the vehicle body's flicker must be in [0, 0.5)");
   const auto& ce = preset_.calibration_error;
   for (double v : {ce.focal_rel, ce.principal_px, ce.distortion_rel, ce.rig_rot_deg, ce.rig_trans_m, ce.stereo_rot_deg, ce.stereo_trans_m})
     if (!(v >= 0.0 && v < 1.0)) throw std::invalid_argument("calibration error sigmas must be in [0, 1)");
@@ -584,6 +598,13 @@ double Simulation::jitter(int cam, std::size_t frame) const {
   return std::exp(j.light_rel * light + j.camera_rel[cam] * own);
 }
 
+double Simulation::body_flicker(int cam, std::size_t frame) const {
+  SULVIO_ASSERT(frame < frame_times_.size() && (cam == 0 || cam == 1), "no such frame or camera");
+  const double rel = preset_.jitter.body_rel[cam];
+  if (rel <= 0.0 || !preset_.vehicle_body.enabled()) return 1.0;
+  return std::exp(rel * Rng(hash_combine(hash_combine(seed_, 0xb0d7f + static_cast<std::uint64_t>(cam)), frame)).normal());
+}
+
 double Simulation::exposure_gain(int cam, std::size_t frame) const {
   SULVIO_ASSERT(frame < frame_times_.size() && (cam == 0 || cam == 1), "no such frame or camera");
   const double g = gain(frame_times_[frame]) * jitter(cam, frame);
@@ -619,7 +640,7 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
       const Vec3 d = T.so3() * b;
       double rad = 0.0;
       if (const auto body = body_hit(cam, b)) {
-        rad = body->radiance;
+        rad = body->radiance * body_flicker(cam, frame);
       } else if (const auto hit = scene_->intersect(T.translation(), d)) {
         rad = scene_->radiance(tex, hit->face, hit->p_w, d, hit->t / fx, &cache);
       }
@@ -738,7 +759,7 @@ GrayImage Simulation::render(int cam, std::size_t frame, std::vector<float>* ran
   GrayImage image;
   const std::uint64_t noise_seed = hash_combine(hash_combine(seed_, static_cast<std::uint64_t>(cam) + 0x1a9e), frame);
   const double g = exposure_gain(cam, frame);
-  renderer(cam).render(*scene_, bank(), poses, g, noise_seed, &image, range_m, timings);
+  renderer(cam).render(*scene_, bank(), poses, g, noise_seed, &image, range_m, timings, body_flicker(cam, frame));
   return image;
 }
 
@@ -922,7 +943,11 @@ WriteStats Simulation::write(const fs::path& out, bool overwrite, const Progress
     if (preset_.jitter.any()) {
       e << YAML::Key << "jitter" << YAML::Value << YAML::Flow << YAML::BeginMap;
       e << YAML::Key << "light_rel" << YAML::Value << fmt17(preset_.jitter.light_rel) << YAML::Key << "camera_rel" << YAML::Value << YAML::Flow
-        << YAML::BeginSeq << fmt17(preset_.jitter.camera_rel[0]) << fmt17(preset_.jitter.camera_rel[1]) << YAML::EndSeq << YAML::EndMap;
+        << YAML::BeginSeq << fmt17(preset_.jitter.camera_rel[0]) << fmt17(preset_.jitter.camera_rel[1]) << YAML::EndSeq;
+      if (preset_.jitter.body_rel[0] > 0.0 || preset_.jitter.body_rel[1] > 0.0)
+        e << YAML::Key << "body_rel" << YAML::Value << YAML::Flow << YAML::BeginSeq << fmt17(preset_.jitter.body_rel[0]) << fmt17(preset_.jitter.body_rel[1])
+          << YAML::EndSeq;
+      e << YAML::EndMap;
     }
     CalibrationErrorOptions ce = preset_.calibration_error;
     if (ce.any()) {
@@ -1194,6 +1219,13 @@ Simulation Simulation::load_record(const YAML::Node& y, int version, const fs::p
     if (!c || !c.IsSequence() || c.size() != 2) throw IoError(record, j.Mark().line + 1, "'camera_rel' must be a list of 2 numbers");
     pr.jitter.camera_rel[0] = c[0].as<double>();
     pr.jitter.camera_rel[1] = c[1].as<double>();
+    if (const YAML::Node b = j["body_rel"]) {
+      if (version < kFormatVersionEurocV10)
+        throw IoError(record, b.Mark().line + 1, "'body_rel' needs format_version " + std::to_string(kFormatVersionEurocV10));
+      if (!b.IsSequence() || b.size() != 2) throw IoError(record, b.Mark().line + 1, "'body_rel' must be a list of 2 numbers");
+      pr.jitter.body_rel[0] = b[0].as<double>();
+      pr.jitter.body_rel[1] = b[1].as<double>();
+    }
   }
   if (const YAML::Node c = p["calibration_error"])
     for (const auto& [k, v] : fields(pr.calibration_error)) *v = get<double>(c, k, record);

@@ -74,11 +74,14 @@ struct AutoExposureOptions {
 };
 
 /// Frame-to-frame jitter of the brightness: the room's light (shared by both cameras) and each
-/// camera's own response, relative, drawn per frame from the seed. Both reach the metering.
+/// camera's own response, relative, drawn per frame from the seed; and the flicker of the vehicle's
+/// body where each camera sees it (its radiance alone, drawn per frame and camera: the part of the
+/// body one camera sees may lie in the rotors' shadows and the other's not). All reach the metering.
 struct BrightnessJitter {
   double light_rel = 0.0;
   double camera_rel[2] = {0.0, 0.0};  ///< cam0, cam1
-  bool any() const { return light_rel > 0.0 || camera_rel[0] > 0.0 || camera_rel[1] > 0.0; }
+  double body_rel[2] = {0.0, 0.0};    ///< the vehicle body's radiance, as cam0 and cam1 see it
+  bool any() const { return light_rel > 0.0 || camera_rel[0] > 0.0 || camera_rel[1] > 0.0 || body_rel[0] > 0.0 || body_rel[1] > 0.0; }
 };
 
 /// What a preset sets. Every value is recorded in mav0/sim/scene.yaml.
@@ -185,6 +188,8 @@ class Simulation {
   double jitter(int cam, std::size_t frame) const;
   /// The gain image `frame` of camera cam is rendered at: gain() times jitter() times the auto-exposure's.
   double exposure_gain(int cam, std::size_t frame) const;
+  /// The factor on the vehicle body's radiance in image `frame` of camera cam (1: no flicker).
+  double body_flicker(int cam, std::size_t frame) const;
   /// The auto-exposure's gain of camera cam per frame (computed once). Only with the preset's auto-exposure on.
   const std::vector<double>& auto_exposure(int cam) const;
 

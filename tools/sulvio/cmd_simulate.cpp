@@ -33,9 +33,9 @@ Action register_simulate(CLI::App& app) {
   app.add_option("--without", o->without,
                  "Switch causes of the preset off (ablation): room (the room around the simulated window only, walls 1.5-4 m beyond it, at least "
                  "12 m wide), lights, plain-surfaces, markings, auto-exposure, exposure-steps (continuous exposure, "
-                 "corrected by 30% every frame), brightness-jitter, calibration-error, imu-errors, noise, vignetting, vignetting-centre (both cameras' "
+                 "corrected by 30% every frame), brightness-jitter (the light's, the cameras' and the body's), body-flicker (the vehicle body's alone), calibration-error, imu-errors, noise, vignetting, vignetting-centre (both cameras' "
                  "vignetting centred on their principal points), blur, psf, vehicle-body, pixel-area (one ray per pixel, isotropic texture footprint)")
-      ->check(CLI::IsMember({"room", "lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "calibration-error", "imu-errors", "noise", "vignetting", "vignetting-centre", "blur", "psf", "vehicle-body", "pixel-area"}));
+      ->check(CLI::IsMember({"room", "lights", "plain-surfaces", "markings", "auto-exposure", "exposure-steps", "brightness-jitter", "body-flicker", "calibration-error", "imu-errors", "noise", "vignetting", "vignetting-centre", "blur", "psf", "vehicle-body", "pixel-area"}));
   app.add_flag("--overwrite", o->overwrite, "Replace an existing OUT/mav0");
   app.add_flag("--if-missing", o->if_missing,
                "Keep an existing OUT (exit 0); else render into a temporary folder renamed to OUT when complete, so that concurrent or "
@@ -50,7 +50,7 @@ Action register_simulate(CLI::App& app) {
         // A record of an older format was rendered by an older simulator: its images are not what
         // this one renders (version 2: before the pixel area and the isotropic grain; 3: before the
         // exposure steps; 4: before the markings, the layout and the finer grain; 5: the edge step of 0.15; 6: before the
-        // room around the whole trajectory, the floor tape and the weaker mottling; 7: before the vignetting centres; 8: cam1's centre at 30 px right, 7 px up).
+        // room around the whole trajectory, the floor tape and the weaker mottling; 7: before the vignetting centres; 8: cam1's centre at 30 px right, 7 px up; 9: before the vehicle body's flicker).
         const int v = sim::Simulation::record_format_version(final_out);
         if (v != 0 && v != sim::Simulation::current_format_version(false) && v != sim::Simulation::current_format_version(true))
           throw IoError(final_out / "mav0" / "sim" / "scene.yaml", "format_version " + std::to_string(v) +
@@ -89,6 +89,7 @@ Action register_simulate(CLI::App& app) {
         p.auto_exposure.update_frames = continuous.update_frames, p.auto_exposure.step_rel = continuous.step_rel, p.auto_exposure.rate = continuous.rate;
       }
       if (w == "brightness-jitter") p.jitter = sim::BrightnessJitter{};
+      if (w == "body-flicker") p.jitter.body_rel[0] = p.jitter.body_rel[1] = 0.0;
       if (w == "calibration-error") p.calibration_error = {};
       if (w == "imu-errors") p.imu_errors = {};
       if (w == "noise") p.photometric.read_noise_dn = p.photometric.shot_noise_dn = 0.0;
@@ -96,7 +97,7 @@ Action register_simulate(CLI::App& app) {
       if (w == "vignetting-centre") for (auto& c : p.vignetting_centre_px) c[0] = c[1] = 0.0;
       if (w == "blur") p.exposure_s = 0.0;
       if (w == "psf") p.photometric.psf_sigma_px = 0.0;
-      if (w == "vehicle-body") p.vehicle_body = {};
+      if (w == "vehicle-body") p.vehicle_body = {}, p.jitter.body_rel[0] = p.jitter.body_rel[1] = 0.0;  // no body, no flicker
       if (w == "pixel-area") p.photometric.edge_samples = 0, p.photometric.anisotropic_samples = 1;
       spdlog::info("preset {} without {}", p.name, w);
       p.name += "-without-" + w;  // recorded: runs on ablated sequences say so
