@@ -634,13 +634,14 @@ const std::vector<double>& Simulation::auto_exposure(int cam) const {
   auto meter = [&](std::size_t frame, double g) {
     const SE3 T = T_w_c(cam, frame_times_[frame]);
     const double white = preset_.photometric.white_dn * gain(frame_times_[frame]) * jitter(cam, frame) * g;
+    const double flicker = body_flicker(cam, frame);
     double sum = 0.0;
     Scene::PatchCache cache;
     for (const auto& [b, vig] : grid) {
       const Vec3 d = T.so3() * b;
       double rad = 0.0;
       if (const auto body = body_hit(cam, b)) {
-        rad = body->radiance * body_flicker(cam, frame);
+        rad = body->radiance * flicker;
       } else if (const auto hit = scene_->intersect(T.translation(), d)) {
         rad = scene_->radiance(tex, hit->face, hit->p_w, d, hit->t / fx, &cache);
       }
