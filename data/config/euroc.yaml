@@ -12,6 +12,7 @@ frontend:
   grid_rows: 6
   quality_level: 0.001
   min_detector_score: 2.0
+  min_corner_ratio: 0.05  # smaller over larger eigenvalue of a corner's structure tensor: below it, a straight edge (docs/frontend.md)
   border_px: 8
   detection_candidates: 2
   klt_window: 11

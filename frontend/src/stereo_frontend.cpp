@@ -27,7 +27,7 @@ cv::Mat wrap(const GrayImage& g) { return cv::Mat(g.height, g.width, CV_8UC1, co
 /// Structure tensor of a (2r+1)^2 window of central differences at the integer pixel (x, y), mean
 /// per pixel: returns the smaller eigenvalue, *grad the mean gradient magnitude. The window is
 /// clamped to the image.
-double min_eigen(const cv::Mat& im, int x, int y, int r, double* grad = nullptr) {
+double min_eigen(const cv::Mat& im, int x, int y, int r, double* grad = nullptr, double* max_eigen = nullptr) {
   double a = 0, b = 0, c = 0, g = 0;
   int n = 0;
   const int x0 = std::max(1, x - r), x1 = std::min(im.cols - 2, x + r), y0 = std::max(1, y - r), y1 = std::min(im.rows - 2, y + r);
@@ -44,11 +44,14 @@ double min_eigen(const cv::Mat& im, int x, int y, int r, double* grad = nullptr)
   }
   if (n == 0) {
     if (grad) *grad = 0.0;
+    if (max_eigen) *max_eigen = 0.0;
     return 0.0;
   }
   a /= n, b /= n, c /= n;
   if (grad) *grad = g / n;
-  return 0.5 * (a + c) - std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  const double half_gap = std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  if (max_eigen) *max_eigen = 0.5 * (a + c) + half_gap;
+  return 0.5 * (a + c) - half_gap;
 }
 
 /// Distance (normalized image units) of x2 to the epipolar line l = E x1, both homogeneous.
@@ -143,6 +146,7 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (!(stereo_min_depth_m > 0.0 && stereo_max_depth_m > stereo_min_depth_m)) return fail("bad stereo depth range");
   if (border_px < 1) return fail("border_px must be >= 1");
   if (detection_candidates < 1) return fail("detection_candidates must be >= 1");
+  if (!(min_corner_ratio >= 0.0 && min_corner_ratio <= 1.0)) return fail("min_corner_ratio must be in [0, 1]");
   if (!(temporal_gain_min_change >= 0.0 && temporal_gain_min_change < 0.5)) return fail("temporal_gain_min_change must be in [0, 0.5)");
   if (!(stereo_guess_radius_px >= 0.0) || stereo_guess_min_neighbours < 1) return fail("stereo_guess_radius_px must be >= 0, stereo_guess_min_neighbours >= 1");
   if (stereo_highpass_px < 0 || (stereo_highpass_px > 0 && (stereo_highpass_px < 3 || stereo_highpass_px % 2 == 0)))
@@ -608,8 +612,9 @@ std::vector<int> StereoFrontend::State::detect(const Frame& f, const FrontendOpt
     for (cv::Point2f p : corners) {
       p.x += static_cast<float>(x0);
       p.y += static_cast<float>(y0);
-      const double score = min_eigen(f.im0, static_cast<int>(p.x), static_cast<int>(p.y), 3);
-      if (score < o.min_detector_score) continue;
+      double strongest = 0.0;
+      const double score = min_eigen(f.im0, static_cast<int>(p.x), static_cast<int>(p.y), 3, nullptr, &strongest);
+      if (score < o.min_detector_score || score < o.min_corner_ratio * strongest) continue;
       Current c;
       c.cell = k;
       c.rank = rank++;

@@ -405,6 +405,113 @@ TEST_CASE("An exposure step between frames is compensated before the temporal KL
   CHECK_FALSE(bad.is_valid(nullptr));
 }
 
+namespace {
+
+/// The 7x7 structure tensor's eigenvalues at (x, y) by central differences: the detector's corner
+/// measure, computed here on its own.
+std::pair<double, double> structure_eigenvalues(const GrayImage& im, int x, int y) {
+  double a = 0, b = 0, c = 0;
+  int n = 0;
+  for (int v = std::max(1, y - 3); v <= std::min(im.height - 2, y + 3); ++v)
+    for (int u = std::max(1, x - 3); u <= std::min(im.width - 2, x + 3); ++u) {
+      const double gx = 0.5 * (im.at(u + 1, v) - im.at(u - 1, v)), gy = 0.5 * (im.at(u, v + 1) - im.at(u, v - 1));
+      a += gx * gx, b += gx * gy, c += gy * gy, ++n;
+    }
+  a /= n, b /= n, c /= n;
+  const double m = 0.5 * (a + c), h = std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  return {m - h, m + h};
+}
+
+}  // namespace
+
+TEST_CASE("Straight edges are not taken for corners", "[frontend][real]") {
+  const EurocDataset ds = EurocDataset::open(kData / "euroc" / "V1_01_micro");
+  // A light beside a plain wall: the left half at 252 DN, the right half a faint grain (a smoothed
+  // deterministic noise, +-3 DN), and 3 x 3 squares of a checkerboard (16 px) within one grid cell. Along the edge the
+  // corner measure is the grain's alone, as large as anywhere on the wall; across it, the edge's.
+  GrayImage im;
+  im.width = 752, im.height = 480;
+  im.pixels.assign(static_cast<std::size_t>(im.width * im.height), 0);
+  std::vector<double> noise(im.pixels.size());
+  std::uint64_t state = 12345;
+  for (double& v : noise) {
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    v = static_cast<double>(state >> 11) / 9007199254740992.0 - 0.5;
+  }
+  const int edge_x = 300;
+  for (int y = 0; y < im.height; ++y)
+    for (int x = 0; x < im.width; ++x) {
+      double v = 252.0;
+      if (x >= edge_x) {
+        double g = 0.0;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx)
+            g += noise[static_cast<std::size_t>(std::clamp(y + dy, 0, im.height - 1) * im.width + std::clamp(x + dx, 0, im.width - 1))];
+        v = 120.0 + 12.0 * g;
+        if (x >= 580 && x < 628 && y >= 176 && y < 224) v = ((x - 580) / 16 + (y - 176) / 16) % 2 ? 40.0 : 200.0;
+      }
+      im.pixels[static_cast<std::size_t>(y * im.width + x)] = static_cast<std::uint8_t>(std::lround(v));
+    }
+  auto detect = [&](double ratio) {
+    FrontendOptions o;
+    o.min_corner_ratio = ratio;
+    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
+    return fe.process(0, im, im).features;
+  };
+  struct Count {
+    std::size_t on_edge = 0, on_checker = 0, edge_like = 0;
+  };
+  auto count = [&](const std::vector<FeatureObservation>& features) {
+    Count n;
+    for (const FeatureObservation& f : features) {
+      const int x = static_cast<int>(std::lround(f.px0.x())), y = static_cast<int>(std::lround(f.px0.y()));
+      n.on_edge += std::abs(f.px0.x() - edge_x) < 5.0;
+      for (int cx : {596, 612})
+        for (int cy : {192, 208}) n.on_checker += std::abs(x - cx) <= 1 && std::abs(y - cy) <= 1;  // its 4 inner corners
+      const auto [lo, hi] = structure_eigenvalues(im, x, y);
+      n.edge_like += lo < 0.05 * hi;
+    }
+    return n;
+  };
+  const Count off = count(detect(0.0)), on = count(detect(FrontendOptions{}.min_corner_ratio));
+  INFO("without the ratio: " << off.on_edge << " on the edge, " << off.edge_like << " edge-like; with it: " << on.on_edge << ", " << on.edge_like);
+  CHECK(off.on_edge >= 5);  // without the test the edge is where the wall's best "corners" are
+  CHECK(off.edge_like >= 5);
+  CHECK(on.edge_like == 0);
+  CHECK(on.on_edge <= 1);  // one point of the edge where the grain happens to be strong (its ratio 0.055)
+  CHECK(on.on_checker == 4);  // the checkerboard's inner corners are kept
+  CHECK(off.on_checker == 4);
+
+  // The real frames: no detection of the default frontend is edge-like by the tensor computed here;
+  // without the test some are (the window's edge above the padded mats).
+  auto real_edge_like = [&](double ratio) {
+    FrontendOptions o;
+    o.min_corner_ratio = ratio;
+    StereoFrontend fe(ds.cam0(), ds.cam1(), o);
+    StereoImageStream stream(ds);
+    StereoImages frame;
+    std::size_t n = 0, detected = 0;
+    while (stream.next(&frame))
+      for (const FeatureObservation& f : fe.process(frame.t_ns, frame.cam0, frame.cam1).features) {
+        if (f.age != 0) continue;
+        ++detected;
+        const auto [lo, hi] = structure_eigenvalues(frame.cam0, static_cast<int>(f.px0.x()), static_cast<int>(f.px0.y()));
+        n += lo < 0.05 * hi;
+      }
+    INFO(detected << " detections");
+    CHECK(detected >= 200);
+    return n;
+  };
+  CHECK(real_edge_like(FrontendOptions{}.min_corner_ratio) == 0);
+  CHECK(real_edge_like(0.0) >= 1);
+
+  FrontendOptions bad;
+  bad.min_corner_ratio = 1.5;
+  std::string why;
+  CHECK_FALSE(bad.is_valid(&why));
+  CHECK_THAT(why, Catch::Contains("min_corner_ratio"));
+}
+
 TEST_CASE("Frontend goes on across a corrupt image, and bad options are rejected", "[frontend][io]") {
   const fs::path tmp = fs::path(SULVIO_TEST_TMP) / "frontend_corrupt";
   fs::remove_all(tmp);

@@ -149,6 +149,7 @@ Action register_track(CLI::App& app) {
     double fb = 0.5, ransac_px = 1.0, min_score = FrontendOptions{}.min_detector_score, stereo_guess_px = FrontendOptions{}.stereo_guess_radius_px;
     bool per_frame = true, temporal_gain = true;
     int stereo_highpass = FrontendOptions{}.stereo_highpass_px;
+    double min_corner_ratio = FrontendOptions{}.min_corner_ratio;
     double outlier_px = 2.0;
   };
   auto o = std::make_shared<Opts>();
@@ -166,6 +167,10 @@ Action register_track(CLI::App& app) {
   app.add_option("--max-fb-px", o->fb, "Forward-backward check threshold, px");
   app.add_option("--ransac-px", o->ransac_px, "RANSAC threshold, px");
   app.add_option("--min-score", o->min_score, "Weakest corner accepted (Shi-Tomasi min eigenvalue, mean over 7x7, DN^2/px^2)");
+  app.add_option("--min-corner-ratio", o->min_corner_ratio,
+                 "Drop a corner whose smaller eigenvalue is below this fraction of the larger one (a straight edge; 0: off)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1.0));
   app.add_option("--stereo-guess-px", o->stereo_guess_px,
                  "A tracked feature without a stereo match seeds cam1's KLT with its stereo-matched neighbours' median disparity "
                  "within this radius (0: from the default depth of 3 m)")
@@ -198,6 +203,7 @@ Action register_track(CLI::App& app) {
     fo.max_fb_error_px = o->fb;
     fo.ransac_threshold_px = o->ransac_px;
     fo.min_detector_score = o->min_score;
+    fo.min_corner_ratio = o->min_corner_ratio;
     fo.stereo_guess_radius_px = o->stereo_guess_px;
     fo.temporal_gain_compensation = o->temporal_gain;
     fo.stereo_highpass_px = o->stereo_highpass;

@@ -109,6 +109,7 @@ const std::vector<Field>& fields() {
       SULVIO_FIELD(int, "frontend.grid_rows", frontend.grid_rows),
       SULVIO_FIELD(double, "frontend.quality_level", frontend.quality_level),
       SULVIO_FIELD(double, "frontend.min_detector_score", frontend.min_detector_score),
+      SULVIO_FIELD(double, "frontend.min_corner_ratio", frontend.min_corner_ratio),
       SULVIO_FIELD(int, "frontend.border_px", frontend.border_px),
       SULVIO_FIELD(int, "frontend.detection_candidates", frontend.detection_candidates),
       SULVIO_FIELD(int, "frontend.klt_window", frontend.klt_window),

@@ -89,6 +89,11 @@ struct FrontendOptions {
   int grid_cols = 8, grid_rows = 6;
   double quality_level = 0.001;    ///< GFTT: corners weaker than this fraction of the strongest in a cell are dropped
   double min_detector_score = 2.0; ///< absolute floor on the min eigenvalue (mean over the window, DN^2/px^2)
+  /// A candidate whose smaller eigenvalue (the score) is below this fraction of the larger one (the
+  /// same 7x7 structure tensor) is a straight edge with faint texture along it, not a corner: dropped.
+  /// Such a point slides along its edge and the reference alignment drops it within 1-3 frames
+  /// (docs/frontend.md, detection). 0: off.
+  double min_corner_ratio = 0.05;
   int border_px = 8;
   /// Detect this many times the corners a cell needs; the stereo stage keeps matched ones first.
   int detection_candidates = 2;
