@@ -146,7 +146,7 @@ bool FrontendOptions::is_valid(std::string* why) const {
   if (!(stereo_min_depth_m > 0.0 && stereo_max_depth_m > stereo_min_depth_m)) return fail("bad stereo depth range");
   if (border_px < 1) return fail("border_px must be >= 1");
   if (detection_candidates < 1) return fail("detection_candidates must be >= 1");
-  if (!(min_corner_ratio >= 0.0 && min_corner_ratio <= 1.0)) return fail("min_corner_ratio must be in [0, 1]");
+  if (!(min_corner_ratio >= 0.0 && min_corner_ratio < 1.0)) return fail("min_corner_ratio must be in [0, 1)");
   if (!(temporal_gain_min_change >= 0.0 && temporal_gain_min_change < 0.5)) return fail("temporal_gain_min_change must be in [0, 0.5)");
   if (!(stereo_guess_radius_px >= 0.0) || stereo_guess_min_neighbours < 1) return fail("stereo_guess_radius_px must be >= 0, stereo_guess_min_neighbours >= 1");
   if (stereo_highpass_px < 0 || (stereo_highpass_px > 0 && (stereo_highpass_px < 3 || stereo_highpass_px % 2 == 0)))

@@ -207,10 +207,11 @@ TEST_CASE("Static start: gravity direction, gyro bias and the accelerometer bias
 }
 
 TEST_CASE("Moving start on rendered frames: the alignment matches the simulator's truth", "[estimator][init][sim]") {
-  // Four starts of V1_01 in flight. One start's tilt is noisy: the same start (12 s) gave 0.665 deg
-  // with the detector before its edge test and 1.022 deg with it, from feature sets that differ in a
-  // few of 200 detections; over the starts 8-30 s the worst tilt is 0.56-1.02 deg with either, the
-  // mean over these four 0.63 and 0.77 deg.
+  // Four starts of V1_01 in flight (one, 12 s, before the detector's edge test). A start's tilt moves
+  // with a few of its 200 detections: the edge test (FrontendOptions::min_corner_ratio) changed
+  // frames 7-20 of the 12 s start by 1-7 features and its worst tilt from 0.665 to 1.022 deg, the 8 s
+  // start's from 0.59 to 0.79; 16 and 20 s within 0.01. Measured over 8 starts (8-30 s, scratch): 0.56-0.67
+  // deg without the test, 0.56-1.02 with it, means 0.613 and 0.682; over these four 0.63 and 0.77.
   double sum_tilt = 0;
   for (const double start_s : {8.0, 12.0, 16.0, 20.0}) {
     INFO("start at " << start_s << " s");

@@ -505,11 +505,13 @@ TEST_CASE("Straight edges are not taken for corners", "[frontend][real]") {
   CHECK(real_edge_like(FrontendOptions{}.min_corner_ratio) == 0);
   CHECK(real_edge_like(0.0) >= 1);
 
-  FrontendOptions bad;
-  bad.min_corner_ratio = 1.5;
-  std::string why;
-  CHECK_FALSE(bad.is_valid(&why));
-  CHECK_THAT(why, Catch::Contains("min_corner_ratio"));
+  for (const double r : {1.0, 1.5, -0.1, std::nan("")}) {
+    FrontendOptions bad;
+    bad.min_corner_ratio = r;
+    std::string why;
+    CHECK_FALSE(bad.is_valid(&why));
+    CHECK_THAT(why, Catch::Contains("min_corner_ratio"));
+  }
 }
 
 TEST_CASE("Frontend goes on across a corrupt image, and bad options are rejected", "[frontend][io]") {

@@ -38,12 +38,12 @@ def patch(im, x, y):
     return p if p.size else None
 
 
-def census(sulvio, name, path, start, frames, work):
+def census(sulvio, name, path, start, frames, work, extra=()):
     pairs = stereo_pairs(path)
     if start >= len(pairs):
         sys.exit("%s: START %d is beyond its %d stereo pairs" % (path, start, len(pairs)))
     out_csv = os.path.join(work, "failures.csv")
-    j = track(sulvio, path, os.path.join(work, "track.json"), frames, start, ["--stereo-failures", out_csv])
+    j = track(sulvio, path, os.path.join(work, "track.json"), frames, start, ["--stereo-failures", out_csv] + list(extra))
     n = j["frames"]
     with open(out_csv) as f:
         rows = list(csv.DictReader(f))
@@ -95,6 +95,8 @@ def main():
     ap.add_argument("--folder", action="append", required=True, help="NAME=DIR[@START] (repeatable)")
     ap.add_argument("--frames", type=int, default=73, help="stereo pairs from START (0: to the end)")
     ap.add_argument("--mean-after-first", action="store_true", help="a last row of the table (not in --json): the mean over the folders after the first, when there are two or more")
+    ap.add_argument("--track-option", action="append", default=[], metavar="OPT",
+                    help="an option passed on to sulvio track, e.g. --track-option=--min-corner-ratio=0 (repeatable)")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
     a = ap.parse_args()
@@ -104,7 +106,7 @@ def main():
     for spec in a.folder:
         name, path, start = folder_spec(spec)
         with tempfile.TemporaryDirectory(prefix="stereo_failures_") as work:
-            results.append(census(a.sulvio, name, path, start, a.frames, work))
+            results.append(census(a.sulvio, name, path, start, a.frames, work, a.track_option))
     table = list(results)
     if a.mean_after_first and len(results) >= 3:
         rest = results[1:]

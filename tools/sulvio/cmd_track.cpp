@@ -170,7 +170,7 @@ Action register_track(CLI::App& app) {
   app.add_option("--min-corner-ratio", o->min_corner_ratio,
                  "Drop a corner whose smaller eigenvalue is below this fraction of the larger one (a straight edge; 0: off)")
       ->capture_default_str()
-      ->check(CLI::Range(0.0, 1.0));
+      ->check(CLI::Range(0.0, 0.999));
   app.add_option("--stereo-guess-px", o->stereo_guess_px,
                  "A tracked feature without a stereo match seeds cam1's KLT with its stereo-matched neighbours' median disparity "
                  "within this radius (0: from the default depth of 3 m)")
