@@ -25,8 +25,8 @@ double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std
 cv::Mat wrap(const GrayImage& g) { return cv::Mat(g.height, g.width, CV_8UC1, const_cast<std::uint8_t*>(g.pixels.data())); }
 
 /// Structure tensor of a (2r+1)^2 window of central differences at the integer pixel (x, y), mean
-/// per pixel: returns the smaller eigenvalue, *grad the mean gradient magnitude. The window is
-/// clamped to the image.
+/// per pixel: returns the smaller eigenvalue, *grad the mean gradient magnitude, *max_eigen the
+/// larger eigenvalue. The window is clamped to the image.
 double min_eigen(const cv::Mat& im, int x, int y, int r, double* grad = nullptr, double* max_eigen = nullptr) {
   double a = 0, b = 0, c = 0, g = 0;
   int n = 0;
