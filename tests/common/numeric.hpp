@@ -4,8 +4,10 @@
 
 #include <Eigen/Core>
 #include <catch2/catch.hpp>
+#include <cmath>
 #include <random>
 #include <sstream>
+#include <utility>
 
 namespace sulvio::test {
 
@@ -23,6 +25,23 @@ Eigen::Matrix<double, M, N> numeric_jacobian(F&& f, double h = 1e-6) {
     J.col(i) = (fp - fm) / (2.0 * h);
   }
   return J;
+}
+
+/// Eigenvalues (smaller, larger) of the structure tensor of central differences over the pixels
+/// [x0, x1] x [y0, y1] of an image read through at(x, y); summed, or with mean the mean per pixel.
+/// A corner measure computed apart from the frontend's (tests of the detector and the textures).
+template <typename At>
+std::pair<double, double> structure_eigenvalues(const At& at, int x0, int x1, int y0, int y1, bool mean) {
+  double a = 0, b = 0, c = 0;
+  int n = 0;
+  for (int v = y0; v <= y1; ++v)
+    for (int u = x0; u <= x1; ++u) {
+      const double gx = 0.5 * (at(u + 1, v) - at(u - 1, v)), gy = 0.5 * (at(u, v + 1) - at(u, v - 1));
+      a += gx * gx, b += gx * gy, c += gy * gy, ++n;
+    }
+  if (mean && n > 0) a /= n, b /= n, c /= n;
+  const double m = 0.5 * (a + c), h = std::sqrt(0.25 * (a - c) * (a - c) + b * b);
+  return {m - h, m + h};
 }
 
 /// Max absolute entry difference, scaled by max(1, |B|_max).

@@ -407,19 +407,11 @@ TEST_CASE("An exposure step between frames is compensated before the temporal KL
 
 namespace {
 
-/// The 7x7 structure tensor's eigenvalues at (x, y) by central differences: the detector's corner
-/// measure, computed here on its own.
+/// The 7x7 structure tensor's eigenvalues at (x, y), mean per pixel, the window clamped to the image:
+/// the detector's corner measure, computed here on its own.
 std::pair<double, double> structure_eigenvalues(const GrayImage& im, int x, int y) {
-  double a = 0, b = 0, c = 0;
-  int n = 0;
-  for (int v = std::max(1, y - 3); v <= std::min(im.height - 2, y + 3); ++v)
-    for (int u = std::max(1, x - 3); u <= std::min(im.width - 2, x + 3); ++u) {
-      const double gx = 0.5 * (im.at(u + 1, v) - im.at(u - 1, v)), gy = 0.5 * (im.at(u, v + 1) - im.at(u, v - 1));
-      a += gx * gx, b += gx * gy, c += gy * gy, ++n;
-    }
-  a /= n, b /= n, c /= n;
-  const double m = 0.5 * (a + c), h = std::sqrt(0.25 * (a - c) * (a - c) + b * b);
-  return {m - h, m + h};
+  return test::structure_eigenvalues([&](int u, int v) { return static_cast<double>(im.at(u, v)); }, std::max(1, x - 3), std::min(im.width - 2, x + 3),
+                                     std::max(1, y - 3), std::min(im.height - 2, y + 3), true);
 }
 
 }  // namespace

@@ -702,7 +702,7 @@ TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images 
   {
     sim::SimulationOptions still = o;
     still.preset.jitter.body_rel[1] = 0.0;
-    const sim::Simulation t = make(12.0, 1.0, 5, still);
+    const sim::Simulation steady = make(12.0, 1.0, 5, still);
     std::size_t f = 0;
     for (std::size_t i = 1; i < 10; ++i)
       if (std::abs(std::log(s.body_flicker(1, i))) > std::abs(std::log(s.body_flicker(1, f)))) f = i;
@@ -710,7 +710,7 @@ TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images 
     REQUIRE(std::abs(std::log(s.body_flicker(1, f))) > 0.015);
     for (int c = 0; c < 2; ++c) {
       s.render_sharp(c, s.frame_times()[f], &radiance, &range);
-      const GrayImage ia = s.render(c, f), ib = t.render(c, f);
+      const GrayImage ia = s.render(c, f), ib = steady.render(c, f);
       const int w = s.camera(c).model->width(), h = s.camera(c).model->height();
       double body_a = 0, body_b = 0, scene_a = 0, scene_b = 0;
       std::size_t n_body = 0, n_scene = 0;
@@ -733,7 +733,7 @@ TEST_CASE("Simulator: the vehicle's body hides the bottom of cam1 in the images 
       INFO("camera " << c << ": " << n_body << " inner body pixels, " << n_scene << " of the scene");
       REQUIRE(n_body > 300);
       REQUIRE(n_scene > 100000);
-      const double gain = s.exposure_gain(c, f) / t.exposure_gain(c, f);
+      const double gain = s.exposure_gain(c, f) / steady.exposure_gain(c, f);
       CHECK(scene_a / scene_b == Approx(gain).epsilon(0.002));
       CHECK(body_a / body_b == Approx(gain * s.body_flicker(c, f)).epsilon(0.004));
     }

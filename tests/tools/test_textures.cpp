@@ -4,6 +4,7 @@
 // at edges and along oblique footprints (both against a finer sensor's brute-force mean).
 #include <algorithm>
 #include <cmath>
+#include <tuple>
 
 #include "common/numeric.hpp"
 #include "sim/simulation.hpp"
@@ -30,17 +31,9 @@ Image half(const Image& a) {
   return b;
 }
 
-/// Eigenvalues of the structure tensor (central differences) over a (2r+1)^2 window at (x, y).
+/// Eigenvalues of the structure tensor (central differences, summed) over a (2r+1)^2 window at (x, y).
 void structure(const Image& im, int x, int y, int r, double* lmin, double* lmax) {
-  double a = 0, b = 0, c = 0;
-  for (int v = y - r; v <= y + r; ++v)
-    for (int u = x - r; u <= x + r; ++u) {
-      const double gx = 0.5 * (im.at(u + 1, v) - im.at(u - 1, v)), gy = 0.5 * (im.at(u, v + 1) - im.at(u, v - 1));
-      a += gx * gx, b += gx * gy, c += gy * gy;
-    }
-  const double m = 0.5 * (a + c), d = std::sqrt(0.25 * (a - c) * (a - c) + b * b);
-  *lmin = m - d;
-  *lmax = m + d;
+  std::tie(*lmin, *lmax) = test::structure_eigenvalues([&](int u, int v) { return im.at(u, v); }, x - r, x + r, y - r, y + r, false);
 }
 
 }  // namespace
